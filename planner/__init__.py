@@ -1,0 +1,1 @@
+"""planner: trajectory optimisation and QP resolved-rate control on screwkin models."""

@@ -1,0 +1,237 @@
+"""Rigid poses of the platform and SO(3) helpers.
+
+Conventions (DESIGN.md): a pose maps platform coordinates to base coordinates,
+``x_base = position + rotation @ x_platform``. A platform twist is ``[omega; v_P]`` with
+``omega`` in the base frame and ``v_P`` the velocity of the platform's reference point; it moves
+the pose by left increments,
+
+.. math::  R(t + dt) = \\exp(dt\\,[\\omega]_\\times)\\,R(t), \\qquad p(t + dt) = p(t) + dt\\, v_P .
+
+Every function accepts numpy arrays (batched over leading axes) or CasADi ``SX``/``MX``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .backend import as_matrix, as_vector, is_symbolic
+from .errors import InvalidInputError
+
+__all__ = ["Pose", "exp_so3", "hat", "log_so3", "orthonormality_error"]
+
+#: Tolerance on ``|R^T R - I|`` and ``|det R - 1|`` for a numeric rotation to be accepted.
+ROTATION_TOLERANCE = 1e-8
+
+_SMALL_ANGLE = 1e-4
+
+
+def hat(w: Any) -> Any:
+    """Skew-symmetric matrix ``[w]x`` with ``[w]x v = w x v``; shape ``(..., 3, 3)``."""
+    if is_symbolic(w):
+        return ca.skew(w)
+    w = np.asarray(w, dtype=float)
+    z = np.zeros(w.shape[:-1])
+    x, y, zz = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack(
+        [np.stack([z, -zz, y], -1), np.stack([zz, z, -x], -1), np.stack([-y, x, z], -1)], -2
+    )
+
+
+def exp_so3(w: Any) -> Any:
+    """Rotation matrix ``exp([w]x)`` of a rotation vector (Rodrigues' formula).
+
+    .. math:: \\exp([w]_\\times) = I + \\frac{\\sin\\theta}{\\theta}[w]_\\times
+              + \\frac{1 - \\cos\\theta}{\\theta^2}[w]_\\times^2, \\quad \\theta = |w|
+
+    Taylor series are used below ``theta = 1e-4`` so the result and its derivatives are exact to
+    machine precision at ``w = 0`` (also for CasADi, where both branches are built).
+    """
+    if is_symbolic(w):
+        t2 = ca.dot(w, w)
+        t = ca.sqrt(t2 + 1e-300)
+        a = ca.if_else(t2 < _SMALL_ANGLE**2, 1 - t2 / 6 + t2**2 / 120, ca.sin(t) / t)
+        b = ca.if_else(t2 < _SMALL_ANGLE**2, 0.5 - t2 / 24 + t2**2 / 720, (1 - ca.cos(t)) / t2)
+        K = ca.skew(w)
+        return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
+    w = np.asarray(w, dtype=float)
+    t2 = np.einsum("...i,...i->...", w, w)
+    t = np.sqrt(t2)
+    small = t2 < _SMALL_ANGLE**2
+    safe_t = np.where(small, 1.0, t)
+    a = np.where(small, 1 - t2 / 6 + t2**2 / 120, np.sin(safe_t) / safe_t)
+    b = np.where(small, 0.5 - t2 / 24 + t2**2 / 720, (1 - np.cos(safe_t)) / safe_t**2)
+    K = hat(w)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def log_so3(R: Any) -> Any:
+    """Rotation vector ``w`` with ``exp([w]x) = R``, ``|w| <= pi``.
+
+    Numeric input is handled robustly near ``theta = 0`` and ``theta = pi`` (where the axis is
+    taken from the symmetric part of ``R``). The CasADi version is smooth for ``theta < pi`` and
+    is meant for pose errors, which stay well below ``pi``.
+    """
+    if is_symbolic(R):
+        c = (ca.trace(R) - 1) / 2
+        c = ca.fmin(ca.fmax(c, -1 + 1e-12), 1.0)
+        t = ca.acos(c)
+        v = ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+        s = ca.sin(t)
+        k = ca.if_else(t < _SMALL_ANGLE, 0.5 + t**2 / 12 + 7 * t**4 / 720, t / (2 * s + 1e-300))
+        return k * v
+    R = np.asarray(R, dtype=float)
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
+    t = np.arccos(c)
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    s = np.sin(t)
+    small = t < _SMALL_ANGLE
+    near_pi = t > np.pi - 1e-3
+    k = np.where(small, 0.5 + t**2 / 12 + 7 * t**4 / 720, t / (2 * np.where(small | near_pi, 1.0, s)))
+    w = k[..., None] * v
+    if np.any(near_pi):
+        # R = 2 u u^T - I + O(pi - t): take u from the largest column of (R + I)/2 and fix its
+        # sign with the antisymmetric part.
+        B = (R[near_pi] + np.eye(3)) / 2
+        idx = np.argmax(np.einsum("...ii->...i", B), axis=-1)
+        u = np.take_along_axis(B, idx[..., None, None], axis=-1)[..., 0]
+        u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+        sign = np.where(np.einsum("...i,...i->...", u, v[near_pi]) < 0, -1.0, 1.0)
+        w[near_pi] = (sign * t[near_pi])[..., None] * u
+    return w
+
+
+def orthonormality_error(R: np.ndarray) -> np.ndarray:
+    """Largest of ``|R^T R - I|_max`` and ``|det R - 1|`` per rotation (numeric only)."""
+    R = np.asarray(R, dtype=float)
+    e = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
+    return np.maximum(e, np.abs(np.linalg.det(R) - 1))
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """Pose of the platform frame (u, v, w) in the base frame (x, y, z).
+
+    Parameters
+    ----------
+    position
+        Position of the platform's reference point P in the base frame, metres; ``(3,)`` or a
+        batch ``(N, 3)``; or a CasADi ``3 x 1`` expression.
+    rotation
+        Rotation matrix whose columns are the platform axes u, v, w in the base frame; ``(3, 3)``
+        or ``(N, 3, 3)``; or a CasADi ``3 x 3`` expression.
+
+    Numeric rotations must be orthonormal with determinant +1 to within ``1e-8``; symbolic ones
+    are taken as given.
+
+    Raises
+    ------
+    InvalidInputError
+        On wrong shapes, NaN or infinity, a non-orthonormal rotation, or mismatched batch sizes.
+    """
+
+    position: Any
+    rotation: Any
+
+    def __post_init__(self) -> None:
+        p = as_vector(self.position, 3, "position")
+        R = as_matrix(self.rotation, (3, 3), "rotation")
+        if not is_symbolic(p, R):
+            if p.shape[:-1] != R.shape[:-2]:
+                raise InvalidInputError(
+                    "rotation",
+                    f"batch shape {R.shape[:-2]} does not match position batch {p.shape[:-1]}",
+                )
+            err = orthonormality_error(R)
+            if np.any(err > ROTATION_TOLERANCE):
+                raise InvalidInputError(
+                    "rotation",
+                    f"not a rotation matrix (orthonormality/determinant error {np.max(err):.2e} > "
+                    f"{ROTATION_TOLERANCE:g}); build it with Pose.from_rotvec or orthonormalise it",
+                )
+        object.__setattr__(self, "position", p)
+        object.__setattr__(self, "rotation", R)
+
+    @classmethod
+    def from_rotvec(cls, position: Any, rotvec: Any) -> Pose:
+        """Pose from a position and a rotation vector (axis times angle, radians)."""
+        return cls(position, exp_so3(as_vector(rotvec, 3, "rotvec")))
+
+    @classmethod
+    def identity(cls) -> Pose:
+        """The pose that puts the platform frame on the base frame."""
+        return cls(np.zeros(3), np.eye(3))
+
+    @property
+    def is_symbolic(self) -> bool:
+        """True when the pose holds CasADi expressions."""
+        return is_symbolic(self.position, self.rotation)
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        """Leading batch shape of a numeric pose (``()`` for a single pose)."""
+        return () if self.is_symbolic else self.position.shape[:-1]
+
+    def __len__(self) -> int:
+        if self.batch_shape == ():
+            raise TypeError("a single Pose has no length")
+        return self.batch_shape[0]
+
+    def __getitem__(self, index: Any) -> Pose:
+        if self.batch_shape == ():
+            raise TypeError("a single Pose cannot be indexed")
+        return Pose(self.position[index], self.rotation[index])
+
+    def rotvec(self) -> Any:
+        """Rotation vector of the orientation (radians)."""
+        return log_so3(self.rotation)
+
+    def apply(self, point: Any) -> Any:
+        """Base-frame coordinates of a point given in platform coordinates."""
+        if is_symbolic(self.rotation, point):
+            return self.position + ca.mtimes(self.rotation, point)
+        return self.position + np.einsum("...ij,...j->...i", self.rotation, point)
+
+    def compose(self, other: Pose) -> Pose:
+        """``self * other``: first ``other``, then ``self`` (frames chained)."""
+        if self.is_symbolic or other.is_symbolic:
+            return Pose(self.apply(other.position), ca.mtimes(self.rotation, other.rotation))
+        return Pose(self.apply(other.position), self.rotation @ other.rotation)
+
+    def inverse(self) -> Pose:
+        """The inverse rigid transformation."""
+        if self.is_symbolic:
+            Rt = self.rotation.T
+            return Pose(-ca.mtimes(Rt, self.position), Rt)
+        Rt = np.swapaxes(self.rotation, -1, -2)
+        return Pose(-np.einsum("...ij,...j->...i", Rt, self.position), Rt)
+
+    def integrate(self, twist: Any, dt: float) -> Pose:
+        """Move by the platform twist ``[omega; v_P]`` for ``dt`` seconds (left increment)."""
+        tw = as_vector(twist, 6, "twist")
+        if self.is_symbolic or is_symbolic(tw):
+            return Pose(self.position + dt * tw[3:6], ca.mtimes(exp_so3(dt * tw[0:3]), self.rotation))
+        return Pose(self.position + dt * tw[..., 3:6], exp_so3(dt * tw[..., 0:3]) @ self.rotation)
+
+    def error_to(self, target: Pose) -> Any:
+        """Twist-like error ``[log(R_t R^T); p_t - p]`` that moves this pose onto ``target``.
+
+        Integrating this error as a twist for one second, ``self.integrate(e, 1)``, gives
+        ``target`` exactly.
+        """
+        if self.is_symbolic or target.is_symbolic:
+            return ca.vertcat(
+                log_so3(ca.mtimes(target.rotation, self.rotation.T)), target.position - self.position
+            )
+        Rerr = target.rotation @ np.swapaxes(self.rotation, -1, -2)
+        return np.concatenate([log_so3(Rerr), target.position - self.position], axis=-1)
+
+    def __repr__(self) -> str:
+        if self.is_symbolic:
+            return f"Pose(position={self.position}, rotation={self.rotation})"
+        if self.batch_shape:
+            return f"Pose(batch of {self.batch_shape})"
+        return f"Pose(position={np.array2string(self.position, precision=4)}, rotvec={np.array2string(self.rotvec(), precision=4)})"
