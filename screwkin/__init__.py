@@ -1,4 +1,4 @@
-"""screwkin: screw algebra, screw systems and reciprocal-screw Jacobians of parallel manipulators."""
+"""screwkin: screw algebra, screw systems and reciprocal-screw Jacobians of parallel robots."""
 
 from .errors import ScrewkinError
 from .pose import Pose

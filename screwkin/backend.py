@@ -85,7 +85,9 @@ def as_matrix(x: Any, shape: tuple[int, int], name: str) -> Any:
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(name, f"expected a {shape} matrix of numbers") from exc
     if arr.ndim < 2 or arr.shape[-2:] != shape:
-        raise InvalidInputError(name, f"expected shape (..., {shape[0]}, {shape[1]}), got {arr.shape}")
+        raise InvalidInputError(
+            name, f"expected shape (..., {shape[0]}, {shape[1]}), got {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(name, "contains NaN or infinite entries")
     return arr

@@ -86,11 +86,15 @@ def log_so3(R: Any) -> Any:
     R = np.asarray(R, dtype=float)
     c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
     t = np.arccos(c)
-    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    v = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
     s = np.sin(t)
     small = t < _SMALL_ANGLE
     near_pi = t > np.pi - 1e-3
-    k = np.where(small, 0.5 + t**2 / 12 + 7 * t**4 / 720, t / (2 * np.where(small | near_pi, 1.0, s)))
+    k = np.where(
+        small, 0.5 + t**2 / 12 + 7 * t**4 / 720, t / (2 * np.where(small | near_pi, 1.0, s))
+    )
     w = k[..., None] * v
     if np.any(near_pi):
         # R = 2 u u^T - I + O(pi - t): take u from the largest column of (R + I)/2 and fix its
@@ -213,7 +217,9 @@ class Pose:
         """Move by the platform twist ``[omega; v_P]`` for ``dt`` seconds (left increment)."""
         tw = as_vector(twist, 6, "twist")
         if self.is_symbolic or is_symbolic(tw):
-            return Pose(self.position + dt * tw[3:6], ca.mtimes(exp_so3(dt * tw[0:3]), self.rotation))
+            return Pose(
+                self.position + dt * tw[3:6], ca.mtimes(exp_so3(dt * tw[0:3]), self.rotation)
+            )
         return Pose(self.position + dt * tw[..., 3:6], exp_so3(dt * tw[..., 0:3]) @ self.rotation)
 
     def error_to(self, target: Pose) -> Any:
@@ -224,7 +230,8 @@ class Pose:
         """
         if self.is_symbolic or target.is_symbolic:
             return ca.vertcat(
-                log_so3(ca.mtimes(target.rotation, self.rotation.T)), target.position - self.position
+                log_so3(ca.mtimes(target.rotation, self.rotation.T)),
+                target.position - self.position,
             )
         Rerr = target.rotation @ np.swapaxes(self.rotation, -1, -2)
         return np.concatenate([log_so3(Rerr), target.position - self.position], axis=-1)
@@ -234,4 +241,6 @@ class Pose:
             return f"Pose(position={self.position}, rotation={self.rotation})"
         if self.batch_shape:
             return f"Pose(batch of {self.batch_shape})"
-        return f"Pose(position={np.array2string(self.position, precision=4)}, rotvec={np.array2string(self.rotvec(), precision=4)})"
+        position = np.array2string(self.position, precision=4)
+        rotvec = np.array2string(self.rotvec(), precision=4)
+        return f"Pose(position={position}, rotvec={rotvec})"

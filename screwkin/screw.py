@@ -122,7 +122,10 @@ def reciprocal_product(a: Any, b: Any) -> Any:
 
 
 def reciprocity_matrix(A: Any, B: Any) -> Any:
-    """All pairwise reciprocal products ``A_i^T Delta B_j`` of the rows of ``A`` (k, 6) and ``B`` (l, 6)."""
+    """All pairwise reciprocal products ``A_i^T Delta B_j`` of the rows of ``A`` and ``B``.
+
+    ``A`` is ``(k, 6)``, ``B`` is ``(l, 6)``; the result is ``(k, l)``.
+    """
     if is_symbolic(A, B):
         return ca.mtimes(ca.mtimes(A, ca.DM(DELTA)), B.T)
     return np.asarray(A, dtype=float) @ DELTA @ np.asarray(B, dtype=float).T
@@ -141,7 +144,7 @@ def is_reciprocal(a: Any, b: Any, tol: float = RECIPROCITY_TOL) -> Any:
 
 
 def intensity(s: Any) -> Any:
-    """Intensity ``rho`` of a screw ``rho * unit``: ``|s[:3]|``, or ``|s[3:]|`` at infinite pitch."""
+    """Intensity ``rho`` of ``rho * unit``: ``|s[:3]|``, or ``|s[3:]|`` at infinite pitch."""
     s = as_vector(s, 6, "s")
     if is_symbolic(s):
         return ca.norm_2(s[0:3])
