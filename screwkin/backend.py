@@ -24,16 +24,24 @@ __all__ = [
     "Symbolic",
     "as_matrix",
     "as_vector",
+    "component",
     "concat",
     "cross",
+    "det",
+    "diag",
     "dot",
+    "fabs",
+    "fmax",
     "head",
     "is_symbolic",
     "matvec",
     "norm",
+    "scale",
     "sqrt",
     "stack_rows",
     "tail",
+    "vector",
+    "where",
 ]
 
 
@@ -149,3 +157,58 @@ def matvec(R: Any, v: Any) -> Any:
     if is_symbolic(R, v):
         return ca.mtimes(R, v)
     return np.einsum("...ij,...j->...i", R, v)
+
+
+# -- elementwise helpers used by the robot models (numpy arrays batched, CasADi scalars) ----------
+
+
+def component(x: Any, k: int) -> Any:
+    """Component ``k`` of a vector: ``x[..., k]`` for numpy, ``x[k]`` for CasADi."""
+    return x[k] if isinstance(x, Symbolic) else x[..., k]
+
+
+def scale(s: Any, v: Any) -> Any:
+    """Scalar (batch ``(...)``) times vector (``(..., n)``); plain product for CasADi."""
+    if is_symbolic(s, v):
+        return s * v
+    return np.asarray(s)[..., None] * v
+
+
+def vector(*xs: Any) -> Any:
+    """Vector from scalars: ``(..., n)`` for numpy (broadcast), ``n x 1`` for CasADi."""
+    if is_symbolic(*xs):
+        return ca.vertcat(*xs)
+    return np.stack(np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in xs]), axis=-1)
+
+
+def fabs(x: Any) -> Any:
+    """Absolute value, elementwise."""
+    return ca.fabs(x) if is_symbolic(x) else np.abs(x)
+
+
+def fmax(a: Any, b: Any) -> Any:
+    """Elementwise maximum."""
+    return ca.fmax(a, b) if is_symbolic(a, b) else np.maximum(a, b)
+
+
+def where(condition: Any, a: Any, b: Any) -> Any:
+    """Elementwise ``a`` where ``condition`` holds, else ``b`` (``if_else`` for CasADi).
+
+    Both branches are evaluated, so each must be finite everywhere (guard divisions).
+    """
+    if is_symbolic(condition, a, b):
+        return ca.if_else(condition, a, b)
+    return np.where(condition, a, b)
+
+
+def diag(entries: list[Any]) -> Any:
+    """Diagonal matrix from scalars: ``(..., n, n)`` for numpy (broadcast), ``n x n`` for CasADi."""
+    if is_symbolic(*entries):
+        return ca.diag(ca.vertcat(*entries))
+    d = np.stack(np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in entries]), axis=-1)
+    return d[..., :, None] * np.eye(len(entries))
+
+
+def det(M: Any) -> Any:
+    """Determinant of a square matrix (batched ``(..., n, n)`` for numpy)."""
+    return ca.det(M) if is_symbolic(M) else np.linalg.det(M)

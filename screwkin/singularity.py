@@ -1,0 +1,96 @@
+"""Basis-free measures of closeness to singularity: the pencil margin and numerical nullity.
+
+A limb whose unactuated joints leave a *pencil* of reciprocal lines (a two-system, e.g. the
+revolute-spherical dyad) contributes two rows to ``J_x``, but which two lines of the pencil are
+chosen is arbitrary. :func:`pencil_margin` measures how far the stacked rows are from linear
+dependence in a way that does not depend on that choice:
+
+.. math::
+
+    m = \\frac{|\\det M|}{\\prod_i \\sqrt{\\det(M_i M_i^T)}}, \\qquad
+    M = \\begin{bmatrix} M_1 \\\\ \\vdots \\\\ M_k \\end{bmatrix},
+
+with ``M_i`` the block of rows of limb ``i``. Replacing ``M_i`` by ``T_i M_i`` (any invertible
+``T_i``) multiplies numerator and denominator by ``|det T_i|``, so ``m`` is unchanged, and by
+Fischer's inequality ``0 <= m <= 1``, with ``m = 1`` when the blocks span mutually orthogonal
+subspaces and ``m = 0`` exactly when ``M`` is singular.
+
+:func:`nullity` counts the singular values of a row-normalised matrix below a tolerance (rows that
+are numerically zero stay zero). It is the basis-free count used for ``jq_nullity`` and
+``jx_nullity``.
+
+Both work on numpy arrays (batched over leading axes) or CasADi expressions (pencil margin).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .backend import det, dot, fabs, is_symbolic, sqrt, stack_rows
+from .errors import InvalidInputError
+
+__all__ = ["NULLITY_TOLERANCE", "nullity", "pencil_margin", "singular_values"]
+
+#: Default threshold on the singular values of a row-normalised matrix.
+NULLITY_TOLERANCE = 1e-8
+
+
+def pencil_margin(blocks: list[tuple[Any, Any]]) -> Any:
+    """Basis-free forward margin of stacked two-row blocks, in ``[0, 1]``.
+
+    Parameters
+    ----------
+    blocks
+        One pair of rows ``(r_a, r_b)`` per limb; each row is ``(..., n)`` numeric (batched) or an
+        ``n x 1`` CasADi column, and the total number of rows must equal ``n`` (square ``M``).
+
+    Returns
+    -------
+    numpy.ndarray or casadi.SX
+        ``|det M| / prod_i sqrt(det G_i)``, with ``G_i`` the 2x2 Gram matrix of block ``i``;
+        shape ``(...)`` or a scalar expression.
+
+    Raises
+    ------
+    InvalidInputError
+        If the rows do not make a square matrix.
+    """
+    rows = [r for pair in blocks for r in pair]
+    n = rows[0].shape[0] if is_symbolic(*rows) else np.shape(rows[0])[-1]
+    if len(rows) != n:
+        raise InvalidInputError("blocks", f"{len(rows)} rows of length {n} do not make M square")
+    denominator = 1.0
+    for ra, rb in blocks:
+        gaa, gbb, gab = dot(ra, ra), dot(rb, rb), dot(ra, rb)
+        denominator = denominator * sqrt(gaa * gbb - gab * gab)
+    return fabs(det(stack_rows(rows))) / denominator
+
+
+def singular_values(matrix: np.ndarray, zero_row: float = NULLITY_TOLERANCE) -> np.ndarray:
+    """Singular values of ``matrix`` after scaling each row to unit length, largest first.
+
+    Row scaling does not change the null space; it makes the threshold of :func:`nullity`
+    independent of the units and lengths of the rows. A row whose norm is at most ``zero_row``
+    is set to zero instead of scaled: such a row (e.g. ``[d_x, d_y] / L`` of a vertical limb) is
+    made of rounding errors, and scaling it up would turn noise into a spurious independent row.
+    So rows should be of order one where they do not degenerate. Numeric, batched ``(..., r, c)``.
+    """
+    M = np.asarray(matrix, dtype=float)
+    norms = np.linalg.norm(M, axis=-1, keepdims=True)
+    M = np.where(norms > zero_row, M / np.where(norms > zero_row, norms, 1.0), 0.0)
+    return np.linalg.svd(M, compute_uv=False)
+
+
+def nullity(matrix: np.ndarray, tolerance: float = NULLITY_TOLERANCE) -> np.ndarray | int:
+    """Number of independent vectors ``x`` with ``matrix @ x ~ 0``.
+
+    Counts the singular values of the row-normalised matrix (:func:`singular_values`, rows of
+    norm at most ``tolerance`` counting as zero) that are at most ``tolerance``, plus
+    ``columns - rows`` when the matrix is wide. Numeric only; batched over leading axes.
+    """
+    M = np.asarray(matrix, dtype=float)
+    sv = singular_values(M, tolerance)
+    count = np.sum(sv <= tolerance, axis=-1) + max(M.shape[-1] - M.shape[-2], 0)
+    return int(count) if np.ndim(count) == 0 else count
