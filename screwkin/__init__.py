@@ -1,7 +1,23 @@
 """screwkin: screw algebra, screw systems and reciprocal-screw Jacobians of parallel robots."""
 
 from .errors import ScrewkinError
+from .jacobian import motor_rates, parallel_jacobians, platform_twist
+from .limb import Limb
 from .pose import Pose
 from .screw import is_reciprocal, line, reciprocal_product, screw
+from .systems import MotionSpace, ScrewSystem
 
-__all__ = ["Pose", "ScrewkinError", "is_reciprocal", "line", "reciprocal_product", "screw"]
+__all__ = [
+    "Limb",
+    "MotionSpace",
+    "Pose",
+    "ScrewSystem",
+    "ScrewkinError",
+    "is_reciprocal",
+    "line",
+    "motor_rates",
+    "parallel_jacobians",
+    "platform_twist",
+    "reciprocal_product",
+    "screw",
+]

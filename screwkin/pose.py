@@ -17,6 +17,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from numba import njit
 
 from .backend import as_matrix, as_vector, is_symbolic
 from .errors import InvalidInputError
@@ -85,10 +86,11 @@ def log_so3(R: Any) -> Any:
         return k * v
     R = np.asarray(R, dtype=float)
     c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
-    t = np.arccos(c)
     v = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
     )
+    # |v| = 2 sin(theta): atan2 is well conditioned at every angle (arccos is not near 0 and pi)
+    t = np.arctan2(np.linalg.norm(v, axis=-1) / 2, c)
     s = np.sin(t)
     small = t < _SMALL_ANGLE
     near_pi = t > np.pi - 1e-3
@@ -97,9 +99,13 @@ def log_so3(R: Any) -> Any:
     )
     w = k[..., None] * v
     if np.any(near_pi):
-        # R = 2 u u^T - I + O(pi - t): take u from the largest column of (R + I)/2 and fix its
-        # sign with the antisymmetric part.
-        B = (R[near_pi] + np.eye(3)) / 2
+        # The symmetric part is cos(t) I + (1 - cos t) u u^T exactly, so u u^T is recovered
+        # without error; take u from its largest column and fix the sign with the
+        # antisymmetric part v = 2 sin(t) u.
+        Rn, cn = R[near_pi], c[near_pi]
+        B = ((Rn + np.swapaxes(Rn, -1, -2)) / 2 - cn[..., None, None] * np.eye(3)) / (
+            1 - cn[..., None, None]
+        )
         idx = np.argmax(np.einsum("...ii->...i", B), axis=-1)
         u = np.take_along_axis(B, idx[..., None, None], axis=-1)[..., 0]
         u = u / np.linalg.norm(u, axis=-1, keepdims=True)
@@ -113,6 +119,45 @@ def orthonormality_error(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     e = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
     return np.maximum(e, np.abs(np.linalg.det(R) - 1))
+
+
+@njit(cache=True)
+def _single_rotation_ok(p: np.ndarray, R: np.ndarray, tol: float) -> bool:
+    """Fast test of one pose: finite ``p`` (3,) and ``R`` (3, 3) with
+    ``orthonormality_error(R) <= tol`` (compiled; used by :class:`Pose` for single poses)."""
+    for i in range(3):
+        if not np.isfinite(p[i]):
+            return False
+        for j in range(3):
+            if not np.isfinite(R[i, j]):
+                return False
+    e = 0.0
+    for i in range(3):
+        for j in range(3):
+            s = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
+            e = max(e, abs(s - 1.0) if i == j else abs(s))
+    det = (
+        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
+    )
+    return max(e, abs(det - 1.0)) <= tol
+
+
+def _is_valid_single(p: Any, R: Any) -> bool:
+    """True when ``p``, ``R`` are one valid numeric pose already in canonical form (float64,
+    C-contiguous, shapes (3,) and (3, 3)); anything else takes the general checks."""
+    return (
+        type(p) is np.ndarray
+        and type(R) is np.ndarray
+        and p.shape == (3,)
+        and R.shape == (3, 3)
+        and p.dtype == np.float64
+        and R.dtype == np.float64
+        and p.flags.c_contiguous
+        and R.flags.c_contiguous
+        and _single_rotation_ok(p, R, ROTATION_TOLERANCE)
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,6 +186,8 @@ class Pose:
     rotation: Any
 
     def __post_init__(self) -> None:
+        if _is_valid_single(self.position, self.rotation):
+            return  # fast path (real-time loops): same acceptance as the checks below
         p = as_vector(self.position, 3, "position")
         R = as_matrix(self.rotation, (3, 3), "rotation")
         if not is_symbolic(p, R):

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from .backend import as_vector, concat, cross, dot, head, is_symbolic, matvec, norm, tail
-from .errors import DegenerateGeometryError
+from .errors import DegenerateGeometryError, InvalidInputError
 from .pose import Pose, hat
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "screw",
     "screw_axis",
     "shift_reference",
+    "swap_halves",
     "transform",
 ]
 
@@ -119,6 +120,24 @@ def reciprocal_product(a: Any, b: Any) -> Any:
     a = as_vector(a, 6, "a")
     b = as_vector(b, 6, "b")
     return dot(head(a), tail(b)) + dot(tail(a), head(b))
+
+
+def swap_halves(s: Any) -> Any:
+    """``Delta s``: the screw with its two halves exchanged, ``[s[3:]; s[:3]]``.
+
+    ``swap_halves(a) @ b == reciprocal_product(a, b)``, so a wrench ``r`` becomes the row
+    ``swap_halves(r)`` that maps twists to virtual power (a row of ``J_x``, eq. 6). Works on
+    ``(..., 6)`` arrays, ``6 x 1`` CasADi vectors and, for CasADi, ``k x 6`` matrices of rows.
+    """
+    if is_symbolic(s):
+        if s.shape in ((6, 1), (1, 6)):
+            s = as_vector(s, 6, "s")
+            return ca.vertcat(s[3:6], s[0:3])
+        if s.shape[1] == 6:
+            return ca.horzcat(s[:, 3:6], s[:, 0:3])
+        raise InvalidInputError("s", f"expected a 6-vector or k x 6 rows, got {s.shape}")
+    s = as_vector(s, 6, "s")
+    return np.concatenate([s[..., 3:6], s[..., 0:3]], axis=-1)
 
 
 def reciprocity_matrix(A: Any, B: Any) -> Any:
