@@ -1,5 +1,15 @@
 """Robot models. Each follows :class:`~screwkin.manipulators.base.ParallelManipulator`."""
 
 from .base import KinematicState, ParallelManipulator, SingularityReport
+from .gough_stewart import GoughStewart
+from .three_rps import ThreeRPS
+from .tsai_tahmasebi import TsaiTahmasebi
 
-__all__ = ["KinematicState", "ParallelManipulator", "SingularityReport"]
+__all__ = [
+    "GoughStewart",
+    "KinematicState",
+    "ParallelManipulator",
+    "SingularityReport",
+    "ThreeRPS",
+    "TsaiTahmasebi",
+]
