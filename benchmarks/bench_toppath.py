@@ -1,0 +1,130 @@
+"""Time-optimal timing along a fixed path: planner.toppath against the toppra package.
+
+Both solve the same problem: the motor spline through the IK of the same path poses (scipy
+``CubicSpline`` here, ``toppra.SplineInterpolator`` there, both not-a-knot), per-axis velocity
+and acceleration limits, the same 100 uniform gridpoints, rest to rest; toppra with its
+``seidel`` solver wrapper. Timings are medians over repeats in one run.
+
+* "solve": toppra's ``compute_parameterization`` (its constraint data were evaluated on the path
+  when the ``TOPPRA`` object was built) against ``planner.toppath.solve_timing`` (which also
+  evaluates ``q'``, ``q''`` on the grid and builds the stage rows);
+* "end to end": toppra from motor knots (interpolator, constraints, algorithm object, solve)
+  against ``time_optimal_along_path`` from poses (IK, splines, travel and margin checks on the
+  path, solve).
+
+Run: ``python benchmarks/bench_toppath.py``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import toppra
+import toppra.algorithm
+import toppra.constraint
+
+from planner import MotorLimits, SingularityMargin, time_optimal_along_path
+from planner.path import SplinePath
+from planner.toppath import solve_timing
+from screwkin.manipulators import TsaiTahmasebi
+from screwkin.pose import Pose, exp_so3
+
+REPEATS = 60
+GRIDPOINTS = 100
+
+
+def median_time(fn, repeats=REPEATS):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def tt_path(n=30):
+    s = np.linspace(0, 1, n)
+    pos = np.stack(
+        [0.05 * np.sin(2 * np.pi * s), 0.04 * (1 - np.cos(2 * np.pi * s)), 0.15 + 0.02 * s], 1
+    )
+    rv = np.stack([0.1 * np.sin(np.pi * s), 0.1 * s, 0.2 * s], 1)
+    return Pose(pos, exp_so3(rv))
+
+
+def toppra_solver(path: SplinePath, limits: MotorLimits, grid: np.ndarray):
+    spline = toppra.SplineInterpolator(path.s, path.q_knots)
+    vel = toppra.constraint.JointVelocityConstraint(
+        np.stack([-limits.velocity, limits.velocity], 1)
+    )
+    acc = toppra.constraint.JointAccelerationConstraint(
+        np.stack([-limits.acceleration, limits.acceleration], 1)
+    )
+    return toppra.algorithm.TOPPRA([vel, acc], spline, gridpoints=grid, solver_wrapper="seidel")
+
+
+def toppra_duration(algo, grid):
+    _, sd, _ = algo.compute_parameterization(0, 0)
+    return float(np.sum(2 * np.diff(grid) / (sd[1:] + sd[:-1])))
+
+
+def run_case(name, model, poses, limits, margin):
+    grid = np.linspace(0, 1, GRIDPOINTS)
+    path = SplinePath(model, poses)
+    algo = toppra_solver(path, limits, grid)
+    t_ref = toppra_duration(algo, grid)
+    rows = []
+    for checks in (0, 1):
+        traj = time_optimal_along_path(
+            model, poses, limits, margin, gridpoints=grid, interior_checks=checks
+        )
+        solve = median_time(lambda c=checks: solve_timing(path, limits, grid, c))
+        total = median_time(
+            lambda c=checks: time_optimal_along_path(
+                model, poses, limits, margin, gridpoints=grid, interior_checks=c
+            )
+        )
+        rows.append((checks, traj.duration, solve, total))
+    ref_solve = median_time(lambda: algo.compute_parameterization(0, 0))
+    ref_total = median_time(
+        lambda: toppra_solver(path, limits, grid).compute_parameterization(0, 0)
+    )
+    print(f"\n{name}: {len(poses)} path poses, {GRIDPOINTS} gridpoints, {path.n_motors} motors")
+    print(
+        f"  toppra (seidel)          duration {t_ref:.6f} s   solve {1e3 * ref_solve:7.3f} ms"
+        f"   end to end {1e3 * ref_total:7.3f} ms"
+    )
+    for checks, dur, solve, total in rows:
+        label = f"planner (checks={checks})"
+        print(
+            f"  {label:<24} duration {dur:.6f} s   solve {1e3 * solve:7.3f} ms"
+            f"   end to end {1e3 * total:7.3f} ms"
+        )
+        print(
+            f"  {'':<24} duration ratio {dur / t_ref:.6f} (<= 1.01)   solve-time ratio "
+            f"{solve / ref_solve:.3f} (<= 3)   end-to-end ratio {total / ref_total:.3f}"
+        )
+
+
+def main():
+    toppra.setup_logging("WARNING")
+    tt = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
+    run_case(
+        "Tsai-Tahmasebi, loop with tilt",
+        tt,
+        tt_path(30),
+        MotorLimits(velocity=0.3, acceleration=2.0),
+        SingularityMargin(inverse=0.2, forward=0.05),
+    )
+    run_case(
+        "Tsai-Tahmasebi, per-axis limits",
+        tt,
+        tt_path(60),
+        MotorLimits(velocity=[0.3, 0.2, 0.3, 0.25, 0.3, 0.3], acceleration=[2, 1, 2, 1.5, 2, 2]),
+        None,
+    )
+
+
+if __name__ == "__main__":
+    main()
