@@ -24,14 +24,60 @@ Both work on numpy arrays (batched over leading axes) or CasADi expressions (pen
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
 from .backend import det, dot, fabs, is_symbolic, sqrt, stack_rows
 from .errors import InvalidInputError
 
-__all__ = ["NULLITY_TOLERANCE", "nullity", "pencil_margin", "singular_values"]
+__all__ = [
+    "NULLITY_TOLERANCE",
+    "SingularityKind",
+    "SingularityReport",
+    "classify",
+    "nullity",
+    "pencil_margin",
+    "report",
+    "singular_values",
+]
+
+SingularityKind = Literal["regular", "inverse", "forward", "combined"]
+
+
+@dataclass(frozen=True)
+class SingularityReport:
+    """Distance to singularity of one pose.
+
+    Attributes
+    ----------
+    inverse_margin
+        Dimensionless distance to an inverse (actuator, ``J_q`` singular) singularity, in
+        ``[0, 1]``: the smallest of ``inverse_margins``.
+    forward_margin
+        Dimensionless distance to a forward (direct, ``J_x`` singular) singularity, in ``[0, 1]``.
+    kind
+        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), judged with
+        ``tolerance`` on the margins and confirmed by the nullities.
+    jq_nullity
+        Number of independent motor velocities that leave the platform still.
+    jx_nullity
+        Number of independent platform twists the limbs allow with every motor locked.
+    inverse_margins
+        Per-limb inverse margins, ``(n_limbs,)``; each is smooth where positive.
+    tolerance
+        Threshold used for ``kind`` and the nullities.
+    """
+
+    inverse_margin: float
+    forward_margin: float
+    kind: SingularityKind
+    jq_nullity: int
+    jx_nullity: int
+    inverse_margins: np.ndarray
+    tolerance: float
+
 
 #: Default threshold on the singular values of a row-normalised matrix.
 NULLITY_TOLERANCE = 1e-8
@@ -94,3 +140,49 @@ def nullity(matrix: np.ndarray, tolerance: float = NULLITY_TOLERANCE) -> np.ndar
     sv = singular_values(M, tolerance)
     count = np.sum(sv <= tolerance, axis=-1) + max(M.shape[-1] - M.shape[-2], 0)
     return int(count) if np.ndim(count) == 0 else count
+
+
+def classify(inverse_margin: float, forward_margin: float, tolerance: float) -> SingularityKind:
+    """Kind of a pose from its margins: each margin at most ``tolerance`` counts as singular."""
+    inverse = inverse_margin <= tolerance
+    forward = forward_margin <= tolerance
+    if inverse and forward:
+        return "combined"
+    if inverse:
+        return "inverse"
+    return "forward" if forward else "regular"
+
+
+def report(
+    inverse_margins: np.ndarray,
+    forward_margin: float,
+    phi_x: np.ndarray,
+    phi_q: np.ndarray,
+    tolerance: float = NULLITY_TOLERANCE,
+) -> SingularityReport:
+    """Assemble a :class:`SingularityReport` from the margins and the loop-closure Jacobians.
+
+    Parameters
+    ----------
+    inverse_margins
+        Per-limb inverse margins, ``(n_limbs,)``.
+    forward_margin
+        Forward margin.
+    phi_x, phi_q
+        Basis-free derivatives of the loop-closure equations w.r.t. the (scaled) platform twist
+        and the motor coordinates; ``jx_nullity = nullity(phi_x)`` (motors locked) and
+        ``jq_nullity = nullity(phi_q)`` (platform held).
+    tolerance
+        Threshold for :func:`classify` and :func:`nullity`.
+    """
+    inv = np.asarray(inverse_margins, dtype=float)
+    fwd = float(forward_margin)
+    return SingularityReport(
+        inverse_margin=float(inv.min()),
+        forward_margin=fwd,
+        kind=classify(float(inv.min()), fwd, tolerance),
+        jq_nullity=int(nullity(phi_q, tolerance)),
+        jx_nullity=int(nullity(phi_x, tolerance)),
+        inverse_margins=inv,
+        tolerance=tolerance,
+    )

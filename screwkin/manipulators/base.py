@@ -9,48 +9,20 @@ planner and the controller rely on nothing else.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..pose import Pose
+from ..singularity import SingularityKind, SingularityReport
 
-__all__ = ["KinematicState", "ParallelManipulator", "SingularityKind", "SingularityReport"]
-
-SingularityKind = Literal["regular", "inverse", "forward", "combined"]
-
-
-@dataclass(frozen=True)
-class SingularityReport:
-    """Distance to singularity of one pose.
-
-    Attributes
-    ----------
-    inverse_margin
-        Dimensionless distance to an inverse (actuator, ``J_q`` singular) singularity, in
-        ``[0, 1]``: the smallest of ``inverse_margins``.
-    forward_margin
-        Dimensionless distance to a forward (direct, ``J_x`` singular) singularity, in ``[0, 1]``.
-    kind
-        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), judged with
-        ``tolerance`` on the margins and confirmed by the nullities.
-    jq_nullity
-        Number of independent motor velocities that leave the platform still.
-    jx_nullity
-        Number of independent platform twists the limbs allow with every motor locked.
-    inverse_margins
-        Per-limb inverse margins, ``(n_limbs,)``; each is smooth where positive.
-    tolerance
-        Threshold used for ``kind`` and the nullities.
-    """
-
-    inverse_margin: float
-    forward_margin: float
-    kind: SingularityKind
-    jq_nullity: int
-    jx_nullity: int
-    inverse_margins: np.ndarray
-    tolerance: float
+__all__ = [
+    "BatchKinematics",
+    "KinematicState",
+    "ParallelManipulator",
+    "SingularityKind",
+    "SingularityReport",
+]
 
 
 @dataclass(frozen=True)
@@ -78,6 +50,36 @@ class KinematicState:
     inverse_margins: np.ndarray
     forward_margin: float
     margin_gradients: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class BatchKinematics:
+    """Inverse kinematics and margins of many poses at once (singularity and workspace maps).
+
+    Unreachable poses do not raise: they are flagged in ``reachable`` and their ``q`` and margins
+    are set to 0 (never NaN), so the arrays can be mapped or thresholded directly.
+
+    Attributes
+    ----------
+    q
+        Motor coordinates, ``(N, n_motors)``; 0 where unreachable.
+    inverse_margins
+        Per-limb inverse margins, ``(N, n_limbs)``; 0 where unreachable.
+    forward_margin
+        Forward margin, ``(N,)``; 0 where unreachable.
+    reachable
+        ``(N,)`` bool: every limb reaches the pose.
+    """
+
+    q: np.ndarray
+    inverse_margins: np.ndarray
+    forward_margin: np.ndarray
+    reachable: np.ndarray
+
+    @property
+    def inverse_margin(self) -> np.ndarray:
+        """Smallest per-limb inverse margin of each pose, ``(N,)``."""
+        return self.inverse_margins.min(axis=-1)
 
 
 @runtime_checkable

@@ -51,9 +51,9 @@ from ..errors import (
     UnreachablePoseError,
 )
 from ..pose import Pose, exp_so3
-from ..singularity import nullity
+from ..singularity import report as singularity_report
 from ._gs_fast import _fast_fk, _fast_gradient, _fast_state
-from .base import KinematicState, SingularityKind, SingularityReport
+from .base import KinematicState, SingularityReport
 
 __all__ = ["GoughStewart"]
 
@@ -439,28 +439,7 @@ class GoughStewart:
         Fx, Fq = self.loop_closure_derivatives(pose)
         Fx = Fx.copy()
         Fx[:, :3] /= self.characteristic_length
-        jx_nullity = int(nullity(Fx, tolerance))
-        jq_nullity = int(nullity(Fq, tolerance))
-        inverse = float(inv.min()) <= tolerance
-        forward = fwd <= tolerance
-        kind: SingularityKind = (
-            "combined"
-            if inverse and forward
-            else "inverse"
-            if inverse
-            else "forward"
-            if forward
-            else "regular"
-        )
-        return SingularityReport(
-            inverse_margin=float(inv.min()),
-            forward_margin=fwd,
-            kind=kind,
-            jq_nullity=jq_nullity,
-            jx_nullity=jx_nullity,
-            inverse_margins=inv,
-            tolerance=tolerance,
-        )
+        return singularity_report(inv, fwd, Fx, Fq, tolerance)
 
     def evaluate(self, pose: Pose, gradients: bool = False) -> KinematicState:
         """IK, Jacobians and margins at one numeric pose, optionally with margin gradients.

@@ -49,8 +49,9 @@ from ..errors import (
     UnreachablePoseError,
 )
 from ..pose import Pose, exp_so3
-from ..singularity import nullity, pencil_margin
-from .base import KinematicState, SingularityKind, SingularityReport
+from ..singularity import pencil_margin
+from ..singularity import report as singularity_report
+from .base import KinematicState, SingularityReport
 from .gough_stewart import COINCIDENCE_TOL, SINGULARITY_TOL, _check_pose, _single_numeric
 
 __all__ = ["ThreeRPS"]
@@ -469,25 +470,7 @@ class ThreeRPS:
         fwd = float(self.forward_margin(pose))
         Fx, Fq = self.loop_closure_derivatives(pose)
         Fx[:, :3] /= self.characteristic_length
-        inverse, forward = float(inv.min()) <= tolerance, fwd <= tolerance
-        kind: SingularityKind = (
-            "combined"
-            if inverse and forward
-            else "inverse"
-            if inverse
-            else "forward"
-            if forward
-            else "regular"
-        )
-        return SingularityReport(
-            inverse_margin=float(inv.min()),
-            forward_margin=fwd,
-            kind=kind,
-            jq_nullity=int(nullity(Fq, tolerance)),
-            jx_nullity=int(nullity(Fx, tolerance)),
-            inverse_margins=inv,
-            tolerance=tolerance,
-        )
+        return singularity_report(inv, fwd, Fx, Fq, tolerance)
 
     def _margin_gradient(self, pose: Pose) -> np.ndarray:
         if self._gradient_function is None:

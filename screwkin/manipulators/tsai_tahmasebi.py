@@ -77,9 +77,10 @@ from ..errors import (
 )
 from ..limb import Limb
 from ..pose import Pose, hat, log_so3
-from ..singularity import NULLITY_TOLERANCE, nullity, pencil_margin
+from ..singularity import NULLITY_TOLERANCE, pencil_margin
+from ..singularity import report as singularity_report
 from . import _tt_fast
-from .base import BatchKinematics, KinematicState, SingularityKind, SingularityReport
+from .base import BatchKinematics, KinematicState, SingularityReport
 from .loop_closure import LoopClosure
 
 __all__ = ["COS_PHI_FLOOR", "PENCIL_EPS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
@@ -589,26 +590,7 @@ class TsaiTahmasebi:
         Phi_x, Phi_q = self._loop.jacobians(
             pose.position, pose.rotation, self._loop.feet(self.inverse_kinematics(pose))
         )
-        inverse = float(m_inv.min()) <= tolerance
-        forward = m_fwd <= tolerance
-        kind: SingularityKind = (
-            "combined"
-            if inverse and forward
-            else "inverse"
-            if inverse
-            else "forward"
-            if forward
-            else "regular"
-        )
-        return SingularityReport(
-            inverse_margin=float(m_inv.min()),
-            forward_margin=m_fwd,
-            kind=kind,
-            jq_nullity=int(nullity(Phi_q, tolerance)),
-            jx_nullity=int(nullity(Phi_x, tolerance)),
-            inverse_margins=m_inv,
-            tolerance=tolerance,
-        )
+        return singularity_report(m_inv, m_fwd, Phi_x, Phi_q, tolerance)
 
     # -- one call for the planner -----------------------------------------------------------------
 
