@@ -1,0 +1,357 @@
+"""The compiled fast path of the Tsai-Tahmasebi model against the reference implementation.
+
+Every quantity of ``evaluate``, ``evaluate_batch`` and the fast ``forward_kinematics`` is compared
+with the reference (numpy / CasADi) methods of the same model (``fast=False`` or the separate
+methods ``inverse_kinematics``, ``jacobians``, ``inverse_margins``, ``forward_margin``,
+``margin_gradients``), and the analytic margin gradients also with central finite differences
+along left-increment twists. No timings here (see ``benchmarks/bench_tsai_tahmasebi.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from screwkin.errors import ForwardKinematicsError, InvalidInputError, UnreachablePoseError
+from screwkin.manipulators import _tt_fast
+from screwkin.manipulators.base import BatchKinematics, KinematicState
+from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.pose import (
+    ROTATION_TOLERANCE,
+    Pose,
+    _single_rotation_ok,
+    exp_so3,
+    orthonormality_error,
+)
+
+TOL = 1e-12
+
+
+def _general(branches: tuple[int, int, int]) -> TsaiTahmasebi:
+    """An asymmetric design: scalene triangle, skewed axes, unequal limbs."""
+    b = np.array([[0.02, 0.11, 0.0], [-0.09, -0.04, 0.0], [0.08, -0.06, 0.0]])
+    e = np.array([[-1.0, 0.3, 0.0], [0.2, -1.0, 0.0], [0.7, 0.8, 0.0]])
+    return TsaiTahmasebi(b, e, [0.24, 0.27, 0.22], branches)
+
+
+MODELS = [
+    TsaiTahmasebi.symmetric(0.1, 0.25, (1, 1, 1)),
+    TsaiTahmasebi.symmetric(0.1, 0.25, (-1, 1, -1)),
+    TsaiTahmasebi.symmetric(0.1, 0.25, (-1, -1, -1)),
+    _general((1, 1, 1)),
+    _general((1, -1, 1)),
+]
+
+vec3 = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
+
+
+def _pose(offset: np.ndarray, rotvec: np.ndarray, height: float = 0.17) -> Pose:
+    return Pose(np.array([0.0, 0.0, height]) + 0.06 * offset, exp_so3(0.4 * rotvec))
+
+
+def _margins(model: TsaiTahmasebi, pose: Pose) -> np.ndarray:
+    s = model.evaluate(pose)
+    return np.append(s.inverse_margins, s.forward_margin)
+
+
+def _central_differences(model: TsaiTahmasebi, pose: Pose, h: float = 1e-6) -> np.ndarray:
+    """``(4, 6)``: d[m_inv; m_fwd]/dt along each unit twist [omega; v_P] (left increments)."""
+    cols = []
+    for j in range(6):
+        t = np.zeros(6)
+        t[j] = 1.0
+        cols.append(
+            (_margins(model, pose.integrate(t, h)) - _margins(model, pose.integrate(t, -h)))
+            / (2 * h)
+        )
+    return np.stack(cols, axis=1)
+
+
+def _assert_matches_reference(model: TsaiTahmasebi, pose: Pose, grad_tol: float = 1e-9) -> None:
+    s = model.evaluate(pose, gradients=True)
+    assert isinstance(s, KinematicState)
+    Jx, Jq = model.jacobians(pose)
+    np.testing.assert_allclose(s.q, model.inverse_kinematics(pose), rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.Jx, Jx, rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.Jq, Jq, rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.inverse_margins, model.inverse_margins(pose), rtol=0, atol=TOL)
+    assert abs(s.forward_margin - float(model.forward_margin(pose))) <= TOL
+    G = model.margin_gradients(pose)
+    scale = max(1.0, float(np.abs(G).max()))
+    np.testing.assert_allclose(s.margin_gradients, G, rtol=0, atol=grad_tol * scale)
+    ref = model.evaluate(pose, gradients=True, fast=False)
+    np.testing.assert_allclose(s.Jx, ref.Jx, rtol=0, atol=TOL)
+
+
+# -- evaluate: values ------------------------------------------------------------------------
+
+
+@given(st.sampled_from(range(len(MODELS))), vec3, vec3)
+def test_evaluate_matches_reference_on_random_poses(k: int, offset, rotvec) -> None:
+    model = MODELS[k]
+    pose = _pose(offset, rotvec)
+    try:
+        model.inverse_kinematics(pose)
+    except UnreachablePoseError:
+        assume(False)
+    _assert_matches_reference(model, pose)
+
+
+@given(st.sampled_from(range(len(MODELS))), vec3, vec3)
+def test_unreachable_raises_the_reference_error(k: int, offset, rotvec) -> None:
+    model = MODELS[k]
+    pose = _pose(offset, rotvec, height=0.24)
+    try:
+        model.inverse_kinematics(pose)
+    except UnreachablePoseError as ref:
+        with pytest.raises(UnreachablePoseError) as fast:
+            model.evaluate(pose)
+        assert (fast.value.limb, str(fast.value)) == (ref.limb, str(ref))
+        assert fast.value.miss == pytest.approx(ref.miss, abs=1e-15)
+    else:
+        _assert_matches_reference(model, pose)
+
+
+def test_vertical_revolute_axis_raises() -> None:
+    model = MODELS[0]
+    # limb 0's axis e_0 = -u; a quarter turn about v makes it vertical
+    pose = Pose(np.array([0.0, 0.0, 0.1]), exp_so3(np.array([0.0, np.pi / 2, 0.0])))
+    with pytest.raises(UnreachablePoseError, match="vertical") as info:
+        model.evaluate(pose)
+    assert info.value.limb == 0
+
+
+# -- near-singular poses ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("eps", [1e-3, 1e-6, 1e-9])
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_near_inverse_singularity(k: int, eps: float) -> None:
+    """Limbs almost vertical (|B_z| -> L |w_z|): inverse margins -> 0."""
+    model = MODELS[k]
+    L = float(model.limb_lengths.min())
+    pose = Pose(np.array([0.01, -0.01, L * (1 - eps)]), np.eye(3))
+    s = model.evaluate(pose, gradients=True)
+    assert np.isfinite(s.margin_gradients).all()
+    assert s.inverse_margins.min() < 2 * np.sqrt(2 * eps)
+    np.testing.assert_allclose(s.Jx, model.jacobians(pose)[0], rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.Jq, model.jacobians(pose)[1], rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.inverse_margins, model.inverse_margins(pose), rtol=0, atol=1e-11)
+    assert abs(s.forward_margin - float(model.forward_margin(pose))) <= TOL
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_exact_inverse_singularity_uses_the_reference_pencil_fallback(yaw: float) -> None:
+    """At |B_z| = L every limb is vertical; limb 0's n lies along y (yaw 0) or x (yaw 90 deg),
+    where eqs. (10)-(11) are 0/0: both implementations take the same fallback line."""
+    model = MODELS[0]
+    pose = Pose(np.array([0.0, 0.0, 0.25]), exp_so3(np.array([0.0, 0.0, yaw])))
+    s = model.evaluate(pose, gradients=True)
+    Jx, Jq = model.jacobians(pose)
+    np.testing.assert_allclose(s.Jx, Jx, rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.Jq, Jq, rtol=0, atol=TOL)
+    np.testing.assert_allclose(s.inverse_margins, 0.0, atol=1e-12)
+    assert np.isfinite(s.margin_gradients).all() and np.isfinite(s.Jx).all()
+
+
+@pytest.mark.parametrize("delta", [0.0, 1e-7, 1e-4, 1e-2])
+def test_near_forward_singularity_feet_under_the_centroid(delta: float) -> None:
+    """The paper's second forward singularity (feet under the centroid, branches -1): the
+    forward margin -> 0; at delta = 0 the gradient uses the explicit cofactors."""
+    model = MODELS[2]
+    z = np.sqrt(0.25**2 - 0.1**2)
+    pose = Pose(np.array([0.0, 0.0, z]), exp_so3(np.array([delta, 0.5 * delta, 0.0])))
+    s = model.evaluate(pose, gradients=True)
+    assert s.forward_margin == pytest.approx(float(model.forward_margin(pose)), abs=TOL)
+    assert np.isfinite(s.margin_gradients).all()
+    if delta == 0.0:
+        assert s.forward_margin < 1e-12
+        # the fast gradient exists where the CasADi one is 0 * inf; |det M| is not smooth at 0,
+        # so only the one-sided slopes are comparable: d m / dt >= 0 in every direction
+        G = _central_differences(model, pose, h=1e-7)
+        np.testing.assert_allclose(np.abs(s.margin_gradients[3]), np.abs(G[3]), atol=1e-6)
+    else:
+        _assert_matches_reference(model, pose, grad_tol=1e-8)
+
+
+# -- gradients -------------------------------------------------------------------------------
+
+
+@given(st.sampled_from(range(len(MODELS))), vec3, vec3)
+def test_gradients_match_finite_differences(k: int, offset, rotvec) -> None:
+    model = MODELS[k]
+    pose = _pose(offset, rotvec)
+    try:
+        s = model.evaluate(pose, gradients=True)
+    except UnreachablePoseError:
+        assume(False)
+    assume(s.inverse_margins.min() > 0.05 and s.forward_margin > 0.01)
+    G = _central_differences(model, pose)
+    np.testing.assert_allclose(s.margin_gradients, G, rtol=0, atol=1e-6 * max(1, np.abs(G).max()))
+
+
+# -- batch ------------------------------------------------------------------------------------
+
+
+@given(st.sampled_from(range(len(MODELS))), st.integers(0, 2**31 - 1))
+def test_batch_matches_single_poses(k: int, seed: int) -> None:
+    model = MODELS[k]
+    rng = np.random.default_rng(seed)
+    P = np.array([0.0, 0.0, 0.2]) + rng.uniform(-0.08, 0.08, size=(16, 3))
+    R = exp_so3(rng.uniform(-0.6, 0.6, size=(16, 3)))
+    out = model.evaluate_batch(P, R)
+    assert isinstance(out, BatchKinematics)
+    for arr in (out.q, out.inverse_margins, out.forward_margin):
+        assert np.isfinite(arr).all()
+    for i in range(16):
+        pose = Pose(P[i], R[i])
+        try:
+            q = model.inverse_kinematics(pose)
+        except UnreachablePoseError:
+            assert not out.reachable[i]
+            assert (out.q[i] == 0).all() and (out.inverse_margins[i] == 0).all()
+            assert out.forward_margin[i] == 0
+            continue
+        assert out.reachable[i]
+        np.testing.assert_allclose(out.q[i], q, rtol=0, atol=TOL)
+        np.testing.assert_allclose(
+            out.inverse_margins[i], model.inverse_margins(pose), rtol=0, atol=TOL
+        )
+        assert abs(out.forward_margin[i] - float(model.forward_margin(pose))) <= TOL
+    assert out.inverse_margin == pytest.approx(out.inverse_margins.min(axis=1))
+
+
+def test_batch_with_one_shared_rotation_and_bad_input() -> None:
+    model = MODELS[0]
+    P = np.array([[0.0, 0.0, 0.2], [0.1, 0.0, 0.19], [0.0, 0.0, 0.3]])
+    R = exp_so3(np.array([0.1, 0.0, 0.0]))
+    out = model.evaluate_batch(P, R)
+    np.testing.assert_array_equal(out.reachable, [True, True, False])
+    ref = model.evaluate_batch(P, np.broadcast_to(R, (3, 3, 3)))
+    np.testing.assert_array_equal(out.q, ref.q)
+    bad = P.copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(InvalidInputError, match=r"positions\[1\]"):
+        model.evaluate_batch(bad, R)
+    Rs = np.stack([R, 1.01 * R, R])
+    with pytest.raises(InvalidInputError, match=r"rotations\[1\].*not a rotation"):
+        model.evaluate_batch(P, Rs)
+    Rs[2, 0, 0] = np.inf
+    Rs[1] = R
+    with pytest.raises(InvalidInputError, match=r"rotations\[2\]"):
+        model.evaluate_batch(P, Rs)
+    with pytest.raises(InvalidInputError, match="positions"):
+        model.evaluate_batch(P[:, :2], R)
+    with pytest.raises(InvalidInputError, match="rotations"):
+        model.evaluate_batch(P, np.eye(3)[None].repeat(2, 0))
+    empty = model.evaluate_batch(np.zeros((0, 3)), R)
+    assert empty.q.shape == (0, 6) and empty.reachable.shape == (0,)
+
+
+# -- forward kinematics ----------------------------------------------------------------------
+
+
+@given(st.sampled_from(range(len(MODELS))), vec3, vec3, vec3, vec3)
+def test_fast_forward_kinematics_matches_reference(k: int, offset, rotvec, dp, dw) -> None:
+    model = MODELS[k]
+    pose = _pose(offset, rotvec)
+    try:
+        q = model.inverse_kinematics(pose)
+    except UnreachablePoseError:
+        assume(False)
+    guess = Pose(pose.position + 0.01 * dp, exp_so3(0.05 * dw) @ pose.rotation)
+    try:
+        ref = model.forward_kinematics(q, guess, fast=False)
+    except ForwardKinematicsError as err:
+        with pytest.raises(ForwardKinematicsError) as fast_err:
+            model.forward_kinematics(q, guess)
+        assert str(fast_err.value) == str(err)
+        return
+    fast = _tt_fast.solve_forward(model, q, guess, 1e-12, 50)
+    assert fast is not None
+    np.testing.assert_allclose(fast.position, ref.position, rtol=0, atol=TOL)
+    np.testing.assert_allclose(fast.rotation, ref.rotation, rtol=0, atol=TOL)
+    sol = model.forward_kinematics(q, guess)
+    np.testing.assert_allclose(sol.position, ref.position, rtol=0, atol=TOL)
+    np.testing.assert_allclose(model.inverse_kinematics(sol), q, rtol=0, atol=1e-10)
+
+
+def test_forward_kinematics_errors_are_the_reference_errors() -> None:
+    model = MODELS[0]
+    pose = Pose(np.array([0.01, 0.0, 0.18]), np.eye(3))
+    q = model.inverse_kinematics(pose)
+    far = q.copy()
+    far[0] += 2.0  # feet too far apart: no assembly
+    cases = [(far, pose, 50), (q, Pose(np.array([0.05, 0.0, 0.1]), exp_so3([0.5, 0, 0])), 1)]
+    for qq, guess, iters in cases:
+        with pytest.raises(ForwardKinematicsError) as ref:
+            model.forward_kinematics(qq, guess, max_iterations=iters, fast=False)
+        with pytest.raises(ForwardKinematicsError) as fast:
+            model.forward_kinematics(qq, guess, max_iterations=iters)
+        assert str(fast.value) == str(ref.value)
+        assert _tt_fast.solve_forward(model, qq, guess, 1e-12, iters) is None
+    # an assembly in other branches: the model with the matching branches solves it
+    other = model.with_branches((-1, 1, 1))
+    q_other = other.inverse_kinematics(pose)
+    with pytest.raises(ForwardKinematicsError, match="branches"):
+        model.forward_kinematics(q_other, pose)
+    sol = other.forward_kinematics(q_other, pose)
+    np.testing.assert_allclose(sol.position, pose.position, atol=1e-12)
+    with pytest.raises(InvalidInputError):
+        model.forward_kinematics(np.full(6, np.nan), pose)
+
+
+# -- argument handling -----------------------------------------------------------------------
+
+
+def test_evaluate_rejects_batches_and_non_poses_like_the_reference() -> None:
+    model = MODELS[0]
+    batch = Pose(np.tile([0.0, 0.0, 0.2], (2, 1)), np.stack([np.eye(3)] * 2))
+    with pytest.raises(InvalidInputError):
+        model.evaluate(batch)
+    with pytest.raises(InvalidInputError):
+        model.evaluate((np.zeros(3), np.eye(3)))
+    # a non-contiguous rotation is accepted (copied for the kernel)
+    R = exp_so3(np.array([0.1, 0.2, 0.3]))
+    pose = Pose(np.array([0.0, 0.0, 0.2]), np.asfortranarray(R))
+    np.testing.assert_allclose(model.evaluate(pose).Jx, model.jacobians(pose)[0], atol=TOL)
+
+
+def test_geometry_is_cached_per_model_and_follows_with_branches() -> None:
+    model = TsaiTahmasebi.symmetric()
+    g = _tt_fast.geometry(model)
+    assert _tt_fast.geometry(model) is g and g.shape == (_tt_fast.GEOMETRY_SIZE,)
+    flipped = model.with_branches((-1, -1, -1))
+    pose = Pose(np.array([0.0, 0.0, 0.2]), np.eye(3))
+    assert not np.allclose(model.evaluate(pose).q, flipped.evaluate(pose).q)
+
+
+# -- the compiled single-pose check in Pose --------------------------------------------------
+
+
+@given(st.floats(-12, -4), st.integers(0, 2**31 - 1))
+def test_fast_rotation_check_agrees_with_orthonormality_error(log_eps: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    R = exp_so3(rng.normal(size=3)) + 10**log_eps * rng.normal(size=(3, 3))
+    p = rng.normal(size=3)
+    expected = float(orthonormality_error(R)) <= ROTATION_TOLERANCE
+    assert _single_rotation_ok(p, R, ROTATION_TOLERANCE) == expected
+    if expected:
+        assert Pose(p, R).rotation is R
+    else:
+        with pytest.raises(InvalidInputError, match="not a rotation"):
+            Pose(p, R)
+
+
+def test_fast_rotation_check_rejects_non_finite() -> None:
+    R = np.eye(3)
+    assert not _single_rotation_ok(np.array([np.nan, 0, 0]), R, ROTATION_TOLERANCE)
+    R2 = R.copy()
+    R2[1, 1] = np.inf
+    assert not _single_rotation_ok(np.zeros(3), R2, ROTATION_TOLERANCE)
+    with pytest.raises(InvalidInputError, match="position"):
+        Pose(np.array([np.nan, 0, 0]), R)
+    with pytest.raises(InvalidInputError, match="rotation"):
+        Pose(np.zeros(3), R2)
