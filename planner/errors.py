@@ -89,3 +89,19 @@ class ScenarioError(PlannerError, ValueError):
         self.key = key
         where = f"{self.path}: {key}" if key else self.path
         super().__init__(f"{where}: {message}")
+
+
+class InvalidStateError(PlannerError, ValueError):
+    """A measured state given to the controller or simulator is malformed (shape, NaN, type).
+
+    Parameters
+    ----------
+    name
+        The offending argument (e.g. ``"q"`` or ``"pose"``).
+    message
+        What was wrong and what is expected.
+    """
+
+    def __init__(self, name: str, message: str) -> None:
+        self.name = name
+        super().__init__(f"{name}: {message}")

@@ -1,0 +1,344 @@
+"""Tests of the QP resolved-rate controller (planner.rrc, planner.qp, planner._rrc_kernel)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import qpsolvers
+from hypothesis import given
+from hypothesis import strategies as st
+
+from planner import InvalidLimitsError, MotorLimits, SingularityMargin
+from planner._rrc_kernel import rotation_log
+from planner.errors import InvalidStateError
+from planner.limits import FootDisk
+from planner.rrc import ControllerGains, ResolvedRateController, TaskWeights, braking_velocity
+from planner.simulate import simulate
+from screwkin import Pose
+from screwkin.errors import UnreachablePoseError
+from screwkin.manipulators import TsaiTahmasebi
+from screwkin.pose import exp_so3, log_so3
+
+DT = 1e-3
+HOME = Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
+MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
+
+
+@pytest.fixture(scope="module")
+def q_home(model):
+    return np.asarray(model.inverse_kinematics(HOME), dtype=float)
+
+
+def limits_around(q, travel=0.05, **kw):
+    return MotorLimits(velocity=0.5, acceleration=5.0, lower=q - travel, upper=q + travel, **kw)
+
+
+# ---------------------------------------------------------------- braking damper
+
+
+@given(
+    d=st.floats(0.0, 1.0),
+    a=st.floats(0.1, 100.0),
+    dt=st.floats(1e-4, 1e-2),
+)
+def test_braking_velocity_is_the_root_and_recursively_feasible(d, a, dt):
+    u = float(braking_velocity(d, a, dt))
+    assert u >= 0
+    assert u * dt + u * u / (2 * a) == pytest.approx(d, rel=1e-9, abs=1e-15)
+    # one tick at u, then the next bound still admits u - a dt (the acceleration box allows it)
+    d_next = d - u * dt
+    assert d_next >= -1e-15
+    u_next_max = float(braking_velocity(d_next, a, dt))
+    assert u - a * dt <= u_next_max + 1e-12
+    # beyond the limit: mirror image, i.e. head back
+    assert float(braking_velocity(-d, a, dt)) == pytest.approx(-u)
+
+
+def test_braking_velocity_limits():
+    assert float(braking_velocity(np.inf, 2.0, 1e-3)) == np.inf
+    big = float(braking_velocity(1.0, 2.0, 1e-3))
+    assert big < math.sqrt(2 * 2.0 * 1.0)
+
+
+# ---------------------------------------------------------------- kernel pieces
+
+
+@given(
+    w=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+    angle=st.one_of(st.floats(0, 1e-5), st.floats(1e-5, 3.0), st.floats(3.1, math.pi)),
+)
+def test_rotation_log_kernel_matches_log_so3(w, angle):
+    w = np.asarray(w)
+    if np.linalg.norm(w) < 1e-6:
+        w = np.array([0.3, -0.2, 0.9])
+    w = w / np.linalg.norm(w) * angle
+    R = exp_so3(w)
+    out = np.empty(3)
+    rotation_log(R, out)
+    np.testing.assert_allclose(out, log_so3(R), atol=1e-12)
+
+
+def test_pose_error_kernel_matches_error_to(model, q_home):
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        target = Pose.from_rotvec(
+            HOME.position + 0.02 * rng.standard_normal(3), 0.2 * rng.standard_normal(3)
+        )
+        ctrl.step(q_home, HOME, target)
+        K = np.array([20.0] * 6)
+        np.testing.assert_allclose(ctrl.last.desired_twist, K * HOME.error_to(target), atol=1e-12)
+
+
+def test_cost_matches_numpy_assembly(model, q_home):
+    """P and q of the compiled assembly against a numpy transcription of the formulas."""
+    w = TaskWeights(position=2.0, orientation=0.05, posture=0.3, margin=0.01, damping=1e-5)
+    g = ControllerGains(position=7.0, orientation=3.0, posture=2.0, barrier=20.0)
+    q_ref = q_home + 0.01
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT, gains=g, weights=w)
+    ctrl2 = ResolvedRateController(
+        model, limits_around(q_home), MARGIN, DT, gains=g, weights=w, q_ref=q_ref
+    )
+    pose = Pose.from_rotvec([0.01, 0.0, 0.18], [0.05, 0.1, 0.0])
+    target = Pose.from_rotvec([0.0, 0.02, 0.17], [0.0, -0.1, 0.2])
+    q = np.asarray(model.inverse_kinematics(pose))
+    ff = np.array([0.1, 0, 0, 0, 0.01, 0])
+    for c in (ctrl, ctrl2):
+        c.step(q, pose, target, ff)
+    s = model.evaluate(pose, gradients=True)
+    M = np.linalg.solve(s.Jx, s.Jq)
+    Wd = np.diag([w.orientation] * 3 + [w.position] * 3)
+    Kd = np.array([g.orientation] * 3 + [g.position] * 3)
+    xd = ff + Kd * pose.error_to(target)
+    margins = np.concatenate([s.inverse_margins, [s.forward_margin]])
+    m_min = np.array([0.2, 0.2, 0.2, 0.05])
+    c_m = (s.margin_gradients / np.maximum(margins - m_min, 1e-3)[:, None]).sum(0)
+    P = M.T @ Wd @ M + (w.posture + w.damping) * np.eye(6)
+    qv = -M.T @ Wd @ xd - w.posture * g.posture * (q_ref - q) - w.margin * M.T @ c_m
+    np.testing.assert_allclose(ctrl2.last.qp.P, P, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ctrl2.last.qp.q, qv, rtol=1e-10, atol=1e-12)
+    # barrier rows G M u >= -gamma (m - m_min) / dt (sent with a 1e-6 relative back-off)
+    np.testing.assert_allclose(ctrl2.last.qp.A[:4], s.margin_gradients @ M, rtol=1e-12)
+    lb = -g.barrier * DT * (margins - m_min) / DT
+    np.testing.assert_allclose(ctrl2.last.qp.l[:4], lb, rtol=1e-5, atol=1e-5)
+
+
+# ---------------------------------------------------------------- QP against a reference solver
+
+
+def _random_tick(ctrl, model, rng):
+    pose = Pose.from_rotvec(
+        HOME.position + 0.015 * rng.standard_normal(3), 0.1 * rng.standard_normal(3)
+    )
+    q = np.asarray(model.inverse_kinematics(pose))
+    ctrl.reset(qdot=rng.uniform(-0.4, 0.4, 6) * rng.choice([0.05, 1.0]))
+    target = Pose.from_rotvec(
+        HOME.position + 0.05 * rng.standard_normal(3), 0.3 * rng.standard_normal(3)
+    )
+    return q, pose, target
+
+
+@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+def test_qp_solution_matches_reference_solver(model, q_home, solver):
+    """Random instances: the controller's solution solves the QP it reports, checked against
+    qpsolvers' DAQP (dual active set, a different algorithm from OSQP's ADMM)."""
+    rng = np.random.default_rng(7)
+    lim = limits_around(q_home, travel=0.02, foot_speed=0.45, foot_acceleration=4.0)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT, solver=solver)
+    checked = 0
+    for _ in range(40):
+        q, pose, target = _random_tick(ctrl, model, rng)
+        u = ctrl.step(q, pose, target)
+        rep = ctrl.last
+        if rep.status == "fallback":
+            continue
+        problem = rep.problem
+        assert isinstance(problem, qpsolvers.Problem)
+        ref = qpsolvers.solve_problem(problem, solver="daqp")
+        assert ref.found
+        P, qv = problem.P, problem.q
+
+        def f(x, P=P, qv=qv):
+            return 0.5 * x @ P @ x + qv @ x
+
+        # same optimum: objective within OSQP's tolerance, and the minimiser (strictly convex)
+        assert abs(f(u) - f(ref.x)) <= 1e-6 * (1 + abs(f(ref.x)))
+        np.testing.assert_allclose(u, ref.x, atol=1e-5 if solver == "osqp" else 1e-9)
+        # feasible for the QP as sent (rows backed off by ~1e-6 from the true limits)
+        assert problem.G is not None and np.all(problem.G @ u <= problem.h + 1e-6)
+        assert np.all(problem.lb - 1e-12 <= u) and np.all(u <= problem.ub + 1e-12)
+        checked += 1
+    assert checked >= 30
+
+
+def test_qpsolvers_backend_by_name(model, q_home):
+    rng = np.random.default_rng(3)
+    a = ResolvedRateController(model, limits_around(q_home), MARGIN, DT, solver="daqp")
+    b = ResolvedRateController(model, limits_around(q_home), MARGIN, DT, solver="qpsolvers:daqp")
+    for _ in range(10):
+        q, pose, target = _random_tick(a, model, rng)
+        b.reset(qdot=a.previous_command)
+        np.testing.assert_allclose(a.step(q, pose, target), b.step(q, pose, target), atol=1e-8)
+
+
+# ---------------------------------------------------------------- closed-loop behaviour
+
+
+def test_converges_to_reachable_target(model, q_home):
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT)
+    target = Pose.from_rotvec([0.01, -0.01, 0.175], [0.05, -0.03, 0.08])
+    res = simulate(model, ctrl, target, duration=1.0, pose0=HOME)
+    assert res.completed and res.violations == []
+    assert res.position_error[-1] < 1e-7
+    assert res.orientation_error[-1] < 1e-7
+    assert res.statuses.get("fallback", 0) == 0
+
+
+def test_target_beyond_travel_is_held_at_the_boundary(model, q_home):
+    lim = limits_around(q_home, travel=0.01)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    target = Pose(np.array([0.05, 0.0, 0.17]), np.eye(3))  # needs ~5 cm of foot travel
+    res = simulate(model, ctrl, target, duration=1.0, pose0=HOME)
+    assert res.completed and res.violations == []
+    q_end = res.q[-1]
+    gap = np.minimum(lim.upper - q_end, q_end - lim.lower)
+    assert gap.min() < 1e-6  # some axis sits on its travel limit
+    assert gap.min() > -1e-9
+    assert res.position_error[-1] > 0.01  # and the target is not reached
+    assert np.abs(res.qdot[-50:]).max() < 1e-6  # held still
+    assert any(n.startswith("travel") for n in ctrl.last.active_constraints)
+
+
+def test_target_beyond_margin_is_held_at_the_boundary(model, q_home):
+    margin = SingularityMargin(inverse=0.6, forward=0.05)  # inverse margin 0.6 at z = 0.2
+    lim = MotorLimits(velocity=0.5, acceleration=5.0)
+    ctrl = ResolvedRateController(model, lim, margin, DT)
+    target = Pose(np.array([0.0, 0.0, 0.23]), np.eye(3))
+    res = simulate(model, ctrl, target, duration=1.5, pose0=HOME)
+    assert res.completed and res.violations == []
+    inv = res.margins[:, :3].min(axis=1)
+    assert inv.min() >= 0.6 - 1e-9
+    assert inv[-1] < 0.6 + 2e-4  # exponential approach at the barrier rate (5/s)
+    assert res.positions[-1, 2] == pytest.approx(0.2, abs=1e-3)
+    assert any(n.startswith("inverse_margin") for n in ctrl.last.active_constraints)
+
+
+def test_start_outside_travel_heads_back_inside(model, q_home):
+    lim = MotorLimits(velocity=0.5, acceleration=5.0, lower=q_home - 0.05, upper=q_home + 0.05)
+    pose0 = Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
+    q0 = q_home.copy()
+    q0[1] = lim.upper[1] + 0.01  # foot 0 y is 1 cm beyond its upper limit
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    target = Pose(np.array([0.0, 0.03, 0.17]), np.eye(3))  # pulls further out
+    res = simulate(model, ctrl, target, duration=0.6, q0=q0, pose0=pose0)
+    excess = res.q[:, 1] - lim.upper[1]
+    assert excess[0] > 0.009
+    assert np.all(np.diff(excess[excess > 1e-9]) < 0)  # monotone return
+    assert excess[-1] <= 1e-9
+    acc = np.abs(np.diff(np.vstack([np.zeros(6), res.qdot]), axis=0))
+    assert acc.max() <= 5.0 * DT + 1e-12
+    assert np.abs(res.qdot).max() <= 0.5 + 1e-12
+
+
+def test_acceleration_bound_holds_when_it_conflicts_with_the_damper(model, q_home):
+    """Fast toward a limit that is too close to brake for: tier 1 wins, the damper is relaxed."""
+    lim = limits_around(q_home, travel=0.05)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    q = q_home.copy()
+    q[0] = lim.upper[0] - 1e-3  # 1 mm from the limit at 0.4 m/s: needs 16 mm to stop
+    pose = model.forward_kinematics(q, HOME)
+    ctrl.reset(qdot=np.array([0.4, 0, 0, 0, 0, 0]))
+    u = ctrl.step(q, pose, HOME)
+    assert np.all(np.isfinite(u))
+    assert ctrl.last.status == "relaxed" and "travel[0]" in ctrl.last.relaxed
+    assert u[0] == pytest.approx(0.4 - 5.0 * DT, abs=1e-12)  # brakes at full deceleration
+
+
+def test_foot_speed_and_acceleration_polygons_hold(model, q_home):
+    lim = MotorLimits(velocity=0.5, acceleration=5.0, foot_speed=0.2, foot_acceleration=2.0)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT, foot_polygon_sides=16)
+    target = Pose.from_rotvec([0.04, 0.03, 0.17], [0.0, 0.0, 0.3])
+    res = simulate(model, ctrl, target, duration=0.5, pose0=HOME)
+    assert res.completed and res.violations == []
+    speeds = np.linalg.norm(res.qdot.reshape(-1, 3, 2), axis=2)
+    assert speeds.max() <= 0.2 + 1e-9  # the inscribed polygon's vertices are on the disk
+    assert speeds.max() > 0.2 * math.cos(math.pi / 16)  # and it is used
+    acc = np.diff(np.vstack([np.zeros(6), res.qdot]), axis=0).reshape(-1, 3, 2)
+    assert np.linalg.norm(acc, axis=2).max() <= 2.0 * DT + 1e-12
+
+
+def test_foot_regions_hold(model, q_home):
+    feet = q_home.reshape(3, 2)
+    regions = tuple(FootDisk(tuple(f), 0.01) for f in feet)
+    lim = MotorLimits(velocity=0.5, acceleration=5.0, foot_regions=regions)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    target = Pose(np.array([0.05, 0.0, 0.17]), np.eye(3))
+    res = simulate(model, ctrl, target, duration=0.6, pose0=HOME)
+    assert res.completed and res.violations == []
+    dist = np.linalg.norm(res.q.reshape(-1, 3, 2) - feet, axis=2)
+    assert dist.max() <= 0.01 + 1e-9
+    assert dist.max() > 0.0099
+
+
+class _Unreachable:
+    """A stand-in model whose kinematics fail: the controller must brake, not raise."""
+
+    n_motors = 6
+    n_limbs = 3
+
+    def evaluate(self, pose, gradients=False):
+        raise UnreachablePoseError(0, "stand-in: never reachable")
+
+
+def test_kinematics_failure_gives_braking_fallback(q_home):
+    ctrl = ResolvedRateController(_Unreachable(), limits_around(q_home), MARGIN, DT)
+    ctrl.reset(qdot=np.full(6, 0.3))
+    for k in range(100):
+        u = ctrl.step(q_home, HOME, HOME)
+        assert ctrl.last.status == "fallback"
+        assert np.all(np.isfinite(u))
+        # every axis brakes at the full deceleration
+        np.testing.assert_allclose(u, max(0.0, 0.3 - (k + 1) * 5.0 * DT), atol=1e-12)
+    assert np.all(u == 0)
+
+
+def test_introspection(model, q_home):
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT)
+    target = Pose(np.array([0.03, 0.0, 0.17]), np.eye(3))
+    ctrl.step(q_home, HOME, target)
+    rep = ctrl.last
+    assert rep.status == "solved"
+    assert set(rep.active_constraints) == {f"acceleration[{j}]" for j in range(6)} or (
+        len(rep.active_constraints) == rep.n_active
+    )
+    assert rep.n_active == len(rep.active_constraints)
+    np.testing.assert_allclose(rep.task_residual, rep.twist - rep.desired_twist)
+    assert rep.slack > 0  # the first tick cannot reach the desired twist (acceleration)
+
+
+# ---------------------------------------------------------------- validation
+
+
+def test_bad_inputs_raise(model, q_home):
+    with pytest.raises(InvalidLimitsError, match="dt"):
+        ResolvedRateController(model, limits_around(q_home), MARGIN, 0.0)
+    with pytest.raises(InvalidLimitsError, match="solver"):
+        ResolvedRateController(model, limits_around(q_home), MARGIN, DT, solver="nope")
+    with pytest.raises(InvalidLimitsError, match="axes"):
+        ResolvedRateController(model, MotorLimits(1.0, 1.0, n_axes=4), MARGIN, DT)
+    with pytest.raises(InvalidLimitsError, match="barrier"):
+        ControllerGains(barrier=0.0)
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT)
+    bad = q_home.copy()
+    bad[2] = np.nan
+    with pytest.raises(InvalidStateError, match="q"):
+        ctrl.step(bad, HOME, HOME)
+    with pytest.raises(InvalidStateError, match="feedforward"):
+        ctrl.step(q_home, HOME, HOME, feedforward=np.ones(5))
