@@ -1,0 +1,107 @@
+"""Benchmark of the free-path trajectory optimiser (`planner.plan_trajectory`).
+
+Prints, for the Tsai-Tahmasebi robot (r = 0.1 m, L = 0.25 m) moving from its home pose to a
+shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
+
+* cold solve at 50 knots (NLP built and cached beforehand; median of repeats) against the
+  300 ms target, and warm replanning to a goal moved by 5 mm against the 50 ms target;
+* the duration ratio to `time_optimal_along_path` on the straight path between the same poses;
+* solve time against knots (25, 50, 100, 200), with the one-off NLP construction time.
+
+Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]``.
+Times are wall-clock medians; the machine is shared, so repeat runs vary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from planner import (
+    InfeasibleProblemError,
+    MotorLimits,
+    PlanOptions,
+    SingularityMargin,
+    plan_trajectory,
+    time_optimal_along_path,
+)
+from planner.trajopt import _state_problem, _structure
+from planner.transcription import transcription
+from screwkin import Pose
+from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.pose import exp_so3, log_so3
+
+MODEL = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
+LIMITS = MotorLimits(velocity=0.5, acceleration=5.0)
+MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
+START = Pose(np.array([0.0, 0.0, 0.18]), np.eye(3))
+GOAL = Pose.from_rotvec(np.array([0.05, 0.03, 0.2]), np.array([0.1, 0.0, 0.2]))
+MOVED = Pose.from_rotvec(np.array([0.055, 0.03, 0.2]), np.array([0.1, 0.0, 0.2]))
+
+
+def build_time(knots: int, options: PlanOptions) -> float:
+    problem = _state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None)
+    t0 = time.perf_counter()
+    transcription(MODEL, _structure(problem, options, knots))
+    return time.perf_counter() - t0
+
+
+def straight(n: int = 100) -> Pose:
+    s = np.linspace(0.0, 1.0, n)
+    d = log_so3(GOAL.rotation @ START.rotation.T)
+    return Pose(
+        START.position + s[:, None] * (GOAL.position - START.position),
+        exp_so3(s[:, None] * d) @ START.rotation,
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hessian", default="limited-memory", choices=["limited-memory", "exact"])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--knots", type=int, nargs="*", default=[25, 50, 100, 200])
+    args = ap.parse_args()
+    options = PlanOptions(hessian=args.hessian)
+
+    print(f"hessian: {args.hessian}, repeats: {args.repeats}")
+    print(
+        f"{'knots':>6} {'build s':>9} {'solve ms':>9} {'wall ms':>9} {'iters':>6} "
+        f"{'re-solves':>9} {'T s':>8} {'warm ms':>8} {'warm it':>8}"
+    )
+    topp = time_optimal_along_path(MODEL, straight(), LIMITS, MARGIN)
+    results = {}
+    for n in args.knots:
+        b = build_time(n, options)
+        solves, walls, warms = [], [], []
+        try:
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                cold = plan_trajectory(MODEL, START, GOAL, LIMITS, MARGIN, knots=n, options=options)
+                walls.append(time.perf_counter() - t0)
+                solves.append(cold.stats.solve_time)
+                warm = plan_trajectory(
+                    MODEL, START, MOVED, LIMITS, MARGIN, knots=n, options=options, warm_start=cold
+                )
+                warms.append(warm.stats.solve_time)
+        except InfeasibleProblemError as exc:
+            print(f"{n:>6} {b:>9.2f}  failed: solver status {exc.status}")
+            continue
+        results[n] = cold
+        print(
+            f"{n:>6} {b:>9.2f} {1e3 * np.median(solves):>9.1f} {1e3 * np.median(walls):>9.1f} "
+            f"{cold.stats.iterations:>6} {cold.stats.refinements:>9} {cold.duration:>8.4f} "
+            f"{1e3 * np.median(warms):>8.1f} {warm.stats.iterations:>8}"
+        )
+    print()
+    print(f"time_optimal_along_path on the straight path: T = {topp.duration:.4f} s")
+    for n, tr in results.items():
+        print(f"  knots {n:>4}: free-path T / straight-path T = {tr.duration / topp.duration:.4f}")
+    if 50 in results:
+        print()
+        print("targets at 50 knots: cold solve <= 300 ms, warm replanning <= 50 ms (see table)")
+
+
+if __name__ == "__main__":
+    main()
