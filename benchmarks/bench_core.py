@@ -8,11 +8,11 @@ separately.
 
 from __future__ import annotations
 
+import functools
 import math
-import statistics
 import time
-from collections.abc import Callable
 
+import _timing
 import casadi as ca
 import numpy as np
 
@@ -21,17 +21,8 @@ from screwkin import Limb, ScrewSystem, reciprocal_product, screw
 REPEATS = 7
 N_BATCH = 100_000
 
-
-def median_time(fn: Callable[[], object], number: int) -> float:
-    """Median over REPEATS of the mean seconds per call of ``fn`` (``number`` calls each)."""
-    fn()
-    runs = []
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        runs.append((time.perf_counter() - t0) / number)
-    return statistics.median(runs)
+#: ``median_time(fn, number)``: median over REPEATS of the mean seconds per call of ``fn``.
+median_time = functools.partial(_timing.median_time, repeats=REPEATS)
 
 
 def tsai_limb_screws() -> np.ndarray:
@@ -53,12 +44,6 @@ def tsai_limb_screws() -> np.ndarray:
             screw(s6, B),
         ]
     )
-
-
-def fmt(seconds: float) -> str:
-    if seconds < 1e-3:
-        return f"{seconds * 1e6:10.2f} us"
-    return f"{seconds * 1e3:10.2f} ms"
 
 
 def main() -> None:
@@ -125,7 +110,7 @@ def main() -> None:
     print(f"{'operation':<{width}}  {'path':<10}  {'median':>13}")
     print("-" * (width + 28))
     for name, path, t in rows:
-        print(f"{name:<{width}}  {path:<10}  {fmt(t)}")
+        print(f"{name:<{width}}  {path:<10}  {_timing.fmt_seconds(t)}")
     print(f"\n(median of {REPEATS} repeats; machine shared, expect noise)")
 
 

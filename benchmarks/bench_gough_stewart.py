@@ -13,39 +13,14 @@ The machine is shared: every figure is a median over repeats; rerun when it look
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
+from _timing import per_batch, per_call
 
 from screwkin.jacobian import parallel_jacobians
 from screwkin.manipulators.gough_stewart import GoughStewart
 from screwkin.pose import Pose, exp_so3
-
-
-def per_call(fn: Callable[[], object], n: int, warmup: int = 50) -> np.ndarray:
-    """Wall time of ``n`` single calls, microseconds."""
-    for _ in range(warmup):
-        fn()
-    t = np.empty(n)
-    clock = time.perf_counter_ns
-    for k in range(n):
-        t0 = clock()
-        fn()
-        t[k] = clock() - t0
-    return t / 1e3
-
-
-def per_batch(fn: Callable[[], object], repeats: int) -> np.ndarray:
-    """Wall time of ``repeats`` batch calls, seconds."""
-    fn()
-    t = np.empty(repeats)
-    for k in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        t[k] = time.perf_counter() - t0
-    return t
 
 
 def main() -> None:
@@ -88,7 +63,7 @@ def main() -> None:
     print(f"Gough-Stewart, single calls ({n_single} each): median / p90, microseconds")
     for name, fn in single.items():
         n = n_single // 10 if "limbs" in name else n_single
-        t = per_call(fn, n)
+        t = per_call(fn, n, warmup=50)
         print(f"  {name:<36s} {np.median(t):9.1f} / {np.percentile(t, 90):9.1f}")
 
     P = np.array([0.0, 0.0, 0.25]) + rng.uniform(-0.05, 0.05, (batch, 3))

@@ -17,28 +17,15 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
+from _timing import per_batch, per_call
 
 from screwkin.manipulators import _tt_fast
 from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 from screwkin.workspace import workspace_volume
-
-
-def per_call(fn: Callable[[], object], n: int, warmup: int = 200) -> np.ndarray:
-    """Wall time of ``n`` single calls, microseconds."""
-    for _ in range(warmup):
-        fn()
-    t = np.empty(n)
-    clock = time.perf_counter_ns
-    for k in range(n):
-        t0 = clock()
-        fn()
-        t[k] = clock() - t0
-    return t / 1e3
 
 
 def casadi_state_function(model: TsaiTahmasebi) -> ca.Function:
@@ -154,24 +141,13 @@ def main() -> None:
 
     # batch IK + margins
     P, RB = random_poses(n_batch, rng)
-    m.evaluate_batch(P[:10], RB[:10])
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        out = m.evaluate_batch(P, RB)
-        times.append(time.perf_counter() - t0)
-    rate = n_batch / np.median(times)
+    out = m.evaluate_batch(P, RB)
+    rate = n_batch / np.median(per_batch(lambda: m.evaluate_batch(P, RB), 5, warmup=0))
     n_ca = 20_000
     f_marg = casadi_margins_function(m).map(n_ca)
     Pc = P[:n_ca].T.copy()
     Rc = np.concatenate(list(RB[:n_ca]), axis=1)
-    f_marg(Pc, Rc)
-    t_ca_b = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        f_marg(Pc, Rc)
-        t_ca_b.append(time.perf_counter() - t0)
-    rate_ca = n_ca / np.median(t_ca_b)
+    rate_ca = n_ca / np.median(per_batch(lambda: f_marg(Pc, Rc), 3))
     print()
     print(f"batch IK + margins, {n_batch} poses ({out.reachable.mean():.0%} reachable):")
     print(f"  m.evaluate_batch          {rate / 1e6:8.2f} M poses/s   (target >= 1 M/s)")

@@ -138,11 +138,15 @@ def sqrt(x: Any) -> Any:
 
 
 def concat(*parts: Any) -> Any:
-    """Join vectors end to end (``vertcat`` for CasADi, last axis for numpy)."""
+    """Join vectors end to end (``vertcat`` for CasADi, last axis for numpy).
+
+    Numeric parts may have different lengths; their leading (batch) axes are broadcast.
+    """
     if is_symbolic(*parts):
         return ca.vertcat(*parts)
-    parts = np.broadcast_arrays(*[np.asarray(p, dtype=float) for p in parts])
-    return np.concatenate(parts, axis=-1)
+    arrays = [np.asarray(p, dtype=float) for p in parts]
+    batch = np.broadcast_shapes(*[a.shape[:-1] for a in arrays])
+    return np.concatenate([np.broadcast_to(a, (*batch, a.shape[-1])) for a in arrays], axis=-1)
 
 
 def stack_rows(rows: list[Any]) -> Any:

@@ -7,6 +7,17 @@ and its message says what was wrong and what to do about it.
 
 from __future__ import annotations
 
+__all__ = [
+    "DegenerateGeometryError",
+    "ForwardKinematicsError",
+    "InvalidInputError",
+    "NoReciprocalScrewError",
+    "RankDeficientError",
+    "ScrewkinError",
+    "SingularConfigurationError",
+    "UnreachablePoseError",
+]
+
 
 class ScrewkinError(Exception):
     """Base class of every error raised on purpose by :mod:`screwkin`."""

@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 from numba import njit
 
+from ._numba_kernels import rotation_error
 from .backend import as_matrix, as_vector, is_symbolic
 from .errors import InvalidInputError
 
@@ -128,20 +129,7 @@ def _single_rotation_ok(p: np.ndarray, R: np.ndarray, tol: float) -> bool:
     for i in range(3):
         if not np.isfinite(p[i]):
             return False
-        for j in range(3):
-            if not np.isfinite(R[i, j]):
-                return False
-    e = 0.0
-    for i in range(3):
-        for j in range(3):
-            s = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
-            e = max(e, abs(s - 1.0) if i == j else abs(s))
-    det = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    return max(e, abs(det - 1.0)) <= tol
+    return rotation_error(R) <= tol
 
 
 def _is_valid_single(p: Any, R: Any) -> bool:

@@ -39,6 +39,7 @@ __all__ = [
     "classify",
     "nullity",
     "pencil_margin",
+    "pencil_normaliser",
     "report",
     "singular_values",
 ]
@@ -107,11 +108,19 @@ def pencil_margin(blocks: list[tuple[Any, Any]]) -> Any:
     n = rows[0].shape[0] if is_symbolic(*rows) else np.shape(rows[0])[-1]
     if len(rows) != n:
         raise InvalidInputError("blocks", f"{len(rows)} rows of length {n} do not make M square")
+    return fabs(det(stack_rows(rows))) / pencil_normaliser(blocks)
+
+
+def pencil_normaliser(blocks: list[tuple[Any, Any]]) -> Any:
+    """Denominator of :func:`pencil_margin`: ``prod_i sqrt(det G_i)`` of the two-row blocks.
+
+    Models that evaluate ``|det M|`` in a cheaper closed form divide it by this.
+    """
     denominator = 1.0
     for ra, rb in blocks:
         gaa, gbb, gab = dot(ra, ra), dot(rb, rb), dot(ra, rb)
         denominator = denominator * sqrt(gaa * gbb - gab * gab)
-    return fabs(det(stack_rows(rows))) / denominator
+    return denominator
 
 
 def singular_values(matrix: np.ndarray, zero_row: float = NULLITY_TOLERANCE) -> np.ndarray:

@@ -3,7 +3,8 @@
 This module is private: :class:`~screwkin.manipulators.tsai_tahmasebi.TsaiTahmasebi` calls it
 from ``evaluate``, ``evaluate_batch`` and ``forward_kinematics``. It implements the same
 mathematics as the reference (numpy/CasADi) model, written as scalar loops so that numba compiles
-it to straight-line code; the tests check the two agree to ``1e-12``.
+it to straight-line code; the tests check the two agree to ``1e-12``. The dense LU, the cofactors
+and the SO(3) increment are the shared kernels of :mod:`screwkin._numba_kernels`.
 
 Geometry is passed as one packed float64 vector (see :func:`pack_geometry`), so a call unboxes
 few arguments. Per limb ``i`` (platform frame: ``b_i`` attachment point, ``e_i`` unit revolute
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .._numba_kernels import cofactors, det, exp_left, lu, lu_solve, rotation_error
 from ..errors import InvalidInputError, UnreachablePoseError
 from ..pose import ROTATION_TOLERANCE, Pose
 from .base import BatchKinematics, KinematicState
@@ -143,146 +145,15 @@ def pack_geometry(
 
 
 # ----------------------------------------------------------------------------------------------
-# small dense linear algebra
-
-
-@njit(cache=True)
-def _lu(A, n, perm):
-    """In-place LU with partial pivoting of ``A[:n, :n]``; returns (det, min |pivot| / max)."""
-    det = 1.0
-    pmax = 0.0
-    pmin = np.inf
-    for k in range(n):
-        perm[k] = k
-    for k in range(n):
-        piv = k
-        big = abs(A[k, k])
-        for r in range(k + 1, n):
-            v = abs(A[r, k])
-            if v > big:
-                big = v
-                piv = r
-        if piv != k:
-            for c in range(n):
-                t = A[k, c]
-                A[k, c] = A[piv, c]
-                A[piv, c] = t
-            t2 = perm[k]
-            perm[k] = perm[piv]
-            perm[piv] = t2
-            det = -det
-        d = A[k, k]
-        det *= d
-        pmax = max(pmax, abs(d))
-        pmin = min(pmin, abs(d))
-        if d == 0.0:
-            continue
-        for r in range(k + 1, n):
-            f = A[r, k] / d
-            A[r, k] = f
-            if f != 0.0:
-                for c in range(k + 1, n):
-                    A[r, c] -= f * A[k, c]
-    ratio = pmin / pmax if pmax > 0.0 else 0.0
-    return det, ratio
-
-
-@njit(cache=True)
-def _lu_solve(LU, n, perm, b, x):
-    """Solve ``A x = b`` from the factors of :func:`_lu` (``x`` may not alias ``b``)."""
-    for i in range(n):
-        s = b[perm[i]]
-        for j in range(i):
-            s -= LU[i, j] * x[j]
-        x[i] = s
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for j in range(i + 1, n):
-            s -= LU[i, j] * x[j]
-        x[i] = s / LU[i, i]
-
-
-@njit(cache=True)
-def _det(A, n, work, perm):
-    """Determinant of ``A[:n, :n]`` (copied to ``work``)."""
-    for i in range(n):
-        for j in range(n):
-            work[i, j] = A[i, j]
-    d, _ = _lu(work, n, perm)
-    return d
-
-
-@njit(cache=True)
-def _cofactors(M, C, work, sub, perm):
-    """Cofactor matrix ``C`` of the 6x6 ``M`` (``C = det(M) M^-T`` when regular).
-
-    Uses ``det(M) M^-T`` from one LU when ``M`` is well conditioned and explicit 5x5 minors
-    otherwise (exact also at a singular ``M``).
-    """
-    for i in range(6):
-        for j in range(6):
-            work[i, j] = M[i, j]
-    det, ratio = _lu(work, 6, perm)
-    if ratio > 1e-6:
-        e = np.zeros(6)
-        x = np.empty(6)
-        for j in range(6):
-            for i in range(6):
-                e[i] = 0.0
-            e[j] = 1.0
-            _lu_solve(work, 6, perm, e, x)
-            for i in range(6):
-                # (M^-1)[i, j] -> C[j, i] = det * (M^-1)[i, j]
-                C[j, i] = det * x[i]
-        return det
-    for i in range(6):
-        for j in range(6):
-            ri = 0
-            for r in range(6):
-                if r == i:
-                    continue
-                ci = 0
-                for c in range(6):
-                    if c == j:
-                        continue
-                    sub[ri, ci] = M[r, c]
-                    ci += 1
-                ri += 1
-            m = _det(sub, 5, work, perm)
-            C[i, j] = m if (i + j) % 2 == 0 else -m
-    return _det(M, 6, work, perm)
-
-
-@njit(cache=True)
-def _exp_left(w, R, out):
-    """``out = exp([w]x) R`` (Rodrigues, Taylor below 1e-4 rad)."""
-    t2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    if t2 < 1e-8:
-        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
-        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    x, y, z = w[0], w[1], w[2]
-    E00 = 1.0 - b * (y * y + z * z)
-    E11 = 1.0 - b * (x * x + z * z)
-    E22 = 1.0 - b * (x * x + y * y)
-    E01 = -a * z + b * x * y
-    E10 = a * z + b * x * y
-    E02 = a * y + b * x * z
-    E20 = -a * y + b * x * z
-    E12 = -a * x + b * y * z
-    E21 = a * x + b * y * z
-    for c in range(3):
-        r0, r1, r2 = R[0, c], R[1, c], R[2, c]
-        out[0, c] = E00 * r0 + E01 * r1 + E02 * r2
-        out[1, c] = E10 * r0 + E11 * r1 + E12 * r2
-        out[2, c] = E20 * r0 + E21 * r1 + E22 * r2
-
-
-# ----------------------------------------------------------------------------------------------
 # inverse kinematics and margins of one pose
+
+
+@njit(cache=True)
+def _put3(W, i, col, x, y, z):
+    """``W[i, col:col + 3] = (x, y, z)`` (one 3-vector of a limb's work row)."""
+    W[i, col] = x
+    W[i, col + 1] = y
+    W[i, col + 2] = z
 
 
 @njit(cache=True)
@@ -325,27 +196,13 @@ def _ik(p, R, g, W):
         s5x = (Bx - ax) / L
         s5y = (By - ay) / L
         s5z = (Bz - az) / L
-        W[i, _WB] = Bx
-        W[i, _WB + 1] = By
-        W[i, _WB + 2] = Bz
-        W[i, _WS6] = sx
-        W[i, _WS6 + 1] = sy
-        W[i, _WS6 + 2] = sz
-        W[i, _WU] = ux
-        W[i, _WU + 1] = uy
-        W[i, _WU + 2] = 0.0
-        W[i, _WW] = wx
-        W[i, _WW + 1] = wy
-        W[i, _WW + 2] = wz
-        W[i, _WA] = ax
-        W[i, _WA + 1] = ay
-        W[i, _WA + 2] = az
-        W[i, _WS5] = s5x
-        W[i, _WS5 + 1] = s5y
-        W[i, _WS5 + 2] = s5z
-        W[i, _WN] = s5y * sz - s5z * sy
-        W[i, _WN + 1] = s5z * sx - s5x * sz
-        W[i, _WN + 2] = s5x * sy - s5y * sx
+        _put3(W, i, _WB, Bx, By, Bz)
+        _put3(W, i, _WS6, sx, sy, sz)
+        _put3(W, i, _WU, ux, uy, 0.0)
+        _put3(W, i, _WW, wx, wy, wz)
+        _put3(W, i, _WA, ax, ay, az)
+        _put3(W, i, _WS5, s5x, s5y, s5z)
+        _put3(W, i, _WN, s5y * sz - s5z * sy, s5z * sx - s5x * sz, s5x * sy - s5y * sx)
         W[i, _WC] = c
         W[i, _WSN] = sn
         W[i, _WH] = h
@@ -401,8 +258,8 @@ def _margins(p, g, W, M, work, perm, gd):
     """Forward margin from the IK work rows (``M`` is left filled)."""
     _margin_matrix(p, g, W, M)
     prod = _gram_dets(M, gd)
-    det = _det(M, 6, work, perm)
-    return abs(det) / math.sqrt(prod)
+    d = det(M, 6, work, perm)
+    return abs(d) / math.sqrt(prod)
 
 
 @njit(cache=True)
@@ -448,8 +305,8 @@ def _gradients(p, g, W, M, gd, fwd, G, work, sub, perm):
     """Analytic ``(4, 6)`` margin gradients w.r.t. the platform twist ``[omega; v_P]``."""
     inv_lc = 1.0 / g[_LC]
     C = np.empty((6, 6))
-    det = _cofactors(M, C, work, sub, perm)
-    sgn = 1.0 if det > 0.0 else (-1.0 if det < 0.0 else 0.0)
+    det_m = cofactors(M, C, work, sub, perm)
+    sgn = 1.0 if det_m > 0.0 else (-1.0 if det_m < 0.0 else 0.0)
     prod = gd[0] * gd[1] * gd[2]
     inv_sqrt = 1.0 / math.sqrt(prod)
     # per limb: foot velocity map K_i (2 x 6)
@@ -615,24 +472,6 @@ def evaluate_pose(p, R, g, gradients):
 
 
 @njit(cache=True)
-def _rotation_error(R):
-    """``max(|R^T R - I|_max, |det R - 1|)`` of one 3x3 (``inf`` if not finite)."""
-    e = 0.0
-    for i in range(3):
-        for j in range(3):
-            if not math.isfinite(R[i, j]):
-                return math.inf
-            s = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
-            e = max(e, abs(s - 1.0) if i == j else abs(s))
-    det = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    return max(e, abs(det - 1.0))
-
-
-@njit(cache=True)
 def evaluate_many(P, R, g, rotation_tol, q, inverse, forward, reachable):
     """IK and both margins for ``N`` poses (one core), with input validation.
 
@@ -643,7 +482,8 @@ def evaluate_many(P, R, g, rotation_tol, q, inverse, forward, reachable):
     g
         Packed geometry.
     rotation_tol
-        Tolerance on :func:`_rotation_error` (as :data:`screwkin.pose.ROTATION_TOLERANCE`).
+        Tolerance on :func:`~screwkin._numba_kernels.rotation_error` (as
+        :data:`screwkin.pose.ROTATION_TOLERANCE`).
     q, inverse, forward, reachable
         Outputs ``(N, 6)``, ``(N, 3)``, ``(N,)``, ``(N,)`` bool; for an unreachable pose ``q``
         and the margins are set to 0 and ``reachable`` to False.
@@ -671,7 +511,7 @@ def evaluate_many(P, R, g, rotation_tol, q, inverse, forward, reachable):
         Rk = R[k]
         if not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
             return count, k, 1, 0.0
-        err = _rotation_error(Rk)
+        err = rotation_error(Rk)
         if err > rotation_tol:
             return count, k, 2 if err == math.inf else 3, err
         limb, _, _, _ = _ik(p, Rk, g, W)
@@ -732,14 +572,7 @@ def _closure(q, p, R, g, F, J):
         J[a, 3] = dx / L
         J[a, 4] = dy / L
         J[a, 5] = dz / L
-        b = a + 1
-        tx, ty, tz = rx - dx, ry - dy, rz - dz
-        J[b, 0] = (ty * sz - tz * sy) * inv_lc
-        J[b, 1] = (tz * sx - tx * sz) * inv_lc
-        J[b, 2] = (tx * sy - ty * sx) * inv_lc
-        J[b, 3] = sx
-        J[b, 4] = sy
-        J[b, 5] = sz
+        _line_row(J, a + 1, rx - dx, ry - dy, rz - dz, 0.0, 0.0, 0.0, sx, sy, sz, inv_lc)
     return res
 
 
@@ -804,12 +637,12 @@ def forward_kinematics(q, p0, R0, g, tol, max_iter):
                 for k in range(6):
                     s += J[k, r] * J[k, c]
                 H[r, c] = s + (lam if r == c else 0.0)
-        _lu(H, 6, perm)
-        _lu_solve(H, 6, perm, rhs, xi)
+        lu(H, 6, perm)
+        lu_solve(H, 6, perm, rhs, xi)
         for k in range(3):
             w[k] = xi[k] * inv_lc
             pn[k] = p[k] + xi[3 + k]
-        _exp_left(w, R, Rn)
+        exp_left(w, R, Rn)
         err_new = _closure(q, pn, Rn, g, Fn, Jn)
         if math.isfinite(err_new) and err_new < err:
             p, pn = pn, p

@@ -52,7 +52,15 @@ from ..errors import (
 )
 from ..pose import Pose, exp_so3
 from ..singularity import report as singularity_report
-from ._gs_fast import _fast_fk, _fast_gradient, _fast_state
+from ._checks import (
+    characteristic_length_of,
+    check_pose,
+    finite_array,
+    positive_lengths,
+    single_numeric,
+    unit_margins,
+)
+from ._gs_fast import fast_fk, fast_gradient, fast_state
 from .base import KinematicState, SingularityReport
 
 __all__ = ["GoughStewart"]
@@ -65,14 +73,7 @@ SINGULARITY_TOL = 1e-6
 
 
 def _points(x: Any, name: str) -> np.ndarray:
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(name, "expected a 6 x 3 array of numbers") from exc
-    if arr.shape != (6, 3):
-        raise InvalidInputError(name, f"expected shape (6, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(name, "contains NaN or infinite entries")
+    arr = finite_array(x, (6, 3), name, "a 6 x 3 array of numbers")
     scale = max(1.0, float(np.abs(arr).max()))
     gaps = np.linalg.norm(arr[:, None, :] - arr[None, :, :], axis=-1)
     gaps[np.diag_indices(6)] = np.inf
@@ -91,23 +92,6 @@ def _points(x: Any, name: str) -> np.ndarray:
     return arr
 
 
-def _check_pose(pose: Any) -> Pose:
-    if not isinstance(pose, Pose):
-        raise InvalidInputError(
-            "pose", f"expected a screwkin.Pose, got {type(pose).__name__}; build one with Pose()"
-        )
-    return pose
-
-
-def _single_numeric(pose: Any, what: str) -> Pose:
-    pose = _check_pose(pose)
-    if pose.is_symbolic or pose.batch_shape != ():
-        raise InvalidInputError(
-            "pose", f"{what} takes one numeric pose; loop over a batch or use the batched calls"
-        )
-    return pose
-
-
 def _each(fn: Any, *legs: Any) -> Any:
     """Apply ``fn`` per leg: to the whole ``(..., 6, k)`` arrays, or to each list entry."""
     if isinstance(legs[0], list):
@@ -121,14 +105,7 @@ def _divide(v: Any, s: Any) -> Any:
 
 
 def _validated_lengths(lengths: Any) -> np.ndarray:
-    try:
-        arr = np.array(lengths, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError("lengths", "expected 6 leg lengths in metres") from exc
-    if arr.shape != (6,):
-        raise InvalidInputError("lengths", f"expected shape (6,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError("lengths", "contains NaN or infinite entries")
+    arr = finite_array(lengths, (6,), "lengths", "6 leg lengths in metres")
     if np.any(arr <= 0):
         i = int(np.argmin(arr))
         raise InvalidInputError(
@@ -178,17 +155,10 @@ class GoughStewart:
     ) -> None:
         self.base_points = _points(base_points, "base_points")
         self.platform_points = _points(platform_points, "platform_points")
-        if characteristic_length is None:
-            characteristic_length = float(np.linalg.norm(self.platform_points, axis=1).max())
-        L = float(characteristic_length)
-        if not math.isfinite(L) or L <= 0:
-            raise InvalidInputError(
-                "characteristic_length", f"must be a positive length in metres, got {L!r}"
-            )
-        self.characteristic_length = L
-        if home is not None:
-            home = _single_numeric(home, "home")
-        self.home = home
+        self.characteristic_length = characteristic_length_of(
+            characteristic_length, self.platform_points
+        )
+        self.home = None if home is None else single_numeric(home, "home")
 
     @classmethod
     def symmetric(
@@ -218,13 +188,7 @@ class GoughStewart:
         height
             Height of P above the base at the home pose, metres (> 0).
         """
-        for name, value in (
-            ("base_radius", base_radius),
-            ("platform_radius", platform_radius),
-            ("height", height),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidInputError(name, f"must be a positive length in metres, got {value!r}")
+        positive_lengths(base_radius=base_radius, platform_radius=platform_radius, height=height)
         for name, value in (
             ("base_half_angle", base_half_angle),
             ("platform_half_angle", platform_half_angle),
@@ -289,7 +253,7 @@ class GoughStewart:
         UnreachablePoseError
             If a leg would have zero length (its joint centres coincide).
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         _, d = self._legs(pose)
         lengths = _each(norm, d)
         self._check_lengths(lengths)
@@ -318,7 +282,7 @@ class GoughStewart:
         tuple
             ``(..., 6, 6)`` arrays (the batch of the pose), or ``6 x 6`` CasADi matrices.
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         rows = self._rows(pose)
         Jx = stack_rows(rows) if isinstance(rows, list) else rows
         if is_symbolic(Jx):
@@ -335,7 +299,7 @@ class GoughStewart:
         """
         from ..limb import Limb
 
-        pose = _single_numeric(pose, "limbs")
+        pose = single_numeric(pose, "limbs")
         out = []
         bs, ds = self._legs(pose)
         for i, (b, d) in enumerate(zip(bs, ds, strict=True)):  # rows of (6, 3) arrays
@@ -371,12 +335,10 @@ class GoughStewart:
         -------
         ``(..., 6)`` ones, or a ``6 x 1`` CasADi constant.
         """
-        pose = _check_pose(pose)
-        if pose.is_symbolic:
-            kind = type(pose.position) if is_symbolic(pose.position) else type(pose.rotation)
-            return kind.ones(6, 1)
-        self.inverse_kinematics(pose)
-        return np.ones((*pose.batch_shape, 6))
+        pose = check_pose(pose)
+        if not pose.is_symbolic:
+            self.inverse_kinematics(pose)
+        return unit_margins(pose, 6)
 
     def forward_margin(self, pose: Pose) -> Any:
         """``|det M| / prod_i |M_i|`` with ``M`` = ``J_x`` with its first three columns over L.
@@ -388,7 +350,7 @@ class GoughStewart:
         -------
         ``(...)`` array, or a scalar CasADi expression.
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         rows = self._rows(pose, self.characteristic_length)
         if isinstance(rows, list):
             denom = norm(rows[0])
@@ -416,7 +378,7 @@ class GoughStewart:
         (F_x, F_q)
             ``(6, 6)`` each: ``fdot = F_x xdot + F_q ldot``.
         """
-        pose = _single_numeric(pose, "loop_closure_derivatives")
+        pose = single_numeric(pose, "loop_closure_derivatives")
         b, d = self._legs_numeric(pose.position, pose.rotation)
         Fx = 2.0 * np.concatenate([np.cross(b, d), d], axis=1)
         Fq = -2.0 * np.diag(np.linalg.norm(d, axis=1))
@@ -433,7 +395,7 @@ class GoughStewart:
         margins: forward when ``forward_margin <= tolerance``, inverse when
         ``inverse_margin <= tolerance``.
         """
-        pose = _single_numeric(pose, "singularity")
+        pose = single_numeric(pose, "singularity")
         inv = self.inverse_margins(pose)
         fwd = float(self.forward_margin(pose))
         Fx, Fq = self.loop_closure_derivatives(pose)
@@ -453,16 +415,16 @@ class GoughStewart:
                   \\quad \\dot{\\mathbf{s}}_i = (I - \\mathbf{s}_i\\mathbf{s}_i^T)
                   \\dot{\\mathbf{d}}_i / l_i .
         """
-        pose = _single_numeric(pose, "evaluate")
+        pose = single_numeric(pose, "evaluate")
         L = self.characteristic_length
         p, R = pose.position, pose.rotation
-        q, Jx, M, det, norms, fwd = _fast_state(p, R, self.base_points, self.platform_points, L)
+        q, Jx, M, det, norms, fwd = fast_state(p, R, self.base_points, self.platform_points, L)
         if fwd < 0:
             self._check_lengths(q)
         G = None
         if gradients:
             G = np.zeros((7, 6))
-            G[6] = _fast_gradient(p, R, self.platform_points, Jx, q, M, det, norms, fwd, L)
+            G[6] = fast_gradient(p, R, self.platform_points, Jx, q, M, det, norms, fwd, L)
         return KinematicState(
             q=q,
             Jx=Jx,
@@ -508,7 +470,7 @@ class GoughStewart:
             If the iteration does not converge (no assembly nearby, or a singular path).
         """
         target = _validated_lengths(lengths)
-        guess = _single_numeric(guess, "forward_kinematics")
+        guess = single_numeric(guess, "forward_kinematics")
         p, R = self._solve(
             target, guess.position.copy(), guess.rotation.copy(), tolerance, max_iterations
         )
@@ -522,7 +484,7 @@ class GoughStewart:
         tolerance: float,
         max_iterations: int,
     ) -> tuple[np.ndarray, np.ndarray]:
-        p, R, err, iterations, status = _fast_fk(
+        p, R, err, iterations, status = fast_fk(
             target,
             np.ascontiguousarray(p),
             np.ascontiguousarray(R),

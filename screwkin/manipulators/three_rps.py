@@ -51,25 +51,21 @@ from ..errors import (
 from ..pose import Pose, exp_so3
 from ..singularity import pencil_margin
 from ..singularity import report as singularity_report
+from ._checks import (
+    characteristic_length_of,
+    check_pose,
+    finite_array,
+    positive_lengths,
+    single_numeric,
+    unit_margins,
+)
 from .base import KinematicState, SingularityReport
-from .gough_stewart import COINCIDENCE_TOL, SINGULARITY_TOL, _check_pose, _single_numeric
+from .gough_stewart import COINCIDENCE_TOL, SINGULARITY_TOL
 
 __all__ = ["ThreeRPS"]
 
 #: Largest ``|c_i|`` (metres) for which a numeric pose counts as feasible.
 CONSTRAINT_TOL = 1e-9
-
-
-def _array(x: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(name, f"expected a {shape} array of numbers") from exc
-    if arr.shape != shape:
-        raise InvalidInputError(name, f"expected shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(name, "contains NaN or infinite entries")
-    return arr
 
 
 def _triangle(arr: np.ndarray, name: str) -> np.ndarray:
@@ -135,11 +131,13 @@ class ThreeRPS:
         characteristic_length: float | None = None,
         home: Pose | None = None,
     ) -> None:
-        self.base_points = _triangle(_array(base_points, (3, 3), "base_points"), "base_points")
-        self.platform_points = _triangle(
-            _array(platform_points, (3, 3), "platform_points"), "platform_points"
+        self.base_points = _triangle(
+            finite_array(base_points, (3, 3), "base_points"), "base_points"
         )
-        axes = _array(base_axes, (3, 3), "base_axes")
+        self.platform_points = _triangle(
+            finite_array(platform_points, (3, 3), "platform_points"), "platform_points"
+        )
+        axes = finite_array(base_axes, (3, 3), "base_axes")
         n = np.linalg.norm(axes, axis=1)
         if np.any(n < 1e-12):
             raise DegenerateGeometryError(
@@ -148,15 +146,10 @@ class ThreeRPS:
         axes = axes / n[:, None]
         axes.setflags(write=False)
         self.base_axes = axes
-        if characteristic_length is None:
-            characteristic_length = float(np.linalg.norm(self.platform_points, axis=1).max())
-        L = float(characteristic_length)
-        if not (math.isfinite(L) and L > 0):
-            raise InvalidInputError(
-                "characteristic_length", f"must be a positive length in metres, got {L!r}"
-            )
-        self.characteristic_length = L
-        self.home = None if home is None else _single_numeric(home, "home")
+        self.characteristic_length = characteristic_length_of(
+            characteristic_length, self.platform_points
+        )
+        self.home = None if home is None else single_numeric(home, "home")
         self._gradient_function: ca.Function | None = None
 
     @classmethod
@@ -168,13 +161,7 @@ class ThreeRPS:
         ``A_i = r_b [cos th_i, sin th_i, 0]``, ``t_i = [-sin th_i, cos th_i, 0]``,
         ``b_i = r_p [cos th_i, sin th_i, 0]``; ``home`` is the level platform at ``height``.
         """
-        for name, value in (
-            ("base_radius", base_radius),
-            ("platform_radius", platform_radius),
-            ("height", height),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidInputError(name, f"must be a positive length in metres, got {value!r}")
+        positive_lengths(base_radius=base_radius, platform_radius=platform_radius, height=height)
         th = np.radians([90.0, 210.0, 330.0])
         radial = np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=1)
         tangential = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=1)
@@ -198,7 +185,7 @@ class ThreeRPS:
 
     def constraint_residuals(self, pose: Pose) -> Any:
         """``c_i = t_i . (p + R b_i - a_i)``, metres: ``(..., 3)`` or ``3 x 1``."""
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         _, ds = self._legs(pose)
         cs = [dot(t, d) for t, d in zip(self.base_axes, ds, strict=True)]
         return ca.vertcat(*cs) if is_symbolic(*cs) else np.stack(cs, axis=-1)
@@ -229,7 +216,7 @@ class ThreeRPS:
             If a numeric pose violates a revolute constraint by more than ``tolerance`` metres,
             or a leg would have zero length.
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         self._check_feasible(pose, tolerance)
         _, ds = self._legs(pose)
         lengths = [norm(d) for d in ds]
@@ -261,8 +248,8 @@ class ThreeRPS:
         UnreachablePoseError
             If Newton does not converge (the tilts are too large for the geometry).
         """
-        task = _array([z, tilt_x, tilt_y], (3,), "task")
-        x = _array(guess, (3,), "guess").copy()
+        task = finite_array([z, tilt_x, tilt_y], (3,), "task")
+        x = finite_array(guess, (3,), "guess").copy()
         ez = np.array([0.0, 0.0, 1.0])
         T = self.base_axes
         c = np.full(3, np.inf)
@@ -308,10 +295,10 @@ class ThreeRPS:
         ForwardKinematicsError
             If Newton does not converge or meets a singular ``J_full``.
         """
-        target = _array(lengths, (3,), "lengths")
+        target = finite_array(lengths, (3,), "lengths")
         if np.any(target <= 0):
             raise InvalidInputError("lengths", f"leg lengths must be positive, got {target}")
-        pose = _single_numeric(guess, "forward_kinematics")
+        pose = single_numeric(guess, "forward_kinematics")
         p, R = pose.position.copy(), pose.rotation.copy()
         err = math.inf
         for it in range(max_iterations):
@@ -364,7 +351,7 @@ class ThreeRPS:
 
     def actuation_wrenches(self, pose: Pose) -> Any:
         """Leg lines ``[s_i; b_i x s_i]`` (moments about P), ``(..., 3, 6)`` or ``3 x 6``."""
-        lines = self._lines(_check_pose(pose))
+        lines = self._lines(check_pose(pose))
         return stack_rows([concat(s, cross(b, s)) for b, s, _ in lines])
 
     def constraint_wrenches(self, pose: Pose) -> Any:
@@ -372,7 +359,7 @@ class ThreeRPS:
 
         Shape ``(..., 3, 6)`` or ``3 x 6``; moments about P.
         """
-        lines = self._lines(_check_pose(pose))
+        lines = self._lines(check_pose(pose))
         return stack_rows([concat(t, cross(b, t)) for b, _, t in lines])
 
     def jacobians(self, pose: Pose) -> tuple[Any, Any]:
@@ -381,7 +368,7 @@ class ThreeRPS:
         ``J_x xdot = qdot`` holds for feasible twists (those with ``J_c xdot = 0``); see
         :meth:`full_jacobian` for the square system with the constraint rows.
         """
-        act, _ = self._rows(_check_pose(pose))
+        act, _ = self._rows(check_pose(pose))
         Jx = stack_rows(act)
         if is_symbolic(Jx):
             return Jx, type(Jx).eye(3)
@@ -393,7 +380,7 @@ class ThreeRPS:
         ``J_full xdot = [ldot; 0]``; it is singular exactly at forward or constraint
         singularities.
         """
-        act, con = self._rows(_check_pose(pose))
+        act, con = self._rows(check_pose(pose))
         return stack_rows(act + con)
 
     def limbs(self, pose: Pose) -> list[Any]:
@@ -403,7 +390,7 @@ class ThreeRPS:
         """
         from ..limb import Limb
 
-        pose = _single_numeric(pose, "limbs")
+        pose = single_numeric(pose, "limbs")
         bs, ds = self._legs(pose)
         out = []
         for i, (b, d, t) in enumerate(zip(bs, ds, self.base_axes, strict=True)):
@@ -428,15 +415,11 @@ class ThreeRPS:
 
     def inverse_margins(self, pose: Pose) -> Any:
         """Ones: a leg with an actuated prismatic joint is never inverse singular at ``l > 0``."""
-        pose = _check_pose(pose)
-        if pose.is_symbolic:
-            kind = type(pose.position) if is_symbolic(pose.position) else type(pose.rotation)
-            return kind.ones(3, 1)
-        return np.ones((*pose.batch_shape, 3))
+        return unit_margins(check_pose(pose), 3)
 
     def forward_margin(self, pose: Pose) -> Any:
         """Pencil margin of the blocks ``(actuation row, constraint row)`` with moments over L."""
-        act, con = self._rows(_check_pose(pose), self.characteristic_length)
+        act, con = self._rows(check_pose(pose), self.characteristic_length)
         return pencil_margin(list(zip(act, con, strict=True)))
 
     def loop_closure_derivatives(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -450,7 +433,7 @@ class ThreeRPS:
         (F_x, F_q)
             ``(6, 6)`` and ``(6, 3)``: rows ``f`` first, then ``c``.
         """
-        pose = _single_numeric(pose, "loop_closure_derivatives")
+        pose = single_numeric(pose, "loop_closure_derivatives")
         b = self.platform_points @ pose.rotation.T
         d = pose.position + b - self.base_points
         T = self.base_axes
@@ -465,7 +448,7 @@ class ThreeRPS:
         closures, angular columns over L); ``jq_nullity`` the leg rates that leave the platform
         still. ``kind`` is judged from the margins with ``tolerance``.
         """
-        pose = _single_numeric(pose, "singularity")
+        pose = single_numeric(pose, "singularity")
         inv = self.inverse_margins(pose)
         fwd = float(self.forward_margin(pose))
         Fx, Fq = self.loop_closure_derivatives(pose)
@@ -492,7 +475,7 @@ class ThreeRPS:
         ``margin_gradients`` (``(4, 6)``): zero rows for the constant inverse margins, then the
         forward margin's gradient w.r.t. ``[omega; v_P]`` by CasADi automatic differentiation.
         """
-        pose = _single_numeric(pose, "evaluate")
+        pose = single_numeric(pose, "evaluate")
         q = self.inverse_kinematics(pose)
         Jx, Jq = self.jacobians(pose)
         G = None

@@ -77,7 +77,7 @@ from ..errors import (
 )
 from ..limb import Limb
 from ..pose import Pose, hat, log_so3
-from ..singularity import NULLITY_TOLERANCE, pencil_margin
+from ..singularity import NULLITY_TOLERANCE, pencil_normaliser
 from ..singularity import report as singularity_report
 from . import _tt_fast
 from .base import BatchKinematics, KinematicState, SingularityReport
@@ -511,8 +511,33 @@ class TsaiTahmasebi:
         return blocks
 
     def forward_margin(self, pose: Pose, geometry: LimbGeometry | None = None) -> Any:
-        """Forward margin ``|det M| / prod_i sqrt(det G_i)`` in ``[0, 1]``; ``(...)`` or scalar."""
-        return pencil_margin(self.forward_rows(pose, geometry))
+        """Forward margin ``|det M| / prod_i sqrt(det G_i)`` in ``[0, 1]``; ``(...)`` or scalar.
+
+        Equal to :func:`~screwkin.singularity.pencil_margin` of :meth:`forward_rows`, but the
+        6x6 determinant is reduced to a 4x4 one. ``det M`` does not change when the moments are
+        taken about ``A_1`` instead of ``P`` (a unimodular change of columns); then limb 1's rows
+        are ``[0; s5_1]`` and ``[0; s6_1]``. Writing the direction columns in the right-handed
+        orthonormal frame ``(s5_1, s6_1, n_1)`` (a rotation) and expanding along those two rows
+        leaves
+
+        .. math:: \\det M = \\det N, \\qquad N = \begin{bmatrix}
+                  ((A_j - A_1) \times s)^T / L_c & s \\cdot n_1 \\end{bmatrix}_{
+                  s \\in \\{s_{5,j},\\, s_{6,j}\\},\\ j = 2, 3} \\quad (4 \times 4),
+
+        about 80 operations instead of some 2000 for CasADi's symbolic 6x6 determinant, which
+        keeps the trajectory optimiser's Hessians small. The Gram determinants ``G_i`` keep the
+        moments about ``P``, as the definition says.
+        """
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        A1, _, _, _, n1 = g.limb(0)
+        rows = []
+        for j in (1, 2):
+            A, _, s5, s6, _ = g.limb(j)
+            a = (A - A1) / self.characteristic_length
+            for s in (s5, s6):
+                rows.append(bk.concat(bk.cross(a, s), bk.vector(bk.dot(s, n1))))
+        normaliser = pencil_normaliser(self.forward_rows(pose, g))
+        return bk.fabs(bk.det(bk.stack_rows(rows))) / normaliser
 
     def margin_functions(self) -> MarginFunctions:
         """Cached CasADi Functions of ``[m_inv,1..3, m_fwd]`` and their twist gradients (4x6).

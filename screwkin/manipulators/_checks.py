@@ -1,0 +1,93 @@
+"""Argument checks shared by the leg models (Gough-Stewart, 3-RPS); private to screwkin.
+
+Each check returns the validated value or raises :class:`~screwkin.errors.InvalidInputError`
+naming the argument, what was wrong and what to pass instead.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..backend import is_symbolic
+from ..errors import InvalidInputError
+from ..pose import Pose
+
+__all__ = [
+    "characteristic_length_of",
+    "check_pose",
+    "finite_array",
+    "positive_lengths",
+    "single_numeric",
+    "unit_margins",
+]
+
+
+def check_pose(pose: Any) -> Pose:
+    """``pose`` itself when it is a :class:`~screwkin.pose.Pose` (numeric or symbolic)."""
+    if not isinstance(pose, Pose):
+        raise InvalidInputError(
+            "pose", f"expected a screwkin.Pose, got {type(pose).__name__}; build one with Pose()"
+        )
+    return pose
+
+
+def single_numeric(pose: Any, what: str) -> Pose:
+    """``pose`` when it is one numeric pose (no batch, not symbolic); ``what`` names the call."""
+    pose = check_pose(pose)
+    if pose.is_symbolic or pose.batch_shape != ():
+        raise InvalidInputError(
+            "pose", f"{what} takes one numeric pose; loop over a batch or use the batched calls"
+        )
+    return pose
+
+
+def finite_array(
+    x: Any, shape: tuple[int, ...], name: str, expected: str | None = None
+) -> np.ndarray:
+    """A new float64 array of ``x`` with shape ``shape`` and finite entries.
+
+    ``expected`` describes the argument in the message when ``x`` is not numbers at all
+    (default ``"a {shape} array of numbers"``).
+    """
+    try:
+        arr = np.array(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        what = f"a {shape} array of numbers" if expected is None else expected
+        raise InvalidInputError(name, f"expected {what}") from exc
+    if arr.shape != shape:
+        raise InvalidInputError(name, f"expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(name, "contains NaN or infinite entries")
+    return arr
+
+
+def positive_lengths(**lengths: float) -> None:
+    """Check that every keyword value is a positive finite length (metres), in the order given."""
+    for name, value in lengths.items():
+        if not (math.isfinite(value) and value > 0):
+            raise InvalidInputError(name, f"must be a positive length in metres, got {value!r}")
+
+
+def characteristic_length_of(value: float | None, platform_points: np.ndarray) -> float:
+    """The forward margin's length ``L`` (m): ``value``, by default the platform circumradius
+    ``max_i |b_i|`` of the ``(n, 3)`` ``platform_points``; it must be positive and finite."""
+    if value is None:
+        value = float(np.linalg.norm(platform_points, axis=1).max())
+    L = float(value)
+    if not (math.isfinite(L) and L > 0):
+        raise InvalidInputError(
+            "characteristic_length", f"must be a positive length in metres, got {L!r}"
+        )
+    return L
+
+
+def unit_margins(pose: Pose, n: int) -> Any:
+    """Constant inverse margins 1 of ``n`` limbs: ``(..., n)`` ones, or an ``n x 1`` CasADi
+    constant of the pose's symbolic kind (SX or MX)."""
+    if pose.is_symbolic:
+        kind = type(pose.position) if is_symbolic(pose.position) else type(pose.rotation)
+        return kind.ones(n, 1)
+    return np.ones((*pose.batch_shape, n))
