@@ -3,21 +3,41 @@
 from .errors import (
     InfeasibleProblemError,
     InvalidLimitsError,
+    InvalidStateError,
     LimitViolationError,
     PlannerError,
     ScenarioError,
 )
 from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, SingularityMargin
+from .rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights
+from .simulate import SimulationResult, simulate
+from .toppath import time_optimal_along_path
+from .trajectory import Trajectory, TrajectorySample
+from .trajopt import PlannedTrajectory, PlanOptions, PlanStats, plan_trajectory
 
 __all__ = [
+    "ControllerGains",
     "FootDisk",
     "FootPolygon",
     "InfeasibleProblemError",
     "InvalidLimitsError",
+    "InvalidStateError",
     "LimitViolationError",
     "MotorLimits",
+    "PlanOptions",
+    "PlanStats",
+    "PlannedTrajectory",
     "PlannerError",
     "PlatformBounds",
+    "ResolvedRateController",
     "ScenarioError",
+    "SimulationResult",
     "SingularityMargin",
+    "StepReport",
+    "TaskWeights",
+    "Trajectory",
+    "TrajectorySample",
+    "plan_trajectory",
+    "simulate",
+    "time_optimal_along_path",
 ]

@@ -1,0 +1,302 @@
+"""Plots of trajectories, margins, tracking and workspace maps, on plain arrays.
+
+Only the command line and the reports import this module (matplotlib is never imported by
+:mod:`screwkin` or the core planner modules). Figures are built on matplotlib's object API with
+the Agg canvas, so nothing touches pyplot's global state or needs a display; every function
+returns a :class:`matplotlib.figure.Figure` and :func:`save` writes it as PNG.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "bench_summary",
+    "margins",
+    "motor_profiles",
+    "platform_path",
+    "save",
+    "tracking",
+    "workspace_map",
+]
+
+
+def _figure(nrows: int = 1, ncols: int = 1, *, size: tuple[float, float] = (8.0, 6.0), **kw: Any):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def save(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as a PNG file and return its path."""
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def _limit_lines(ax: Any, lo: Any, hi: Any) -> None:
+    for bound in (lo, hi):
+        if bound is None:
+            continue
+        b = np.atleast_1d(np.asarray(bound, dtype=float))
+        for v in np.unique(b[np.isfinite(b)]):
+            ax.axhline(v, color="k", lw=0.8, ls="--", alpha=0.6)
+
+
+def motor_profiles(
+    times: np.ndarray,
+    q: np.ndarray,
+    qdot: np.ndarray,
+    qddot: np.ndarray,
+    *,
+    velocity_limit: Any = None,
+    acceleration_limit: Any = None,
+    lower: Any = None,
+    upper: Any = None,
+    labels: Sequence[str] | None = None,
+    unit: str = "m",
+    title: str = "",
+) -> Any:
+    """Motor positions, velocities and accelerations against time, with limits dashed.
+
+    Parameters
+    ----------
+    times
+        ``(N,)`` s.
+    q, qdot, qddot
+        ``(N, n)`` motor coordinates and their rates (``unit``, ``unit/s``, ``unit/s^2``).
+    velocity_limit, acceleration_limit
+        Scalar or ``(n,)`` limits, drawn at ``+-limit``.
+    lower, upper
+        Travel limits (drawn where finite).
+    labels
+        One name per motor axis (default ``x1, y1, x2, ...``).
+    """
+    times, q, qdot, qddot = (np.asarray(a, dtype=float) for a in (times, q, qdot, qddot))
+    n = q.shape[1]
+    if labels is None:
+        labels = [f"{'xy'[j % 2]}{j // 2 + 1}" for j in range(n)] if n == 6 else None
+    labels = labels or [f"q{j + 1}" for j in range(n)]
+    fig, axes = _figure(3, 1, size=(8.0, 7.5), sharex=True)
+    rows = (
+        (q, f"position ({unit})", lower, upper),
+        (qdot, f"velocity ({unit}/s)", _neg(velocity_limit), velocity_limit),
+        (qddot, f"acceleration ({unit}/s²)", _neg(acceleration_limit), acceleration_limit),
+    )
+    for ax, (data, ylabel, lo, hi) in zip(axes[:, 0], rows, strict=True):
+        for j in range(n):
+            ax.plot(times, data[:, j], lw=1.2, label=labels[j])
+        _limit_lines(ax, lo, hi)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(ncol=min(n, 6), fontsize="small", loc="best")
+    axes[-1, 0].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _neg(x: Any) -> Any:
+    return None if x is None else -np.asarray(x, dtype=float)
+
+
+def margins(
+    times: np.ndarray,
+    inverse_margins: np.ndarray,
+    forward_margin: np.ndarray,
+    *,
+    inverse_bound: float | None = None,
+    forward_bound: float | None = None,
+    title: str = "",
+) -> Any:
+    """Per-limb inverse margins and the forward margin against time, bounds dashed.
+
+    ``inverse_margins`` is ``(N, n_limbs)``, ``forward_margin`` ``(N,)`` (dimensionless).
+    """
+    times = np.asarray(times, dtype=float)
+    inv = np.asarray(inverse_margins, dtype=float).reshape(len(times), -1)
+    fwd = np.asarray(forward_margin, dtype=float).reshape(len(times))
+    fig, axes = _figure(2, 1, size=(8.0, 5.0), sharex=True)
+    ax = axes[0, 0]
+    for i in range(inv.shape[1]):
+        ax.plot(times, inv[:, i], lw=1.2, label=f"limb {i + 1}")
+    if inverse_bound is not None:
+        ax.axhline(inverse_bound, color="r", lw=1, ls="--", label="bound")
+    ax.set_ylabel("inverse margin")
+    ax.legend(fontsize="small", ncol=4)
+    ax.grid(alpha=0.3)
+    ax = axes[1, 0]
+    ax.plot(times, fwd, lw=1.4, color="C3")
+    if forward_bound is not None:
+        ax.axhline(forward_bound, color="r", lw=1, ls="--")
+    ax.set_ylabel("forward margin")
+    ax.set_xlabel("time (s)")
+    ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def platform_path(
+    positions: np.ndarray,
+    *,
+    reference: np.ndarray | None = None,
+    waypoints: np.ndarray | None = None,
+    title: str = "",
+) -> Any:
+    """The platform centroid's path in 3D (m), optionally with a reference path and waypoints."""
+    p = np.asarray(positions, dtype=float)
+    fig, axes = _figure(1, 1, size=(6.5, 5.5), subplot_kw={"projection": "3d"})
+    ax = axes[0, 0]
+    if reference is not None:
+        r = np.asarray(reference, dtype=float)
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], "k--", lw=1, label="reference")
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], lw=1.8, label="platform")
+    ax.scatter(*p[0], color="g", s=30, label="start")
+    ax.scatter(*p[-1], color="r", s=30, label="end")
+    if waypoints is not None and len(waypoints):
+        w = np.asarray(waypoints, dtype=float)
+        ax.scatter(w[:, 0], w[:, 1], w[:, 2], color="k", marker="x", s=40, label="waypoints")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(fontsize="small")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def tracking(
+    times: np.ndarray,
+    position_error: np.ndarray,
+    orientation_error: np.ndarray,
+    tick_times: np.ndarray | None = None,
+    *,
+    title: str = "",
+) -> Any:
+    """Closed-loop tracking errors against time and, if given, the tick-time histogram.
+
+    ``position_error`` (m) and ``orientation_error`` (rad) are ``(N,)`` norms; ``tick_times``
+    in seconds.
+    """
+    times = np.asarray(times, dtype=float)
+    ncols = 2 if tick_times is not None else 1
+    fig, axes = _figure(2, ncols, size=(9.0 if ncols == 2 else 7.0, 5.0))
+    ax = axes[0, 0]
+    ax.plot(times, 1e3 * np.asarray(position_error, dtype=float), lw=1.2)
+    ax.set_ylabel("position error (mm)")
+    ax.grid(alpha=0.3)
+    ax = axes[1, 0]
+    ax.plot(times, np.degrees(np.asarray(orientation_error, dtype=float)), lw=1.2, color="C1")
+    ax.set_ylabel("orientation error (deg)")
+    ax.set_xlabel("time (s)")
+    ax.grid(alpha=0.3)
+    if tick_times is not None:
+        ticks = 1e6 * np.asarray(tick_times, dtype=float)
+        gs = axes[0, 1].get_gridspec()
+        axes[0, 1].remove()
+        axes[1, 1].remove()
+        ax = fig.add_subplot(gs[:, 1])
+        if ticks.size:
+            hi = np.percentile(ticks, 99.5)
+            ax.hist(np.clip(ticks, 0, hi), bins=50, color="C2")
+            ax.axvline(np.median(ticks), color="k", ls="--", lw=1, label="median")
+            ax.legend(fontsize="small")
+        ax.set_xlabel("tick time (µs)")
+        ax.set_ylabel("ticks")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def workspace_map(
+    x: np.ndarray,
+    y: np.ndarray,
+    values: np.ndarray,
+    *,
+    reachable: np.ndarray | None = None,
+    bound: float | None = None,
+    label: str = "margin",
+    title: str = "",
+    path_xy: np.ndarray | None = None,
+    xlabel: str = "x (m)",
+    ylabel: str = "y (m)",
+    equal_aspect: bool = True,
+) -> Any:
+    """A scalar map on an x-y grid (e.g. a margin), unreachable cells blanked.
+
+    Parameters
+    ----------
+    x, y
+        Grid coordinates ``(nx,)``, ``(ny,)`` (m).
+    values
+        ``(ny, nx)`` values (non-finite or unreachable cells are left blank).
+    reachable
+        Optional ``(ny, nx)`` boolean mask.
+    bound
+        Draw the contour ``values == bound`` (e.g. the margin bound).
+    path_xy
+        Optional ``(N, 2)`` path drawn over the map.
+    xlabel, ylabel, equal_aspect
+        Axis labels (the grid need not be x-y) and whether to draw both axes to one scale.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    v = np.array(values, dtype=float)
+    if reachable is not None:
+        v = np.where(np.asarray(reachable, dtype=bool), v, np.nan)
+    fig, axes = _figure(1, 1, size=(6.5, 5.2))
+    ax = axes[0, 0]
+    mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(v), shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label=label)
+    finite = np.isfinite(v)
+    if bound is not None and finite.any() and np.nanmin(v) < bound < np.nanmax(v):
+        ax.contour(x, y, np.ma.masked_invalid(v), levels=[bound], colors="r", linewidths=1.2)
+    if path_xy is not None:
+        pxy = np.asarray(path_xy, dtype=float)
+        ax.plot(pxy[:, 0], pxy[:, 1], "w-", lw=1.5)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if equal_aspect:
+        ax.set_aspect("equal")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def bench_summary(
+    names: Sequence[str],
+    speed_ratio: Sequence[float | None],
+    acceleration_ratio: Sequence[float | None],
+    durations: Sequence[float | None],
+    *,
+    title: str = "screwplan bench",
+) -> Any:
+    """Bar charts of the peak speed and acceleration as fractions of their limits, and durations."""
+    names = list(names)
+
+    def clean(xs: Sequence[float | None]) -> np.ndarray:
+        return np.array([np.nan if v is None else v for v in xs], dtype=float)
+
+    idx = np.arange(len(names))
+    fig, axes = _figure(1, 2, size=(10.0, max(3.0, 0.5 * len(names) + 1.5)))
+    ax = axes[0, 0]
+    ax.barh(idx - 0.2, clean(speed_ratio), height=0.4, label="speed")
+    ax.barh(idx + 0.2, clean(acceleration_ratio), height=0.4, label="acceleration")
+    ax.axvline(1.0, color="k", ls="--", lw=1)
+    ax.set_yticks(idx, names)
+    ax.set_xlabel("peak / limit")
+    ax.legend(fontsize="small")
+    ax = axes[0, 1]
+    ax.barh(idx, clean(durations), color="C2")
+    ax.set_yticks(idx, names)
+    ax.set_xlabel("duration (s)")
+    fig.suptitle(title)
+    return fig

@@ -1,0 +1,252 @@
+"""Benchmark results and their reports: the summary table (rich), Markdown and JSON.
+
+One :class:`ScenarioResult` per scenario holds the figures ``screwplan bench`` reports: the
+trajectory's duration and solve time, its peak motor speed and acceleration against the limits
+(checked on a fine resampling through the inverse kinematics), the smallest singularity margins
+against their bounds, and the closed-loop tracking error and controller tick time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = ["ScenarioResult", "summary_table", "write_json", "write_markdown"]
+
+
+@dataclass
+class ScenarioResult:
+    """Figures of one scenario run. ``None`` where a stage did not run (or failed).
+
+    Attributes
+    ----------
+    name, file, robot, task
+        Scenario name, its file, the robot model and the task kind.
+    status
+        ``"ok"``, ``"failed"`` (planning or tracking failed, ``reason`` says why).
+    reason
+        The failure message, or ``""``.
+    duration_s
+        Trajectory duration, s.
+    solve_time_s
+        Wall time of the planner call, s.
+    peak_speed, speed_limit, speed_ratio
+        The largest ``|qdot_j| / qdot_max_j`` over the trajectory (``speed_ratio``) and the speed
+        and limit on that axis (m/s for the shipped robots).
+    peak_acceleration, acceleration_limit, acceleration_ratio
+        Same for ``|qddot_j|`` (m/s^2).
+    min_inverse_margin, inverse_margin_bound, min_forward_margin, forward_margin_bound
+        Smallest margins along the trajectory and their bounds (dimensionless).
+    violations
+        Limit or margin violations found on the fine resampling (empty when all hold).
+    tracking_error_max_m, tracking_error_rms_m
+        Position tracking error of the closed loop, m.
+    orientation_error_max_rad
+        Largest orientation tracking error, rad.
+    tick_median_us, tick_p99_us
+        Controller tick time (kinematics + QP), microseconds.
+    files
+        Files written for this scenario (relative to the report folder).
+    """
+
+    name: str
+    file: str
+    robot: str
+    task: str
+    status: Literal["ok", "failed"] = "ok"
+    reason: str = ""
+    duration_s: float | None = None
+    solve_time_s: float | None = None
+    peak_speed: float | None = None
+    speed_limit: float | None = None
+    speed_ratio: float | None = None
+    peak_acceleration: float | None = None
+    acceleration_limit: float | None = None
+    acceleration_ratio: float | None = None
+    min_inverse_margin: float | None = None
+    inverse_margin_bound: float | None = None
+    min_forward_margin: float | None = None
+    forward_margin_bound: float | None = None
+    violations: list[str] = field(default_factory=list)
+    tracking_error_max_m: float | None = None
+    tracking_error_rms_m: float | None = None
+    orientation_error_max_rad: float | None = None
+    tick_median_us: float | None = None
+    tick_p99_us: float | None = None
+    files: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when every stage ran."""
+        return self.status == "ok"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict (non-finite floats become ``None``)."""
+        return {k: _json_value(v) for k, v in asdict(self).items()}
+
+
+def _json_value(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# formatting
+
+
+def _fmt(x: float | None, spec: str = ".3g", scale: float = 1.0, unit: str = "") -> str:
+    if x is None:
+        return "-"
+    return f"{x * scale:{spec}}{unit}"
+
+
+def _against(value: float | None, limit: float | None, ratio: float | None) -> str:
+    if value is None or limit is None or ratio is None:
+        return "-"
+    return f"{value:.3g}/{limit:.3g} ({100 * ratio:.0f}%)"
+
+
+def _margins(r: ScenarioResult) -> str:
+    if r.min_inverse_margin is None or r.min_forward_margin is None:
+        return "-"
+    return (
+        f"{r.min_inverse_margin:.3f}≥{_fmt(r.inverse_margin_bound, '.2f')}, "
+        f"{r.min_forward_margin:.3f}≥{_fmt(r.forward_margin_bound, '.2f')}"
+    )
+
+
+def _tracking(r: ScenarioResult) -> str:
+    if r.tracking_error_max_m is None:
+        return "-"
+    return f"{r.tracking_error_max_m * 1e3:.3g} / {_fmt(r.tracking_error_rms_m, '.2g', 1e3)}"
+
+
+def _tick(r: ScenarioResult) -> str:
+    if r.tick_median_us is None:
+        return "-"
+    return f"{r.tick_median_us:.0f} / {_fmt(r.tick_p99_us, '.0f')}"
+
+
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("scenario", "name"),
+    ("status", "status"),
+    ("duration s", "duration"),
+    ("solve s", "solve"),
+    ("peak speed / limit (m/s)", "speed"),
+    ("peak accel / limit (m/s²)", "accel"),
+    ("min margins inv, fwd", "margins"),
+    ("track err max / rms (mm)", "tracking"),
+    ("tick med / p99 (µs)", "tick"),
+)
+
+
+def _row(r: ScenarioResult) -> dict[str, str]:
+    return {
+        "name": r.name,
+        "status": r.status,
+        "duration": _fmt(r.duration_s, ".3f"),
+        "solve": _fmt(r.solve_time_s, ".3f"),
+        "speed": _against(r.peak_speed, r.speed_limit, r.speed_ratio),
+        "accel": _against(r.peak_acceleration, r.acceleration_limit, r.acceleration_ratio),
+        "margins": _margins(r),
+        "tracking": _tracking(r),
+        "tick": _tick(r),
+    }
+
+
+def summary_table(results: list[ScenarioResult], title: str = "screwplan bench") -> Any:
+    """The summary as a :class:`rich.table.Table` (one row per scenario)."""
+    from rich.table import Table
+
+    table = Table(title=title, header_style="bold")
+    for header, key in COLUMNS:
+        if key == "name":
+            table.add_column(header, justify="left", no_wrap=True, min_width=12)
+        else:
+            table.add_column(header, justify="left" if key == "status" else "right")
+    for r in results:
+        row = _row(r)
+        style = None if r.ok else "red"
+        if r.ok and r.violations:
+            style = "yellow"
+        table.add_row(*(row[key] for _, key in COLUMNS), style=style)
+    return table
+
+
+def _environment() -> dict[str, str]:
+    return {
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "platform": platform.platform(terse=True),
+    }
+
+
+def write_json(
+    results: list[ScenarioResult], path: str | Path, extra: dict[str, Any] | None = None
+) -> Path:
+    """Write ``{"environment": ..., "scenarios": [...]}`` (plus ``extra``) to ``path``."""
+    path = Path(path)
+    doc: dict[str, Any] = {"environment": _environment()}
+    doc.update(extra or {})
+    doc["scenarios"] = [r.to_dict() for r in results]
+    path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    return path
+
+
+def write_markdown(
+    results: list[ScenarioResult],
+    path: str | Path,
+    title: str = "screwplan bench report",
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write the Markdown report: the summary table, failures, violations and linked plots."""
+    path = Path(path)
+    env = _environment()
+    lines = [f"# {title}", ""]
+    lines.append(
+        f"Created {env['created']} on {env['platform']} ({env['machine']}), Python {env['python']}."
+    )
+    for k, v in (extra or {}).items():
+        lines.append(f"{k}: {v}.")
+    lines += ["", "| " + " | ".join(h for h, _ in COLUMNS) + " |"]
+    lines.append(
+        "|" + "|".join("---" if k in ("name", "status") else "--:" for _, k in COLUMNS) + "|"
+    )
+    for r in results:
+        row = _row(r)
+        lines.append("| " + " | ".join(row[k].replace("|", "/") for _, k in COLUMNS) + " |")
+    lines += [
+        "",
+        "Peak speed and acceleration are the largest `|qdot_j| / limit_j` and `|qddot_j| / "
+        "limit_j` over the trajectory resampled at 1 kHz through the inverse kinematics; margins "
+        "are the smallest inverse (per limb) and forward margins on the same samples, with their "
+        "bounds; tracking error is the closed-loop position error of the platform.",
+        "",
+    ]
+    failed = [r for r in results if not r.ok]
+    if failed:
+        lines += ["## Failures", ""]
+        lines += [f"- **{r.name}** (`{r.file}`): {r.reason}" for r in failed]
+        lines.append("")
+    flagged = [r for r in results if r.violations]
+    if flagged:
+        lines += ["## Limit violations on the resampled trajectory", ""]
+        for r in flagged:
+            lines.append(f"- **{r.name}**: " + "; ".join(r.violations[:10]))
+        lines.append("")
+    with_files = [r for r in results if r.files]
+    if with_files:
+        lines += ["## Plots", ""]
+        for r in with_files:
+            lines += [f"### {r.name}", ""]
+            lines += [f"![{Path(f).stem}]({f})" for f in r.files if f.endswith(".png")]
+            lines.append("")
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path

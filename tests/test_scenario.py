@@ -1,0 +1,327 @@
+"""Scenario files: every shipped one loads; every kind of broken file names its key."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import MotorLimits, ScenarioError, SingularityMargin
+from planner.scenario import (
+    GoughStewartSpec,
+    TsaiTahmasebiSpec,
+    load_scenario,
+    scenarios_dir,
+    shipped_scenarios,
+)
+from screwkin.pose import log_so3
+
+SHIPPED = shipped_scenarios()
+
+GOOD = """\
+[scenario]
+name = "test"
+
+[robot]
+model = "tsai_tahmasebi"
+platform_radius_m = 0.10
+limb_length_m = 0.25
+branches = [1, 1, 1]
+
+[limits]
+velocity_m_per_s = 0.5
+acceleration_m_per_s2 = 5.0
+lower_m = -0.45
+upper_m = 0.45
+
+[margin]
+inverse = 0.2
+forward = 0.05
+
+[task]
+kind = "point_to_point"
+start = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, 0.0] }
+goal = { position_m = [0.05, 0.02, 0.17], rotvec_deg = [0.0, 0.0, 20.0] }
+
+[planner]
+knots = 20
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_the_shipped_set_covers_the_required_kinds() -> None:
+    assert len(SHIPPED) >= 6
+    assert scenarios_dir() == Path(__file__).resolve().parent.parent / "scenarios"
+    loaded = [load_scenario(p) for p in SHIPPED]
+    kinds = {s.task.kind for s in loaded}
+    assert kinds == {"point_to_point", "waypoints", "fixed_path"}
+    assert any(isinstance(s.robot, GoughStewartSpec) for s in loaded)
+    assert len({s.name for s in loaded}) == len(loaded)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_every_shipped_scenario_loads_with_reachable_poses(path: Path) -> None:
+    s = load_scenario(path)
+    assert s.description
+    assert isinstance(s.limits, MotorLimits)
+    assert isinstance(s.margin, SingularityMargin)
+    model = s.build_model()
+    # The loader's own check, redone independently: the IK of start and goal holds the travel
+    # limits and the margins are above their bounds.
+    for spec in (s.task.start, s.task.goal, *s.task.waypoints):
+        pose = spec.to_pose()
+        q = np.asarray(model.inverse_kinematics(pose))
+        assert np.all(q >= s.limits.lower) and np.all(q <= s.limits.upper)
+        rep = model.singularity(pose)
+        assert rep.inverse_margin >= s.margin.inverse
+        assert rep.forward_margin >= s.margin.forward
+
+
+def test_values_and_units_are_converted_to_si(tmp_path: Path) -> None:
+    s = load_scenario(write(tmp_path, GOOD))
+    assert isinstance(s.robot, TsaiTahmasebiSpec)
+    assert s.robot.platform_radius == 0.10
+    np.testing.assert_allclose(s.limits.velocity, np.full(6, 0.5))
+    np.testing.assert_allclose(s.task.goal.rotvec, [0, 0, math.radians(20.0)])
+    np.testing.assert_allclose(log_so3(s.task.goal.to_pose().rotation), [0, 0, math.radians(20)])
+    assert s.planner.knots == 20
+    assert s.planner.weights() == {"time": 1.0}
+    rad = GOOD.replace(
+        "rotvec_deg = [0.0, 0.0, 20.0]", "rotvec_rad = [0.0, 0.0, 0.3490658503988659]"
+    )
+    s2 = load_scenario(write(tmp_path, rad, "rad.toml"))
+    np.testing.assert_allclose(s2.task.goal.rotvec, s.task.goal.rotvec)
+    quick = s.quick(knots=8)
+    assert quick.planner.knots == 8 and s.planner.knots == 20
+
+
+def test_fixed_path_samples_lie_on_the_circle(tmp_path: Path) -> None:
+    path = next(p for p in SHIPPED if load_scenario(p, check_poses=False).task.kind == "fixed_path")
+    s = load_scenario(path)
+    fp = s.task.path
+    poses = fp.poses(samples=50)
+    r = np.linalg.norm(poses.position[:, :2] - fp.center[:2], axis=1)
+    np.testing.assert_allclose(r, fp.radius, atol=1e-12)
+    np.testing.assert_allclose(poses.position[:, 2], fp.center[2])
+    np.testing.assert_allclose(poses.position[0], poses.position[-1], atol=1e-12)  # 360 deg
+
+
+def test_polyline_path_interpolates_vertices(tmp_path: Path) -> None:
+    text = GOOD.split("[task]")[0] + (
+        '[task]\nkind = "fixed_path"\n[task.path]\nshape = "polyline"\nsamples = 41\n'
+        "[[task.path.vertices]]\nposition_m = [0.0, 0.0, 0.17]\n"
+        "[[task.path.vertices]]\nposition_m = [0.04, 0.0, 0.17]\nrotvec_deg = [0, 0, 10]\n"
+    )
+    s = load_scenario(write(tmp_path, text))
+    poses = s.task.path.poses(s.robot.size)
+    np.testing.assert_allclose(poses.position[0], [0, 0, 0.17])
+    np.testing.assert_allclose(poses.position[-1], [0.04, 0, 0.17])
+    np.testing.assert_allclose(log_so3(poses.rotation[-1]), [0, 0, math.radians(10)], atol=1e-12)
+    # uniform in the length |dp| + size * |dtheta| of a single segment: equal steps
+    steps = np.linalg.norm(np.diff(poses.position, axis=0), axis=1)
+    np.testing.assert_allclose(steps, steps[0], rtol=1e-9)
+
+
+# (description, replace this, with this, key the message must name, words it must contain)
+BROKEN = [
+    ("missing table", "[margin]\ninverse = 0.2\nforward = 0.05\n", "", "margin", "missing"),
+    ("missing key", "velocity_m_per_s = 0.5\n", "", "limits.velocity_m_per_s", "missing"),
+    (
+        "unit left off the key",
+        "velocity_m_per_s = 0.5",
+        "velocity = 0.5",
+        "limits.velocity_m_per_s",
+        "did you mean",
+    ),
+    ("typo in a key", "knots = 20", "knotz = 20", "planner.knotz", "did you mean 'knots'"),
+    ("unknown table", "[planner]", "[planer]", "planer", "did you mean 'planner'"),
+    ("wrong type", "knots = 20", 'knots = "20"', "planner.knots", "integer"),
+    ("float for an integer", "knots = 20", "knots = 20.5", "planner.knots", "integer"),
+    ("boolean for a number", "inverse = 0.2", "inverse = true", "margin.inverse", "boolean"),
+    ("margin out of range", "inverse = 0.2", "inverse = 1.2", "margin.inverse", "[0, 1)"),
+    (
+        "negative limit",
+        "velocity_m_per_s = 0.5",
+        "velocity_m_per_s = -0.5",
+        "limits.velocity",
+        "positive",
+    ),
+    (
+        "wrong vector length",
+        "velocity_m_per_s = 0.5",
+        "velocity_m_per_s = [0.5, 0.5]",
+        "limits.velocity_m_per_s",
+        "6 numbers",
+    ),
+    ("lower above upper", "lower_m = -0.45", "lower_m = 0.5", "limits.lower_m", "lower < upper"),
+    (
+        "millimetres for metres",
+        "limb_length_m = 0.25",
+        "limb_length_m = 250",
+        "robot.limb_length_m",
+        "millimetres",
+    ),
+    (
+        "degrees under a radian key",
+        "rotvec_deg = [0.0, 0.0, 20.0]",
+        "rotvec_rad = [0.0, 0.0, 20.0]",
+        "task.goal.rotvec_rad",
+        "rotvec_deg",
+    ),
+    (
+        "both orientation units",
+        "rotvec_deg = [0.0, 0.0, 20.0]",
+        "rotvec_deg = [0.0, 0.0, 20.0], rotvec_rad = [0, 0, 0.3]",
+        "task.goal.rotvec_rad",
+        "once",
+    ),
+    ("bad branch", "branches = [1, 1, 1]", "branches = [1, 0, 1]", "robot.branches", "+1 or -1"),
+    ("unknown model", '"tsai_tahmasebi"', '"tsai_tahmasbi"', "robot.model", "did you mean"),
+    ("unknown task kind", '"point_to_point"', '"point2point"', "task.kind", "one of"),
+    (
+        "unreachable goal",
+        "[0.05, 0.02, 0.17]",
+        "[0.05, 0.02, 0.40]",
+        "task.goal",
+        "cannot reach",
+    ),
+    (
+        "goal too close to a singularity",
+        "inverse = 0.2",
+        "inverse = 0.99",
+        "task.start",
+        "inverse margin",
+    ),
+    (
+        "goal outside the travel",
+        "upper_m = 0.45",
+        "upper_m = 0.2",
+        "task.start",
+        "exceeds",
+    ),
+    (
+        "waypoints for point to point",
+        "[planner]",
+        "[[task.waypoints]]\nposition_m = [0, 0, 0.17]\n[planner]",
+        "task.waypoints",
+        "'waypoints'",
+    ),
+    (
+        "effort objective without duration",
+        "knots = 20",
+        'knots = 20\nobjective = "effort"',
+        "planner.duration_s",
+        "duration",
+    ),
+    (
+        "a path for point to point",
+        "[planner]",
+        '[task.path]\nshape = "circle"\n[planner]',
+        "task.path",
+        "fixed_path",
+    ),
+    (
+        "solver typo",
+        "[planner]",
+        '[controller]\nsolver = "osq"\n[planner]',
+        "controller.solver",
+        "osqp",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "words"),
+    [b[1:] for b in BROKEN],
+    ids=[b[0] for b in BROKEN],
+)
+def test_broken_files_name_the_key(
+    tmp_path: Path, old: str, new: str, key: str, words: str
+) -> None:
+    assert old in GOOD
+    path = write(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    err = info.value
+    assert err.path == str(path)
+    assert err.key == key or err.key.startswith(key), (err.key, str(err))
+    message = str(err)
+    assert message.startswith(f"{path}: {err.key}: ")
+    assert words in message, message
+
+
+def test_unreadable_and_invalid_toml(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "missing.toml")
+    with pytest.raises(ScenarioError, match=r"not valid TOML.*line 2"):
+        load_scenario(write(tmp_path, "[robot]\nmodel = \n"))
+
+
+def test_a_bad_design_names_the_robot_table(tmp_path: Path) -> None:
+    text = GOOD.replace("platform_radius_m = 0.10\nlimb_length_m = 0.25\n", "").replace(
+        "[robot]\n",
+        "[robot]\nplatform_points_m = [[0.1, 0, 0], [0.2, 0, 0], [0.3, 0, 0]]\n"
+        "revolute_axes = [[0, 1, 0], [0, 1, 0], [0, 1, 0]]\nlimb_lengths_m = [0.25, 0.25, 0.25]\n",
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text))
+    assert info.value.key == "robot"
+    # symmetric and general keys together
+    both = GOOD.replace("[robot]\n", "[robot]\nlimb_lengths_m = [0.25, 0.25, 0.25]\n")
+    with pytest.raises(ScenarioError, match=re.escape("robot.limb_lengths_m")):
+        load_scenario(write(tmp_path, both, "both.toml"))
+
+
+def test_check_poses_false_skips_the_model(tmp_path: Path) -> None:
+    text = GOOD.replace("[0.05, 0.02, 0.17]", "[0.05, 0.02, 0.40]")
+    s = load_scenario(write(tmp_path, text), check_poses=False)
+    assert s.task.goal.position[2] == pytest.approx(0.40)
+
+
+def test_scenarios_dir_follows_the_environment(tmp_path: Path, monkeypatch) -> None:
+    write(tmp_path, GOOD, "mine.toml")
+    monkeypatch.setenv("SCREWPLAN_SCENARIOS", str(tmp_path))
+    assert shipped_scenarios() == [tmp_path / "mine.toml"]
+    monkeypatch.setenv("SCREWPLAN_SCENARIOS", str(tmp_path / "nowhere"))
+    with pytest.raises(ScenarioError, match="SCREWPLAN_SCENARIOS"):
+        scenarios_dir()
+
+
+def test_the_bend_scenario_really_needs_a_bend() -> None:
+    """Its straight path (linear position, SO(3) geodesic) crosses the forward-margin bound, while
+    a path through a lifted midpoint stays above it: the claim of the scenario's comment."""
+    from screwkin.pose import exp_so3
+
+    s = load_scenario(scenarios_dir() / "bend_around_singularity.toml")
+    model = s.build_model()
+    a, b = s.task.start.to_pose(), s.task.goal.to_pose()
+    u = np.linspace(0.0, 1.0, 201)[:, None]
+    turn = log_so3(b.rotation @ a.rotation.T)
+    R = exp_so3(u * turn) @ a.rotation
+    straight = model.evaluate_batch(a.position + u * (b.position - a.position), R)
+    assert straight.reachable.all()
+    assert straight.forward_margin[[0, -1]].min() >= s.margin.forward
+    assert straight.forward_margin.min() < 0.75 * s.margin.forward
+    lifted = a.position + np.sin(np.pi * u) * [0.0, 0.0, 0.03]
+    bent = model.evaluate_batch(lifted, R)
+    assert bent.reachable.all()
+    assert bent.forward_margin.min() >= s.margin.forward
+    assert bent.inverse_margin.min() >= s.margin.inverse
+
+
+def test_a_fixed_path_task_takes_no_start_pose(tmp_path: Path) -> None:
+    text = GOOD.split("[task]")[0] + (
+        '[task]\nkind = "fixed_path"\nstart = { position_m = [0, 0, 0.17] }\n'
+        '[task.path]\nshape = "circle"\ncenter_m = [0, 0, 0.17]\nradius_m = 0.02\n'
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text))
+    assert info.value.key == "task.start" and "task.path" in str(info.value)
