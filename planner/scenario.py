@@ -48,7 +48,6 @@ cannot reach or that already breaks its limits.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import tomllib
@@ -64,6 +63,7 @@ from screwkin.pose import exp_so3, log_so3
 
 from .errors import InvalidLimitsError, ScenarioError
 from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, SingularityMargin
+from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
 
 __all__ = [
     "ControllerSettings",
@@ -82,9 +82,6 @@ __all__ = [
 
 #: Environment variable that points ``screwplan`` at another folder of scenario files.
 SCENARIOS_ENV = "SCREWPLAN_SCENARIOS"
-
-#: Lengths above this (m) are taken as a unit mistake (millimetres written as metres).
-_MAX_LENGTH_M = 10.0
 
 _OBJECTIVES = ("time", "effort", "margin")
 _SOLVERS = ("osqp", "daqp", "proxqp", "quadprog", "clarabel", "highs", "piqp", "cvxopt")
@@ -404,211 +401,19 @@ class Scenario:
 
 
 # --------------------------------------------------------------------------------------------
-# the reader: typed access to one TOML table, with unknown-key detection
-
-
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _type_name(x: Any) -> str:
-    if isinstance(x, bool):
-        return "a boolean"
-    if isinstance(x, dict):
-        return "a table"
-    if isinstance(x, list):
-        return f"a list of {len(x)}"
-    if isinstance(x, str):
-        return f"the string {x!r}"
-    return f"{type(x).__name__} {x!r}"
-
-
-_MISSING = object()
-
-
-class _Table:
-    """One TOML table with its dotted prefix; remembers which keys are known."""
-
-    def __init__(self, path: Path, prefix: str, data: Any) -> None:
-        self.path = path
-        self.prefix = prefix
-        if not isinstance(data, dict):
-            raise self.error("", f"expected a table, got {_type_name(data)}")
-        self.data = data
-        self.known: set[str] = set()
-
-    def dotted(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix and key else (key or self.prefix)
-
-    def error(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(str(self.path), self.dotted(key), message)
-
-    def has(self, key: str) -> bool:
-        self.known.add(key)
-        return key in self.data
-
-    def raw(self, key: str, default: Any = _MISSING, hint: str = "") -> Any:
-        self.known.add(key)
-        if key in self.data:
-            return self.data[key]
-        if default is _MISSING:
-            extra = f" ({hint})" if hint else ""
-            strays = [k for k in self.data if k not in self.known]
-            near = difflib.get_close_matches(key, strays, n=1, cutoff=0.5)
-            if near:
-                extra += f"; found {near[0]!r}: did you mean {key!r}?"
-            raise self.error(key, f"missing required key{extra}")
-        return default
-
-    def number(
-        self,
-        key: str,
-        default: Any = _MISSING,
-        *,
-        low: float | None = None,
-        high: float | None = None,
-        low_open: bool = False,
-        high_open: bool = False,
-        unit: str = "",
-    ) -> Any:
-        x = self.raw(key, default, hint=f"a number{_in(unit)}")
-        if key not in self.data:
-            return x
-        return self.check_number(key, x, low, high, low_open, high_open, unit)
-
-    def check_number(
-        self,
-        key: str,
-        x: Any,
-        low: float | None,
-        high: float | None,
-        low_open: bool,
-        high_open: bool,
-        unit: str,
-    ) -> float:
-        if not _is_number(x):
-            raise self.error(key, f"expected a number{_in(unit)}, got {_type_name(x)}")
-        x = float(x)
-        if not math.isfinite(x):
-            raise self.error(key, f"must be finite, got {x}")
-        bad_low = low is not None and (x <= low if low_open else x < low)
-        bad_high = high is not None and (x >= high if high_open else x > high)
-        if bad_low or bad_high:
-            lo = "-inf" if low is None else f"{low:g}"
-            hi = "inf" if high is None else f"{high:g}"
-            interval = f"{'(' if low_open or low is None else '['}{lo}, {hi}"
-            interval += ")" if high_open or high is None else "]"
-            hint = ""
-            if unit == "m" and high == _MAX_LENGTH_M and x > high:
-                hint = " (lengths are in metres, not millimetres)"
-            raise self.error(key, f"must be in {interval}{_in(unit)}, got {x:g}{hint}")
-        return x
-
-    def integer(self, key: str, default: Any = _MISSING, *, low: int | None = None) -> Any:
-        x = self.raw(key, default, hint="an integer")
-        if key not in self.data:
-            return x
-        if not isinstance(x, int) or isinstance(x, bool):
-            raise self.error(key, f"expected an integer, got {_type_name(x)}")
-        if low is not None and x < low:
-            raise self.error(key, f"must be at least {low}, got {x}")
-        return x
-
-    def string(self, key: str, default: Any = _MISSING, *, choices: tuple[str, ...] = ()) -> Any:
-        x = self.raw(
-            key, default, hint="one of " + ", ".join(map(repr, choices)) if choices else ""
-        )
-        if key not in self.data:
-            return x
-        if not isinstance(x, str):
-            raise self.error(key, f"expected a string, got {_type_name(x)}")
-        if choices and x not in choices:
-            near = difflib.get_close_matches(x, choices, n=1)
-            dym = f"; did you mean {near[0]!r}?" if near else ""
-            raise self.error(key, f"must be one of {', '.join(map(repr, choices))}, got {x!r}{dym}")
-        return x
-
-    def array(
-        self,
-        key: str,
-        shape: tuple[int, ...],
-        default: Any = _MISSING,
-        *,
-        unit: str = "",
-        scalar_ok: bool = False,
-    ) -> Any:
-        """A list (of lists) of numbers of the given shape (or one number if ``scalar_ok``)."""
-        what = ("a number or " if scalar_ok else "") + _shape_text(shape) + _in(unit)
-        x = self.raw(key, default, hint=what)
-        if key not in self.data:
-            return x
-        if scalar_ok and _is_number(x):
-            return self.check_number(key, x, None, None, False, False, unit)
-        try:
-            arr = _to_array(x, shape)
-        except ValueError:
-            raise self.error(key, f"expected {what}, got {_type_name(x)}") from None
-        if not np.all(np.isfinite(arr)):
-            raise self.error(key, "entries must be finite numbers")
-        return arr
-
-    def table(self, key: str, default: Any = _MISSING) -> Any:
-        x = self.raw(key, default, hint="a table")
-        if key not in self.data:
-            return x
-        return _Table(self.path, self.dotted(key), x)
-
-    def tables(self, key: str) -> list[_Table]:
-        x = self.raw(key, [])
-        if not isinstance(x, list):
-            raise self.error(key, f"expected a list of tables, got {_type_name(x)}")
-        return [_Table(self.path, f"{self.dotted(key)}[{i}]", item) for i, item in enumerate(x)]
-
-    def finish(self) -> None:
-        """Raise on the first key that nobody asked for, suggesting the nearest known key."""
-        for key in self.data:
-            if key not in self.known:
-                near = difflib.get_close_matches(key, sorted(self.known), n=1, cutoff=0.5)
-                dym = f"; did you mean {near[0]!r}?" if near else ""
-                known = ", ".join(sorted(self.known)) or "none"
-                raise self.error(key, f"unknown key{dym} (known keys here: {known})")
-
-
-def _in(unit: str) -> str:
-    return f" in {unit}" if unit else ""
-
-
-def _shape_text(shape: tuple[int, ...]) -> str:
-    if len(shape) == 1:
-        return f"a list of {shape[0]} numbers"
-    return f"a list of {shape[0]} lists of {shape[1]} numbers"
-
-
-def _to_array(x: Any, shape: tuple[int, ...]) -> np.ndarray:
-    def ok(v: Any, dims: tuple[int, ...]) -> bool:
-        if not dims:
-            return _is_number(v)
-        return isinstance(v, list) and len(v) == dims[0] and all(ok(e, dims[1:]) for e in v)
-
-    if not ok(x, shape):
-        raise ValueError
-    return np.asarray(x, dtype=float)
-
-
-# --------------------------------------------------------------------------------------------
 # sections
 
 
-def _pose(t: _Table) -> PoseSpec:
+def _pose(t: TomlTable) -> PoseSpec:
     position = t.array("position_m", (3,), unit="m")
-    if np.abs(position).max() > _MAX_LENGTH_M:
+    if np.abs(position).max() > MAX_LENGTH_M:
         raise t.error("position_m", "lengths are in metres; this looks like millimetres")
     rotvec = _rotvec(t, required=False)
     t.finish()
     return PoseSpec(position, np.zeros(3) if rotvec is None else rotvec)
 
 
-def _rotvec(t: _Table, *, required: bool = True) -> np.ndarray | None:
+def _rotvec(t: TomlTable, *, required: bool = True) -> np.ndarray | None:
     has_deg, has_rad = t.has("rotvec_deg"), t.has("rotvec_rad")
     if has_deg and has_rad:
         raise t.error("rotvec_rad", "give the orientation once: rotvec_deg or rotvec_rad")
@@ -631,20 +436,20 @@ def _rotvec(t: _Table, *, required: bool = True) -> np.ndarray | None:
     return r
 
 
-def _length(t: _Table, key: str, default: Any = _MISSING) -> Any:
-    return t.number(key, default, low=0.0, low_open=True, high=_MAX_LENGTH_M, unit="m")
+def _length(t: TomlTable, key: str, default: Any = MISSING) -> Any:
+    return t.number(key, default, low=0.0, low_open=True, high=MAX_LENGTH_M, unit="m")
 
 
-def _branches(t: _Table) -> tuple[int, int, int]:
+def _branches(t: TomlTable) -> tuple[int, int, int]:
     b = t.raw("branches", [1, 1, 1])
     if not (isinstance(b, list) and len(b) == 3 and all(v in (1, -1) for v in b)):
-        raise t.error("branches", f"expected three entries, each +1 or -1, got {_type_name(b)}")
+        raise t.error("branches", f"expected three entries, each +1 or -1, got {type_name(b)}")
     if any(isinstance(v, bool) for v in b):
         raise t.error("branches", "entries must be the integers 1 or -1, not booleans")
     return (int(b[0]), int(b[1]), int(b[2]))
 
 
-def _robot(t: _Table) -> RobotSpec:
+def _robot(t: TomlTable) -> RobotSpec:
     model = t.string("model", choices=("tsai_tahmasebi", "gough_stewart"))
     if model == "gough_stewart":
         return _gough_stewart(t)
@@ -665,8 +470,8 @@ def _robot(t: _Table) -> RobotSpec:
         if np.any(np.abs(norms - 1) > 1e-6):
             raise t.error("revolute_axes", f"each axis must be a unit vector, norms {norms}")
         lengths = t.array("limb_lengths_m", (3,), unit="m")
-        if np.any(lengths <= 0) or np.any(lengths > _MAX_LENGTH_M):
-            raise t.error("limb_lengths_m", f"must be in (0, {_MAX_LENGTH_M:g}] m, got {lengths}")
+        if np.any(lengths <= 0) or np.any(lengths > MAX_LENGTH_M):
+            raise t.error("limb_lengths_m", f"must be in (0, {MAX_LENGTH_M:g}] m, got {lengths}")
         spec = TsaiTahmasebiSpec(
             branches=branches,
             platform_points=_points(t, "platform_points_m", 3),
@@ -689,7 +494,7 @@ def _robot(t: _Table) -> RobotSpec:
     return spec
 
 
-def _gough_stewart(t: _Table) -> GoughStewartSpec:
+def _gough_stewart(t: TomlTable) -> GoughStewartSpec:
     general = ("base_points_m", "platform_points_m")
     symmetric = ("base_radius_m", "platform_radius_m", "base_half_angle_deg")
     symmetric += ("platform_half_angle_deg",)
@@ -721,26 +526,26 @@ def _gough_stewart(t: _Table) -> GoughStewartSpec:
     return spec
 
 
-def _points(t: _Table, key: str, n: int) -> np.ndarray:
+def _points(t: TomlTable, key: str, n: int) -> np.ndarray:
     pts = t.array(key, (n, 3), unit="m")
-    if np.abs(pts).max() > _MAX_LENGTH_M:
+    if np.abs(pts).max() > MAX_LENGTH_M:
         raise t.error(key, "lengths are in metres; this looks like millimetres")
     return pts
 
 
-def _limits(t: _Table) -> MotorLimits:
-    def per_axis(key: str, unit: str, default: Any = _MISSING, positive: bool = True) -> Any:
+def _limits(t: TomlTable) -> MotorLimits:
+    def per_axis(key: str, unit: str, default: Any = MISSING, positive: bool = True) -> Any:
         v = t.array(key, (6,), default, unit=unit, scalar_ok=True)
         if v is None or v is default:
             return v
         if positive and np.any(np.asarray(v) <= 0):
-            raise t.error(key, f"must be positive{_in(unit)}, got {v}")
+            raise t.error(key, f"must be positive{in_unit(unit)}, got {v}")
         return v
 
     def per_foot(key: str, unit: str) -> Any:
         v = t.array(key, (3,), None, unit=unit, scalar_ok=True)
         if v is not None and np.any(np.asarray(v) <= 0):
-            raise t.error(key, f"must be positive{_in(unit)}, got {v}")
+            raise t.error(key, f"must be positive{in_unit(unit)}, got {v}")
         return v
 
     kwargs = dict(
@@ -782,7 +587,7 @@ def _limits(t: _Table) -> MotorLimits:
         raise t.error(key, str(exc)) from None
 
 
-def _margin(t: _Table) -> SingularityMargin:
+def _margin(t: TomlTable) -> SingularityMargin:
     unit_interval = dict(low=0.0, high=1.0, high_open=True)
     inverse = t.number("inverse", **unit_interval)
     forward = t.number("forward", **unit_interval)
@@ -790,7 +595,7 @@ def _margin(t: _Table) -> SingularityMargin:
     return SingularityMargin(inverse=inverse, forward=forward)
 
 
-def _bounds(t: _Table) -> PlatformBounds:
+def _bounds(t: TomlTable) -> PlatformBounds:
     z_min = t.number("z_min_m", -math.inf, unit="m")
     z_max = t.number("z_max_m", math.inf, unit="m")
     if z_min >= z_max:
@@ -806,7 +611,7 @@ def _bounds(t: _Table) -> PlatformBounds:
     )
 
 
-def _fixed_path(t: _Table) -> FixedPath:
+def _fixed_path(t: TomlTable) -> FixedPath:
     shape = t.string("shape", choices=("circle", "polyline"))
     samples = t.integer("samples", 100, low=10)
     if shape == "circle":
@@ -840,7 +645,7 @@ def _fixed_path(t: _Table) -> FixedPath:
     return FixedPath(shape="polyline", samples=samples, vertices=vertices)
 
 
-def _task(t: _Table) -> Task:
+def _task(t: TomlTable) -> Task:
     kind = t.string("kind", choices=("point_to_point", "waypoints", "fixed_path"))
     if kind == "fixed_path":
         path = _fixed_path(t.table("path"))
@@ -864,7 +669,7 @@ def _task(t: _Table) -> Task:
     return Task(kind=kind, start=start, goal=goal, waypoints=waypoints)
 
 
-def _planner(t: _Table | None) -> PlannerSettings:
+def _planner(t: TomlTable | None) -> PlannerSettings:
     if t is None:
         return PlannerSettings()
     d = PlannerSettings()
@@ -881,7 +686,7 @@ def _planner(t: _Table | None) -> PlannerSettings:
     return s
 
 
-def _controller(t: _Table | None) -> ControllerSettings:
+def _controller(t: TomlTable | None) -> ControllerSettings:
     if t is None:
         return ControllerSettings()
     d = ControllerSettings()
@@ -906,7 +711,7 @@ def _controller(t: _Table | None) -> ControllerSettings:
     return s
 
 
-def _output(t: _Table | None) -> OutputSettings:
+def _output(t: TomlTable | None) -> OutputSettings:
     if t is None:
         return OutputSettings()
     s = OutputSettings(
@@ -953,10 +758,10 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), "", f"not valid TOML: {exc}") from None
 
-    root = _Table(path, "", data)
+    root = TomlTable(path, "", data)
     meta = root.table("scenario", {})
     if isinstance(meta, dict):
-        meta = _Table(path, "scenario", meta)
+        meta = TomlTable(path, "scenario", meta)
     name = meta.string("name", path.stem)
     description = meta.string("description", "")
     meta.finish()

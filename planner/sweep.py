@@ -103,7 +103,8 @@ from screwkin.pose import exp_so3
 
 from .errors import InfeasibleProblemError, LimitViolationError, PlannerError, ScenarioError
 from .limits import MotorLimits, SingularityMargin
-from .scenario import FixedPath, PoseSpec, Scenario, _Table, load_scenario, scenarios_dir
+from .scenario import FixedPath, PoseSpec, Scenario, load_scenario, scenarios_dir
+from .toml_table import TomlTable
 
 __all__ = [
     "PARAMETERS",
@@ -655,7 +656,7 @@ def pareto_front(values: Any, senses: Sequence[str]) -> np.ndarray:
 # loading
 
 
-def _resolve_scenario(t: _Table, key: str, sweep_path: Path) -> Path:
+def _resolve_scenario(t: TomlTable, key: str, sweep_path: Path) -> Path:
     ref = t.string(key)
     candidate = Path(ref)
     if candidate.suffix != ".toml":
@@ -693,7 +694,7 @@ def _task_poses(scenario: Scenario, samples: int) -> Pose:
     return FixedPath(shape="polyline", samples=samples, vertices=tuple(vertices)).poses(size)
 
 
-def _load_task(t: _Table, sweep_path: Path, cache: dict[Path, Scenario]) -> ScenarioTask:
+def _load_task(t: TomlTable, sweep_path: Path, cache: dict[Path, Scenario]) -> ScenarioTask:
     file = _resolve_scenario(t, "scenario", sweep_path)
     samples = t.integer("samples", 60, low=10)
     if file not in cache:
@@ -710,7 +711,7 @@ def _load_task(t: _Table, sweep_path: Path, cache: dict[Path, Scenario]) -> Scen
     )
 
 
-def _range_pair(t: _Table, key: str) -> tuple[float, float] | float:
+def _range_pair(t: TomlTable, key: str) -> tuple[float, float] | float:
     x = t.raw(key, hint="[low, high] in m, or one number for a slice")
     if isinstance(x, (int, float)) and not isinstance(x, bool):
         return t.check_number(key, x, -10.0, 10.0, False, False, "m")
@@ -720,7 +721,7 @@ def _range_pair(t: _Table, key: str) -> tuple[float, float] | float:
     return float(pair[0]), float(pair[1])
 
 
-def _region(t: _Table, name: str) -> Region:
+def _region(t: TomlTable, name: str) -> Region:
     if not _NAME.match(name):
         raise t.error("", "region names are letters, digits and underscores")
     ranges = [_range_pair(t, k) for k in ("x_m", "y_m", "z_m")]
@@ -746,7 +747,7 @@ def _region(t: _Table, name: str) -> Region:
     return Region(name, axes, height, exp_so3(np.radians(np.asarray(rot, dtype=float))))
 
 
-def _parameter(t: _Table, name: str) -> Parameter:
+def _parameter(t: TomlTable, name: str) -> Parameter:
     if name not in PARAMETERS:
         import difflib
 
@@ -774,7 +775,7 @@ def _parameter(t: _Table, name: str) -> Parameter:
     return Parameter(name, low, high, points=points)
 
 
-def _fixed(t: _Table | None) -> tuple[dict[str, float], tuple[int, int, int]]:
+def _fixed(t: TomlTable | None) -> tuple[dict[str, float], tuple[int, int, int]]:
     fixed = {k: v[3] for k, v in PARAMETERS.items()}
     if t is None:
         return fixed, (1, 1, 1)
@@ -804,7 +805,7 @@ _SCORE_KEYS = {
 }
 
 
-def _score(t: _Table, regions: dict[str, Region], sweep_path: Path, cache: dict) -> Score:
+def _score(t: TomlTable, regions: dict[str, Region], sweep_path: Path, cache: dict) -> Score:
     kind = t.string("kind", choices=tuple(SCORE_KINDS))
     needs, default_sense = SCORE_KINDS[kind]
     allowed = _SCORE_KEYS[kind]
@@ -825,7 +826,7 @@ def _score(t: _Table, regions: dict[str, Region], sweep_path: Path, cache: dict)
         region = regions[ref]
         if kind == "free_volume":
             m = t.table("margin", {})
-            m = m if isinstance(m, _Table) else _Table(t.path, t.dotted("margin"), m)
+            m = m if isinstance(m, TomlTable) else TomlTable(t.path, t.dotted("margin"), m)
             d = SingularityMargin()
             margin = SingularityMargin(
                 inverse=m.number("inverse", d.inverse, low=0.0, high=1.0, high_open=True),
@@ -866,10 +867,10 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         data = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), "", f"not valid TOML: {exc}") from None
-    root = _Table(path, "", data)
+    root = TomlTable(path, "", data)
 
     meta = root.table("sweep", {})
-    meta = meta if isinstance(meta, _Table) else _Table(path, "sweep", meta)
+    meta = meta if isinstance(meta, TomlTable) else TomlTable(path, "sweep", meta)
     name = meta.string("name", path.stem)
     description = meta.string("description", "")
     seed = meta.integer("seed", 0, low=0)
@@ -891,7 +892,7 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     fixed, branches = _fixed(design_table)
 
     ptable = root.table("parameters", {})
-    ptable = ptable if isinstance(ptable, _Table) else _Table(path, "parameters", ptable)
+    ptable = ptable if isinstance(ptable, TomlTable) else TomlTable(path, "parameters", ptable)
     parameters = []
     for pname in list(ptable.data):
         parameters.append(_parameter(ptable.table(pname), pname))
@@ -920,7 +921,7 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         raise root.error("sampling", f"{n_designs} designs; at most {_MAX_DESIGNS} per sweep")
 
     rtable = root.table("regions", {})
-    rtable = rtable if isinstance(rtable, _Table) else _Table(path, "regions", rtable)
+    rtable = rtable if isinstance(rtable, TomlTable) else TomlTable(path, "regions", rtable)
     regions = {rname: _region(rtable.table(rname), rname) for rname in list(rtable.data)}
     rtable.finish()
 
@@ -953,7 +954,7 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         constraints.append(Constraint(target, lo, hi))
 
     pt = root.table("pareto", {})
-    pt = pt if isinstance(pt, _Table) else _Table(path, "pareto", pt)
+    pt = pt if isinstance(pt, TomlTable) else TomlTable(path, "pareto", pt)
     chosen = pt.raw("scores", names)
     if not (isinstance(chosen, list) and chosen and all(isinstance(x, str) for x in chosen)):
         raise pt.error("scores", f"expected a non-empty list of score names, got {chosen!r}")
