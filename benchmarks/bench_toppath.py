@@ -12,6 +12,12 @@ and acceleration limits, the same 100 uniform gridpoints, rest to rest; toppra w
   against ``time_optimal_along_path`` from poses (IK, splines, travel and margin checks on the
   path, solve).
 
+The planner rows: ``checks=0`` and ``checks=1`` on toppra's grid exactly (``tolerance=None``);
+``default`` is what ``time_optimal_along_path`` does unless told otherwise: the 100 points plus
+the path knots, one interior check, and adaptive checks until the limits are certified to hold
+within 1 % everywhere (its "solve" is ``solve_timing_adaptive``: every solve, bound and
+refinement). A third case, a fast sweep on a sparse grid, makes the adaptive loop refine.
+
 Run: ``python benchmarks/bench_toppath.py``.
 """
 
@@ -26,7 +32,7 @@ import toppra.constraint
 
 from planner import MotorLimits, SingularityMargin, time_optimal_along_path
 from planner.path import SplinePath
-from planner.toppath import solve_timing
+from planner.toppath import discretisation_bound, solve_timing, solve_timing_adaptive
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 
@@ -69,41 +75,55 @@ def toppra_duration(algo, grid):
     return float(np.sum(2 * np.diff(grid) / (sd[1:] + sd[:-1])))
 
 
-def run_case(name, model, poses, limits, margin):
-    grid = np.linspace(0, 1, GRIDPOINTS)
+def run_case(name, model, poses, limits, margin, gridpoints=GRIDPOINTS):
+    grid = np.linspace(0, 1, gridpoints)
     path = SplinePath(model, poses)
     algo = toppra_solver(path, limits, grid)
     t_ref = toppra_duration(algo, grid)
     rows = []
     for checks in (0, 1):
         traj = time_optimal_along_path(
-            model, poses, limits, margin, gridpoints=grid, interior_checks=checks
+            model, poses, limits, margin, gridpoints=grid, interior_checks=checks, tolerance=None
         )
+        bound = discretisation_bound(path, limits, traj.timing, checks)
         solve = median_time(lambda c=checks: solve_timing(path, limits, grid, c))
         total = median_time(
             lambda c=checks: time_optimal_along_path(
-                model, poses, limits, margin, gridpoints=grid, interior_checks=c
+                model, poses, limits, margin, gridpoints=grid, interior_checks=c, tolerance=None
             )
         )
-        rows.append((checks, traj.duration, solve, total))
+        rows.append((f"checks={checks}", traj, bound, solve, total))
+    # The default grid: the uniform points and the path knots.
+    start = np.union1d(grid, path.s) if gridpoints == GRIDPOINTS else grid
+    given = None if gridpoints == GRIDPOINTS else grid
+    traj = time_optimal_along_path(model, poses, limits, margin, gridpoints=given)
+    bound = discretisation_bound(path, limits, traj.timing, 1)
+    solve = median_time(lambda: solve_timing_adaptive(path, limits, start))
+    total = median_time(
+        lambda: time_optimal_along_path(model, poses, limits, margin, gridpoints=given)
+    )
+    rows.append(("default", traj, bound, solve, total))
     ref_solve = median_time(lambda: algo.compute_parameterization(0, 0))
     ref_total = median_time(
         lambda: toppra_solver(path, limits, grid).compute_parameterization(0, 0)
     )
-    print(f"\n{name}: {len(poses)} path poses, {GRIDPOINTS} gridpoints, {path.n_motors} motors")
+    print(f"\n{name}: {len(poses)} path poses, {gridpoints} gridpoints, {path.n_motors} motors")
     print(
         f"  toppra (seidel)          duration {t_ref:.6f} s   solve {1e3 * ref_solve:7.3f} ms"
         f"   end to end {1e3 * ref_total:7.3f} ms"
     )
-    for checks, dur, solve, total in rows:
-        label = f"planner (checks={checks})"
+    for label, traj, bound, solve, total in rows:
+        dur = traj.duration
         print(
-            f"  {label:<24} duration {dur:.6f} s   solve {1e3 * solve:7.3f} ms"
+            f"  {'planner (' + label + ')':<24} duration {dur:.6f} s   solve {1e3 * solve:7.3f} ms"
             f"   end to end {1e3 * total:7.3f} ms"
         )
         print(
             f"  {'':<24} duration ratio {dur / t_ref:.6f} (<= 1.01)   solve-time ratio "
             f"{solve / ref_solve:.3f} (<= 3)   end-to-end ratio {total / ref_total:.3f}"
+        )
+        print(
+            f"  {'':<24} knots {len(traj.timing.s)}   certified excess {100 * bound.excess:.3f} %"
         )
 
 
@@ -123,6 +143,14 @@ def main():
         tt_path(60),
         MotorLimits(velocity=[0.3, 0.2, 0.3, 0.25, 0.3, 0.3], acceleration=[2, 1, 2, 1.5, 2, 2]),
         None,
+    )
+    run_case(
+        "Tsai-Tahmasebi, sparse grid (refined)",
+        tt,
+        tt_path(30),
+        MotorLimits(velocity=0.6, acceleration=1.0),
+        None,
+        gridpoints=30,
     )
 
 

@@ -21,14 +21,34 @@ for every ``theta in [0, 1]``. Each stage enforces the acceleration limits at bo
 (``theta = 0, 1``) and every limit at ``interior_checks`` equally spaced interior points. The
 stage LPs are solved by :mod:`planner._topp_core` (exact Fourier-Motzkin projection in the
 backward pass, a greedy forward pass), ending and starting at rest. With
-``interior_checks=0`` this is exactly toppra's problem (same optimum, to its 1e-4 safety shave).
+``interior_checks=0`` this is exactly toppra's problem (the same solution, to its 1e-4 safety
+shave). The greedy pass is not exactly optimal for this scheme (a constraint at ``s_{i+1}``
+involves ``u_i``): on some paths a timing with more checks, feasible for the same problem, is
+about 2e-4 faster.
 
-Between check points a limit can be exceeded by the chord error of the constraint function
-``g(s)``: ``h^2/8 max|g''|`` (``h`` the check spacing) plus ``h/4`` times any kink of ``g'``,
-which the cubic spline puts at its knots (its third derivative jumps there). The default grid
-therefore contains the path knots, and one interior check per interval keeps the excess at
-1 kHz resampling to about 1e-4 of the limit on the shipped examples (the tests bound it by the
-formula above); raise ``interior_checks`` or the number of gridpoints to shrink it further.
+Between check points a limit ``g(s) <= 1`` can be exceeded by the chord error of ``g``:
+``h^2/8 max|g''|`` (``h`` the check spacing) plus ``h/4`` times the kinks of ``g'``, which the
+cubic spline puts at its knots (its third derivative jumps there). With ``x`` linear in ``s``
+(slope ``2u``) and ``q'''`` piecewise constant:
+
+* acceleration ``g = (q_j' u + q_j'' x)/a_j``: ``g'' = 5 u q_j'''/a_j``, and ``g'`` jumps by
+  ``x [q_j''']/a_j`` at a knot;
+* velocity ``g = q_j'^2 x/v_j^2``: ``g'' = (2 (q_j''^2 + q_j' q_j''') x + 8 u q_j' q_j'')/v_j^2``,
+  so ``|q_j'| sdot <= v_j sqrt(1 + excess of g)``;
+* foot speed and acceleration alike with vector norms (each polygon face exceeded by ``e``
+  lets the disk be exceeded by ``e / cos(pi / P)``).
+
+:func:`discretisation_bound` evaluates these with the largest ``|u|``, ``x``, check spacing and
+spline derivatives over the whole path: a certificate, conservative (it charges the largest kink
+to every check interval, even where the knots are gridpoints). By default
+:func:`time_optimal_along_path` is adaptive: after a solve it evaluates the bound and, while it
+allows some limit to be exceeded by more than ``tolerance`` (1 % by default), checks every grid
+interval longer than the spacing the bound asks for as equal parts and solves again. The parts
+add check points, not variables (``sddot`` stays one constant per given interval; the timing
+gets knots at the part boundaries), so each solve is the given grid's problem with more
+constraints. ``tolerance=None`` uses the grid exactly as given. The default grid holds
+the path knots, and one interior check per interval keeps the actual excess at 1 kHz to about
+1e-4 of the limit on the shipped examples.
 
 Travel limits, foot travel regions and the singularity margin depend on the path only; they are
 checked before the timing is computed and a broken one raises
@@ -39,6 +59,7 @@ are not handled (TOPP-RA is a second-order method).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,10 +73,31 @@ from .limits import MotorLimits, SingularityMargin
 from .path import PathTiming, SplinePath
 from .trajectory import PathTrajectory
 
-__all__ = ["StageRows", "check_path", "stage_rows", "time_optimal_along_path"]
+__all__ = [
+    "DiscretisationBound",
+    "StageRows",
+    "check_path",
+    "discretisation_bound",
+    "solve_timing",
+    "solve_timing_adaptive",
+    "stage_rows",
+    "time_optimal_along_path",
+]
 
 #: Default number of gridpoints (uniform in s) when none are given.
 DEFAULT_GRIDPOINTS = 100
+
+#: Default ``tolerance``: limits may be exceeded by at most 1 % between check points.
+DEFAULT_TOLERANCE = 0.01
+
+#: Largest grid the adaptive refinement builds before it gives up.
+MAX_GRIDPOINTS = 20000
+
+#: Refinement rounds before the adaptive solve gives up (one or two suffice in practice).
+_MAX_ROUNDS = 8
+
+#: The refined spacing is this fraction of the one the bound asks for (u and x move on re-solve).
+_SPACING_SAFETY = 0.9
 
 #: Upper bound on ``sdot^2`` (1/s^2) where no velocity limit binds (a motionless stretch).
 _X_CAP = 1e12
@@ -103,24 +145,30 @@ def stage_rows(
     grid: np.ndarray,
     interior_checks: int = 1,
     foot_polygon_sides: int = 16,
+    splits: np.ndarray | None = None,
 ) -> StageRows:
     """Build the stage constraints of the discretised problem (see the module docstring).
 
     Rows are scaled so that ``C = 1``: acceleration rows are divided by the limit, velocity rows
     are ``(q_j'/v_j)^2 (x + 2 theta delta u) <= 1`` with only the tightest axis kept per point.
+    With ``splits`` (``(N,)`` integers ``k_i >= 1``) interval ``i`` is checked as if it were
+    ``k_i`` equal sub-intervals with ``interior_checks`` interior checks each, at the
+    ``theta = j / ((interior_checks + 1) k_i)``; its ``u`` stays one variable. Stages with fewer
+    check points repeat their ``theta = 1`` rows so that every stage has the same width.
     """
     N = len(grid) - 1
     d = np.diff(grid)
-    theta_acc = np.concatenate([[0.0], np.arange(1, interior_checks + 1) / (interior_checks + 1)])
-    theta_acc = np.append(theta_acc, 1.0)
-    theta_vel = theta_acc[1:-1]
+    k = np.ones(N, dtype=np.int64) if splits is None else np.asarray(splits, dtype=np.int64)
+    per = (interior_checks + 1) * k  # check sub-intervals of each grid interval
+    theta_acc = np.minimum(np.arange(per.max() + 1)[:, None] / per[None, :], 1.0)  # (T, N)
+    T = len(theta_acc)
     # Motor derivatives at every check point, (T, N, n).
-    s = grid[:-1][None, :] + theta_acc[:, None] * d[None, :]
+    s = grid[:-1][None, :] + theta_acc * d[None, :]
     _, dq, ddq = path.motor_derivatives(s.ravel())
     n = dq.shape[-1]
-    dq = dq.reshape(len(theta_acc), N, n)
-    ddq = ddq.reshape(len(theta_acc), N, n)
-    lever = (2 * theta_acc[:, None] * d[None, :])[..., None]  # dx/du at the check point
+    dq = dq.reshape(T, N, n)
+    ddq = ddq.reshape(T, N, n)
+    lever = (2 * theta_acc * d[None, :])[..., None]  # dx/du at the check point
     rows_A, rows_B = [], []
     # Acceleration: +-(q' + 2 theta d q'') u +- q'' x <= a_max.
     a_lim = limits.acceleration
@@ -133,11 +181,11 @@ def stage_rows(
     c = c.max(axis=-1)
     feet = n // 2
     if limits.foot_speed is not None:
-        fs = (dq.reshape(len(theta_acc), N, feet, 2) ** 2).sum(-1) / limits.foot_speed**2
+        fs = (dq.reshape(T, N, feet, 2) ** 2).sum(-1) / limits.foot_speed**2
         c = np.maximum(c, fs.max(axis=-1))
     x_cap = np.where(c[0] > 0, 1.0 / np.where(c[0] > 0, c[0], 1.0), _X_CAP)
     x_cap = np.minimum(x_cap, _X_CAP)
-    if len(theta_vel):
+    if T > 2:
         cv = c[1:-1]
         rows_A.append((cv * lever[1:-1, ..., 0])[..., None])
         rows_B.append(cv[..., None])
@@ -147,18 +195,233 @@ def stage_rows(
         ang = np.pi * np.arange(half) / half
         nrm = np.stack([np.cos(ang), np.sin(ang)], -1)  # (half, 2)
         shrink = np.cos(np.pi / foot_polygon_sides)
-        fq = (dq + lever * ddq).reshape(len(theta_acc), N, feet, 2)
-        fb = ddq.reshape(len(theta_acc), N, feet, 2)
+        fq = (dq + lever * ddq).reshape(T, N, feet, 2)
+        fb = ddq.reshape(T, N, feet, 2)
         bound = (limits.foot_acceleration * shrink)[:, None]
         Af = np.einsum("tnfi,ki->tnfk", fq, nrm) / bound
         Bf = np.einsum("tnfi,ki->tnfk", fb, nrm) / bound
-        Af = Af.reshape(len(theta_acc), N, -1)
-        Bf = Bf.reshape(len(theta_acc), N, -1)
+        Af = Af.reshape(T, N, -1)
+        Bf = Bf.reshape(T, N, -1)
         rows_A += [Af, -Af]
         rows_B += [Bf, -Bf]
     A = np.concatenate([np.moveaxis(r, 0, 1).reshape(N, -1) for r in rows_A], axis=1)
     B = np.concatenate([np.moveaxis(r, 0, 1).reshape(N, -1) for r in rows_B], axis=1)
     return StageRows(A, B, np.ones_like(A), x_cap)
+
+
+@dataclass(frozen=True)
+class DiscretisationBound:
+    """How far a timed path can exceed its limits between the points where they are enforced.
+
+    Each factor ``f >= 1`` bounds a limit everywhere along the path, not only at check points:
+    ``|qdot_j| <= velocity[j] v_j``, ``|qddot_j| <= acceleration[j] a_j``, and the same for the
+    foot speed and acceleration (``None`` when that limit is not set). See the module docstring
+    for the chord-error formulas.
+
+    Attributes
+    ----------
+    spacing
+        Largest distance in ``s`` between two neighbouring check points.
+    velocity, acceleration
+        ``(n_motors,)`` factors on the per-axis limits.
+    foot_speed, foot_acceleration
+        ``(n_motors // 2,)`` factors on the foot limits, or ``None``.
+    speed_terms
+        ``gamma`` of every speed-type limit (axes, then feet): factor ``sqrt(1 + gamma h^2)``.
+    accel_terms
+        ``(m, 2)`` ``(alpha, beta)`` of every acceleration-type limit: factor
+        ``1 + alpha h^2 + beta h`` (``h`` the check spacing, ``alpha`` from ``q'''``, ``beta``
+        from its jumps at the knots).
+    """
+
+    spacing: float
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    foot_speed: np.ndarray | None
+    foot_acceleration: np.ndarray | None
+    speed_terms: np.ndarray
+    accel_terms: np.ndarray
+
+    @property
+    def excess(self) -> float:
+        """The largest relative amount by which any limit can be exceeded (``max f - 1``)."""
+        factors = [self.velocity, self.acceleration, self.foot_speed, self.foot_acceleration]
+        return float(max(np.max(f) for f in factors if f is not None) - 1.0)
+
+    def spacing_for(self, tolerance: float) -> float:
+        """The largest check spacing at which every factor is ``<= 1 + tolerance``.
+
+        Keeps ``|u|`` and ``x`` of this timing; ``inf`` when no limit can be exceeded.
+        """
+        h = np.inf
+        gamma = self.speed_terms[self.speed_terms > 0]
+        if len(gamma):
+            h = min(h, float(np.sqrt(((1 + tolerance) ** 2 - 1) / gamma.max())))
+        alpha, beta = self.accel_terms[:, 0], self.accel_terms[:, 1]
+        live = (alpha > 0) | (beta > 0)
+        if np.any(live):
+            a, b = alpha[live], beta[live]
+            # Positive root of alpha h^2 + beta h = tolerance, in the form without cancellation.
+            h = min(h, float(np.min(2 * tolerance / (b + np.sqrt(b**2 + 4 * a * tolerance)))))
+        return h
+
+
+def _spline_maxima(path: SplinePath) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per spline piece: ``max |q'|``, ``max |q''|`` ``(P, n)``, ``q''' (P, n)`` and the knots.
+
+    ``q''`` is linear on a piece (largest at an end), ``q'`` quadratic (at an end or at its
+    vertex); ``q'''`` is constant on a piece (signed); the interior knots are ``(P - 1,)``.
+    """
+    c = path.q.c  # (4, P, n): c0 t^3 + c1 t^2 + c2 t + c3 on each piece
+    bp = path.q.x
+    L = np.diff(bp)[:, None]
+    dq_ends = path.dq(bp)
+    ddq_ends = path.ddq(bp)
+    M1 = np.maximum(np.abs(dq_ends[:-1]), np.abs(dq_ends[1:]))
+    c0, c1, c2 = c[0], c[1], c[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_star = np.where(c0 != 0, -c1 / (3 * np.where(c0 != 0, c0, 1.0)), -1.0)
+        at_vertex = np.abs(c2 - c1**2 / (3 * np.where(c0 != 0, c0, 1.0)))
+    inside = (t_star > 0) & (t_star < L)
+    M1 = np.where(inside, np.maximum(M1, at_vertex), M1)
+    M2 = np.maximum(np.abs(ddq_ends[:-1]), np.abs(ddq_ends[1:]))
+    D3 = 6 * c0
+    return M1, M2, D3, bp[1:-1]
+
+
+def _kinks_per_interval(jumps: np.ndarray, knots: np.ndarray, checks: np.ndarray) -> np.ndarray:
+    """Largest total kink ``(k,)`` in one check interval, at least the largest single kink.
+
+    ``jumps (P - 1, k)`` at ``knots``; a knot on a check point splits two intervals, where the
+    chord error is zero at the kink itself, but it is charged anyway (conservative).
+    """
+    if len(knots) == 0:
+        return np.zeros(jumps.shape[1])
+    largest = jumps.max(axis=0)
+    idx = np.clip(np.searchsorted(checks, knots, side="right") - 1, 0, len(checks) - 2)
+    sums = np.zeros((len(checks) - 1, jumps.shape[1]))
+    np.add.at(sums, idx, jumps)
+    return np.maximum(largest, sums.max(axis=0))
+
+
+def discretisation_bound(
+    path: SplinePath,
+    limits: MotorLimits,
+    timing: PathTiming,
+    interior_checks: int = 1,
+    foot_polygon_sides: int = 16,
+) -> DiscretisationBound:
+    """Certified bound on how far ``timing`` along ``path`` can exceed ``limits`` anywhere.
+
+    The limits hold at the check points (both ends and ``interior_checks`` equally spaced
+    interior points of every grid interval of ``timing.s``); between them each constraint
+    function deviates from its chord by at most ``h^2/8 max|g''| + h/4 (kinks of g')`` (module
+    docstring), with the largest ``|u| = |sddot|``, ``x = sdot^2``, check spacing ``h`` and
+    spline derivatives over the whole path. ``|q'|`` and ``|q''|`` are maximised exactly on each
+    spline piece (``q''`` linear, ``q'`` quadratic: ends and vertex), so the bound holds for
+    every ``s``, not only at samples.
+    """
+    grid = timing.s
+    theta = np.arange(interior_checks + 1) / (interior_checks + 1)
+    checks = np.append((grid[:-1, None] + theta[None, :] * np.diff(grid)[:, None]).ravel(), 1.0)
+    h = float(np.diff(grid).max() / (interior_checks + 1))
+    u = float(np.abs(timing.sddot).max())
+    x = float((timing.sdot**2).max())
+    n = path.n_motors
+    M1, M2, D3, knots = _spline_maxima(path)
+    d3 = np.abs(D3).max(axis=0)
+    jumps = np.abs(np.diff(D3, axis=0))
+    kink = _kinks_per_interval(jumps, knots, checks)
+    m1, m2 = M1.max(axis=0), M2.max(axis=0)
+    gpp = (2 * m2**2 + 2 * m1 * d3) * x + 8 * u * (M1 * M2).max(axis=0)
+    speed = [gpp / (8 * limits.velocity**2)]
+    accel = [np.stack([5 * u * d3, 2 * x * kink], axis=1) / (8 * limits.acceleration[:, None])]
+    foot_speed = foot_accel = None
+    feet = n // 2
+    if limits.foot_speed is not None or limits.foot_acceleration is not None:
+        F1 = np.linalg.norm(M1.reshape(-1, feet, 2), axis=-1)  # bounds |q_f'| by components
+        F2 = np.linalg.norm(M2.reshape(-1, feet, 2), axis=-1)  # |q_f''| is convex: ends
+        F3 = np.linalg.norm(D3.reshape(-1, feet, 2), axis=-1)
+        f3 = F3.max(axis=0)
+        fjumps = np.linalg.norm(np.diff(D3, axis=0).reshape(-1, feet, 2), axis=-1)
+        fkink = _kinks_per_interval(fjumps, knots, checks)
+        if limits.foot_speed is not None:
+            f1, f2 = F1.max(axis=0), F2.max(axis=0)
+            fgpp = (2 * f2**2 + 2 * f1 * f3) * x + 8 * u * (F1 * F2).max(axis=0)
+            speed.append(fgpp / (8 * limits.foot_speed**2))
+        if limits.foot_acceleration is not None:
+            scale = 8 * limits.foot_acceleration * np.cos(np.pi / foot_polygon_sides)
+            accel.append(np.stack([5 * u * f3, 2 * x * fkink], axis=1) / scale[:, None])
+    gamma = np.concatenate(speed)
+    ab = np.concatenate(accel)
+    v_factor = np.sqrt(1 + gamma * h**2)
+    a_factor = 1 + ab[:, 0] * h**2 + ab[:, 1] * h
+    if limits.foot_speed is not None:
+        foot_speed = v_factor[n:]
+    if limits.foot_acceleration is not None:
+        foot_accel = a_factor[n:]
+    return DiscretisationBound(h, v_factor[:n], a_factor[:n], foot_speed, foot_accel, gamma, ab)
+
+
+def _subdivide(grid: np.ndarray, splits: np.ndarray) -> np.ndarray:
+    """The gridpoints with interval ``i`` split into ``splits[i]`` equal parts."""
+    d = np.diff(grid)
+    first = np.repeat(np.cumsum(splits) - splits, splits)
+    frac = (np.arange(splits.sum()) - first) / np.repeat(splits, splits)
+    return np.append(np.repeat(grid[:-1], splits) + frac * np.repeat(d, splits), grid[-1])
+
+
+def solve_timing_adaptive(
+    path: SplinePath,
+    limits: MotorLimits,
+    grid: np.ndarray,
+    interior_checks: int = 1,
+    foot_polygon_sides: int = 16,
+    tolerance: float | None = DEFAULT_TOLERANCE,
+) -> tuple[PathTiming, DiscretisationBound]:
+    """TOPP-RA with check points added until :func:`discretisation_bound` is within tolerance.
+
+    Solves on ``grid``; while the bound lets some limit be exceeded by more than ``tolerance``,
+    splits (for checking) every interval longer than ``0.9 (interior_checks + 1) h*`` into
+    equal parts no longer than that (``h*`` the check spacing the bound asks for at this
+    timing's ``|u|`` and ``x``; the longest intervals get at least one more part) and solves
+    again. The split intervals keep one constant ``sddot`` each, so every solve is TOPP-RA's
+    problem on ``grid`` with more constraints and its timing a feasible point of that problem.
+    (Its duration is not bounded below by TOPP-RA's greedy solution of that problem exactly:
+    the greedy pass is not optimal for the interpolation scheme, and more checks can steer it
+    to a timing a little faster, by 2e-4 on some test paths.) The returned timing has a knot at
+    every split point, and its bound is that of ``interior_checks`` checks per knot interval.
+    With ``tolerance=None`` solves once.
+
+    Raises
+    ------
+    InvalidInputError
+        When the tolerance would need more than :data:`MAX_GRIDPOINTS` knots.
+    InfeasibleProblemError
+        As :func:`solve_timing`.
+    """
+    d = np.diff(grid)
+    splits = np.ones(len(d), dtype=np.int64)
+    for _ in range(_MAX_ROUNDS):
+        timing = solve_timing(path, limits, grid, interior_checks, foot_polygon_sides, splits)
+        bound = discretisation_bound(path, limits, timing, interior_checks, foot_polygon_sides)
+        if tolerance is None or bound.excess <= tolerance:
+            return timing, bound
+        step = _SPACING_SAFETY * (interior_checks + 1) * bound.spacing_for(tolerance)
+        part = d / splits
+        longest = part >= part.max() * (1 - 1e-12)
+        need = np.minimum(np.ceil(d / max(step, np.finfo(float).tiny) - 1e-9), MAX_GRIDPOINTS + 1)
+        more = np.maximum(splits, need.astype(np.int64))
+        more = np.where(longest, np.maximum(more, splits + 1), more)
+        if more.sum() + 1 > MAX_GRIDPOINTS:
+            break
+        splits = more
+    raise InvalidInputError(
+        "tolerance",
+        f"holding the limits to within {tolerance:.3g} between check points needs more than "
+        f"{MAX_GRIDPOINTS} check intervals on this path (with {splits.sum()} the bound allows "
+        f"{bound.excess:.3g}); raise the tolerance, or pass tolerance=None to keep the given grid",
+    )
 
 
 def check_path(
@@ -235,6 +498,7 @@ def time_optimal_along_path(
     *,
     interior_checks: int = 1,
     foot_polygon_sides: int = 16,
+    tolerance: float | None = DEFAULT_TOLERANCE,
 ) -> PathTrajectory:
     """Fastest timing of a fixed pose path under motor limits, from rest to rest.
 
@@ -251,24 +515,31 @@ def time_optimal_along_path(
     margin
         Singularity margin checked on the path, or ``None``.
     gridpoints
-        Number of uniform gridpoints, or an increasing array of ``s`` from 0 to 1. The default
-        is 100 uniform points together with the path's own ``s_k`` (where the third derivative
-        of ``q(s)`` jumps).
+        Number of uniform gridpoints, or an increasing array of ``s`` from 0 to 1: the initial
+        grid, refined as ``tolerance`` asks. The default is 100 uniform points together with
+        the path's own ``s_k`` (where the third derivative of ``q(s)`` jumps).
     interior_checks
-        Interior points of each grid interval at which the limits are also enforced (0 gives
-        TOPP-RA's plain interpolation scheme).
+        Interior points of each grid interval at which the limits are also enforced (0 with
+        ``tolerance=None`` gives TOPP-RA's plain interpolation scheme on the given grid).
     foot_polygon_sides
         Sides of the polygon that replaces each foot-acceleration disk (even, >= 4).
+    tolerance
+        Relative amount (dimensionless, default 0.01 = 1 %) by which the returned trajectory
+        may exceed any velocity or acceleration limit (per axis and per foot) anywhere along
+        the path, between check points included. The grid is refined until
+        :func:`discretisation_bound` certifies it (see the module docstring). ``None`` keeps
+        the grid as given, without that guarantee.
 
     Returns
     -------
     PathTrajectory
-        The timed path; its knots are the gridpoints.
+        The timed path; its knots are the (possibly refined) gridpoints, ``traj.timing.s``.
 
     Raises
     ------
     InvalidInputError
-        Too few poses, bad gridpoints, or a path that does not move the motors.
+        Too few poses, bad gridpoints or tolerance, a path that does not move the motors, or a
+        tolerance that would need more than :data:`MAX_GRIDPOINTS` gridpoints.
     InvalidLimitsError
         Limits for a different number of motor axes.
     LimitViolationError
@@ -289,6 +560,16 @@ def time_optimal_along_path(
         and foot_polygon_sides % 2 == 0
     ):
         raise InvalidInputError("foot_polygon_sides", "expected an even integer >= 4")
+    if tolerance is not None and not (
+        isinstance(tolerance, int | float | np.floating)
+        and not isinstance(tolerance, bool)
+        and np.isfinite(tolerance)
+        and tolerance > 0
+    ):
+        raise InvalidInputError(
+            "tolerance",
+            f"expected a positive number (e.g. 0.01 for 1 %) or None, got {tolerance!r}",
+        )
     path = SplinePath(model, poses)
     if path.n_motors != limits.n_axes:
         raise InvalidLimitsError(
@@ -299,7 +580,9 @@ def time_optimal_along_path(
     grid = _grid(gridpoints, path.s)
     mids = 0.5 * (grid[1:] + grid[:-1])
     check_path(path, limits, margin, np.union1d(grid, mids))
-    timing = solve_timing(path, limits, grid, interior_checks, foot_polygon_sides)
+    timing, _ = solve_timing_adaptive(
+        path, limits, grid, interior_checks, foot_polygon_sides, tolerance
+    )
     return PathTrajectory(model, path, timing)
 
 
@@ -309,9 +592,14 @@ def solve_timing(
     grid: np.ndarray,
     interior_checks: int = 1,
     foot_polygon_sides: int = 16,
+    splits: np.ndarray | None = None,
 ) -> PathTiming:
-    """TOPP-RA on prepared data: the rest-to-rest time-optimal :class:`PathTiming`."""
-    rows = stage_rows(path, limits, grid, interior_checks, foot_polygon_sides)
+    """TOPP-RA on prepared data: the rest-to-rest time-optimal :class:`PathTiming`.
+
+    With ``splits`` (see :func:`stage_rows`) the timing gets knots at the split points too
+    (``sdot^2`` is linear on each interval of ``grid``, so they change nothing but the knots).
+    """
+    rows = stage_rows(path, limits, grid, interior_checks, foot_polygon_sides, splits)
     deltas = np.diff(grid)
     K, bad = backward_pass(rows.A, rows.B, rows.C, deltas, rows.x_cap, 0.0)
     if bad >= 0:
@@ -321,4 +609,7 @@ def solve_timing(
             f"no timing holds the motor limits from s = {grid[bad]:.4f} to the end at rest",
         )
     x, _ = forward_pass(rows.A, rows.B, rows.C, deltas, K, 0.0)
+    if splits is not None and np.any(np.asarray(splits) > 1):
+        fine = _subdivide(grid, np.asarray(splits, dtype=np.int64))
+        return PathTiming.from_sdot_squared(fine, np.interp(fine, grid, x))
     return PathTiming.from_sdot_squared(grid, x)

@@ -12,7 +12,7 @@ import toppra
 import toppra.algorithm
 import toppra.constraint
 from _toy_model import LinearToy, ToyLegs
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from planner import (
@@ -26,7 +26,7 @@ from planner import (
 )
 from planner._topp_core import backward_pass
 from planner.path import SplinePath
-from planner.toppath import stage_rows
+from planner.toppath import discretisation_bound, stage_rows
 from screwkin.errors import InvalidInputError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
@@ -127,7 +127,9 @@ def assert_holds_limits(traj, limits, interior_checks=1, rate=1000.0, loosest=1.
 )
 def test_duration_matches_toppra(model, poses, limits):
     ref = toppra_duration(SplinePath(model, poses), limits, GRID)
-    plain = time_optimal_along_path(model, poses, limits, gridpoints=GRID, interior_checks=0)
+    plain = time_optimal_along_path(
+        model, poses, limits, gridpoints=GRID, interior_checks=0, tolerance=None
+    )
     # Same discretisation as toppra: the same optimum up to toppra's 1e-4 safety shave.
     assert plain.duration == pytest.approx(ref, rel=2e-4)
     traj = time_optimal_along_path(model, poses, limits, gridpoints=GRID)
@@ -141,14 +143,19 @@ def test_duration_matches_toppra(model, poses, limits):
     v=st.floats(0.02, 0.5),
     a=st.floats(0.2, 5.0),
 )
+@example(amp=1.0, phase=0.0, v=0.5, a=1.0)  # 60 fixed gridpoints certified only 1.07 %
 def test_random_paths_match_toppra_and_hold_limits(amp, phase, v, a):
     model = ToyLegs()
     poses = toy_path(15, amp, phase)
     limits = MotorLimits(velocity=v, acceleration=a)
     traj = time_optimal_along_path(model, poses, limits, gridpoints=60)
-    ref = toppra_duration(traj.path, limits, np.linspace(0, 1, 60))
+    grid = np.linspace(0, 1, 60)
+    ref = toppra_duration(traj.path, limits, grid)
     assert traj.duration <= 1.01 * ref
-    assert traj.duration >= ref * (1 - 2e-4)
+    # Faster than toppra is allowed only as a feasible point of toppra's own problem: its greedy
+    # forward pass is not optimal for this discretisation (a constraint at s_{i+1} depends on
+    # u_i), and on some paths the interior checks find a timing up to ~3e-4 shorter.
+    assert_feasible_on_toppra_grid(traj, limits, grid)
     assert_holds_limits(traj, limits, rate=400.0)
 
 
@@ -168,8 +175,9 @@ def test_finer_checks_reduce_violations_between_gridpoints():
     limits = MotorLimits(velocity=0.2, acceleration=1.5)
     worst_v, worst_a = [], []
     for checks in (0, 1, 3):
+        # The grid fixed (no adaptive checks), to see what the checks alone do.
         traj = time_optimal_along_path(
-            ToyLegs(), toy_path(), limits, gridpoints=40, interior_checks=checks
+            ToyLegs(), toy_path(), limits, gridpoints=40, interior_checks=checks, tolerance=None
         )
         smp = assert_holds_limits(traj, limits, checks, loosest=1.05)
         worst_v.append(np.abs(smp.qdot / limits.velocity).max())
@@ -178,6 +186,104 @@ def test_finer_checks_reduce_violations_between_gridpoints():
     # The worst acceleration may sit where the interval's end check binds and its midpoint
     # does not, so one midpoint need not change it; more checks do.
     assert worst_a[0] >= worst_a[1] > worst_a[2] >= 1 - 1e-9
+
+
+def dense_motor_rates(traj, n=100001):
+    """``qdot``, ``qddot`` at ``n`` uniform ``s``, from the timing's own ``sdot^2`` (linear on
+    each knot interval) and the spline: an evaluation in ``s``, independent of time samples."""
+    tm = traj.timing
+    s = np.linspace(0, 1, n)
+    i = np.clip(np.searchsorted(tm.s, s, side="right") - 1, 0, len(tm.sddot) - 1)
+    u = tm.sddot[i]
+    x = np.maximum(tm.sdot[i] ** 2 + 2 * u * (s - tm.s[i]), 0.0)
+    _, d1, d2 = traj.path.motor_derivatives(s)
+    return d1 * np.sqrt(x)[:, None], d1 * u[:, None] + d2 * x[:, None]
+
+
+def assert_feasible_on_toppra_grid(traj, limits, grid):
+    """The timing has ``sdot^2`` linear on every interval of ``grid`` (so it is a point of
+    TOPP-RA's problem there) and meets every constraint of that problem (no interior checks)."""
+    x = traj.timing.sdot**2
+    on_grid = np.isin(traj.timing.s, grid)
+    assert on_grid.sum() == len(grid)
+    np.testing.assert_allclose(x, np.interp(traj.timing.s, grid, x[on_grid]), atol=1e-12)
+    rows = stage_rows(traj.path, limits, grid, interior_checks=0)
+    xg = x[on_grid]
+    u = np.diff(xg) / (2 * np.diff(grid))
+    assert np.all(rows.A * u[:, None] + rows.B * xg[:-1, None] <= 1 + 1e-9)
+
+
+def test_adaptive_checks_certify_the_limits_between_gridpoints():
+    """The regression: 60 fixed gridpoints with one interior check left the acceleration limit
+    certified only to 1.07 %; by default checks are added until the bound is within 1 %."""
+    model, poses = ToyLegs(), toy_path(15, 1.0, 0.0)
+    limits = MotorLimits(velocity=0.5, acceleration=1.0)
+    grid = np.linspace(0, 1, 60)
+    fixed = time_optimal_along_path(model, poses, limits, gridpoints=60, tolerance=None)
+    assert discretisation_bound(fixed.path, limits, fixed.timing).excess > 0.01
+    traj = time_optimal_along_path(model, poses, limits, gridpoints=60)
+    bound = discretisation_bound(traj.path, limits, traj.timing)
+    assert bound.excess <= 0.01
+    assert len(traj.timing.s) > 60 and np.all(np.isin(grid, traj.timing.s))
+    # The exact maxima of the spline derivatives give at least the sampled formula's bound.
+    v_tol, a_tol = discretisation_tolerances(traj, limits)
+    assert np.all(v_tol <= bound.velocity + 1e-12) and np.all(a_tol <= bound.acceleration + 1e-12)
+    qdot, qddot = dense_motor_rates(traj)
+    assert np.all(np.abs(qdot).max(0) <= limits.velocity * bound.velocity)
+    assert np.all(np.abs(qddot).max(0) <= limits.acceleration * bound.acceleration)
+    # The added checks add no freedom: sdot^2 stays linear on every given interval, so the
+    # timing is a feasible point of TOPP-RA's problem on the given grid ...
+    assert_feasible_on_toppra_grid(traj, limits, grid)
+    # ... and within 1 % of toppra's duration there.
+    ref = toppra_duration(traj.path, limits, grid)
+    assert ref * (1 - 2e-4) <= traj.duration <= 1.01 * ref
+
+
+@pytest.mark.parametrize(("gridpoints", "feet"), [(8, False), (12, True), (25, True)])
+def test_bound_dominates_the_excess_on_coarse_grids(gridpoints, feet):
+    """Where the excess is large the bound must still cover it, per axis and per foot."""
+    foot = {"foot_speed": 0.3, "foot_acceleration": 2.5} if feet else {}
+    limits = MotorLimits(velocity=[0.3, 0.2, 0.3, 0.25, 0.3, 0.3], acceleration=2.0, **foot)
+    traj = time_optimal_along_path(TT, tt_path(), limits, gridpoints=gridpoints, tolerance=None)
+    bound = discretisation_bound(traj.path, limits, traj.timing)
+    qdot, qddot = dense_motor_rates(traj)
+    ratios = [np.abs(qdot).max(0) / limits.velocity, np.abs(qddot).max(0) / limits.acceleration]
+    factors = [bound.velocity, bound.acceleration]
+    if feet:
+        ratios.append(np.linalg.norm(qdot.reshape(-1, 3, 2), axis=-1).max(0) / 0.3)
+        ratios.append(np.linalg.norm(qddot.reshape(-1, 3, 2), axis=-1).max(0) / 2.5)
+        factors += [bound.foot_speed, bound.foot_acceleration]
+    else:
+        assert bound.foot_speed is None and bound.foot_acceleration is None
+    for r, f in zip(ratios, factors, strict=True):
+        assert np.all(r <= f)
+    # The coarse grid does exceed a limit between check points, so the check can fail.
+    assert max(r.max() for r in ratios) > 1.002
+    assert bound.excess == pytest.approx(max(f.max() for f in factors) - 1)
+
+
+@pytest.mark.parametrize("tolerance", [1e-2, 1e-3])
+def test_tolerance_holds_every_limit_everywhere(tolerance):
+    limits = MotorLimits(velocity=0.6, acceleration=1.0, foot_speed=0.5, foot_acceleration=1.2)
+    traj = time_optimal_along_path(TT, tt_path(), limits, gridpoints=30, tolerance=tolerance)
+    bound = discretisation_bound(traj.path, limits, traj.timing)
+    assert bound.excess <= tolerance
+    qdot, qddot = dense_motor_rates(traj)
+    assert np.abs(qdot / limits.velocity).max() <= 1 + tolerance
+    assert np.abs(qddot / limits.acceleration).max() <= 1 + tolerance
+    assert np.linalg.norm(qdot.reshape(-1, 3, 2), axis=-1).max() <= 0.5 * (1 + tolerance)
+    assert np.linalg.norm(qddot.reshape(-1, 3, 2), axis=-1).max() <= 1.2 * (1 + tolerance)
+    smp = traj.sample_at_rate(1000.0)
+    assert np.abs(smp.qddot / limits.acceleration).max() <= 1 + tolerance
+
+
+def test_bad_tolerance():
+    poses, limits = toy_path(), MotorLimits(0.2, 1.5)
+    for bad in (0.0, -0.01, float("nan"), float("inf"), "1%", True):
+        with pytest.raises(InvalidInputError, match="tolerance"):
+            time_optimal_along_path(ToyLegs(), poses, limits, tolerance=bad)
+    with pytest.raises(InvalidInputError, match=r"tolerance.*gridpoints|check intervals"):
+        time_optimal_along_path(ToyLegs(), poses, limits, tolerance=1e-12)
 
 
 # --------------------------------------------------------------------------- closed form
