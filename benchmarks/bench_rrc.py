@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 import warnings
 
@@ -98,7 +99,9 @@ def main() -> None:
             t = pink_ticks(args.ticks // 5) if name == "pink" else rrc_ticks(name, args.ticks)
             t = t[len(t) // 20 :]  # drop the first 5 % (start-up transient)
             results[name].append((np.median(t) * 1e6, np.percentile(t, 99) * 1e6))
+    load = os.getloadavg()
     print(f"tick times over {args.repeats} repeats (median of the repeats), microseconds")
+    print(f"  (load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores)")
     med = {}
     for name, label in (
         ("osqp", "screwplan RRC, OSQP"),

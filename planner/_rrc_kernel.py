@@ -1,9 +1,13 @@
-"""Compiled (numba) assembly of the resolved-rate QP: one call per tick.
+"""Compiled (numba) assembly of the resolved-rate QP: two calls per tick.
 
-Private to :mod:`planner.rrc`, which documents the mathematics. This module turns the
-kinematic state of one tick into the QP data in preallocated arrays, with scalar loops that numba
-compiles to straight-line code (the numpy version of the same steps costs ~150 us a tick in
-interpreter overhead; this one ~2 us). ``tests/test_rrc.py`` checks it against numpy.
+Private to :mod:`planner.rrc`, which documents the mathematics. :func:`tick` turns the measured
+state and the packed kinematic state of one tick into the QP data, and :func:`finish` checks and
+commits the solver's answer. Both read and write preallocated flat buffers (the controller's
+``fb`` with the segments :data:`F_SEGMENTS`, the QP's ``DenseQP.data``) through one integer
+layout ``ci``, so a call unboxes a dozen arguments instead of ~50 (each array argument of a
+compiled call costs ~70 ns to unbox; the numpy version of the same steps costs ~150 us a tick in
+interpreter overhead). The scalar loops compile to straight-line code. ``tests/test_rrc.py``
+checks the assembly against numpy.
 """
 
 from __future__ import annotations
@@ -14,6 +18,11 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "BAD_FEEDFORWARD",
+    "BAD_Q",
+    "CI_HEADER",
+    "F_SCALARS",
+    "F_SEGMENTS",
     "KIN_SINGULAR",
     "all_finite",
     "assemble_box",
@@ -21,12 +30,46 @@ __all__ = [
     "braking",
     "clip_check",
     "count_active",
+    "finish",
     "rotation_log",
+    "tick",
 ]
 
 #: Return value of :func:`assemble_rows` when ``J_x`` is singular or an input is not finite
 #: (otherwise it returns the number of relaxed rows, >= 0).
 KIN_SINGULAR = -1
+#: Returns of :func:`tick` when the measured ``q`` / the feedforward is not finite.
+BAD_Q = -2
+BAD_FEEDFORWARD = -3
+
+#: Segments of the controller's one flat float buffer ``fb``, in order: constants, state, work.
+#: ``ci[CI_HEADER + k]`` is where segment ``k`` starts (and ``ci[CI_HEADER + k + 1]`` its end).
+F_SEGMENTS = (
+    # constants (set at construction)
+    "velocity", "adt", "brake_acc", "lower", "upper", "K", "W", "m_min", "A_const",
+    "poly_speed", "poly_acc", "edge_nrm", "edge_b", "edge_a", "disk_c", "disk_r", "disk_a",
+    "scalars",
+    # state carried between ticks
+    "u_prev", "v_est", "q_ref",
+    # work of one tick (what the step report exposes)
+    "X", "src", "err", "xd", "margins", "M", "true_l", "true_u", "x", "twist", "residual",
+)  # fmt: skip
+#: Entries of the ``scalars`` segment.
+F_SCALARS = (
+    "gamma", "dt", "w_post", "k_post", "w_damp", "w_margin", "backoff", "lag", "lag_alpha",
+    "tolerance",
+)  # fmt: skip
+#: ``ci[:CI_HEADER]``: n, n_barriers, m_rows, poly_start, poly_stop, n_edges, n_disks; then the
+#: segment starts of ``fb`` (``len(F_SEGMENTS) + 1``), of the QP data (8, :attr:`DenseQP.offsets`),
+#: and the edge rows, edge feet, disk rows, disk feet.
+CI_HEADER = 7
+
+(
+    _VEL, _ADT, _BRAKE, _LOWER, _UPPER, _K, _W, _MMIN, _ACONST, _PSPEED, _PACC, _ENRM, _EB, _EA,
+    _DC, _DR, _DA, _SCAL, _UPREV, _VEST, _QREF, _X, _SRC, _ERR, _XD, _MARG, _M, _TL, _TU, _XS,
+    _TW, _RES,
+) = range(len(F_SEGMENTS))  # fmt: skip
+(_GAMMA, _DT, _WPOST, _KPOST, _WDAMP, _WMARGIN, _BACKOFF, _LAG, _LAGA, _TOL) = range(len(F_SCALARS))
 
 _INF = np.inf
 
@@ -82,6 +125,19 @@ def rotation_log(R: np.ndarray, out: np.ndarray) -> None:
     else:
         k = t / (2.0 * math.sin(t))
         out[0], out[1], out[2] = k * v0, k * v1, k * v2
+
+
+@njit(cache=True)
+def _seg(fb: np.ndarray, ci: np.ndarray, k: int) -> np.ndarray:
+    """Segment ``k`` of ``F_SEGMENTS`` in the flat buffer ``fb`` (a view)."""
+    return fb[ci[CI_HEADER + k] : ci[CI_HEADER + k + 1]]
+
+
+@njit(cache=True)
+def _qseg(qd: np.ndarray, ci: np.ndarray, k: int) -> np.ndarray:
+    """Part ``k`` of ``P, q, lb, ub, A, l, u`` in the QP data ``qd`` (a view)."""
+    o = CI_HEADER + len(F_SEGMENTS) + 1
+    return qd[ci[o + k] : ci[o + k + 1]]
 
 
 @njit(cache=True)
@@ -168,62 +224,64 @@ def assemble_rows(
     pm: np.ndarray,
     Rt: np.ndarray,
     pt: np.ndarray,
-    Jx: np.ndarray,
-    Jq: np.ndarray,
-    G: np.ndarray,
-    margins: np.ndarray,
-    err: np.ndarray,
-    ff: np.ndarray,
-    K: np.ndarray,
-    W: np.ndarray,
     q: np.ndarray,
-    X: np.ndarray,
-    up: np.ndarray,
-    q_ref: np.ndarray,
-    m_min: np.ndarray,
-    gamma: float,
-    dt: float,
-    w_post: float,
-    k_post: float,
-    w_damp: float,
-    w_margin: float,
-    A_const: np.ndarray,
-    poly_start: int,
-    poly_stop: int,
-    poly_speed: np.ndarray,
-    poly_acc: np.ndarray,
-    edge_row: np.ndarray,
-    edge_foot: np.ndarray,
-    edge_nrm: np.ndarray,
-    edge_b: np.ndarray,
-    edge_a: np.ndarray,
-    disk_row: np.ndarray,
-    disk_foot: np.ndarray,
-    disk_c: np.ndarray,
-    disk_r: np.ndarray,
-    disk_a: np.ndarray,
-    backoff: float,
-    lb: np.ndarray,
-    ub: np.ndarray,
-    M: np.ndarray,
-    xd: np.ndarray,
-    P: np.ndarray,
-    qv: np.ndarray,
-    A: np.ndarray,
-    l: np.ndarray,
-    u: np.ndarray,
-    true_l: np.ndarray,
-    true_u: np.ndarray,
+    ff: np.ndarray,
+    kin: np.ndarray,
+    fb: np.ndarray,
+    qd: np.ndarray,
+    ci: np.ndarray,
     relaxed_row: np.ndarray,
 ) -> int:
     """Pose error, desired twist, cost and general rows of one tick.
 
-    Writes ``err`` and ``xd`` first (also when it fails); returns the number of relaxed rows,
-    or ``KIN_SINGULAR`` if ``Jx`` is singular or an input is not finite. The box ``lb, ub``
-    must be assembled already (:func:`assemble_box`)."""
-    n = q.shape[0]
-    nb = margins.shape[0]
-    mr = A.shape[0]
+    Reads the packed kinematic state ``kin`` (see :func:`tick`) and the constants and state of
+    the flat buffer ``fb`` (layout ``ci``); writes ``err``, ``xd``, ``margins``, ``M``,
+    ``true_l``, ``true_u`` of ``fb`` and ``P, q, A, l, u`` of the QP data ``qd``. Writes
+    ``err`` and ``xd`` first (also when it fails); returns the number of relaxed rows, or
+    ``KIN_SINGULAR`` if ``Jx`` is singular or an input is not finite. The box ``lb, ub`` and
+    the rest position ``X`` must be assembled already (:func:`assemble_box`).
+
+    (Everything is unpacked here, inside one compiled function: passing the ~50 views as
+    arguments of a compiled call costs ~1 us in reference counting alone.)"""
+    n, nb, mr = ci[0], ci[1], ci[2]
+    poly_start, poly_stop, ne, nd = ci[3], ci[4], ci[5], ci[6]
+    sc = _seg(fb, ci, _SCAL)
+    gamma, dt, backoff = sc[_GAMMA], sc[_DT], sc[_BACKOFF]
+    w_post, k_post, w_damp, w_margin = sc[_WPOST], sc[_KPOST], sc[_WDAMP], sc[_WMARGIN]
+    K, W = _seg(fb, ci, _K), _seg(fb, ci, _W)
+    X, up, q_ref, m_min = (
+        _seg(fb, ci, _X),
+        _seg(fb, ci, _UPREV),
+        _seg(fb, ci, _QREF),
+        _seg(fb, ci, _MMIN),
+    )
+    A_const = _seg(fb, ci, _ACONST).reshape(mr, n)
+    poly_speed, poly_acc = _seg(fb, ci, _PSPEED), _seg(fb, ci, _PACC)
+    e0 = CI_HEADER + len(F_SEGMENTS) + 1 + 8
+    edge_row, edge_foot = ci[e0 : e0 + ne], ci[e0 + ne : e0 + 2 * ne]
+    disk_row = ci[e0 + 2 * ne : e0 + 2 * ne + nd]
+    disk_foot = ci[e0 + 2 * ne + nd : e0 + 2 * ne + 2 * nd]
+    edge_nrm, edge_b, edge_a = (
+        _seg(fb, ci, _ENRM).reshape(ne, 2),
+        _seg(fb, ci, _EB),
+        _seg(fb, ci, _EA),
+    )
+    disk_c, disk_r, disk_a = _seg(fb, ci, _DC).reshape(nd, 2), _seg(fb, ci, _DR), _seg(fb, ci, _DA)
+    err, xd, margins = _seg(fb, ci, _ERR), _seg(fb, ci, _XD), _seg(fb, ci, _MARG)
+    M = _seg(fb, ci, _M).reshape(6, n)
+    true_l, true_u = _seg(fb, ci, _TL), _seg(fb, ci, _TU)
+    lb, ub = _qseg(qd, ci, 2), _qseg(qd, ci, 3)
+    P, qv = _qseg(qd, ci, 0).reshape(n, n), _qseg(qd, ci, 1)
+    A, l, u = _qseg(qd, ci, 4).reshape(mr, n), _qseg(qd, ci, 5), _qseg(qd, ci, 6)
+    o = n
+    Jx = kin[o : o + 36].reshape(6, 6)
+    o += 36
+    Jq = kin[o : o + 6 * n].reshape(6, n)
+    o += 6 * n
+    for i in range(nb):
+        margins[i] = kin[o + i]
+    o += nb
+    G = kin[o : o + 6 * nb].reshape(nb, 6)
     # pose error [log(R_t R^T); p_t - p]
     Re = np.empty((3, 3))
     for i in range(3):
@@ -394,3 +452,121 @@ def count_active(
         if (np.isfinite(u[r]) and s >= u[r] - tol) or (np.isfinite(l[r]) and s <= l[r] + tol):
             count += 1
     return count
+
+
+@njit(cache=True)
+def tick(
+    Rm: np.ndarray,
+    pm: np.ndarray,
+    Rt: np.ndarray,
+    pt: np.ndarray,
+    q: np.ndarray,
+    ff: np.ndarray,
+    kin: np.ndarray,
+    kin_ok: bool,
+    fb: np.ndarray,
+    qd: np.ndarray,
+    ci: np.ndarray,
+    flags: np.ndarray,
+) -> int:
+    """One tick's assembly, from the measured state to the QP data, in one compiled call.
+
+    Checks that ``q`` and ``ff`` are finite before writing anything (``BAD_Q``,
+    ``BAD_FEEDFORWARD``); then the rest position ``X``, the box (:func:`assemble_box`) and,
+    when ``kin_ok``, the pose error, cost and rows (:func:`assemble_rows`) from the packed
+    kinematic state ``kin = [q (n), J_x (36), J_q (6 n), inverse margins, forward margin,
+    G (6 n_barriers)]``. Without ``kin_ok`` only the box, the pose error and the desired twist
+    are written. Returns the number of relaxed box bounds and rows, or ``KIN_SINGULAR``.
+    ``flags`` holds the relaxed markers ``[box (n); rows (m_rows)]``.
+    """
+    n, mr = ci[0], ci[2]
+    for j in range(n):
+        if not np.isfinite(q[j]):
+            return BAD_Q
+    for j in range(6):
+        if not np.isfinite(ff[j]):
+            return BAD_FEEDFORWARD
+    sc = _seg(fb, ci, _SCAL)
+    dt = sc[_DT]
+    up = _seg(fb, ci, _UPREV)
+    X = _seg(fb, ci, _X)
+    lag = sc[_LAG]
+    if lag > 0:
+        v = _seg(fb, ci, _VEST)
+        for j in range(n):
+            X[j] = q[j] + lag * v[j]
+    else:
+        for j in range(n):
+            X[j] = q[j]
+    lb = _qseg(qd, ci, 2)
+    ub = _qseg(qd, ci, 3)
+    relaxed_box = flags[:n]
+    relaxed_row = flags[n : n + mr]
+    count = assemble_box(
+        X, up, _seg(fb, ci, _VEL), _seg(fb, ci, _ADT), _seg(fb, ci, _BRAKE),
+        _seg(fb, ci, _LOWER), _seg(fb, ci, _UPPER), dt, lb, ub,
+        _seg(fb, ci, _SRC).reshape(3, 2, n), relaxed_box,
+    )  # fmt: skip
+    err = _seg(fb, ci, _ERR)
+    xd = _seg(fb, ci, _XD)
+    K = _seg(fb, ci, _K)
+    if not kin_ok:
+        for i in range(mr):
+            relaxed_row[i] = False
+        Re = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += Rt[i, k] * Rm[j, k]
+                Re[i, j] = s
+        rotation_log(Re, err)
+        for i in range(3):
+            err[3 + i] = pt[i] - pm[i]
+        for i in range(6):
+            xd[i] = ff[i] + K[i] * err[i]
+        return count
+    status = assemble_rows(Rm, pm, Rt, pt, q, ff, kin, fb, qd, ci, relaxed_row)
+    if status == KIN_SINGULAR:
+        return KIN_SINGULAR
+    return count + status
+
+
+@njit(cache=True)
+def finish(x: np.ndarray, fb: np.ndarray, qd: np.ndarray, ci: np.ndarray) -> float:
+    """Accept or reject the solver's ``x`` (clipped into the box in place).
+
+    Returns the largest violation of the true row bounds (:func:`clip_check`). When it is
+    within the ``tolerance`` scalar, also records the command (``x``, the twist ``M x`` and
+    the residual ``M x - xd`` in the work segments) and commits it: ``u_prev = x`` and, with a
+    motor lag ``tau``, ``v_est <- x + (v_est - x) exp(-dt / tau)``.
+    """
+    n, mr = ci[0], ci[2]
+    viol = clip_check(
+        x, _qseg(qd, ci, 2), _qseg(qd, ci, 3), _qseg(qd, ci, 4).reshape(mr, n),
+        _seg(fb, ci, _TL), _seg(fb, ci, _TU),
+    )  # fmt: skip
+    sc = _seg(fb, ci, _SCAL)
+    if not viol <= sc[_TOL]:
+        return viol
+    M = _seg(fb, ci, _M).reshape(6, n)
+    xd = _seg(fb, ci, _XD)
+    tw = _seg(fb, ci, _TW)
+    res = _seg(fb, ci, _RES)
+    xs = _seg(fb, ci, _XS)
+    for i in range(6):
+        s = 0.0
+        for j in range(n):
+            s += M[i, j] * x[j]
+        tw[i] = s
+        res[i] = s - xd[i]
+    up = _seg(fb, ci, _UPREV)
+    for j in range(n):
+        xs[j] = x[j]
+        up[j] = x[j]
+    if sc[_LAG] > 0:
+        v = _seg(fb, ci, _VEST)
+        a = sc[_LAGA]
+        for j in range(n):
+            v[j] = x[j] + (v[j] - x[j]) * a
+    return viol

@@ -107,13 +107,82 @@ class DenseQP:
         self.m_rows = pattern.shape[0]
         self.pattern = pattern
         self.labels = tuple(labels)
-        self.P = np.zeros((n, n))
-        self.q = np.zeros(n)
-        self.lb = np.full(n, -np.inf)
-        self.ub = np.full(n, np.inf)
-        self.A = np.zeros((self.m_rows, n))
-        self.l = np.full(self.m_rows, -np.inf)
-        self.u = np.full(self.m_rows, np.inf)
+        m = self.m_rows
+        sizes = (n * n, n, n, n, m * n, m, m)  # P, q, lb, ub, A, l, u
+        #: Start of each of ``P, q, lb, ub, A, l, u`` in :attr:`data`, then the total size.
+        self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        #: All the numbers of the QP in one flat array; the attributes are views into it.
+        self.data = np.zeros(int(self.offsets[-1]))
+        o = self.offsets
+        self._P = self.data[o[0] : o[1]].reshape(n, n)
+        self._q = self.data[o[1] : o[2]]
+        self._lb = self.data[o[2] : o[3]]
+        self._ub = self.data[o[3] : o[4]]
+        self._A = self.data[o[4] : o[5]].reshape(m, n)
+        self._l = self.data[o[5] : o[6]]
+        self._u = self.data[o[6] : o[7]]
+        self._lb[:] = -np.inf
+        self._ub[:] = np.inf
+        self._l[:] = -np.inf
+        self._u[:] = np.inf
+
+    # Views into ``data``: assigning copies the values in (the storage never moves, so a
+    # backend's gather map and the controller's compiled assembly stay valid).
+    @property
+    def P(self) -> np.ndarray:
+        return self._P
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        self._P[...] = value
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._q
+
+    @q.setter
+    def q(self, value: np.ndarray) -> None:
+        self._q[...] = value
+
+    @property
+    def lb(self) -> np.ndarray:
+        return self._lb
+
+    @lb.setter
+    def lb(self, value: np.ndarray) -> None:
+        self._lb[...] = value
+
+    @property
+    def ub(self) -> np.ndarray:
+        return self._ub
+
+    @ub.setter
+    def ub(self, value: np.ndarray) -> None:
+        self._ub[...] = value
+
+    @property
+    def A(self) -> np.ndarray:
+        return self._A
+
+    @A.setter
+    def A(self, value: np.ndarray) -> None:
+        self._A[...] = value
+
+    @property
+    def l(self) -> np.ndarray:  # noqa: E743 - the standard name of the lower row bound
+        return self._l
+
+    @l.setter
+    def l(self, value: np.ndarray) -> None:  # noqa: E743
+        self._l[...] = value
+
+    @property
+    def u(self) -> np.ndarray:
+        return self._u
+
+    @u.setter
+    def u(self, value: np.ndarray) -> None:
+        self._u[...] = value
 
     def full_constraints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(C, lo, hi)`` with ``C = [I; A]``, the whole constraint set ``lo <= C x <= hi``."""
@@ -166,21 +235,30 @@ def to_problem(
 
 
 @njit(cache=True)
-def _gather(P, A, lb, ub, l, u, p_flat, a_flat, ax_slots, px, ax, l_out, u_out):
-    """Copy ``P``'s upper triangle and ``A`` into CSC data order; bounds clipped to +-1e30."""
-    Pf = P.ravel()
-    Af = A.ravel()
-    for k in range(p_flat.shape[0]):
-        px[k] = Pf[p_flat[k]]
-    for k in range(a_flat.shape[0]):
-        ax[ax_slots[k]] = Af[a_flat[k]]
-    n = lb.shape[0]
-    for j in range(n):
-        l_out[j] = min(max(lb[j], -QP_INFINITY), QP_INFINITY)
-        u_out[j] = min(max(ub[j], -QP_INFINITY), QP_INFINITY)
-    for r in range(l.shape[0]):
-        l_out[n + r] = min(max(l[r], -QP_INFINITY), QP_INFINITY)
-        u_out[n + r] = min(max(u[r], -QP_INFINITY), QP_INFINITY)
+def _gather(data, index, n_copy, out):
+    """``out[k] = data[index[k]]`` (skipping ``index[k] < 0``); from ``n_copy`` on (the bounds)
+    clipped to ``+-QP_INFINITY``."""
+    for k in range(index.shape[0]):
+        i = index[k]
+        if i < 0:
+            continue
+        v = data[i]
+        if k >= n_copy:
+            v = min(max(v, -QP_INFINITY), QP_INFINITY)
+        out[k] = v
+
+
+@njit(cache=True)
+def _all_finite(x):
+    """True when every entry of the 1-d array ``x`` is finite."""
+    return bool(np.all(np.isfinite(x)))
+
+
+@njit(cache=True)
+def _sense_from_multipliers(lam, sense):
+    """DAQP's working-set flags from the multipliers: 1 (upper active), 3 (lower), 0."""
+    for i in range(lam.shape[0]):
+        sense[i] = 1 if lam[i] > 0 else (3 if lam[i] < 0 else 0)
 
 
 class QPBackend:
@@ -210,6 +288,15 @@ class OsqpSettings:
     active constraint even with ``verbose=False``. Scaling is off (``scaling=0``): the QP is
     already in consistent units, and on closed-loop ticks it needed fewer iterations
     (median 25 against 35 with ``scaling=10``).
+
+    ``rho`` adapts every ``adaptive_rho_interval = 25`` iterations and the adapted value carries
+    over to the next tick. Adaptation must stay on (without it 6 % of the soak test's QPs hit
+    ``max_iter``). An interval of 20 takes the benchmark's tracking ticks from 15 to 10
+    iterations (~2 us), but then the cold first tick of ``test_foot_speed_and_acceleration_
+    polygons_hold`` (tiny acceleration box, near-redundant polygon rows) runs into
+    ``max_iter`` (25: 2645 iterations), so 25 stays. ``check_termination = 1`` costs more in
+    residual checks than it saves in iterations; ``check_dualgap``, ``sigma`` and ``alpha``
+    made no difference here.
     """
 
     eps_abs: float = 1e-7
@@ -262,23 +349,40 @@ class OsqpBackend(QPBackend):
         self._a_indptr = np.asarray(indptr, dtype=np.int64)
         # Position of each A entry in the CSC data vector (the identity entries stay 1).
         nnz = int(self._a_indptr[-1])
-        self._ax = np.ones(nnz)
         is_a = np.ones(nnz, dtype=bool)
         is_a[self._a_indptr[:-1]] = False
         self._ax_slots = np.flatnonzero(is_a)
-        self._a_flat = np.concatenate(a_flat).astype(np.intp)
-        self._px = np.zeros(len(self._p_flat))
+        a_flat = np.concatenate(a_flat).astype(np.int64)
+        # One gather map from ``qp.data`` to OSQP's vectors, which are consecutive views of
+        # ``self._buf``: P's upper triangle (CSC order), A's data (identity entries fixed at 1),
+        # then the bounds [lb; l] and [ub; u].
+        o = qp.offsets
         m = n + qp.m_rows
-        self._l = np.zeros(m)
-        self._u = np.zeros(m)
+        n_p = len(self._p_flat)
+        a_index = np.full(nnz, -1, dtype=np.int64)
+        a_index[self._ax_slots] = o[4] + a_flat
+        index = np.concatenate(
+            [
+                o[0] + self._p_flat,
+                a_index,
+                np.arange(o[2], o[3]),
+                np.arange(o[5], o[6]),
+                np.arange(o[3], o[4]),
+                np.arange(o[6], o[7]),
+            ]
+        ).astype(np.int64)
+        self._index = index
+        self._n_copy = n_p + nnz
+        self._buf = np.ones(len(index))
+        self._px = self._buf[:n_p]
+        self._ax = self._buf[n_p : n_p + nnz]
+        self._l = self._buf[n_p + nnz : n_p + nnz + m]
+        self._u = self._buf[n_p + nnz + m :]
         self._solver = None
         self._n = n
 
     def _fill(self, qp: DenseQP) -> None:
-        _gather(
-            qp.P, qp.A, qp.lb, qp.ub, qp.l, qp.u, self._p_flat, self._a_flat, self._ax_slots,
-            self._px, self._ax, self._l, self._u,
-        )  # fmt: skip
+        _gather(qp.data, self._index, self._n_copy, self._buf)
 
     def _setup(self, qp: DenseQP) -> None:
         n, m = self._n, self._n + qp.m_rows
@@ -313,20 +417,20 @@ class OsqpBackend(QPBackend):
         self._fill(qp)
         if self._solver is None:
             self._setup(qp)
+            core = self._core
         else:
             core = self._core
-            core.update_data_vec(q=qp.q, l=self._l, u=self._u)
-            core.update_data_mat(P_x=self._px, P_i=None, A_x=self._ax, A_i=None)
-        core = self._core
+            core.update_data_vec(qp.q, self._l, self._u)
+            core.update_data_mat(self._px, None, self._ax, None)
         core.solve()
         info = core.info
-        status = info.status
+        iterations = info.iter
         if info.status_val not in (1, 2):  # solved, solved inaccurate
-            return QPResult(None, status, int(info.iter))
+            return QPResult(None, info.status, iterations)
         x = np.array(core.solution.x)
-        if not np.all(np.isfinite(x)):
-            return QPResult(None, status, int(info.iter))
-        return QPResult(x, status, int(info.iter))
+        if not _all_finite(x):
+            return QPResult(None, info.status, iterations)
+        return QPResult(x, info.status, iterations)
 
     def reset(self) -> None:
         """Drop the workspace (the next solve sets it up again, cold)."""
@@ -348,26 +452,30 @@ class DaqpBackend(QPBackend):
         self._daqp = daqp
         self.primal_tol = primal_tol
         m = qp.n + qp.m_rows
-        self._bu = np.zeros(m)
-        self._bl = np.zeros(m)
+        o = qp.offsets
+        # Gather map from ``qp.data``: [ub; u] then [lb; l], clipped to +-QP_INFINITY.
+        self._index = np.concatenate(
+            [
+                np.arange(o[3], o[4]),
+                np.arange(o[6], o[7]),
+                np.arange(o[2], o[3]),
+                np.arange(o[5], o[6]),
+            ]
+        ).astype(np.int64)
+        self._b = np.zeros(2 * m)
+        self._bu = self._b[:m]
+        self._bl = self._b[m:]
         self._sense = np.zeros(m, dtype=np.int32)
 
     def solve(self, qp: DenseQP) -> QPResult:
-        n = qp.n
-        bu, bl = self._bu, self._bl
-        bu[:n] = qp.ub
-        bu[n:] = qp.u
-        bl[:n] = qp.lb
-        bl[n:] = qp.l
-        np.clip(bu, -QP_INFINITY, QP_INFINITY, out=bu)
-        np.clip(bl, -QP_INFINITY, QP_INFINITY, out=bl)
+        _gather(qp.data, self._index, 0, self._b)
         try:
             x, _, flag, info = self._daqp.solve(
                 qp.P,
                 qp.q,
                 qp.A,
-                bu,
-                bl,
+                self._bu,
+                self._bl,
                 self._sense,
                 primal_tol=self.primal_tol,
             )
@@ -376,14 +484,13 @@ class DaqpBackend(QPBackend):
         if flag < 1:
             self._sense[:] = 0
             return QPResult(None, f"daqp exitflag {flag}", int(info.get("iterations", -1)))
-        x = np.asarray(x, dtype=float)
-        if not np.all(np.isfinite(x)):
+        x = np.array(x, dtype=float)  # a copy: DAQP's array is a view of its own memory
+        if not _all_finite(x):
             self._sense[:] = 0
             return QPResult(None, "daqp returned non-finite values", -1)
-        lam = info["lam"]
-        # Next tick's working set: active (1), at its lower bound (2) where the multiplier < 0.
-        self._sense[:] = np.where(lam > 0, 1, np.where(lam < 0, 3, 0))
-        return QPResult(x, "solved", int(info.get("iterations", -1)))
+        # Next tick's working set: active (1), at its lower bound (3) where the multiplier < 0.
+        _sense_from_multipliers(info["lam"], self._sense)
+        return QPResult(x, "solved", int(info["iterations"]))
 
     def reset(self) -> None:
         self._sense[:] = 0

@@ -92,6 +92,15 @@ OSQP runs at ``eps = 1e-7`` with polishing (see :class:`planner.qp.OsqpSettings`
 rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box
 rows, so every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true
 bound by more than ``1e-9`` is replaced by the fallback).
+
+Cost of a tick
+--------------
+:meth:`ResolvedRateController.step` allocates nothing but the command it returns: every
+per-tick array is a segment of buffers preallocated at construction, the assembly before the
+solve and the check after it are one compiled call each (:mod:`planner._rrc_kernel`), the
+kinematics come packed from the model's ``state_vector`` when it has one (else ``evaluate`` is
+packed), and :attr:`ResolvedRateController.last` builds its :class:`StepReport` from copies of
+the buffers only when it is read.
 """
 
 from __future__ import annotations
@@ -343,7 +352,10 @@ class ResolvedRateController:
     ----------
     model
         A :class:`screwkin.manipulators.base.ParallelManipulator`; the controller calls
-        ``model.evaluate(pose, gradients=True)`` once per tick.
+        ``model.state_vector(pose, True)`` once per tick if the model has it (the packed
+        ``[q; J_x; J_q; inverse margins; forward margin; G]``, matrices row-major, as
+        :meth:`screwkin.manipulators.TsaiTahmasebi.state_vector`), else
+        ``model.evaluate(pose, gradients=True)``.
     limits
         Motor limits (``limits.n_axes == model.n_motors``).
     margin
@@ -533,13 +545,77 @@ class ResolvedRateController:
         )
         self.solver_name = solver
         self._backend: QPBackend = make_backend(solver, self._qp, osqp_settings)
-        # --- state and scratch ---
-        self._u_prev = np.zeros(n)
-        self._v_est = np.zeros(n)
-        self._W = np.array([self.weights.orientation] * 3 + [self.weights.position] * 3)
-        self._K = np.array([self.gains.orientation] * 3 + [self.gains.position] * 3)
+        self._init_buffers(n_poly)
         self._zero6 = np.zeros(6)
-        self.last: StepReport | None = None
+        # The report of the last tick is built when ``last`` is read (see ``last``).
+        self._last: StepReport | None = None
+        self._pending: tuple[str, str, int, bool, bool] | None = None
+
+    def _init_buffers(self, n_poly: int) -> None:
+        """Preallocate everything a tick touches: one flat float buffer ``_fb`` (constants,
+        state and work segments, :data:`planner._rrc_kernel.F_SEGMENTS`), the integer layout
+        ``_ci`` the kernels read it with, the relaxed flags, and the packed kinematic state."""
+        n, nb, m = self.n, self.n_limbs + 1, self._qp.m_rows
+        ne, nd = len(self._edge_rows), len(self._disk_rows)
+        sizes = {
+            "velocity": n, "adt": n, "brake_acc": n, "lower": n, "upper": n, "K": 6, "W": 6,
+            "m_min": nb, "A_const": m * n, "poly_speed": n_poly, "poly_acc": n_poly,
+            "edge_nrm": 2 * ne, "edge_b": ne, "edge_a": ne, "disk_c": 2 * nd, "disk_r": nd,
+            "disk_a": nd, "scalars": len(_k.F_SCALARS), "u_prev": n, "v_est": n, "q_ref": n,
+            "X": n, "src": 6 * n, "err": 6, "xd": 6, "margins": nb, "M": 6 * n, "true_l": m,
+            "true_u": m, "x": n, "twist": 6, "residual": 6,
+        }  # fmt: skip
+        starts = np.concatenate([[0], np.cumsum([sizes[k] for k in _k.F_SEGMENTS])])
+        self._fb = np.zeros(int(starts[-1]))
+        f = {name: self._fb[starts[i] : starts[i + 1]] for i, name in enumerate(_k.F_SEGMENTS)}
+        lim, w, g = self.limits, self.weights, self.gains
+        f["velocity"][:] = lim.velocity
+        f["adt"][:] = self._adt
+        f["brake_acc"][:] = self._brake_acc
+        f["lower"][:] = lim.lower
+        f["upper"][:] = lim.upper
+        f["K"][:] = [g.orientation] * 3 + [g.position] * 3
+        f["W"][:] = [w.orientation] * 3 + [w.position] * 3
+        f["m_min"][:] = self._m_min
+        f["A_const"][:] = self._A_const.reshape(-1)
+        f["poly_speed"][:] = self._k_poly_speed
+        f["poly_acc"][:] = self._k_poly_acc
+        edges, disks = self._k_edges, self._k_disks
+        f["edge_nrm"][:] = edges[2].reshape(-1)
+        f["edge_b"][:] = edges[3]
+        f["edge_a"][:] = edges[4]
+        f["disk_c"][:] = disks[2].reshape(-1)
+        f["disk_r"][:] = disks[3]
+        f["disk_a"][:] = disks[4]
+        scalars = {
+            "gamma": self._gamma, "dt": self.dt, "w_post": w.posture, "k_post": g.posture,
+            "w_damp": w.damping, "w_margin": w.margin, "backoff": ROW_BACKOFF,
+            "lag": self.motor_lag, "lag_alpha": self._lag_alpha, "tolerance": LIMIT_TOLERANCE,
+        }  # fmt: skip
+        f["scalars"][:] = [scalars[k] for k in _k.F_SCALARS]
+        header = [n, nb, m, self._poly_rows.start, self._poly_rows.stop, ne, nd]
+        self._ci = np.concatenate(
+            [header, starts, self._qp.offsets, edges[0], edges[1], disks[0], disks[1]]
+        ).astype(np.int64)
+        self._flags = np.zeros(n + m, dtype=np.bool_)
+        self._u_prev = f["u_prev"]
+        self._v_est = f["v_est"]
+        self._q_ref_buf = f["q_ref"]
+        if self._q_ref is not None:
+            self._q_ref_buf[:] = self._q_ref
+        # Work segments (everything after the state): copied once when a report is built.
+        self._work_start = int(starts[_k.F_SEGMENTS.index("X")])
+        self._work = {
+            name: (int(starts[i]) - self._work_start, int(starts[i + 1]) - self._work_start)
+            for i, name in enumerate(_k.F_SEGMENTS)
+            if starts[i] >= self._work_start
+        }
+        self._f = f
+        # Packed kinematic state [q; J_x; J_q; inverse margins; forward margin; G] (row-major).
+        self._kin_size = n + 36 + 6 * n + nb + 6 * nb
+        self._kin = np.zeros(self._kin_size)
+        sv = getattr(self.model, "state_vector", None)
+        self._state_vector = sv if callable(sv) else None
 
     # ------------------------------------------------------------------ helpers
 
@@ -560,12 +636,24 @@ class ResolvedRateController:
                 raise InvalidStateError(name, f"must be finite, got {x}")
             return x
         try:
-            arr = np.asarray(x, dtype=float).reshape(n)
+            arr = np.ascontiguousarray(x, dtype=float).reshape(n)
         except (TypeError, ValueError) as exc:
             raise InvalidStateError(name, f"expected {n} numbers, got {x!r}") from exc
         if not np.all(np.isfinite(arr)):
             raise InvalidStateError(name, f"must be finite, got {arr}")
         return arr
+
+    @property
+    def last(self) -> StepReport | None:
+        """What the last :meth:`step` did (``None`` before the first).
+
+        Built on the first read after each tick from copies of that tick's buffers, so a
+        report stays valid after later ticks; ticks that nobody inspects pay nothing for it.
+        """
+        if self._pending is not None:
+            self._last = self._build_report(*self._pending)
+            self._pending = None
+        return self._last
 
     @property
     def previous_command(self) -> np.ndarray:
@@ -591,8 +679,9 @@ class ResolvedRateController:
             norms = np.linalg.norm(feet, axis=1)
             scale = np.where(norms > cap, cap / np.maximum(norms, 1e-300), 1.0)
             u = (feet * scale[:, None]).reshape(-1)
-        self._u_prev = u
-        self._v_est = u.copy() if motor_velocity is None else self._vector(motor_velocity, n, "v")
+        v = u if motor_velocity is None else self._vector(motor_velocity, n, "v")
+        self._u_prev[:] = u
+        self._v_est[:] = v
         self._backend.reset()
 
     # ------------------------------------------------------------------ the tick
@@ -618,127 +707,148 @@ class ResolvedRateController:
             solver failures give the braking fallback (see the module docstring).
         """
         n = self.n
-        lim = self.limits
-        dt = self.dt
-        q = self._vector(q, n, "q")
+        if not (type(q) is np.ndarray and q.shape == (n,) and q.dtype == np.float64):
+            q = self._vector(q, n, "q")
+        if feedforward is None:
+            ff = self._zero6
+        elif (
+            type(feedforward) is np.ndarray
+            and feedforward.shape == (6,)
+            and feedforward.dtype == np.float64
+        ):
+            ff = feedforward
+        else:
+            ff = self._vector(feedforward, 6, "feedforward")
         if not isinstance(pose, Pose) or not isinstance(target, Pose):
             raise InvalidStateError("pose", "pose and target must be screwkin.Pose instances")
-        if np.shape(pose.position) != (3,) or np.shape(target.position) != (3,):
+        pp, pR, tp, tR = pose.position, pose.rotation, target.position, target.rotation
+        if not (
+            type(pp) is np.ndarray
+            and type(tp) is np.ndarray
+            and type(pR) is np.ndarray
+            and type(tR) is np.ndarray
+            and pp.shape == (3,)
+            and tp.shape == (3,)
+            and pR.shape == (3, 3)
+            and tR.shape == (3, 3)
+        ):
             raise InvalidStateError("pose", "pose and target must be single numeric poses")
-        ff = self._zero6 if feedforward is None else self._vector(feedforward, 6, "feedforward")
         if self._q_ref is None:
-            self._q_ref = q.copy()
-        up = self._u_prev
-        X = q + self.motor_lag * self._v_est if self.motor_lag > 0 else q
+            self._q_ref = self._vector(q, n, "q").copy()
+            self._q_ref_buf[:] = self._q_ref
 
-        # --- boxes: tier 1 (velocity, acceleration) and the travel dampers ---
-        lo = np.empty(n)
-        hi = np.empty(n)
-        src = np.empty((3, 2, n))
-        relaxed_box = np.empty(n, dtype=np.bool_)
-        n_relaxed = _k.assemble_box(
-            X, up, lim.velocity, self._adt, self._brake_acc, lim.lower, lim.upper, dt,
-            lo, hi, src, relaxed_box,
-        )  # fmt: skip
-        err = np.empty(6)
-        xd = np.empty(6)
-
-        # --- kinematics ---
+        # --- kinematics: the model's packed state vector, or evaluate() packed here ---
+        why = ""
+        kin = self._kin
         try:
-            st = self.model.evaluate(pose, gradients=True)
-            G = st.margin_gradients
-            margins = np.empty(self.n_limbs + 1)
-            margins[:-1] = st.inverse_margins
-            margins[-1] = st.forward_margin
-            Jx, Jq = st.Jx, st.Jq
+            if self._state_vector is not None:
+                kin = self._state_vector(pose, True)
+                if type(kin) is not np.ndarray or kin.shape != (self._kin_size,):
+                    raise ValueError(
+                        f"state_vector returned shape {np.shape(kin)}, need ({self._kin_size},)"
+                    )
+            else:
+                self._pack_state(self.model.evaluate(pose, gradients=True))
         except (ScrewkinError, ValueError, FloatingPointError) as exc:
-            self._pose_error(pose, target, err)
-            xd[:] = ff + self._K * err
-            return self._fallback(
-                lo, hi, src, xd, f"kinematics failed: {exc}", relaxed_box, None, None, np.zeros(0)
-            )
+            why = f"kinematics failed: {exc}"
+            kin = self._kin
 
-        qp = self._qp
-        m = qp.m_rows
-        M = np.empty((6, n))
-        P = np.empty((n, n))
-        qv = np.empty(n)
-        A = np.empty((m, n))
-        l_ = np.empty(m)
-        u_ = np.empty(m)
-        true_l = np.empty(m)
-        true_u = np.empty(m)
-        relaxed_row = np.empty(m, dtype=np.bool_)
-        w = self.weights
-        edges, disks = self._k_edges, self._k_disks
-        status = _k.assemble_rows(
-            pose.rotation, pose.position, target.rotation, target.position,
-            np.ascontiguousarray(Jx, dtype=float), np.ascontiguousarray(Jq, dtype=float),
-            np.ascontiguousarray(G, dtype=float), margins, err, ff, self._K, self._W,
-            q, X, up, self._q_ref, self._m_min, self._gamma, dt,
-            w.posture, self.gains.posture, w.damping, w.margin, self._A_const,
-            self._poly_rows.start, self._poly_rows.stop, self._k_poly_speed, self._k_poly_acc,
-            edges[0], edges[1], edges[2], edges[3], edges[4],
-            disks[0], disks[1], disks[2], disks[3], disks[4],
-            ROW_BACKOFF, lo, hi, M, xd, P, qv, A, l_, u_, true_l, true_u, relaxed_row,
-        )  # fmt: skip
-        if status == _k.KIN_SINGULAR:
+        # --- box, pose error, cost and rows in one compiled call ---
+        code = _k.tick(
+            pR, pp, tR, tp, q, ff, kin, not why, self._fb, self._qp.data, self._ci, self._flags
+        )
+        if code < 0:
+            if code == _k.BAD_Q:
+                raise InvalidStateError("q", f"must be finite, got {q}")
+            if code == _k.BAD_FEEDFORWARD:
+                raise InvalidStateError("feedforward", f"must be finite, got {ff}")
             return self._fallback(
-                lo, hi, src, xd, "kinematics: J_x singular or state not finite",
-                relaxed_box, None, None, margins,
-            )  # fmt: skip
-        n_relaxed += status
-        qp.P, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u = P, qv, lo, hi, A, l_, u_
-        snapshot = QPSnapshot(P, qv, lo, hi, A, l_, u_, qp.labels)
-        res = self._backend.solve(qp)
-        relaxed = (relaxed_box, relaxed_row) if n_relaxed else None
-        if res.x is None:
-            return self._fallback(
-                lo, hi, src, xd, f"solver: {res.status}", relaxed_box, relaxed_row, snapshot,
-                margins, M,
-            )  # fmt: skip
+                "kinematics: J_x singular or state not finite", rows=False, margins=True
+            )
+        if why:
+            return self._fallback(why, rows=False, margins=False)
+        res = self._backend.solve(self._qp)
         x = res.x
-        viol = _k.clip_check(x, lo, hi, A, true_l, true_u)
+        if x is None:
+            return self._fallback(f"solver: {res.status}", rows=True, margins=True)
+        viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
-                lo, hi, src, xd, f"solver: {res.status}, rows violated by {viol:.2e}",
-                relaxed_box, relaxed_row, snapshot, margins, M,
-            )  # fmt: skip
-        twist = M @ x
-        self._commit(x)
-        self.last = StepReport(
-            qdot=x,
-            status="relaxed" if relaxed else "solved",
-            solver_status=res.status,
-            relaxed=self._relaxed_names(relaxed_box, relaxed_row) if relaxed else (),
-            desired_twist=xd,
-            twist=twist,
-            task_residual=twist - xd,
-            margins=margins,
-            iterations=res.iterations,
+                f"solver: {res.status}, rows violated by {viol:.2e}", rows=True, margins=True
+            )
+        self._pending = ("relaxed" if code else "solved", res.status, res.iterations, True, True)
+        return x
+
+    def _pack_state(self, st: Any) -> None:
+        """A :class:`KinematicState` into the packed vector ``_kin`` (raises ValueError on
+        shapes that do not fit)."""
+        n, nb = self.n, self.n_limbs + 1
+        kin = self._kin
+        o = n
+        kin[o : o + 36].reshape(6, 6)[...] = st.Jx
+        o += 36
+        kin[o : o + 6 * n].reshape(6, n)[...] = st.Jq
+        o += 6 * n
+        kin[o : o + nb - 1] = st.inverse_margins
+        kin[o + nb - 1] = st.forward_margin
+        o += nb
+        if st.margin_gradients is None:
+            raise ValueError("evaluate(..., gradients=True) returned no margin gradients")
+        kin[o : o + 6 * nb].reshape(nb, 6)[...] = st.margin_gradients
+
+    def _build_report(
+        self, status: str, solver_status: str, iterations: int, rows: bool, margins: bool
+    ) -> StepReport:
+        """The :class:`StepReport` of the last tick, from copies of its buffers."""
+        n = self.n
+        w = self._fb[self._work_start :].copy()
+        seg = self._work
+        flags = self._flags.copy()
+        d = self._qp.data.copy()
+        o = self._qp.offsets
+        m = self._qp.m_rows
+        lo, hi = d[o[2] : o[3]], d[o[3] : o[4]]
+        snapshot = None
+        if rows:
+            snapshot = QPSnapshot(
+                d[o[0] : o[1]].reshape(n, n),
+                d[o[1] : o[2]],
+                lo,
+                hi,
+                d[o[4] : o[5]].reshape(m, n),
+                d[o[5] : o[6]],
+                d[o[6] : o[7]],
+                self._qp.labels,
+            )
+        names: tuple[str, ...] = ()
+        if status != "solved":
+            names = self._relaxed_names(flags[:n], flags[n:] if rows else None)
+
+        def part(name: str) -> np.ndarray:
+            a, b = seg[name]
+            return w[a:b]
+
+        return StepReport(
+            qdot=part("x"),
+            status=status,
+            solver_status=solver_status,
+            relaxed=names,
+            desired_twist=part("xd"),
+            twist=part("twist"),
+            task_residual=part("residual"),
+            margins=part("margins") if margins else np.zeros(0),
+            iterations=iterations,
             qp=snapshot,
             box_lower=lo,
             box_upper=hi,
-            box_sources=src,
+            box_sources=part("src").reshape(3, 2, n),
         )
-        return x.copy()
-
-    @staticmethod
-    def _pose_error(pose: Pose, target: Pose, out: np.ndarray) -> None:
-        """``[log(R_t R^T); p_t - p]`` into ``out`` (as :meth:`Pose.error_to`)."""
-        _k.rotation_log(np.ascontiguousarray(target.rotation @ pose.rotation.T), out[:3])
-        out[3:] = target.position - pose.position
 
     def _relaxed_names(self, relaxed_box: np.ndarray, relaxed_row: np.ndarray | None) -> tuple:
         names = [f"travel[{j}]" for j in np.flatnonzero(relaxed_box)]
         if relaxed_row is not None:
             names += [self._qp.labels[i] for i in np.flatnonzero(relaxed_row)]
         return tuple(dict.fromkeys(names))
-
-    def _commit(self, u: np.ndarray) -> None:
-        self._u_prev = u.copy()
-        if self.motor_lag > 0:
-            self._v_est = u + (self._v_est - u) * self._lag_alpha
 
     def _braking_command(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Every axis brakes toward zero at the deceleration the dampers assume, then the box.
@@ -764,7 +874,7 @@ class ResolvedRateController:
         if np.any(np.abs(u - self._u_prev) > self._adt + tol):
             return False
         if self._poly_rows.stop > self._poly_rows.start:
-            Ap = self._qp.A[self._poly_rows]
+            Ap = self._A_const[self._poly_rows]
             if self._poly_speed is not None and np.any(np.abs(Ap @ u) > self._poly_speed + tol):
                 return False
             if self._poly_acc is not None and np.any(
@@ -773,36 +883,22 @@ class ResolvedRateController:
                 return False
         return True
 
-    def _fallback(
-        self,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        box_sources: np.ndarray,
-        xd: np.ndarray,
-        why: str,
-        relaxed_box: np.ndarray,
-        relaxed_row: np.ndarray | None,
-        snapshot: QPSnapshot | None,
-        margins: np.ndarray,
-        M: np.ndarray | None = None,
-    ) -> np.ndarray:
-        u = self._braking_command(lo, hi)
-        twist = np.zeros(6) if M is None else M @ u
-        self._commit(u)
+    def _fallback(self, why: str, rows: bool, margins: bool) -> np.ndarray:
+        """The braking command (see :meth:`_braking_command`), committed and reported.
+
+        ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
+        evaluated."""
+        f = self._f
+        u = self._braking_command(self._qp.lb, self._qp.ub)
+        f["x"][:] = u
+        if rows:
+            f["twist"][:] = f["M"].reshape(6, self.n) @ u
+        else:
+            f["twist"][:] = 0.0
+        f["residual"][:] = f["twist"] - f["xd"]
+        self._u_prev[:] = u
+        if self.motor_lag > 0:
+            self._v_est[:] = u + (self._v_est - u) * self._lag_alpha
         self._backend.reset()
-        self.last = StepReport(
-            qdot=u,
-            status="fallback",
-            solver_status=why,
-            relaxed=self._relaxed_names(relaxed_box, relaxed_row),
-            desired_twist=xd,
-            twist=twist,
-            task_residual=twist - xd,
-            margins=margins,
-            iterations=-1,
-            qp=snapshot,
-            box_lower=lo,
-            box_upper=hi,
-            box_sources=box_sources,
-        )
+        self._pending = ("fallback", why, -1, rows, margins)
         return u.copy()

@@ -323,6 +323,114 @@ def test_introspection(model, q_home):
     assert rep.slack > 0  # the first tick cannot reach the desired twist (acceleration)
 
 
+def test_report_is_a_snapshot_of_its_tick(model, q_home):
+    """``ctrl.last`` is built from copies: a report kept from one tick does not change when
+    later ticks overwrite the controller's buffers, and the returned command is independent."""
+    ctrl = ResolvedRateController(model, limits_around(q_home), MARGIN, DT)
+    target = Pose(np.array([0.02, -0.01, 0.172]), np.eye(3))
+    u1 = ctrl.step(q_home, HOME, target)
+    rep1 = ctrl.last
+    assert ctrl.last is rep1  # built once per tick
+    kept = {k: np.array(getattr(rep1, k)) for k in ("qdot", "twist", "desired_twist", "margins")}
+    kept_qp = [np.array(a) for a in (rep1.qp.P, rep1.qp.q, rep1.qp.A, rep1.qp.l, rep1.qp.u)]
+    np.testing.assert_array_equal(u1, rep1.qdot)
+    u1[:] = 123.0  # the caller's array is its own
+    assert not np.any(rep1.qdot == 123.0)
+    q = q_home + DT * rep1.qdot
+    pose = model.forward_kinematics(q, HOME)
+    ctrl.step(q, pose, Pose(np.array([-0.02, 0.01, 0.165]), np.eye(3)))
+    rep2 = ctrl.last
+    assert rep2 is not rep1
+    for k, v in kept.items():
+        np.testing.assert_array_equal(getattr(rep1, k), v)
+    for a, b in zip((rep1.qp.P, rep1.qp.q, rep1.qp.A, rep1.qp.l, rep1.qp.u), kept_qp, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(rep2.qp.q, rep1.qp.q)
+    # the acceleration reference is the (clipped) command of the last tick
+    np.testing.assert_array_equal(ctrl.previous_command, rep2.qdot)
+    # a rejected input leaves the last report as it was
+    bad = q.copy()
+    bad[0] = np.inf
+    with pytest.raises(InvalidStateError, match="q"):
+        ctrl.step(bad, pose, HOME)
+    np.testing.assert_array_equal(ctrl.last.qdot, rep2.qdot)
+    np.testing.assert_array_equal(ctrl.previous_command, rep2.qdot)
+
+
+class _EvaluateOnly:
+    """The Tsai-Tahmasebi model seen through ``evaluate`` only (no packed ``state_vector``)."""
+
+    def __init__(self, model):
+        self._m = model
+        self.n_motors, self.n_limbs = model.n_motors, model.n_limbs
+
+    def evaluate(self, pose, gradients=False):
+        return self._m.evaluate(pose, gradients=gradients, fast=False)
+
+
+def test_generic_model_path_matches_the_packed_state_path(model, q_home):
+    """A model without ``state_vector`` (its ``KinematicState`` packed by the controller, from
+    the reference numpy implementation) gives the same ticks as the compiled packed path."""
+    rng = np.random.default_rng(11)
+    lim = limits_around(q_home, travel=0.02, foot_speed=0.45, foot_acceleration=4.0)
+    a = ResolvedRateController(model, lim, MARGIN, DT)
+    b = ResolvedRateController(_EvaluateOnly(model), lim, MARGIN, DT)
+    assert a._state_vector is not None and b._state_vector is None
+    for _ in range(15):
+        q, pose, target = _random_tick(a, model, rng)
+        b.reset(qdot=a.previous_command)
+        ua, ub = a.step(q, pose, target), b.step(q, pose, target)
+        ra, rb = a.last, b.last
+        assert ra.status == rb.status
+        np.testing.assert_allclose(ra.margins, rb.margins, atol=1e-12)
+        if ra.qp is not None:
+            np.testing.assert_allclose(ra.qp.P, rb.qp.P, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(ra.qp.A, rb.qp.A, rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(ua, ub, atol=1e-7)
+
+
+def test_state_vector_is_evaluate_packed(model):
+    """``TsaiTahmasebi.state_vector`` against the reference ``evaluate(fast=False)``."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        pose = Pose.from_rotvec(
+            HOME.position + 0.02 * rng.standard_normal(3), 0.2 * rng.standard_normal(3)
+        )
+        for grad in (False, True):
+            v = model.state_vector(pose, gradients=grad)
+            s = model.evaluate(pose, gradients=True, fast=False)
+            assert v.shape == (106,) and v.dtype == np.float64
+            np.testing.assert_allclose(v[:6], s.q, atol=1e-12)
+            np.testing.assert_allclose(v[6:42].reshape(6, 6), s.Jx, atol=1e-12)
+            np.testing.assert_allclose(v[42:78].reshape(6, 6), s.Jq, atol=1e-12)
+            np.testing.assert_allclose(v[78:81], s.inverse_margins, atol=1e-12)
+            assert v[81] == pytest.approx(s.forward_margin, abs=1e-12)
+            G = v[82:].reshape(4, 6)
+            if grad:
+                np.testing.assert_allclose(G, s.margin_gradients, rtol=1e-7, atol=1e-9)
+            else:
+                assert np.all(G == 0)
+    with pytest.raises(UnreachablePoseError):
+        model.state_vector(Pose(np.array([0.0, 0.0, 0.5]), np.eye(3)), gradients=True)
+
+
+def test_dense_qp_views_and_setters():
+    """The QP data lives in one flat array: assigning an attribute copies into it."""
+    from planner.qp import DenseQP
+
+    qp = DenseQP(3, np.ones((2, 3), dtype=bool), ["a", "b"])
+    P = np.arange(9.0).reshape(3, 3)
+    qp.P = P
+    qp.A = np.ones((2, 3))
+    qp.u = [1.0, 2.0]
+    o = qp.offsets
+    np.testing.assert_array_equal(qp.data[o[0] : o[1]], P.ravel())
+    np.testing.assert_array_equal(qp.data[o[4] : o[5]], np.ones(6))
+    np.testing.assert_array_equal(qp.data[o[6] : o[7]], [1.0, 2.0])
+    assert np.shares_memory(qp.P, qp.data) and np.shares_memory(qp.l, qp.data)
+    assert np.all(qp.lb == -np.inf) and np.all(qp.ub == np.inf)
+
+
 # ---------------------------------------------------------------- validation
 
 

@@ -68,6 +68,7 @@ __all__ = [
     "pack_geometry",
     "solve_forward",
     "state",
+    "state_vector",
 ]
 
 #: Length of the packed geometry vector: b (9), e (9), L (3), sigma (3), kappa (3), Lc (1).
@@ -703,6 +704,30 @@ def _single(pose: Any) -> bool:
     )
 
 
+def state_vector(model: Any, pose: Any, gradients: bool = False) -> np.ndarray | None:
+    """The packed ``(STATE_SIZE,)`` state of :func:`evaluate_pose` at one numeric pose.
+
+    ``[q (6); J_x (36); J_q (36); inverse margins (3); forward margin; gradients (24)]``, the
+    matrices row-major, the gradients zeros unless requested. For callers that want no
+    :class:`KinematicState` (a real-time loop); ``None`` for anything but one numeric
+    :class:`Pose`, and the errors of :func:`state`.
+    """
+    if not _single(pose):
+        return None
+    limb, _, bz, reach, out = evaluate_pose(
+        _contiguous(pose.position), _contiguous(pose.rotation), geometry(model), bool(gradients)
+    )
+    if limb >= 0:
+        model.limb_geometry(pose)  # raises the reference's UnreachablePoseError
+        raise UnreachablePoseError(
+            limb,
+            f"B_{limb} is {bz:.4g} m from the motor plane but the limb reaches at most {reach:.4g} "
+            f"m in its plane: it misses by {bz - reach:.4g} m",
+            bz - reach,
+        )
+    return out
+
+
 def state(model: Any, pose: Any, gradients: bool = False) -> KinematicState | None:
     """:class:`KinematicState` at one numeric pose: the model's fast ``evaluate``.
 
@@ -723,19 +748,9 @@ def state(model: Any, pose: Any, gradients: bool = False) -> KinematicState | No
         The reference model's error (its ``limb_geometry`` is asked to raise it), naming the
         first limb that cannot reach and by how much it misses.
     """
-    if not _single(pose):
+    out = state_vector(model, pose, gradients)
+    if out is None:
         return None
-    limb, _, bz, reach, out = evaluate_pose(
-        _contiguous(pose.position), _contiguous(pose.rotation), geometry(model), bool(gradients)
-    )
-    if limb >= 0:
-        model.limb_geometry(pose)  # raises the reference's UnreachablePoseError
-        raise UnreachablePoseError(
-            limb,
-            f"B_{limb} is {bz:.4g} m from the motor plane but the limb reaches at most {reach:.4g} "
-            f"m in its plane: it misses by {bz - reach:.4g} m",
-            bz - reach,
-        )
     return KinematicState(
         out[_Q:_JX],
         out[_JX:_JQ].reshape(6, 6),

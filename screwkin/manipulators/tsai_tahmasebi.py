@@ -641,6 +641,22 @@ class TsaiTahmasebi:
             margin_gradients=self.margin_gradients(pose) if gradients else None,
         )
 
+    def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
+        """:meth:`evaluate` packed into one fresh float64 array, for real-time callers.
+
+        ``[q (6); J_x (36); J_q (36); inverse_margins (3); forward_margin (1);
+        margin_gradients (24)]``, matrices row-major, the gradients zeros unless requested
+        (the layout :class:`planner.rrc.ResolvedRateController` reads). Same values and errors
+        as :meth:`evaluate`, without building a :class:`KinematicState` (~3 us less a call).
+        """
+        out = _tt_fast.state_vector(self, pose, gradients)
+        if out is not None:
+            return out
+        s = self.evaluate(pose, gradients, fast=False)
+        G = s.margin_gradients if gradients else np.zeros((4, 6))
+        parts = [s.q, s.Jx, s.Jq, s.inverse_margins, [s.forward_margin], G]
+        return np.concatenate([np.ravel(np.asarray(a, dtype=float)) for a in parts])
+
     def evaluate_batch(self, positions: Any, rotations: Any) -> BatchKinematics:
         """IK and both margins of ``N`` poses (compiled, one core): singularity/workspace maps.
 
