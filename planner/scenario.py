@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -749,16 +748,7 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
         what was expected.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(str(path), "", f"cannot read the file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"not valid TOML: {exc}") from None
-
-    root = TomlTable(path, "", data)
+    root = TomlTable.from_file(path)
     meta = root.table("scenario", {})
     if isinstance(meta, dict):
         meta = TomlTable(path, "scenario", meta)

@@ -90,7 +90,6 @@ import itertools
 import math
 import os
 import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -859,15 +858,7 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         ``scores[1].scenario``) and what was expected; also for a scenario file a score uses.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(str(path), "", f"cannot read the file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"not valid TOML: {exc}") from None
-    root = TomlTable(path, "", data)
+    root = TomlTable.from_file(path)
 
     meta = root.table("sweep", {})
     meta = meta if isinstance(meta, TomlTable) else TomlTable(path, "sweep", meta)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +60,26 @@ class TomlTable:
             raise self.error("", f"expected a table, got {type_name(data)}")
         self.data = data
         self.known: set[str] = set()
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike[str]) -> TomlTable:
+        """The root table of a TOML file.
+
+        Raises
+        ------
+        ScenarioError
+            If the file cannot be read or is not valid UTF-8 TOML (key ``""``).
+        """
+        path = Path(path)
+        try:
+            text = path.read_bytes()
+        except OSError as exc:
+            raise ScenarioError(str(path), "", f"cannot read the file ({exc.strerror})") from None
+        try:
+            data = tomllib.loads(text.decode("utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ScenarioError(str(path), "", f"not valid TOML: {exc}") from None
+        return cls(path, "", data)
 
     def dotted(self, key: str) -> str:
         return f"{self.prefix}.{key}" if self.prefix and key else (key or self.prefix)
