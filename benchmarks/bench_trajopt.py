@@ -3,13 +3,16 @@
 Prints, for the Tsai-Tahmasebi robot (r = 0.1 m, L = 0.25 m) moving from its home pose to a
 shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
 
+* the one-off per-model setup (the knot Functions and their derivatives, and their C
+  compilation when a compiler is found and the disk cache does not hold them yet);
 * cold solve at 50 knots (NLP built and cached beforehand; median of repeats) against the
   300 ms target, and warm replanning to a goal moved by 5 mm against the 50 ms target;
 * the duration ratio to `time_optimal_along_path` on the straight path between the same poses;
-* solve time against knots (25, 50, 100, 200), with the one-off NLP construction time.
+* solve time against knots (25, 50, 100, 200), with the NLP construction time per grid.
 
-Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]``.
-Times are wall-clock medians; the machine is shared, so repeat runs vary.
+Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]
+[--interpreted]`` (``--interpreted``: CasADi's virtual machine, as on a machine without a C
+compiler). Times are wall-clock medians; the machine is shared, so repeat runs vary.
 """
 
 from __future__ import annotations
@@ -59,13 +62,18 @@ def straight(n: int = 100) -> Pose:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hessian", default="limited-memory", choices=["limited-memory", "exact"])
+    ap.add_argument("--hessian", default="exact", choices=["limited-memory", "exact"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--knots", type=int, nargs="*", default=[25, 50, 100, 200])
+    ap.add_argument("--interpreted", action="store_true", help="do not compile to C")
     args = ap.parse_args()
-    options = PlanOptions(hessian=args.hessian)
+    options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
-    print(f"hessian: {args.hessian}, repeats: {args.repeats}")
+    setup = build_time(4, options)
+    problem = _state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None)
+    compiled = transcription(MODEL, _structure(problem, options, 4)).compiled
+    print(f"hessian: {args.hessian}, repeats: {args.repeats}, compiled blocks: {compiled}")
+    print(f"one-off per-model setup (knot Functions, C compilation if not cached): {setup:.2f} s")
     print(
         f"{'knots':>6} {'build s':>9} {'solve ms':>9} {'wall ms':>9} {'iters':>6} "
         f"{'re-solves':>9} {'T s':>8} {'warm ms':>8} {'warm it':>8}"

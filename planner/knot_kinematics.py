@@ -15,13 +15,19 @@ At a knot the platform is at pose ``(p, R)`` with twist ``xi = [omega; v_P]`` an
 
 the exact (analytic) time derivative of the motor velocity along the motion, computed as a
 forward-mode directional derivative (``casadi.jtimes``) of the expression of ``qdot`` in
-``(p, vec R, xi)``. No matrix is inverted symbolically.
+``(p, vec R, xi)``. No matrix is inverted symbolically: a structurally diagonal ``J_q`` (the
+Tsai-Tahmasebi robot) is divided elementwise, any other one solved.
 
 Besides the model's margins (every per-limb inverse margin and the forward margin) the knot
 function returns, for models that expose their limb geometry (Tsai-Tahmasebi), the argument of the
 inverse kinematics' square root, ``cos^2(phi_i) = 1 - B_iz^2 / (L_i^2 |z x s6_i|^2)`` (the limb
 reaches iff it is non-negative, so the optimiser keeps it above a margin), and the cosine
 ``s5_iz`` between each limb and the base normal (the spherical joint's cone).
+
+The outputs' common subexpressions (the limb geometry, which every model method recomputes)
+are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
+outputs are generated once per model as SX Functions of one knot (see
+:mod:`planner.transcription`, which maps them over the knots).
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from screwkin.pose import Pose, exp_so3
 
@@ -46,12 +53,25 @@ class KnotFunction:
     limb_cos, R_zz)`` with the knot state ``x = [p; r; xi; xi_dot]`` and the pose
     ``(p, exp([r]x) R_ref)``; ``reach`` and ``limb_cos`` are empty (0x1) for models without limb
     geometry; ``R_zz`` is the cosine of the platform's tilt.
+
+    ``stacked(x, R_ref) -> o`` returns the same outputs stacked into one column ``o``
+    (``n_out`` rows, in the order above), ``jacobian(x, R_ref) -> do/dx`` (``n_out x 18``,
+    sparse) and ``hessian(x, R_ref, w) -> triu(d^2 (w . o) / dx^2)`` (``18 x 18``, upper
+    triangle) its derivatives.
     """
 
     function: ca.Function
     n_motors: int
     n_limbs: int
     n_reach: int
+    stacked: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+
+    @property
+    def n_out(self) -> int:
+        """Rows of the stacked output ``o``."""
+        return int(self.stacked.size1_out(0))
 
 
 _CACHE: weakref.WeakKeyDictionary[Any, KnotFunction] = weakref.WeakKeyDictionary()
@@ -87,7 +107,10 @@ def knot_function(model: Any) -> KnotFunction:
     pose = Pose(p, R)
     q = model.inverse_kinematics(pose)
     Jx, Jq = model.jacobians(pose)
-    qdot = ca.solve(Jq, ca.mtimes(Jx, xi))
+    if Jq.sparsity().is_diag():
+        qdot = ca.mtimes(Jx, xi) / ca.diag(Jq)
+    else:
+        qdot = ca.solve(Jq, ca.mtimes(Jx, xi))
     state = ca.vertcat(p, ca.vec(R), xi)
     rate = ca.vertcat(xi[3:6], ca.vec(ca.mtimes(ca.skew(xi[0:3]), R)), xi_dot)
     qddot = ca.jtimes(qdot, state, rate)
@@ -100,15 +123,32 @@ def knot_function(model: Any) -> KnotFunction:
     x = ca.SX.sym("x", 18)
     R_ref = ca.SX.sym("R_ref", 3, 3)
     R_x = ca.mtimes(exp_so3(x[3:6]), R_ref)
-    outs = inner(x[0:3], R_x, x[6:12], x[12:18])
+    outs = [*inner(x[0:3], R_x, x[6:12], x[12:18]), R_x[2, 2]]
+    sizes = [int(o.shape[0]) for o in outs]
+    raw = ca.vertcat(*outs)
+    # Derivatives of the expression before merging: CSE hides structural zeros from the AD.
+    o = ca.cse(raw)
+    parts = ca.vertsplit(o, [int(v) for v in np.cumsum([0, *sizes])])
     fn = ca.Function(
         "knot_kinematics",
         [x, R_ref],
-        [*outs, R_x[2, 2]],
+        parts,
         ["x", "R_ref"],
         ["q", "qdot", "qddot", "inverse_margins", "forward_margin", "reach", "limb_cos", "Rzz"],
     )
-    result = KnotFunction(fn, int(q.shape[0]), int(inverse.shape[0]), int(reach.shape[0]))
+    w = ca.SX.sym("w", o.shape[0])
+    hess = ca.cse(ca.triu(ca.hessian(ca.dot(w, raw), x)[0]))
+    result = KnotFunction(
+        fn,
+        int(q.shape[0]),
+        int(inverse.shape[0]),
+        int(reach.shape[0]),
+        ca.Function("knot_stacked", [x, R_ref], [o], ["x", "R_ref"], ["o"]),
+        ca.Function(
+            "knot_jacobian", [x, R_ref], [ca.cse(ca.jacobian(raw, x))], ["x", "R_ref"], ["J"]
+        ),
+        ca.Function("knot_hessian", [x, R_ref, w], [hess], ["x", "R_ref", "w"], ["H"]),
+    )
     with contextlib.suppress(TypeError):
         _CACHE[model] = result
     return result

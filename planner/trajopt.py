@@ -33,6 +33,7 @@ import numpy as np
 from screwkin.errors import InvalidInputError, ScrewkinError
 from screwkin.pose import Pose, exp_so3, log_so3
 
+from ._compiled import compiler
 from .errors import InfeasibleProblemError, LimitViolationError
 from .limits import FootDisk, MotorLimits, PlatformBounds, SingularityMargin
 from .trajectory import KnotTrajectory
@@ -58,10 +59,9 @@ class PlanOptions:
     Parameters
     ----------
     hessian
-        ``"exact"`` (default) or ``"limited-memory"`` for IPOPT. Measured (Tsai-Tahmasebi,
-        shared 2-core machine, ``benchmarks/bench_trajopt.py``): at 50 knots the exact Hessian
-        solves in 27 iterations / 1.6 s against 84 / 2.9 s, but its NLP takes 10 s to build
-        against 4 s; limited-memory does not converge within 500 iterations at 200 knots.
+        ``"exact"`` (default) or ``"limited-memory"`` for IPOPT. The exact Hessian converges
+        in far fewer iterations (14 against about 80 at 50 knots, Tsai-Tahmasebi,
+        ``benchmarks/bench_trajopt.py``) and costs little more to build.
     check_rate
         Rate at which the solution is resampled and checked, Hz.
     check_tolerance
@@ -88,6 +88,12 @@ class PlanOptions:
     strict
         Raise :class:`InfeasibleProblemError` when the check still fails after the refinements
         (otherwise return the trajectory with ``stats.check`` showing the excess).
+    compiled
+        Compile the per-knot and per-interval Functions and their derivatives to C when a C
+        compiler is found (once per model and machine, cached on disk; see
+        :mod:`planner._compiled`), which makes each IPOPT iteration several times cheaper.
+        Without a compiler, or with ``False``, CasADi interprets them; results agree to
+        rounding.
     ipopt
         Extra IPOPT options (names without the ``ipopt.`` prefix).
     """
@@ -102,6 +108,7 @@ class PlanOptions:
     jerk_regularisation: float = 1e-6
     max_duration: float = 60.0
     strict: bool = True
+    compiled: bool = True
     ipopt: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -488,6 +495,7 @@ def _structure(problem: TrajectoryProblem, options: PlanOptions, n_knots: int) -
         cone=b is not None and b.spherical_cone is not None,
         foot_regions=regions,
         hessian=options.hessian,
+        compiled=bool(options.compiled) and compiler() is not None,
     )
 
 

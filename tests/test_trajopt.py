@@ -13,17 +13,29 @@ import numpy as np
 import pytest
 
 from planner import (
+    FootDisk,
+    FootPolygon,
     InfeasibleProblemError,
     LimitViolationError,
     MotorLimits,
     PlannedTrajectory,
     PlanOptions,
+    PlatformBounds,
     SingularityMargin,
     plan_trajectory,
     time_optimal_along_path,
 )
+from planner._compiled import compiler
 from planner.knot_kinematics import knot_function
 from planner.trajectory import motor_rates
+from planner.trajopt import (
+    _parameters,
+    _state_problem,
+    _straight_guess,
+    _structure,
+    _uniform_fractions,
+)
+from planner.transcription import transcription
 from screwkin import Pose
 from screwkin.errors import InvalidInputError
 from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
@@ -37,12 +49,9 @@ MODEL = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
 LIMITS = MotorLimits(velocity=0.5, acceleration=5.0, lower=-0.4, upper=0.4)
 FREE_LIMITS = MotorLimits(velocity=0.5, acceleration=5.0)
 MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
-#: Limited-memory Hessians: their NLPs build 2.5x faster, which dominates a short test run.
-LM = PlanOptions(hessian="limited-memory")
 
 
 def plan(*args, **kwargs) -> PlannedTrajectory:
-    kwargs.setdefault("options", LM)
     return plan_trajectory(*args, **kwargs)
 
 
@@ -120,6 +129,82 @@ def test_knot_kinematics_match_ik_differences_and_trajectory_rates():
         qd_ref, qdd_ref = motor_rates(MODEL, batch, xi[None], xid[None])
         np.testing.assert_allclose(qdot, qd_ref[0], atol=1e-10)
         np.testing.assert_allclose(qddot, qdd_ref[0], atol=1e-6)
+
+
+def _full_transcription(compiled: bool):
+    """A small two-phase NLP with every optional constraint family and objective term."""
+    limits = MotorLimits(
+        velocity=0.5,
+        acceleration=5.0,
+        lower=-0.4,
+        upper=0.4,
+        jerk=200.0,
+        foot_speed=0.6,
+        foot_acceleration=6.0,
+        foot_regions=(
+            FootDisk((0.2, 0.0), 0.2),
+            FootPolygon([[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]]),
+            FootDisk((-0.1, -0.17), 0.25),
+        ),
+    )
+    bounds = PlatformBounds(z_min=0.1, z_max=0.22, tilt_max=0.6, spherical_cone=1.2)
+    via = Pose.from_rotvec(np.array([-0.03, 0.04, 0.17]), np.array([0.0, 0.1, 0.0]))
+    weights = {"time": 1.0, "effort": 0.3, "margin": 0.2}
+    problem = _state_problem(MODEL, HOME, GOAL, limits, MARGIN, [via], weights, None, bounds)
+    options = PlanOptions(compiled=compiled)
+    structure = _structure(problem, options, 8)
+    tr = transcription(MODEL, structure)
+    fractions = _uniform_fractions(structure)
+    p = _parameters(tr, problem, fractions, options)
+    p[9 + 7 + 3] = 1e-2  # a jerk weight large enough to matter
+    rng = np.random.default_rng(5)
+    x = _straight_guess(tr, problem, fractions) + 1e-2 * rng.standard_normal(tr.n_x)
+    return tr, x, p, rng.standard_normal(tr.n_g), 0.7
+
+
+def _derivatives(tr, x, p, lam_g, lam_f):
+    d = tr._derivatives
+    return (
+        np.asarray(d["grad_f"](x, p)[1]).ravel(),
+        np.asarray(ca.DM(d["jac_g"](x, p)[1])),
+        np.asarray(ca.DM(d["hess_lag"](x, p, lam_f, lam_g))),
+    )
+
+
+def test_explicit_nlp_derivatives_match_casadi_ad():
+    """The chain-rule gradient, Jacobian and Hessian against CasADi's AD of the same NLP."""
+    tr, x, p, lam_g, lam_f = _full_transcription(compiled=False)
+    families = set(tr.rows.families)
+    assert {"jerk", "foot_speed", "foot_acceleration", "tilt", "cone", "reach"} <= families
+    assert {"foot_region[0]", "foot_region[1]", "foot_region[2]"} <= families
+    nlp = tr.nlp
+    lag = lam_f * nlp["f"] + ca.dot(ca.DM(lam_g), nlp["g"])
+    ref = ca.Function(
+        "ref",
+        [nlp["x"], nlp["p"]],
+        [
+            ca.gradient(nlp["f"], nlp["x"]),
+            ca.jacobian(nlp["g"], nlp["x"]),
+            ca.triu(ca.hessian(lag, nlp["x"])[0]),
+        ],
+    )
+    expected = [np.asarray(ca.DM(v)) for v in ref(x, p)]
+    got = _derivatives(tr, x, p, lam_g, lam_f)
+    for name, a, b in zip(("gradient", "jacobian", "hessian"), got, expected, strict=True):
+        np.testing.assert_allclose(
+            a.reshape(b.shape), b, rtol=0, atol=1e-9 * np.abs(b).max(), err_msg=name
+        )
+    hess = tr._derivatives["hess_lag"].sparsity_out(0)
+    assert np.all(np.asarray(hess.get_triplet()[0]) <= np.asarray(hess.get_triplet()[1]))
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_compiled_blocks_agree_with_interpreted():
+    plain = _full_transcription(compiled=False)
+    built = _full_transcription(compiled=True)
+    assert built[0].compiled and not plain[0].compiled
+    for a, b in zip(_derivatives(*built), _derivatives(*plain), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))
 
 
 # -- minimum time ---------------------------------------------------------------------------------

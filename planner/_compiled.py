@@ -1,0 +1,108 @@
+"""Optional compilation of CasADi Functions to C with the system compiler, cached on disk.
+
+CasADi's SX virtual machine runs about 4-5 ns per instruction; the same Function compiled to C
+runs 5-13 times faster. When a C compiler is found (``$CC``, ``cc``, ``gcc`` or
+``clang``), :func:`compiled` generates the C source of each Function, compiles the missing ones
+in parallel into a cache directory (``$SCREWPLAN_CACHE``, else ``$XDG_CACHE_HOME/screwplan`` or
+``~/.cache/screwplan``; the file name is a hash of the source, the flags and the CasADi
+version, so a library is built once per machine) and loads them with ``casadi.external``.
+Without a compiler, or when anything fails, it returns ``None`` and the caller keeps the
+interpreted Functions: the results agree to rounding either way.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["compiled", "compiler"]
+
+#: Flags of every compilation (part of the cache key).
+FLAGS = ("-shared", "-fPIC")
+#: Functions up to this many SX instructions are compiled with ``-O1``, larger ones with
+#: ``-O0``: gcc's time grows much faster than the size at ``-O1`` (measured: 8 s for the
+#: 4.8e4-instruction Tsai-Tahmasebi knot Hessian, 60 s for the 8.9e4 Gough-Stewart one, 2.7 s
+#: at ``-O0``, which still runs about six times faster than the interpreter).
+OPTIMISE_UP_TO = 60_000
+#: Seconds allowed for compiling one batch of Functions.
+TIMEOUT = 300.0
+
+
+def compiler() -> str | None:
+    """Path of the C compiler to use, or ``None`` when there is none."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name:
+            path = shutil.which(name)
+            if path:
+                return path
+    return None
+
+
+def _cache_dir() -> Path | None:
+    env = os.environ.get("SCREWPLAN_CACHE")
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    candidates = [Path(env)] if env else []
+    candidates.append(Path(xdg) / "screwplan" if xdg else Path.home() / ".cache" / "screwplan")
+    candidates.append(Path(tempfile.gettempdir()) / f"screwplan-{os.getuid()}")
+    for path in candidates:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK):
+            return path
+    return None
+
+
+def _source(fn: ca.Function) -> str:
+    cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+    cg.add(fn)
+    return cg.dump()
+
+
+def compiled(functions: Sequence[ca.Function]) -> list[ca.Function] | None:
+    """``functions`` compiled to C and loaded (same signatures), or ``None`` if not possible."""
+    cc = compiler()
+    where = _cache_dir()
+    if cc is None or where is None:
+        return None
+    targets, jobs = [], []
+    try:
+        for fn in functions:
+            src = _source(fn)
+            flags = ("-O1" if fn.n_instructions() <= OPTIMISE_UP_TO else "-O0", *FLAGS)
+            key = hashlib.sha256(
+                "\n".join([ca.__version__, " ".join(flags), src]).encode()
+            ).hexdigest()[:24]
+            lib = where / f"{fn.name()}_{key}.so"
+            targets.append((fn.name(), lib))
+            if lib.exists():
+                continue
+            tmp = where / f"{fn.name()}_{key}.{os.getpid()}"
+            Path(f"{tmp}.c").write_text(src)
+            cmd = [cc, *flags, "-o", f"{tmp}.so", f"{tmp}.c"]
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            jobs.append((proc, tmp, lib))
+        ok = True
+        for proc, tmp, lib in jobs:
+            try:
+                ok = proc.wait(timeout=TIMEOUT) == 0 and ok
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                ok = False
+            if ok:
+                os.replace(f"{tmp}.so", lib)
+            Path(f"{tmp}.c").unlink(missing_ok=True)
+            Path(f"{tmp}.so").unlink(missing_ok=True)
+        if not ok:
+            return None
+        return [ca.external(name, str(lib)) for name, lib in targets]
+    except (OSError, RuntimeError):
+        return None
