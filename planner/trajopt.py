@@ -6,7 +6,11 @@ platform pose, twist and twist rate, solved by IPOPT through CasADi. After each 
 trajectory is sampled at ``options.check_rate`` (1 kHz by default) through the inverse kinematics
 (:mod:`planner.verification`); intervals where a limit breaks are split and the problem is solved
 again, warm-started from the last solution, so the returned trajectory holds its limits between
-knots too (to ``options.check_tolerance``, relative).
+knots too (to ``options.check_tolerance``, relative). What is left of a rate limit's excess
+(velocity, acceleration, jerk, per-foot speed and acceleration) is then removed exactly by a
+uniform time scaling ``t -> k t`` of the same path (rates scale by ``1/k``, ``1/k^2``,
+``1/k^3``), so those limits hold without slack; path limits (travel, margins, platform bounds)
+hold to the tolerance.
 
 Problem
 -------
@@ -160,6 +164,9 @@ class PlanStats:
         Whether the first solve was warm-started (primal and dual) from ``warm_start``.
     check
         The final between-knot :class:`~planner.verification.LimitCheck`.
+    time_scale
+        Factor ``k >= 1`` by which the solved timing was stretched so that every rate limit
+        holds exactly between knots (``1.0`` when none was exceeded).
     """
 
     status: str
@@ -173,6 +180,7 @@ class PlanStats:
     objective: float
     warm_started: bool
     check: LimitCheck
+    time_scale: float = 1.0
 
 
 class PlannedTrajectory(KnotTrajectory):
@@ -337,6 +345,18 @@ def plan_trajectory(
         tr, lam, backoff = new_tr, None, {}
         rounds_on_grid, split = 0, True
         refinements += 1
+    time_scale = 1.0
+    if check.ok:
+        traj, time_scale = _stretch_to_rate_limits(traj, check)
+        if time_scale > 1.0:
+            check = check_trajectory(
+                traj,
+                problem.limits,
+                problem.margin,
+                problem.bounds,
+                options.check_rate,
+                options.check_tolerance,
+            )
     if not check.ok and options.strict:
         raise InfeasibleProblemError(
             "limits_broken_between_knots",
@@ -356,6 +376,7 @@ def plan_trajectory(
         objective=sol.objective,
         warm_started=warm_started,
         check=check,
+        time_scale=time_scale,
     )
     return PlannedTrajectory(traj, stats, problem, (structure, fractions, sol))
 
@@ -790,6 +811,38 @@ def _trajectory(tr, problem, fractions, sol) -> KnotTrajectory:
 
 
 _TIGHTENED = ("q", "qdot", "qddot", "jerk", "foot_speed", "foot_acceleration")
+
+#: Rate-limit families and the power of the time scale ``k`` that divides them.
+_RATE_ORDER = {"qdot": 1, "foot_speed": 1, "qddot": 2, "foot_acceleration": 2, "jerk": 3}
+
+
+def _stretch_to_rate_limits(
+    traj: KnotTrajectory, check: LimitCheck
+) -> tuple[KnotTrajectory, float]:
+    """The same path timed ``k`` times slower, with ``k`` the least that clears every rate limit.
+
+    A family of order ``r`` whose relative excess can reach ``e`` needs ``k^r >= 1 + e``. ``e``
+    is the largest sampled excess plus the chord bound ``max|Delta^2 e_i| / 8`` on how much a
+    smooth function can rise between samples (its second difference over one sample step), so
+    the limit holds between the samples too. The knot times scale by ``k``, twists by ``1/k``
+    and twist rates by ``1/k^2``; the Hermite segments are written in normalised time, so the
+    path is unchanged point for point.
+    """
+    k = 1.0
+    for label, series in check.excess.items():
+        order = _RATE_ORDER.get(label.split("[", 1)[0])
+        if order is None or len(series) < 3:
+            continue
+        e = float(series.max()) + float(np.abs(np.diff(series, 2)).max()) / 8
+        if e > 0:
+            k = max(k, (1.0 + e) ** (1.0 / order))
+    if k == 1.0:
+        return traj, 1.0
+    rates = None if traj.knot_twist_rates is None else traj.knot_twist_rates / k**2
+    stretched = KnotTrajectory(
+        traj.model, traj.knot_times * k, traj.knot_poses, traj.knot_twists / k, rates
+    )
+    return stretched, k
 
 
 def _tighten(backoff: dict[str, np.ndarray], check: LimitCheck, traj, tr) -> bool:

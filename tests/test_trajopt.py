@@ -22,6 +22,7 @@ from planner import (
     PlanOptions,
     PlatformBounds,
     SingularityMargin,
+    Trajectory,
     plan_trajectory,
     time_optimal_along_path,
 )
@@ -228,6 +229,28 @@ def test_limits_and_margins_hold_at_1khz_through_ik(min_time):
     # the minimum-time plan uses its limits: some motor saturates velocity or acceleration
     assert min_time.stats.active_constraints
     assert any(a.startswith(("qdot", "qddot")) for a in min_time.stats.active_constraints)
+
+
+def test_rate_limits_hold_without_slack_between_knots(min_time):
+    """The final time scaling leaves no excess of the velocity and acceleration limits, even
+    sampled twenty times finer than the planner's own check, and keeps the path."""
+    smp = min_time.sample_at_rate(20 * RATE)
+    assert np.all(np.abs(smp.qdot) <= LIMITS.velocity)
+    assert np.all(np.abs(smp.qddot) <= LIMITS.acceleration)
+    k = min_time.stats.time_scale
+    assert 1.0 <= k < 1.01
+    # stretching back by 1/k gives the solver's timing of the very same path
+    t = np.linspace(0.0, min_time.duration, 50)
+    unscaled = Trajectory.from_knots(
+        MODEL,
+        min_time.knot_times / k,
+        min_time.knot_poses,
+        min_time.knot_twists * k,
+        min_time.knot_twist_rates * k**2,
+    )
+    np.testing.assert_allclose(
+        unscaled.pose_at(t / k).position, min_time.pose_at(t).position, atol=1e-12
+    )
 
 
 def test_at_least_as_fast_as_the_fixed_straight_path(min_time):
