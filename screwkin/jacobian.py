@@ -28,7 +28,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .backend import as_vector, is_symbolic
+from .backend import as_matrix, as_vector, is_symbolic
 from .errors import InvalidInputError, SingularConfigurationError
 from .limb import Limb
 from .screw import swap_halves
@@ -42,7 +42,6 @@ __all__ = [
     "motor_rates",
     "parallel_jacobians",
     "platform_twist",
-    "swap_halves",
 ]
 
 #: Default largest condition number a velocity map accepts before refusing to invert.
@@ -145,7 +144,7 @@ def constraint_matrix(limbs: Sequence[Limb], swap: bool = True) -> Any:
         W = ca.vertcat(*[ca.SX(w) if isinstance(w, np.ndarray) else w for w in W])
         return swap_halves(W) if swap and W.shape[0] else W
     W = np.vstack(W).reshape(-1, 6)
-    return W[:, [3, 4, 5, 0, 1, 2]] if swap else W
+    return swap_halves(W) if swap else W
 
 
 def jacobian_condition(M: Any, which: str = "Jq", length: float | None = None) -> float:
@@ -153,8 +152,18 @@ def jacobian_condition(M: Any, which: str = "Jq", length: float | None = None) -
 
     For ``which="Jx"`` the first three columns are divided by ``length`` (metres; default as in
     the module docstring). ``inf`` for a singular or non-square matrix.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``M`` is not numbers or has NaN or infinite entries (argument named by ``which``).
     """
-    M = np.asarray(M, dtype=float)
+    try:
+        M = np.asarray(M, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(which, "expected a matrix of numbers") from exc
+    if not np.all(np.isfinite(M)):
+        raise InvalidInputError(which, "contains NaN or infinite entries")
     if M.ndim != 2 or M.shape[0] != M.shape[1] or M.size == 0:
         return float("inf")
     if which == "Jx" and M.shape[1] == 6:
@@ -168,19 +177,27 @@ def jacobian_condition(M: Any, which: str = "Jq", length: float | None = None) -
     return float("inf") if sv[-1] <= 0 else float(sv[0] / sv[-1])
 
 
-def _solve(A: Any, b: Any, which: str, max_condition: float, length: float | None) -> Any:
-    if is_symbolic(A, b):
-        return ca.solve(A, b)
-    A = np.asarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise InvalidInputError(which, f"expected a square matrix, got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise InvalidInputError(which, "contains NaN or infinite entries")
-    b = np.asarray(b, dtype=float)
-    if b.shape[-1] != A.shape[0] or not np.all(np.isfinite(b)):
-        raise InvalidInputError(
-            "rates", f"expected finite vectors of length {A.shape[0]}, got shape {b.shape}"
-        )
+def _matrix(M: Any, name: str, rows: int | None, cols: int | None, what: str) -> np.ndarray:
+    """``M`` as a finite 2-D float array with the given row / column counts (None: any)."""
+    if isinstance(M, ca.DM):
+        M = M.full()
+    try:
+        arr = np.asarray(M, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, "expected a matrix of numbers") from exc
+    if (
+        arr.ndim != 2
+        or (rows is not None and arr.shape[0] != rows)
+        or (cols is not None and arr.shape[1] != cols)
+    ):
+        raise InvalidInputError(name, f"expected {what}, got shape {arr.shape}")
+    return as_matrix(arr, arr.shape, name)
+
+
+def _solve(
+    A: np.ndarray, b: np.ndarray, which: str, max_condition: float, length: float | None
+) -> np.ndarray:
+    """``A^-1 b`` (``b`` rows batched) for validated ``A`` and ``b``, refusing near-singular A."""
     cond = jacobian_condition(A, which, length)
     if not cond <= max_condition:
         raise SingularConfigurationError(which, cond)
@@ -207,7 +224,9 @@ def motor_rates(Jx: Any, Jq: Any, twist: Any, max_condition: float = MAX_CONDITI
     if is_symbolic(Jx, Jq, twist):
         return ca.solve(Jq, ca.mtimes(Jx, twist))
     tw = as_vector(twist, 6, "twist")
-    Jx = np.asarray(Jx, dtype=float)
+    Jx = _matrix(Jx, "Jx", None, 6, "an (n, 6) matrix")
+    n = Jx.shape[0]
+    Jq = _matrix(Jq, "Jq", n, n, f"a square ({n}, {n}) matrix, one row per row of Jx")
     return _solve(Jq, tw @ Jx.T, "Jq", max_condition, None)
 
 
@@ -216,19 +235,36 @@ def platform_twist(
 ) -> Any:
     """Platform twist ``xdot = J_x^-1 J_q qdot`` (forward velocity map, square ``J_x`` only).
 
+    Parameters
+    ----------
+    Jx
+        ``(6, 6)`` Jacobian (rows: the limbs' reciprocal screws with halves swapped).
+    Jq
+        ``(6, m)``: ``J_q`` (``m = 6``), or ``[J_q; 0]`` with zero rows for added constraint rows.
+    qdot
+        Motor rates, ``(m,)`` or a batch ``(N, m)``.
+    max_condition, length
+        Largest accepted condition number of ``J_x`` with its moment columns over ``length``
+        (metres; default as in the module docstring).
+
     Raises
     ------
     SingularConfigurationError
         If ``J_x`` (moment columns scaled by ``length``) is singular or its condition number
         exceeds ``max_condition``.
     InvalidInputError
-        If ``J_x`` is not 6 x 6 (a lower-mobility robot: add its constraint rows first).
+        If ``J_x`` is not 6 x 6 (a lower-mobility robot: add its constraint rows first), ``J_q``
+        is not ``(6, m)``, ``qdot`` is not ``(..., m)``, or any of them has NaN or infinite
+        entries.
     """
     if is_symbolic(Jx, Jq, qdot):
         return ca.solve(Jx, ca.mtimes(Jq, qdot))
-    Jq = np.asarray(Jq, dtype=float)
+    Jx = _matrix(
+        Jx, "Jx", 6, 6, "a (6, 6) matrix (a lower-mobility robot: add its constraint rows first)"
+    )
+    Jq = _matrix(Jq, "Jq", 6, None, "a (6, m) matrix, one row per row of Jx")
     qd = np.asarray(qdot, dtype=float)
-    if qd.shape[-1:] != (Jq.shape[1],) or not np.all(np.isfinite(qd)):
+    if qd.ndim == 0 or qd.shape[-1:] != (Jq.shape[1],) or not np.all(np.isfinite(qd)):
         raise InvalidInputError(
             "qdot", f"expected finite motor rates of length {Jq.shape[1]}, got shape {qd.shape}"
         )

@@ -27,9 +27,11 @@ Choice and normalisation of the reciprocal screw
   $_j`` with ``M = A_o Delta S^-1``, without the line preference; it agrees with the numeric path
   whenever the projection already is a line (e.g. limbs whose other joints form an R-S, P-S or
   U-S chain) or ``prefer_lines=False``.
-* Every reciprocal screw is scaled to unit intensity (``|s_r| = 1``, or ``|m_r| = 1`` for an
-  infinite-pitch screw) with the sign that makes ``$_r^T $_j > 0``, so ``J_q,i`` has a positive
-  diagonal (the paper's eq. 12 allows either sign; flip a row of both matrices to compare).
+* Every reciprocal screw is scaled to unit intensity (:func:`screwkin.screw.intensity`:
+  ``|s_r| = 1``, or ``|m_r| = 1`` for an infinite-pitch screw, with the threshold
+  :data:`screwkin.screw.DIRECTION_EPS`) with the sign that makes ``$_r^T $_j > 0``, so ``J_q,i``
+  has a positive diagonal (the paper's eq. 12 allows either sign; flip a row of both matrices to
+  compare).
 """
 
 from __future__ import annotations
@@ -41,15 +43,10 @@ import numpy as np
 
 from .backend import is_symbolic
 from .errors import InvalidInputError, NoReciprocalScrewError, RankDeficientError
-from .screw import DELTA
-from .systems import DEFAULT_TOL, ScrewSystem, characteristic_length
+from .screw import intensity, reciprocal_product, swap_halves
+from .systems import DEFAULT_TOL, ScrewSystem, _scale, characteristic_length
 
 __all__ = ["Limb", "cofactor_vector", "normalise_reciprocal"]
-
-_SWAP = [3, 4, 5, 0, 1, 2]
-
-#: Below this ratio ``|s| / |m|`` a screw counts as infinite-pitch when normalising.
-_INFINITE_PITCH_RATIO = 1e-9
 
 
 def cofactor_vector(M: Any) -> Any:
@@ -74,21 +71,16 @@ def cofactor_vector(M: Any) -> Any:
 def normalise_reciprocal(r: Any, s_j: Any) -> Any:
     """Scale ``r`` to unit intensity with ``r^T Delta s_j > 0`` (see the module docstring).
 
-    Intensity is ``|r[:3]|``, or ``|r[3:]|`` when ``|r[:3]| <= 1e-9 |r[3:]|`` (infinite pitch).
-    The CasADi version uses ``if_else`` and ``sign`` (it yields a zero row when
+    Intensity is :func:`screwkin.screw.intensity`: ``|r[:3]|``, or ``|r[3:]|`` at infinite pitch
+    (``|r[:3]| <= DIRECTION_EPS * max(1, |r[3:]|)``), so ``intensity`` of the result is 1. The
+    CasADi version uses ``if_else`` and ``sign`` (it yields a zero row when
     ``r^T Delta s_j = 0``).
     """
+    p = reciprocal_product(r, s_j)
     if is_symbolic(r, s_j):
-        w2 = ca.dot(r[0:3], r[0:3])
-        v2 = ca.dot(r[3:6], r[3:6])
-        rho = ca.if_else(w2 > _INFINITE_PITCH_RATIO**2 * v2, ca.sqrt(w2), ca.sqrt(v2))
-        p = ca.dot(r[0:3], s_j[3:6]) + ca.dot(r[3:6], s_j[0:3])
-        return r * ca.sign(p) / rho
+        return r * ca.sign(p) / intensity(r)
     r = np.asarray(r, dtype=float)
-    wn, vn = np.linalg.norm(r[:3]), np.linalg.norm(r[3:])
-    rho = wn if wn > _INFINITE_PITCH_RATIO * vn else vn
-    p = r @ DELTA @ s_j
-    return r * (np.sign(p) / rho)
+    return r * (np.sign(p) / intensity(r))
 
 
 def _as_rows(screws: Any) -> tuple[Any, bool]:
@@ -157,7 +149,8 @@ class Limb:
     Raises
     ------
     InvalidInputError
-        Wrong shapes, NaN, zero screws, more than six joints, bad actuated indices.
+        Wrong shapes, NaN, zero screws, more than six joints, bad actuated indices, a ``tol``
+        that is not a positive finite number, a non-positive ``length``.
     """
 
     def __init__(
@@ -195,7 +188,13 @@ class Limb:
         self.screws = S
         self.actuated = act
         self.is_symbolic = symbolic
-        self.tol = DEFAULT_TOL if tol is None else float(tol)
+        try:
+            tol = DEFAULT_TOL if tol is None else float(tol)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("tol", f"must be a positive number, got {tol!r}") from exc
+        if not (tol > 0 and np.isfinite(tol)):
+            raise InvalidInputError("tol", f"must be a positive number, got {tol!r}")
+        self.tol = tol
         if length is None:
             length = 1.0 if symbolic else characteristic_length(S)
         length = float(length)
@@ -271,10 +270,10 @@ class Limb:
     def _numeric_reciprocal(self, j: int) -> np.ndarray:
         s_j = self.screws[j]
         L = self.length
-        scale = np.concatenate([np.ones(3), np.full(3, 1.0 / L)])
+        scale = _scale(L)
         R = ScrewSystem(self._others(j), self.tol, length=L).reciprocal()
         Q = R.basis * scale[:, None]
-        g = (DELTA @ s_j) / scale
+        g = swap_halves(s_j) / scale
         r = (Q @ (Q.T @ g)) / scale
         if self.n_joints < 6 and self.prefer_lines:
             r = self._prefer_line(r)
@@ -314,16 +313,15 @@ class Limb:
     def _symbolic_reciprocal(self, j: int) -> Any:
         s_j = self.screws[j, :].T
         A = self._others(j)
-        D = ca.DM(DELTA)
         if self.n_joints == 6:
-            r = cofactor_vector(ca.mtimes(A, D))
+            r = cofactor_vector(swap_halves(A))
         else:
-            sinv = ca.DM(np.concatenate([np.ones(3), np.full(3, self.length)]))
-            g = sinv * ca.mtimes(D, s_j)
+            sinv = ca.DM(1.0 / _scale(self.length))
+            g = sinv * swap_halves(s_j)
             if A.shape[0] == 0:
                 rp = g
             else:
-                M = ca.mtimes(ca.mtimes(A, D), ca.diag(sinv))
+                M = ca.mtimes(swap_halves(A), ca.diag(sinv))
                 rp = g - ca.mtimes(M.T, ca.solve(ca.mtimes(M, M.T), ca.mtimes(M, g)))
             r = sinv * rp
         return normalise_reciprocal(r, s_j)
@@ -360,22 +358,15 @@ class Limb:
             if self.n_joints == 6:
                 return ca.SX(0, 6)
             if self.n_joints == 5:
-                c = cofactor_vector(ca.mtimes(self.screws, ca.DM(DELTA)))
-                w2 = ca.dot(c[0:3], c[0:3])
-                v2 = ca.dot(c[3:6], c[3:6])
-                rho = ca.if_else(w2 > _INFINITE_PITCH_RATIO**2 * v2, ca.sqrt(w2), ca.sqrt(v2))
-                return (c / rho).T
+                c = cofactor_vector(swap_halves(self.screws))
+                return (c / intensity(c)).T
             raise InvalidInputError(
                 "screws",
                 f"symbolic constraint wrenches have a closed form for 5 or 6 joints only, "
                 f"this limb has {self.n_joints}; evaluate the limb numerically",
             )
         B = self.screw_system().reciprocal().basis.T
-        out = []
-        for c in B:
-            wn, vn = np.linalg.norm(c[:3]), np.linalg.norm(c[3:])
-            out.append(c / (wn if wn > _INFINITE_PITCH_RATIO * vn else vn))
-        return np.array(out).reshape(-1, 6)
+        return (B / intensity(B)[..., None]).reshape(-1, 6)
 
     def jacobian_rows(self) -> tuple[Any, Any]:
         """``(J_x,i, J_q,i)`` of eq. (6): ``J_x,i xdot = J_q,i qdot_i``.
@@ -389,16 +380,13 @@ class Limb:
             ``(g, g)`` diagonal with entries ``$_r,j^T $_j > 0``.
         """
         R = self.reciprocal_screws()
+        Jx = swap_halves(R)
         if self.is_symbolic:
-            Jx = ca.horzcat(R[:, 3:6], R[:, 0:3])
             d = [
-                ca.dot(R[i, :].T, ca.mtimes(ca.DM(DELTA), self.screws[j, :].T))
-                for i, j in enumerate(self.actuated)
+                reciprocal_product(R[i, :], self.screws[j, :]) for i, j in enumerate(self.actuated)
             ]
             return Jx, ca.diag(ca.vertcat(*d))
-        Jx = R[:, _SWAP]
-        d = np.einsum("ij,ij->i", Jx, self.screws[list(self.actuated)])
-        return Jx, np.diag(d)
+        return Jx, np.diag(reciprocal_product(R, self.screws[list(self.actuated)]))
 
     def __repr__(self) -> str:
         kind = "symbolic" if self.is_symbolic else "numeric"

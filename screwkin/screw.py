@@ -24,7 +24,19 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .backend import as_vector, concat, cross, dot, head, is_symbolic, matvec, norm, tail
+from .backend import (
+    as_vector,
+    concat,
+    cross,
+    dot,
+    fmax,
+    head,
+    is_symbolic,
+    matvec,
+    norm,
+    tail,
+    where,
+)
 from .errors import DegenerateGeometryError, InvalidInputError
 from .pose import Pose, hat
 
@@ -46,7 +58,9 @@ __all__ = [
     "transform",
 ]
 
-#: Directions shorter than this are treated as zero.
+#: Directions shorter than this are treated as zero. It is also the one infinite-pitch threshold:
+#: a screw ``[w; v]`` has infinite pitch when ``|w| <= DIRECTION_EPS * max(1, |v|)``
+#: (:func:`intensity`, :func:`screw_axis`).
 DIRECTION_EPS = 1e-12
 
 #: Default absolute tolerance of :func:`is_reciprocal` for unit screws.
@@ -127,11 +141,11 @@ def swap_halves(s: Any) -> Any:
 
     ``swap_halves(a) @ b == reciprocal_product(a, b)``, so a wrench ``r`` becomes the row
     ``swap_halves(r)`` that maps twists to virtual power (a row of ``J_x``, eq. 6). Works on
-    ``(..., 6)`` arrays, ``6 x 1`` CasADi vectors and, for CasADi, ``k x 6`` matrices of rows.
+    ``(..., 6)`` arrays (so ``(k, 6)`` rows), ``6 x 1`` CasADi vectors and ``k x 6`` CasADi
+    matrices of rows (``k = 1`` included: a ``1 x 6`` row stays a row).
     """
     if is_symbolic(s):
-        if s.shape in ((6, 1), (1, 6)):
-            s = as_vector(s, 6, "s")
+        if s.shape == (6, 1):
             return ca.vertcat(s[3:6], s[0:3])
         if s.shape[1] == 6:
             return ca.horzcat(s[:, 3:6], s[:, 0:3])
@@ -163,12 +177,15 @@ def is_reciprocal(a: Any, b: Any, tol: float = RECIPROCITY_TOL) -> Any:
 
 
 def intensity(s: Any) -> Any:
-    """Intensity ``rho`` of ``rho * unit``: ``|s[:3]|``, or ``|s[3:]|`` at infinite pitch."""
+    """Intensity ``rho`` of ``rho * unit``: ``|s[:3]|``, or ``|s[3:]|`` at infinite pitch.
+
+    A screw counts as infinite-pitch when ``|s[:3]| <= DIRECTION_EPS * max(1, |s[3:]|)``
+    (:data:`DIRECTION_EPS`; the same rule as :func:`screw_axis`). Numeric ``(..., 6)`` gives
+    ``(...)``; a CasADi ``6 x 1`` gives a scalar expression (``if_else`` on the same rule).
+    """
     s = as_vector(s, 6, "s")
-    if is_symbolic(s):
-        return ca.norm_2(s[0:3])
-    w = norm(head(s))
-    return np.where(w > DIRECTION_EPS * np.maximum(1.0, norm(tail(s))), w, norm(tail(s)))
+    w, v = norm(head(s)), norm(tail(s))
+    return where(w > DIRECTION_EPS * fmax(1.0, v), w, v)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 A limb whose unactuated joints leave a *pencil* of reciprocal lines (a two-system, e.g. the
 revolute-spherical dyad) contributes two rows to ``J_x``, but which two lines of the pencil are
 chosen is arbitrary. :func:`pencil_margin` measures how far the stacked rows are from linear
-dependence in a way that does not depend on that choice:
+dependence in a way that does not depend on that choice (a limb may contribute any number of
+rows; a one-row block gives the row's norm, as in the Gough-Stewart margin):
 
 .. math::
 
@@ -13,7 +14,8 @@ dependence in a way that does not depend on that choice:
 with ``M_i`` the block of rows of limb ``i``. Replacing ``M_i`` by ``T_i M_i`` (any invertible
 ``T_i``) multiplies numerator and denominator by ``|det T_i|``, so ``m`` is unchanged, and by
 Fischer's inequality ``0 <= m <= 1``, with ``m = 1`` when the blocks span mutually orthogonal
-subspaces and ``m = 0`` exactly when ``M`` is singular.
+subspaces and ``m = 0`` exactly when ``M`` is singular. A degenerate block (rows of one limb
+linearly dependent, so ``det(M_i M_i^T) = 0``) makes ``M`` singular, and the margin is then 0.
 
 :func:`nullity` counts the singular values of a row-normalised matrix below a tolerance (rows that
 are numerically zero stay zero). It is the basis-free count used for ``jq_nullity`` and
@@ -24,12 +26,13 @@ Both work on numpy arrays (batched over leading axes) or CasADi expressions (pen
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
-from .backend import det, dot, fabs, is_symbolic, sqrt, stack_rows
+from .backend import det, dot, fabs, fmax, is_symbolic, norm, sqrt, stack_rows, vector, where
 from .errors import InvalidInputError
 
 __all__ = [
@@ -59,8 +62,10 @@ class SingularityReport:
     forward_margin
         Dimensionless distance to a forward (direct, ``J_x`` singular) singularity, in ``[0, 1]``.
     kind
-        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), judged with
-        ``tolerance`` on the margins and confirmed by the nullities.
+        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), judged from
+        the margins alone (:func:`classify`: a margin at most ``tolerance`` counts as singular).
+        The nullities are computed independently and are not consulted; the tests check that
+        both agree at the singular configurations of section 4 of the reference.
     jq_nullity
         Number of independent motor velocities that leave the platform still.
     jx_nullity
@@ -84,43 +89,70 @@ class SingularityReport:
 NULLITY_TOLERANCE = 1e-8
 
 
-def pencil_margin(blocks: list[tuple[Any, Any]]) -> Any:
-    """Basis-free forward margin of stacked two-row blocks, in ``[0, 1]``.
+def pencil_margin(blocks: Sequence[Sequence[Any]]) -> Any:
+    """Basis-free forward margin of stacked row blocks, in ``[0, 1]``.
 
     Parameters
     ----------
     blocks
-        One pair of rows ``(r_a, r_b)`` per limb; each row is ``(..., n)`` numeric (batched) or an
-        ``n x 1`` CasADi column, and the total number of rows must equal ``n`` (square ``M``).
+        One block of rows per limb, e.g. a pair ``(r_a, r_b)`` for a pencil or ``(r,)`` for a
+        one-system; each row is ``(..., n)`` numeric (batched) or an ``n x 1`` CasADi column, and
+        the total number of rows must equal ``n`` (square ``M``).
 
     Returns
     -------
     numpy.ndarray or casadi.SX
-        ``|det M| / prod_i sqrt(det G_i)``, with ``G_i`` the 2x2 Gram matrix of block ``i``;
-        shape ``(...)`` or a scalar expression.
+        ``|det M| / prod_i sqrt(det(M_i M_i^T))`` (:func:`pencil_normaliser`); shape ``(...)`` or
+        a scalar expression. It is 0 where a block is degenerate (normaliser 0: ``M`` is then
+        singular), never NaN.
 
     Raises
     ------
     InvalidInputError
-        If the rows do not make a square matrix.
+        If a block is empty or the rows do not make a square matrix.
     """
-    rows = [r for pair in blocks for r in pair]
+    rows = _rows_of(blocks)
     n = rows[0].shape[0] if is_symbolic(*rows) else np.shape(rows[0])[-1]
     if len(rows) != n:
         raise InvalidInputError("blocks", f"{len(rows)} rows of length {n} do not make M square")
-    return fabs(det(stack_rows(rows))) / pencil_normaliser(blocks)
+    denominator = pencil_normaliser(blocks)
+    positive = denominator > 0
+    m = where(positive, fabs(det(stack_rows(rows))) / where(positive, denominator, 1.0), 0.0)
+    return m if is_symbolic(m) else np.asarray(m)[()]
 
 
-def pencil_normaliser(blocks: list[tuple[Any, Any]]) -> Any:
-    """Denominator of :func:`pencil_margin`: ``prod_i sqrt(det G_i)`` of the two-row blocks.
+def _rows_of(blocks: Sequence[Sequence[Any]]) -> list[Any]:
+    blocks = list(blocks)
+    if not blocks or any(len(block) == 0 for block in blocks):
+        raise InvalidInputError("blocks", "give one non-empty block of rows per limb")
+    return [r for block in blocks for r in block]
 
-    Models that evaluate ``|det M|`` in a cheaper closed form divide it by this.
+
+def pencil_normaliser(blocks: Sequence[Sequence[Any]]) -> Any:
+    """Denominator of :func:`pencil_margin`: ``prod_i sqrt(det(M_i M_i^T))`` of the blocks.
+
+    For a one-row block the factor is the row's norm ``|r|``, for a two-row block
+    ``sqrt(|r_a|^2 |r_b|^2 - (r_a . r_b)^2)``; a Gram determinant that rounds below zero (a
+    degenerate block) counts as zero. Models that evaluate ``|det M|`` in a cheaper closed form
+    divide it by this (guarding a zero, as :func:`pencil_margin` does).
     """
+    _rows_of(blocks)
     denominator = 1.0
-    for ra, rb in blocks:
-        gaa, gbb, gab = dot(ra, ra), dot(rb, rb), dot(ra, rb)
-        denominator = denominator * sqrt(gaa * gbb - gab * gab)
+    for block in blocks:
+        denominator = denominator * _block_volume(list(block))
     return denominator
+
+
+def _block_volume(block: list[Any]) -> Any:
+    """``sqrt(det(B B^T))`` of the rows ``block``: the volume they span."""
+    if len(block) == 1:
+        return norm(block[0])
+    if len(block) == 2:
+        ra, rb = block
+        gaa, gbb, gab = dot(ra, ra), dot(rb, rb), dot(ra, rb)
+        return sqrt(fmax(gaa * gbb - gab * gab, 0.0))
+    gram = stack_rows([vector(*[dot(ra, rb) for rb in block]) for ra in block])
+    return sqrt(fmax(det(gram), 0.0))
 
 
 def singular_values(matrix: np.ndarray, zero_row: float = NULLITY_TOLERANCE) -> np.ndarray:

@@ -68,6 +68,17 @@ def _scale(L: float) -> np.ndarray:
     return np.concatenate([np.ones(3), np.full(3, 1.0 / L)])
 
 
+def _screws_arg(s: Any) -> np.ndarray:
+    """Screw argument ``s`` as a finite float array of shape ``(..., 6)``."""
+    try:
+        x = np.asarray(s, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError("s", "expected screws of shape (..., 6) of numbers") from exc
+    if x.shape[-1:] != (6,) or not np.all(np.isfinite(x)):
+        raise InvalidInputError("s", f"expected finite screws of shape (..., 6), got {x.shape}")
+    return x
+
+
 def _orthonormal_span(M: np.ndarray, tol: float) -> np.ndarray:
     """Orthonormal basis (columns) of the span of the columns of ``M`` (6 x k), by SVD."""
     if M.shape[1] == 0:
@@ -306,10 +317,7 @@ class ScrewSystem:
         ``|P_perp S s| / |S s|`` with ``S`` the scaling of the system; ``(...,)`` for
         ``(..., 6)`` input. Zero screws have residual 0.
         """
-        x = np.asarray(s, dtype=float)
-        if x.shape[-1:] != (6,) or not np.all(np.isfinite(x)):
-            raise InvalidInputError("s", f"expected finite screws of shape (..., 6), got {x.shape}")
-        xs = x * _scale(self.length)
+        xs = _screws_arg(s) * _scale(self.length)
         Q = self._scaled
         r = xs - (xs @ Q) @ Q.T
         n = np.linalg.norm(xs, axis=-1)
@@ -400,10 +408,16 @@ class ScrewSystem:
         """True if the screw ``s`` is reciprocal to every screw of this system.
 
         The reciprocal products with the scaled basis, divided by ``|S s|``, must be below
-        ``tol`` (default 100 times the system's ``tol``).
+        ``tol`` (default 100 times the system's ``tol``). ``s`` may be ``(6,)`` or ``(k, 6)``
+        rows (then every row must be reciprocal).
+
+        Raises
+        ------
+        InvalidInputError
+            If ``s`` is not finite screws of shape ``(..., 6)``.
         """
         tol = 100 * self.tol if tol is None else tol
-        x = np.asarray(s, dtype=float)
+        x = _screws_arg(s)
         xs = x * _scale(self.length)
         prod = xs @ DELTA @ self._scaled
         n = np.linalg.norm(xs, axis=-1, keepdims=True)

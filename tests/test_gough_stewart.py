@@ -422,3 +422,72 @@ def test_forward_kinematics_fails_cleanly_without_an_assembly(g: GoughStewart) -
     with pytest.raises(ForwardKinematicsError, match="no"):
         g.forward_kinematics_all(q, n_starts=5)
     assert issubclass(ForwardKinematicsError, ScrewkinError)
+
+
+# ---------------------------------------------------------------- review fixes
+
+
+@pytest.mark.parametrize("leg", range(6))
+def test_evaluate_names_the_zero_leg_like_the_reference(g: GoughStewart, leg: int) -> None:
+    pose = Pose(g.base_points[leg] - g.platform_points[leg], np.eye(3))
+    with pytest.raises(UnreachablePoseError) as ref:
+        g.inverse_kinematics(pose)
+    with pytest.raises(UnreachablePoseError) as fast:
+        g.evaluate(pose, gradients=True)
+    assert fast.value.limb == ref.value.limb == leg
+    assert fast.value.miss == ref.value.miss
+    assert 0.0 <= fast.value.miss <= 1e-12
+    assert str(fast.value) == str(ref.value)
+
+
+def test_fast_state_fills_q_deterministically_at_a_zero_leg(g: GoughStewart) -> None:
+    from screwkin.manipulators._gs_fast import fast_state
+
+    pose = Pose(g.base_points[2] - g.platform_points[2], np.eye(3))
+    for _ in range(3):  # fresh buffers each call: no leftover memory may leak into q
+        q, *_, fwd = fast_state(
+            pose.position, pose.rotation, g.base_points, g.platform_points, 0.15
+        )
+        assert fwd == -3.0
+        np.testing.assert_allclose(
+            q[:3],
+            np.linalg.norm(pose.position + g.platform_points[:3] - g.base_points[:3], axis=1),
+            atol=1e-15,
+        )
+        assert np.all(q[3:] == 0.0)
+
+
+def test_coincidence_threshold_is_defined_once() -> None:
+    from screwkin.manipulators import _checks, _gs_fast, gough_stewart, three_rps
+
+    assert gough_stewart.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
+    assert three_rps.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
+    assert _checks.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
+
+
+@given(seeds)
+def test_forward_margin_is_the_explicit_ratio(seed: int) -> None:
+    """The shared pencil margin of one-row blocks is |det M| / prod |M_i| (written out here)."""
+    rng = np.random.default_rng(seed)
+    m, pose = random_robot(rng), random_pose(rng)
+    Jx, _ = m.jacobians(pose)
+    M = Jx * np.array([1 / m.characteristic_length] * 3 + [1.0] * 3)
+    expected = abs(np.linalg.det(M)) / np.prod(np.linalg.norm(M, axis=1))
+    assert abs(m.forward_margin(pose) - expected) <= 1e-15
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"base_radius": "a"},
+        {"height": None},
+        {"platform_radius": [0.1, 0.2]},
+        {"base_half_angle": "0.1"},
+        {"platform_half_angle": object()},
+    ],
+)
+def test_symmetric_rejects_non_numbers(kwargs: dict) -> None:
+    name = next(iter(kwargs))
+    with pytest.raises(InvalidInputError, match=name) as info:
+        GoughStewart.symmetric(**kwargs)
+    assert info.value.name == name

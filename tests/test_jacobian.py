@@ -254,3 +254,60 @@ def test_batched_motor_rates():
         motor_rates(Jx, Jq, X), [motor_rates(Jx, Jq, x) for x in X], atol=1e-12
     )
     _ = screw  # screws are built through the joints above
+
+
+# ---------------------------------------------------------------- review fixes
+
+
+def test_velocity_maps_validate_jx_and_name_it():
+    rng = np.random.default_rng(9)
+    Jx, Jq = parallel_jacobians(ups_limbs(random_pose(rng)))
+    bad_nan = Jx.copy()
+    bad_nan[2, 4] = np.nan
+    for bad, match in [(Jx[:, :5], "Jx: expected"), (bad_nan, "Jx: contains NaN"), ("x", "Jx")]:
+        with pytest.raises(InvalidInputError, match=match) as info:
+            motor_rates(bad, Jq, np.ones(6))
+        assert info.value.name == "Jx"
+    with pytest.raises(InvalidInputError, match="Jq") as info:
+        motor_rates(Jx[:5], Jq, np.ones(6))  # 5 rows of Jx but a 6 x 6 Jq
+    assert info.value.name == "Jq"
+    bad_jq = Jq.copy()
+    bad_jq[0, 0] = np.inf
+    with pytest.raises(InvalidInputError, match="Jq: contains NaN"):
+        motor_rates(Jx, bad_jq, np.ones(6))
+    for bad, match in [(np.eye(3), "Jx: expected a \\(6, 6\\)"), (bad_nan, "Jx: contains NaN")]:
+        with pytest.raises(InvalidInputError, match=match):
+            platform_twist(bad, np.eye(bad.shape[0]), np.ones(bad.shape[0]))
+    with pytest.raises(InvalidInputError, match="Jq"):
+        platform_twist(Jx, np.eye(3), np.ones(3))
+    # a (6, m) Jq with zero constraint rows is the documented lower-mobility use
+    tw = platform_twist(Jx, np.vstack([np.eye(3), np.zeros((3, 3))]), np.ones(3))
+    np.testing.assert_allclose(Jx @ tw, [1, 1, 1, 0, 0, 0], atol=1e-12)
+
+
+def test_jacobian_condition_rejects_nan_instead_of_raising_linalg_errors():
+    for which in ("Jq", "Jx"):
+        with pytest.raises(InvalidInputError, match=f"{which}: contains NaN"):
+            jacobian_condition(np.full((6, 6), np.nan), which)
+
+
+def test_swap_halves_has_one_public_home():
+    import screwkin.jacobian as jac
+    from screwkin.screw import swap_halves
+
+    assert "swap_halves" not in jac.__all__
+    W = np.arange(12.0).reshape(2, 6)
+    np.testing.assert_array_equal(swap_halves(W), W[:, [3, 4, 5, 0, 1, 2]])
+
+
+def test_symbolic_constraint_matrix_of_one_wrench_is_a_row():
+    """One five-joint limb has one constraint wrench: 1 x 6 rows, as in the numeric path."""
+    rng = np.random.default_rng(4)
+    S = np.array([screw(rng.normal(size=3), rng.normal(size=3), 0.1 * k) for k in range(5)])
+    X = ca.SX.sym("X", 5, 6)
+    sym = constraint_matrix([Limb(X, (0,))])
+    assert sym.shape == (1, 6)
+    got = ca.Function("W", [X], [sym])(S).full()
+    num = constraint_matrix([Limb(S, (0,))])
+    assert num.shape == (1, 6)
+    np.testing.assert_allclose(np.abs(got @ num.T), num @ num.T, rtol=1e-10)  # same row, +-

@@ -387,3 +387,38 @@ def test_infinite_pitch_reciprocal_screw_both_paths():
     Jx_s, Jq_s = f(S)
     np.testing.assert_allclose(Jx_s.full(), Jx, atol=1e-12)
     np.testing.assert_allclose(Jq_s.full(), Jq, atol=1e-12)
+
+
+# ---------------------------------------------------------------- review fixes
+
+
+@pytest.mark.parametrize("tol", [-1.0, 0.0, math.nan, math.inf, "x", [1e-8, 1e-8]])
+def test_bad_tol_is_rejected_at_construction(tol):
+    with pytest.raises(InvalidInputError, match="tol") as info:
+        Limb(np.eye(6), (0,), tol=tol)
+    assert info.value.name == "tol"
+
+
+def test_normalised_reciprocal_has_unit_intensity_by_the_shared_rule():
+    from screwkin.limb import normalise_reciprocal
+    from screwkin.screw import intensity
+
+    s_j = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    x = ca.SX.sym("x", 6)
+    f = ca.Function("n", [x], [normalise_reciprocal(x, s_j)])
+    for r in ([1e-10, 0, 0, 0, 1, 0], [0, 0, 0, 0, 2, 0], [0.5, 0, 0, 0.3, 1, 0.2]):
+        out = normalise_reciprocal(np.array(r, dtype=float), s_j)
+        assert intensity(out) == pytest.approx(1.0, rel=1e-14)
+        assert reciprocal_product(out, s_j) > 0
+        np.testing.assert_allclose(f(r).full().ravel(), out, rtol=1e-14)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6))
+def test_constraint_wrenches_and_reciprocal_screws_have_unit_intensity(seed, l):
+    from screwkin.screw import intensity
+
+    rng = np.random.default_rng(seed)
+    limb = Limb(random_limb_screws(rng, l), (0,))
+    np.testing.assert_allclose(intensity(limb.reciprocal_screws()), 1.0, rtol=1e-12)
+    C = limb.constraint_wrenches()
+    np.testing.assert_allclose(intensity(C), np.ones(C.shape[0]), rtol=1e-12)

@@ -275,3 +275,25 @@ def test_bad_product_input():
         reciprocal_product(np.zeros(5), np.zeros(6))
     with pytest.raises(InvalidInputError, match="NaN"):
         reciprocal_product([np.nan] * 6, np.zeros(6))
+
+
+def test_casadi_swap_halves_keeps_rows_rows():
+    r = ca.SX.sym("r", 1, 6)
+    assert swap_halves(r).shape == (1, 6)
+    assert swap_halves(r.T).shape == (6, 1)
+    f = ca.Function("f", [r], [swap_halves(r)])
+    np.testing.assert_array_equal(f(np.arange(6.0)).full().ravel(), [3, 4, 5, 0, 1, 2])
+
+
+def test_intensity_threshold_is_the_same_on_both_paths():
+    x = ca.SX.sym("x", 6)
+    f = ca.Function("i", [x], [intensity(x)])
+    for s in (
+        [1e-10, 0, 0, 0, 1, 0],
+        [1e-13, 0, 0, 0, 1, 0],
+        [0, 0, 0, 0, 3, 4],
+        [2, 0, 0, 0, 0, 5],
+    ):
+        assert float(f(s)) == pytest.approx(float(intensity(np.array(s, dtype=float))), rel=1e-15)
+    assert float(intensity(np.array([1e-13, 0, 0, 0, 1, 0]))) == 1.0  # infinite pitch
+    assert float(intensity(np.array([1e-10, 0, 0, 0, 1, 0]))) == 1e-10  # finite pitch

@@ -250,3 +250,19 @@ def test_symbolic_input_is_refused_with_a_pointer():
         ScrewSystem(ca.SX.sym("s", 2, 6))
     with pytest.raises(InvalidInputError, match="Limb"):
         ScrewSystem([ca.SX.sym("s", 6)])
+
+
+@pytest.mark.parametrize("s", [[1, 2, 3], np.zeros((2, 5)), [np.nan] * 6, "abc"])
+def test_reciprocity_and_residual_checks_validate_the_screw(s):
+    system = ScrewSystem([[0, 0, 1, 0, 0, 0]])
+    with pytest.raises(InvalidInputError, match=r"^s: ") as info:
+        system.is_reciprocal_to(s)
+    assert info.value.name == "s"
+    with pytest.raises(InvalidInputError, match=r"^s: "):
+        system.residual(s)
+
+
+def test_is_reciprocal_to_rows():
+    system = ScrewSystem([[0, 0, 1, 0, 0, 0]])  # revolute on z through the origin
+    assert system.is_reciprocal_to([[1, 0, 0, 0, 0, 0], [0, 0, 0, 1, 0, 0]])
+    assert not system.is_reciprocal_to([[1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 1]])

@@ -274,3 +274,98 @@ def test_forward_kinematics_rejects_bad_lengths(m: ThreeRPS) -> None:
             m.forward_kinematics(bad, m.home)
     with pytest.raises(ForwardKinematicsError):
         m.forward_kinematics([0.01, 0.01, 0.01], m.home)
+
+
+# ---------------------------------------------------------------- review fixes
+
+
+def _zero_leg_pose(m: ThreeRPS, leg: int) -> Pose:
+    """Level platform with B_leg on A_leg (feasible: the leg vector is zero)."""
+    return Pose(m.base_points[leg] - m.platform_points[leg], np.eye(3))
+
+
+@pytest.mark.parametrize("leg", range(3))
+def test_zero_length_leg_is_named_by_every_call(m: ThreeRPS, leg: int) -> None:
+    pose = _zero_leg_pose(m, leg)  # the other legs are off their planes: loosen that check
+    calls = [
+        lambda pose: m.inverse_kinematics(pose, tolerance=1.0),
+        m.jacobians,
+        m.full_jacobian,
+        m.limbs,
+        m.actuation_wrenches,
+        m.forward_margin,
+    ]
+    for call in calls:
+        with pytest.raises(UnreachablePoseError, match="positive length") as info:
+            call(pose)
+        assert info.value.limb == leg
+        assert 0.0 <= info.value.miss <= 1e-12
+
+
+# ---------------------------------------------------------------- the shared pencil margin
+
+
+def _block_margin(M: np.ndarray, sizes: list[int]) -> float:
+    """|det M| / prod sqrt(det(M_i M_i^T)), written out with numpy for the given block sizes."""
+    out, i = abs(np.linalg.det(M)), 0
+    for k in sizes:
+        B = M[i : i + k]
+        out /= math.sqrt(np.linalg.det(B @ B.T))
+        i += k
+    return out
+
+
+@pytest.mark.parametrize("sizes", [[1] * 6, [2, 2, 2], [3, 1, 2], [6], [2, 1, 1, 2]])
+def test_pencil_margin_of_blocks_of_any_size(sizes: list[int]) -> None:
+    rng = np.random.default_rng(len(sizes))
+    M = rng.normal(size=(6, 6))
+    blocks, i = [], 0
+    for k in sizes:
+        blocks.append(tuple(M[i + j] for j in range(k)))
+        i += k
+    expected = _block_margin(M, sizes)
+    assert pencil_margin(blocks) == pytest.approx(expected, rel=1e-12)
+    assert 0.0 <= pencil_margin(blocks) <= 1.0 + 1e-12
+    # basis-free: mixing the rows inside each block changes nothing
+    mixed, i = [], 0
+    for k in sizes:
+        T = rng.normal(size=(k, k)) + 2 * np.eye(k)
+        mixed.append(tuple(T @ M[i : i + k]))
+        i += k
+    assert pencil_margin(mixed) == pytest.approx(expected, rel=1e-10)
+    # CasADi agrees
+    X = ca.SX.sym("X", 6, 6)
+    sym_blocks, i = [], 0
+    for k in sizes:
+        sym_blocks.append(tuple(X[i + j, :].T for j in range(k)))
+        i += k
+    f = ca.Function("pm", [X], [pencil_margin(sym_blocks)])
+    assert float(f(M)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_pencil_margin_of_a_degenerate_block_is_zero_not_nan() -> None:
+    import warnings
+
+    r = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+    E = np.eye(6)
+    blocks = [(r, r), (E[2], E[3]), (E[4], E[5])]
+    parallel = [(r, 2.5 * r), (E[2], E[3]), (E[4], E[5])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert pencil_margin(blocks) == 0.0
+        assert pencil_margin(parallel) == 0.0
+        assert pencil_margin([(r,), (0 * r,), *[(E[k],) for k in range(2, 6)]]) == 0.0
+        # batched: one degenerate and one regular pose
+        batch = [(np.stack([r, E[0]]), np.stack([r, E[1]])), (E[2], E[3]), (E[4], E[5])]
+        np.testing.assert_array_equal(pencil_margin(batch), [0.0, 1.0])
+    X = ca.SX.sym("x", 6)
+    f = ca.Function("pm", [X], [pencil_margin([(X, X), (E[2], E[3]), (E[4], E[5])])])
+    assert float(f(r)) == 0.0
+
+
+def test_pencil_margin_rejects_bad_blocks() -> None:
+    E = np.eye(6)
+    with pytest.raises(InvalidInputError, match="square"):
+        pencil_margin([(E[0], E[1]), (E[2], E[3])])
+    with pytest.raises(InvalidInputError, match="non-empty"):
+        pencil_margin([(E[0], E[1]), ()])

@@ -12,14 +12,17 @@ from typing import Any
 import numpy as np
 
 from ..backend import is_symbolic
-from ..errors import InvalidInputError
+from ..errors import InvalidInputError, UnreachablePoseError
 from ..pose import Pose
+from ._gs_fast import COINCIDENCE_TOL
 
 __all__ = [
     "characteristic_length_of",
+    "check_leg_lengths",
     "check_pose",
     "finite_array",
     "positive_lengths",
+    "real_number",
     "single_numeric",
     "unit_margins",
 ]
@@ -64,11 +67,53 @@ def finite_array(
     return arr
 
 
-def positive_lengths(**lengths: float) -> None:
-    """Check that every keyword value is a positive finite length (metres), in the order given."""
+def real_number(value: Any, name: str, expected: str = "a real number") -> float:
+    """``float(value)`` for a real number (not a string); ``expected`` describes it in errors."""
+    try:
+        if isinstance(value, str | bytes):
+            raise TypeError(f"{type(value).__name__} is not a number")
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, f"must be {expected}, got {value!r}") from exc
+
+
+def positive_lengths(**lengths: Any) -> None:
+    """Check that every keyword value is a positive finite length (metres), in the order given.
+
+    Values must be real numbers (not strings); anything else raises InvalidInputError too.
+    """
     for name, value in lengths.items():
-        if not (math.isfinite(value) and value > 0):
+        x = real_number(value, name, "a positive length in metres (a number)")
+        if not (math.isfinite(x) and x > 0):
             raise InvalidInputError(name, f"must be a positive length in metres, got {value!r}")
+
+
+def check_leg_lengths(lengths: Any) -> None:
+    """Raise if a numeric leg length is at most ``COINCIDENCE_TOL`` metres (joint centres meet).
+
+    ``lengths`` is ``(..., n)`` numeric (legs on the last axis, any batch) or symbolic (not
+    checked). The error names the first leg that is too short anywhere in the batch, with its
+    smallest length.
+
+    Raises
+    ------
+    UnreachablePoseError
+        For a zero-length leg, with ``miss`` its length (m).
+    """
+    if is_symbolic(lengths):
+        return
+    arr = np.asarray(lengths, dtype=float)
+    short = arr <= COINCIDENCE_TOL
+    if np.any(short):
+        legs = arr.reshape(-1, arr.shape[-1])
+        i = int(np.flatnonzero(short.reshape(legs.shape).any(axis=0))[0])
+        miss = float(legs[:, i].min())
+        raise UnreachablePoseError(
+            i,
+            f"the joint centres A_{i} and B_{i} coincide (leg length {miss:.3g} m); "
+            "a leg must have positive length",
+            miss=miss,
+        )
 
 
 def characteristic_length_of(value: float | None, platform_points: np.ndarray) -> float:

@@ -13,7 +13,11 @@ from numba import njit
 
 from .._numba_kernels import cofactors_by_minors, det, exp_left, lu, lu_solve
 
-__all__ = ["fast_fk", "fast_gradient", "fast_state"]
+__all__ = ["COINCIDENCE_TOL", "fast_fk", "fast_gradient", "fast_state"]
+
+#: Distance (relative to the geometry's scale, or metres for a leg length) below which two joint
+#: centres count as coincident. Defined here because the compiled kernels read it as a constant.
+COINCIDENCE_TOL = 1e-9
 
 
 @njit(cache=True, error_model="numpy")
@@ -28,8 +32,12 @@ def _leg(p, R, A, B, i):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def fast_state(p, R, A, B, L):  # pragma: no cover - compiled
-    """q (6,), Jx (6, 6), M (6, 6) (moments over L), det M, row norms of M, margin."""
-    q = np.empty(6)
+    """q (6,), Jx (6, 6), M (6, 6) (moments over L), det M, row norms of M, margin.
+
+    At a leg ``i`` of length at most ``COINCIDENCE_TOL`` it stops and returns the margin
+    ``-1 - i``; ``q`` then holds the lengths of legs ``0..i`` and zeros after.
+    """
+    q = np.zeros(6)
     Jx = np.empty((6, 6))
     M = np.empty((6, 6))
     norms = np.empty(6)
@@ -37,7 +45,7 @@ def fast_state(p, R, A, B, L):  # pragma: no cover - compiled
     for i in range(6):
         b0, b1, b2, d0, d1, d2, li = _leg(p, R, A, B, i)
         q[i] = li
-        if li <= 1e-9:
+        if li <= COINCIDENCE_TOL:
             return q, Jx, M, 0.0, norms, -1.0 - i
         s0, s1, s2 = d0 / li, d1 / li, d2 / li
         m0, m1, m2 = b1 * s2 - b2 * s1, b2 * s0 - b0 * s2, b0 * s1 - b1 * s0
@@ -101,7 +109,7 @@ def _fast_residual(target, p, R, A, B, L, r, J):  # pragma: no cover - compiled
     for i in range(6):
         b0, b1, b2, d0, d1, d2, li = _leg(p, R, A, B, i)
         r[i] = li - target[i]
-        if li <= 1e-9:
+        if li <= COINCIDENCE_TOL:
             return False
         s0, s1, s2 = d0 / li, d1 / li, d2 / li
         J[i, 0] = (b1 * s2 - b2 * s1) / L

@@ -48,25 +48,24 @@ from ..errors import (
     DegenerateGeometryError,
     ForwardKinematicsError,
     InvalidInputError,
-    UnreachablePoseError,
 )
 from ..pose import Pose, exp_so3
+from ..singularity import pencil_margin
 from ..singularity import report as singularity_report
 from ._checks import (
     characteristic_length_of,
+    check_leg_lengths,
     check_pose,
     finite_array,
     positive_lengths,
+    real_number,
     single_numeric,
     unit_margins,
 )
-from ._gs_fast import fast_fk, fast_gradient, fast_state
+from ._gs_fast import COINCIDENCE_TOL, fast_fk, fast_gradient, fast_state
 from .base import KinematicState, SingularityReport
 
 __all__ = ["GoughStewart"]
-
-#: Relative distance below which two joint centres count as coincident.
-COINCIDENCE_TOL = 1e-9
 
 #: Default tolerance on the margins and on normalised singular values in ``singularity``.
 SINGULARITY_TOL = 1e-6
@@ -193,7 +192,8 @@ class GoughStewart:
             ("base_half_angle", base_half_angle),
             ("platform_half_angle", platform_half_angle),
         ):
-            if not (math.isfinite(value) and 0 < value < math.pi / 3):
+            angle = real_number(value, name, "an angle in radians (a number)")
+            if not (math.isfinite(angle) and 0 < angle < math.pi / 3):
                 raise InvalidInputError(
                     name, f"must be in (0, pi/3) radians so the joints stay distinct, got {value!r}"
                 )
@@ -221,20 +221,6 @@ class GoughStewart:
         b = np.swapaxes(R @ self.platform_points.T, -1, -2)
         return b, p[..., None, :] + b - self.base_points
 
-    @staticmethod
-    def _check_lengths(lengths: Any) -> None:
-        if isinstance(lengths, list):
-            return
-        if np.any(lengths <= COINCIDENCE_TOL):
-            i = int(np.argmin(lengths.reshape(-1, 6).min(axis=0)))
-            miss = float(lengths.min())
-            raise UnreachablePoseError(
-                i,
-                f"the joint centres A_{i} and B_{i} coincide (leg length {miss:.3g} m); "
-                "a leg must have positive length",
-                miss=miss,
-            )
-
     def inverse_kinematics(self, pose: Pose) -> Any:
         """Leg lengths ``l_i = |p + R b_i - a_i|``, metres.
 
@@ -256,14 +242,16 @@ class GoughStewart:
         pose = check_pose(pose)
         _, d = self._legs(pose)
         lengths = _each(norm, d)
-        self._check_lengths(lengths)
+        if not isinstance(lengths, list):
+            check_leg_lengths(lengths)
         return ca.vertcat(*lengths) if isinstance(lengths, list) else lengths
 
     def _rows(self, pose: Pose, scale: float = 1.0) -> Any:
         """Rows ``[(b_i x s_i)^T / scale, s_i^T]``: ``(..., 6, 6)`` or a list of six columns."""
         b, d = self._legs(pose)
         lengths = _each(norm, d)
-        self._check_lengths(lengths)
+        if not isinstance(lengths, list):
+            check_leg_lengths(lengths)
 
         def row(b: Any, d: Any, li: Any) -> Any:
             s = _divide(d, li)
@@ -302,10 +290,9 @@ class GoughStewart:
         pose = single_numeric(pose, "limbs")
         out = []
         bs, ds = self._legs(pose)
-        for i, (b, d) in enumerate(zip(bs, ds, strict=True)):  # rows of (6, 3) arrays
-            li = float(np.linalg.norm(d))
-            if li <= COINCIDENCE_TOL:
-                raise UnreachablePoseError(i, "the leg has zero length", miss=li)
+        lengths = np.linalg.norm(ds, axis=1)
+        check_leg_lengths(lengths)
+        for b, d, li in zip(bs, ds, lengths, strict=True):  # rows of (6, 3) arrays
             s = d / li
             u = np.cross(s, np.eye(3)[int(np.argmin(np.abs(s)))])
             u /= np.linalg.norm(u)
@@ -344,7 +331,8 @@ class GoughStewart:
         """``|det M| / prod_i |M_i|`` with ``M`` = ``J_x`` with its first three columns over L.
 
         Dimensionless, in ``[0, 1]``, zero exactly at forward (direct) singularities, unchanged
-        by any rigid change of the base frame.
+        by any rigid change of the base frame: the pencil margin
+        (:func:`screwkin.singularity.pencil_margin`) of six one-row blocks.
 
         Returns
         -------
@@ -352,18 +340,11 @@ class GoughStewart:
         """
         pose = check_pose(pose)
         rows = self._rows(pose, self.characteristic_length)
-        if isinstance(rows, list):
-            denom = norm(rows[0])
-            for r in rows[1:]:
-                denom = denom * norm(r)
-            return ca.fabs(ca.det(stack_rows(rows))) / denom
-        return np.abs(np.linalg.det(rows)) / np.prod(norm(rows), axis=-1)
+        if not isinstance(rows, list):
+            rows = [rows[..., i, :] for i in range(6)]
+        return pencil_margin([(r,) for r in rows])
 
     # ------------------------------------------------------------------ numeric fast path
-
-    def _legs_numeric(self, p: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b = self.platform_points @ R.T
-        return b, p + b - self.base_points
 
     def loop_closure_derivatives(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         """Derivatives of the loop closures ``f_i = |p + R b_i - a_i|^2 - l_i^2`` (no screws).
@@ -379,7 +360,7 @@ class GoughStewart:
             ``(6, 6)`` each: ``fdot = F_x xdot + F_q ldot``.
         """
         pose = single_numeric(pose, "loop_closure_derivatives")
-        b, d = self._legs_numeric(pose.position, pose.rotation)
+        b, d = self._legs(pose)
         Fx = 2.0 * np.concatenate([np.cross(b, d), d], axis=1)
         Fq = -2.0 * np.diag(np.linalg.norm(d, axis=1))
         return Fx, Fq
@@ -419,8 +400,9 @@ class GoughStewart:
         L = self.characteristic_length
         p, R = pose.position, pose.rotation
         q, Jx, M, det, norms, fwd = fast_state(p, R, self.base_points, self.platform_points, L)
-        if fwd < 0:
-            self._check_lengths(q)
+        if fwd < 0:  # leg -1 - fwd has zero length: the reference path raises the error
+            self.inverse_kinematics(pose)
+            check_leg_lengths(q)  # q: lengths up to that leg, zeros after
         G = None
         if gradients:
             G = np.zeros((7, 6))

@@ -53,14 +53,16 @@ from ..singularity import pencil_margin
 from ..singularity import report as singularity_report
 from ._checks import (
     characteristic_length_of,
+    check_leg_lengths,
     check_pose,
     finite_array,
     positive_lengths,
     single_numeric,
     unit_margins,
 )
+from ._gs_fast import COINCIDENCE_TOL
 from .base import KinematicState, SingularityReport
-from .gough_stewart import COINCIDENCE_TOL, SINGULARITY_TOL
+from .gough_stewart import SINGULARITY_TOL
 
 __all__ = ["ThreeRPS"]
 
@@ -218,14 +220,16 @@ class ThreeRPS:
         """
         pose = check_pose(pose)
         self._check_feasible(pose, tolerance)
-        _, ds = self._legs(pose)
+        lengths = self._lengths(self._legs(pose)[1])
+        return ca.vertcat(*lengths) if is_symbolic(*lengths) else np.stack(lengths, axis=-1)
+
+    @staticmethod
+    def _lengths(ds: list[Any]) -> list[Any]:
+        """``|d_i|`` of the three legs, checked to be positive when numeric."""
         lengths = [norm(d) for d in ds]
         if not is_symbolic(*lengths):
-            for i, li in enumerate(lengths):
-                if np.any(li <= COINCIDENCE_TOL):
-                    raise UnreachablePoseError(i, "the leg would have zero length", float(li.min()))
-            return np.stack(lengths, axis=-1)
-        return ca.vertcat(*lengths)
+            check_leg_lengths(np.stack(lengths, axis=-1))
+        return lengths
 
     def complete_pose(
         self,
@@ -333,11 +337,9 @@ class ThreeRPS:
     def _lines(self, pose: Pose) -> list[tuple[Any, Any, Any]]:
         """Per leg ``(b_i, s_i, t_i)``: P->B_i, the unit leg direction and the revolute axis."""
         bs, ds = self._legs(pose)
+        lengths = self._lengths(ds)
         out = []
-        for i, (b, d, t) in enumerate(zip(bs, ds, self.base_axes, strict=True)):
-            li = norm(d)
-            if not is_symbolic(li) and np.any(li <= COINCIDENCE_TOL):
-                raise UnreachablePoseError(i, "the leg has zero length", float(np.min(li)))
+        for b, d, li, t in zip(bs, ds, lengths, self.base_axes, strict=True):
             s = d / li if is_symbolic(d) else d / li[..., None]
             out.append((b, s, t))
         return out
@@ -391,16 +393,11 @@ class ThreeRPS:
         from ..limb import Limb
 
         pose = single_numeric(pose, "limbs")
-        bs, ds = self._legs(pose)
         out = []
-        for i, (b, d, t) in enumerate(zip(bs, ds, self.base_axes, strict=True)):
-            li = float(np.linalg.norm(d))
-            if li <= COINCIDENCE_TOL:
-                raise UnreachablePoseError(i, "the leg has zero length", miss=li)
-            s = d / li
+        for (b, s, t), a in zip(self._lines(pose), self.base_points, strict=True):
             n = np.cross(t, s)
             n /= np.linalg.norm(n)
-            a_rel = b - d
+            a_rel = a - pose.position
             screws = [
                 np.concatenate([t, np.cross(a_rel, t)]),
                 np.concatenate([np.zeros(3), s]),
@@ -457,16 +454,16 @@ class ThreeRPS:
 
     def _margin_gradient(self, pose: Pose) -> np.ndarray:
         if self._gradient_function is None:
+            # d/dxi of the margin at the left increment xi = [omega; v_P] about xi = 0
             p = ca.SX.sym("p", 3)
             R = ca.SX.sym("R", 3, 3)
             xi = ca.SX.sym("xi", 6)
             moved = Pose(p + xi[3:6], ca.mtimes(exp_so3(xi[0:3]), R))
-            m = self.forward_margin(moved)
-            g = ca.jacobian(m, xi)
+            g = ca.jacobian(self.forward_margin(moved), xi)
             self._gradient_function = ca.Function(
-                "rps_margin_gradient", [p, R, xi], [ca.substitute(g, xi, ca.DM.zeros(6))]
+                "rps_margin_gradient", [p, R], [ca.substitute(g, xi, ca.DM.zeros(6))]
             )
-        out = self._gradient_function(pose.position, pose.rotation, np.zeros(6))
+        out = self._gradient_function(pose.position, pose.rotation)
         return np.asarray(out.full()).reshape(6)
 
     def evaluate(self, pose: Pose, gradients: bool = False) -> KinematicState:
