@@ -1,9 +1,11 @@
 """Small compiled (numba) kernels shared by the fast paths: dense LU, cofactors, SO(3).
 
 Private to screwkin. The callers are the scalar-loop fast paths of the robot models
-(:mod:`screwkin.manipulators._tt_fast`, :mod:`screwkin.manipulators._gs_fast`) and the
-single-pose rotation check of :class:`screwkin.pose.Pose`. Every kernel works on caller-owned
-buffers where that saves an allocation in a hot loop, and none of them divides by zero.
+(:mod:`screwkin.manipulators._tt_fast`, :mod:`screwkin.manipulators._gs_fast`) and, once this
+module is loaded, the single-pose check of :class:`screwkin.pose.Pose` (:func:`pose_ok`; before
+that ``Pose`` uses its plain-Python twin, so ``import screwkin`` does not import numba). Every
+kernel works on caller-owned buffers where that saves an allocation in a hot loop, and none of
+them divides by zero.
 
 Numba's on-disk cache (``cache=True``) keys a compiled function on its own source file only:
 after editing a kernel here, delete the ``__pycache__/*.nbi``/``*.nbc`` files of the modules that
@@ -24,6 +26,7 @@ __all__ = [
     "exp_left",
     "lu",
     "lu_solve",
+    "pose_ok",
     "rotation_error",
 ]
 
@@ -210,3 +213,14 @@ def rotation_error(R):  # pragma: no cover - compiled
         + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
     )
     return max(e, abs(d - 1.0))
+
+
+@njit(cache=True)
+def pose_ok(p, R, tol):  # pragma: no cover - compiled
+    """True when the position ``p`` (3,) is finite and ``rotation_error(R) <= tol``: the compiled
+    single-pose check of :class:`screwkin.pose.Pose` (twin of
+    ``screwkin.pose._python_rotation_ok``, which accepts exactly the same poses)."""
+    for i in range(3):
+        if not math.isfinite(p[i]):
+            return False
+    return rotation_error(R) <= tol

@@ -12,14 +12,14 @@ Every function accepts numpy arrays (batched over leading axes) or CasADi ``SX``
 
 from __future__ import annotations
 
+import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
-from numba import njit
 
-from ._numba_kernels import rotation_error
 from .backend import as_matrix, as_vector, is_symbolic
 from .errors import InvalidInputError
 
@@ -29,6 +29,9 @@ __all__ = ["Pose", "exp_so3", "hat", "log_so3", "orthonormality_error"]
 ROTATION_TOLERANCE = 1e-8
 
 _SMALL_ANGLE = 1e-4
+
+#: The compiled kernels' module; :class:`Pose` uses its rotation check only once it is loaded.
+_KERNELS = "screwkin._numba_kernels"
 
 
 def hat(w: Any) -> Any:
@@ -122,14 +125,56 @@ def orthonormality_error(R: np.ndarray) -> np.ndarray:
     return np.maximum(e, np.abs(np.linalg.det(R) - 1))
 
 
-@njit(cache=True)
+def _python_rotation_ok(p: np.ndarray, R: np.ndarray, tol: float) -> bool:
+    """Plain-Python test of one pose: finite ``p`` (3,) and ``R`` (3, 3) with
+    ``orthonormality_error(R) <= tol``.
+
+    The same arithmetic, in the same order, as the compiled
+    :func:`screwkin._numba_kernels.rotation_error` (so both accept exactly the same matrices):
+    the entries ``(R^T R)_ij = R_0i R_0j + R_1i R_1j + R_2i R_2j`` and ``det R`` expanded along
+    the first row. A NaN or infinite entry of ``R`` makes a diagonal entry of ``R^T R`` NaN or
+    infinite, so its comparison fails.
+    """
+    x, y, z = p.tolist()
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return False
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return (
+        abs(a * a + d * d + g * g - 1.0) <= tol
+        and abs(b * b + e * e + h * h - 1.0) <= tol
+        and abs(c * c + f * f + i * i - 1.0) <= tol
+        and abs(a * b + d * e + g * h) <= tol
+        and abs(a * c + d * f + g * i) <= tol
+        and abs(b * c + e * f + h * i) <= tol
+        and abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0) <= tol
+    )
+
+
+#: The compiled check once found (see :func:`_rotation_check`).
+_compiled_check: Any = None
+
+
+def _rotation_check() -> Any:
+    """The single-pose test of :class:`Pose`, ``(p, R, tol) -> bool``.
+
+    :func:`screwkin._numba_kernels.pose_ok` (compiled, ~0.25 us) once a compiled fast path has
+    imported that module, else its plain-Python twin :func:`_python_rotation_ok` (~0.9 us). Both
+    accept exactly the same poses; this keeps ``import screwkin`` and the first ``Pose`` free of
+    numba (a 0.2 s import and a 0.1-0.4 s kernel load) for scripts that never use a compiled
+    path.
+    """
+    global _compiled_check
+    compiled = getattr(sys.modules.get(_KERNELS), "pose_ok", None)
+    if compiled is None:
+        return _python_rotation_ok
+    _compiled_check = compiled
+    return compiled
+
+
 def _single_rotation_ok(p: np.ndarray, R: np.ndarray, tol: float) -> bool:
-    """Fast test of one pose: finite ``p`` (3,) and ``R`` (3, 3) with
-    ``orthonormality_error(R) <= tol`` (compiled; used by :class:`Pose` for single poses)."""
-    for i in range(3):
-        if not np.isfinite(p[i]):
-            return False
-    return rotation_error(R) <= tol
+    """Finite ``p`` (3,) and ``R`` (3, 3) with ``orthonormality_error(R) <= tol``, by the check
+    :class:`Pose` uses (:func:`_rotation_check`)."""
+    return (_compiled_check or _rotation_check())(p, R, tol)
 
 
 def _is_valid_single(p: Any, R: Any) -> bool:
@@ -144,7 +189,7 @@ def _is_valid_single(p: Any, R: Any) -> bool:
         and R.dtype == np.float64
         and p.flags.c_contiguous
         and R.flags.c_contiguous
-        and _single_rotation_ok(p, R, ROTATION_TOLERANCE)
+        and (_compiled_check or _rotation_check())(p, R, ROTATION_TOLERANCE)
     )
 
 

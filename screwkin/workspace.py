@@ -272,7 +272,18 @@ def _thresholds(margin: Any) -> tuple[float, float]:
     return values
 
 
-def _bounds(motor_bounds: Any, n_motors: int) -> tuple[np.ndarray, np.ndarray] | None:
+def _chunk(chunk: Any) -> int:
+    """``chunk`` as a positive number of poses per batch call (an integer, or an integral float)."""
+    if isinstance(chunk, bool | np.bool_) or not isinstance(chunk, int | np.integer | float):
+        raise InvalidInputError("chunk", f"must be a positive integer, got {chunk!r}")
+    if not (np.isfinite(chunk) and chunk == int(chunk) and chunk >= 1):
+        raise InvalidInputError("chunk", f"must be a positive integer, got {chunk!r}")
+    return int(chunk)
+
+
+def _parse_bounds(motor_bounds: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lower, upper)`` float arrays (scalars or 1-D) of ``motor_bounds``, checked for NaN and
+    ``lower <= upper`` wherever both are given; their length is checked by :func:`_bounds`."""
     if motor_bounds is None:
         return None
     if hasattr(motor_bounds, "lower") and hasattr(motor_bounds, "upper"):
@@ -285,15 +296,35 @@ def _bounds(motor_bounds: Any, n_motors: int) -> tuple[np.ndarray, np.ndarray] |
                 "motor_bounds", "expected (lower, upper) or an object with .lower and .upper"
             ) from exc
     try:
-        lo = np.broadcast_to(np.asarray(lower, dtype=float), (n_motors,))
-        hi = np.broadcast_to(np.asarray(upper, dtype=float), (n_motors,))
+        lo = np.asarray(lower, dtype=float)
+        hi = np.asarray(upper, dtype=float)
+        lo, hi = np.broadcast_arrays(lo, hi)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(
-            "motor_bounds", f"lower and upper must be scalars or ({n_motors},) arrays"
+            "motor_bounds", "lower and upper must be scalars or (n_motors,) arrays of numbers"
         ) from exc
+    if lo.ndim > 1:
+        raise InvalidInputError(
+            "motor_bounds", f"lower and upper must be scalars or (n_motors,) arrays, got {lo.shape}"
+        )
     if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
         raise InvalidInputError("motor_bounds", f"need lower <= upper, got {lo} and {hi}")
     return lo, hi
+
+
+def _bounds(
+    parsed: tuple[np.ndarray, np.ndarray] | None, n_motors: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The parsed bounds broadcast to ``(n_motors,)``."""
+    if parsed is None:
+        return None
+    try:
+        return tuple(np.broadcast_to(a, (n_motors,)) for a in parsed)
+    except ValueError as exc:
+        raise InvalidInputError(
+            "motor_bounds",
+            f"lower and upper must be scalars or ({n_motors},) arrays, got {parsed[0].shape}",
+        ) from exc
 
 
 def _evaluate(
@@ -311,8 +342,12 @@ def _evaluate(
             f"{type(model).__name__} has no evaluate_batch(positions, rotations); the workspace "
             f"tools need a model with the batch IK + margins method",
         )
-    if int(chunk) < 1:
-        raise InvalidInputError("chunk", f"must be a positive integer, got {chunk}")
+    step = _chunk(chunk)
+    parsed = _parse_bounds(motor_bounds)
+    n_motors = getattr(model, "n_motors", None)
+    # With the model's motor count, the bounds are checked in full before any pose is evaluated;
+    # a model without one has them sized from its first batch's q.
+    bounds = _bounds(parsed, n_motors) if isinstance(n_motors, int | np.integer) else None
     R = np.eye(3) if rotation is None else Pose(np.zeros(3), rotation).rotation
     grids = np.meshgrid(*axes, indexing="ij")
     shape = grids[0].shape
@@ -324,15 +359,13 @@ def _evaluate(
     reachable = np.empty(n, dtype=bool)
     parts_inv: list[np.ndarray] = []
     parts_fwd: list[np.ndarray] = []
-    bounds = None
-    step = int(chunk)
     for start in range(0, n, step):
         P = positions[start : start + step]
         out = model.evaluate_batch(P, np.broadcast_to(R, (P.shape[0], 3, 3)))
         ok = np.asarray(out.reachable, dtype=bool).copy()
         q = np.asarray(out.q, dtype=float)
-        if start == 0:
-            bounds = _bounds(motor_bounds, q.shape[-1])
+        if start == 0 and bounds is None:
+            bounds = _bounds(parsed, q.shape[-1])
         if bounds is not None:
             ok &= np.all((q >= bounds[0]) & (q <= bounds[1]), axis=-1)
         reachable[start : start + step] = ok

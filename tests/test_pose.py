@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 
 from screwkin import Pose
 from screwkin.errors import InvalidInputError
-from screwkin.pose import exp_so3, hat, log_so3, orthonormality_error
+from screwkin.pose import (
+    ROTATION_TOLERANCE,
+    _python_rotation_ok,
+    exp_so3,
+    hat,
+    log_so3,
+    orthonormality_error,
+)
 
 coord = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
 vec3 = st.tuples(coord, coord, coord).map(np.array)
@@ -174,3 +181,57 @@ def test_casadi_pose_operations_agree(p1, r1, p2, r2, w, v):
     e_num = An.error_to(Bn)
     if np.linalg.norm(e_num[:3]) < np.pi - 1e-3:  # the symbolic log is meant below pi
         np.testing.assert_allclose(out[6].full().ravel(), e_num, atol=1e-9)
+
+
+# -- the single-pose check: plain Python until numba is loaded, compiled after -----------------
+
+
+def test_import_and_first_pose_do_not_load_numba() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np; import screwkin; from screwkin import Pose; "
+        "Pose(np.zeros(3), np.eye(3)); "
+        "R = np.eye(3); R[0, 0] = 1.01\n"
+        "try:\n    Pose(np.zeros(3), R)\nexcept screwkin.errors.InvalidInputError:\n    pass\n"
+        "else:\n    raise SystemExit('accepted a non-rotation')\n"
+        "print(sorted(m for m in sys.modules if m == 'numba' or m.endswith('_numba_kernels')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+@given(st.floats(-12, -5), st.integers(0, 2**31 - 1), st.booleans())
+def test_python_and_compiled_checks_accept_exactly_the_same_poses(
+    log_eps: float, seed: int, reflect: bool
+) -> None:
+    """The plain-Python twin computes the compiled kernel's error bit for bit: it accepts at a
+    tolerance equal to that error and rejects just below it."""
+    from screwkin import _numba_kernels as nk
+
+    rng = np.random.default_rng(seed)
+    R = exp_so3(rng.normal(size=3)) + 10**log_eps * rng.normal(size=(3, 3))
+    if reflect:
+        R[:, 2] *= -1
+    p = rng.normal(size=3)
+    err = float(nk.rotation_error(R))
+    assert abs(err - float(orthonormality_error(R))) < 1e-14
+    for tol in (err, np.nextafter(err, 0.0), ROTATION_TOLERANCE):
+        assert _python_rotation_ok(p, R, tol) == nk.pose_ok(p, R, tol) == (err <= tol)
+
+
+@pytest.mark.parametrize("entry", [np.nan, np.inf, -np.inf, 1e200])
+@pytest.mark.parametrize("where", [(0, 0), (1, 2), (2, 1)])
+def test_python_and_compiled_checks_reject_non_finite(entry: float, where) -> None:
+    from screwkin import _numba_kernels as nk
+
+    R = np.eye(3)
+    R[where] = entry
+    p = np.zeros(3)
+    assert not _python_rotation_ok(p, R, ROTATION_TOLERANCE)
+    assert not nk.pose_ok(p, R, ROTATION_TOLERANCE)
+    q = np.array([0.0, entry, 0.0])
+    expected = bool(np.isfinite(entry))
+    assert _python_rotation_ok(q, np.eye(3), ROTATION_TOLERANCE) == expected
+    assert nk.pose_ok(q, np.eye(3), ROTATION_TOLERANCE) == expected

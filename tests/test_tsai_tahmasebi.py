@@ -118,6 +118,76 @@ def test_constructor_validates(kwargs: dict, error: type) -> None:
         TsaiTahmasebi(**args)
 
 
+def test_model_parameters_are_read_only_copies() -> None:
+    """The reference path, the loop closure and the compiled path's packed vector all read the
+    parameters: changing one in place must be impossible (it once made evaluate(fast=True) and
+    evaluate(fast=False) disagree silently), and so must changing them through the inputs."""
+    b = GEN.platform_points.copy()
+    e = GEN.revolute_axes.copy()
+    L = np.array([0.24, 0.27, 0.22])
+    model = TsaiTahmasebi(b, e, L)
+    pose = reachable_poses(model, 1, seed=3)[0]
+    before = model.evaluate(pose, gradients=True)
+    for name in ("platform_points", "revolute_axes", "limb_lengths", "sigma", "kappa"):
+        arr = getattr(model, name)
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 0.3
+    b[0, 0] += 0.01
+    e[1, 1] = 0.5
+    L[0] = 0.3
+    np.testing.assert_array_equal(model.limb_lengths, [0.24, 0.27, 0.22])
+    fast = model.evaluate(pose, gradients=True)
+    ref = model.evaluate(pose, fast=False)  # (no gradients: building their Function is slow)
+    np.testing.assert_array_equal(fast.q, before.q)
+    np.testing.assert_array_equal(fast.margin_gradients, before.margin_gradients)
+    np.testing.assert_allclose(fast.q, ref.q, atol=1e-12)
+    np.testing.assert_allclose(fast.Jx, ref.Jx, atol=1e-12)
+    assert fast.forward_margin == pytest.approx(ref.forward_margin, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"limb_length": "x"},
+        {"limb_length": None},
+        {"limb_length": -0.2},
+        {"limb_length": np.nan},
+        {"platform_radius": "x"},
+        {"platform_radius": 0.0},
+    ],
+)
+def test_symmetric_validates_lengths(kwargs: dict) -> None:
+    (name,) = kwargs
+    with pytest.raises(InvalidInputError, match=name):
+        TsaiTahmasebi.symmetric(**kwargs)
+
+
+def test_docstrings_have_no_escape_characters() -> None:
+    """Maths in docstrings must reach the reader as written: a non-raw docstring with ``\\b``,
+    ``\\t`` or ``\\f`` in LaTeX turns into a backspace, tab or form feed."""
+    import inspect
+
+    import screwkin._numba_kernels
+    import screwkin.pose
+    import screwkin.workspace
+    from screwkin.manipulators import _tt_fast, tsai_tahmasebi
+
+    modules = (tsai_tahmasebi, _tt_fast, screwkin.pose, screwkin.workspace, screwkin._numba_kernels)
+    docs = {}
+    for mod in modules:
+        docs[mod.__name__] = mod.__doc__
+        for name, obj in vars(mod).items():
+            if getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            docs[f"{mod.__name__}.{name}"] = inspect.getdoc(obj)
+            if inspect.isclass(obj):
+                for attr, member in vars(obj).items():
+                    docs[f"{mod.__name__}.{name}.{attr}"] = inspect.getdoc(member)
+    assert "screwkin.manipulators.tsai_tahmasebi.TsaiTahmasebi.forward_margin" in docs
+    bad = [k for k, d in docs.items() if d and any(c in d for c in "\b\t\f\v\r\a\x00")]
+    assert bad == []
+
+
 def test_characteristic_length_is_circumradius() -> None:
     b = GEN.platform_points
     # circumcentre by solving the perpendicular-bisector equations
@@ -216,11 +286,28 @@ def test_vertical_revolute_axis_is_unreachable() -> None:
         lambda: SYM.forward_kinematics(np.full(6, np.nan), HOME),
         lambda: SYM.forward_kinematics(SYM.inverse_kinematics(HOME), np.eye(3)),
         lambda: SYM.singularity(Pose(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)))),
+        lambda: SYM.singularity(Pose(ca.SX.sym("p", 3), ca.SX.sym("R", 3, 3))),
+        lambda: SYM.evaluate(Pose(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)))),
+        lambda: SYM.loop_closure_jacobians(Pose(ca.SX.sym("p", 3), ca.SX.sym("R", 3, 3))),
+        lambda: SYM.loop_closure_jacobians((np.zeros(3), np.eye(3))),
     ],
 )
 def test_bad_input_raises_package_error(bad) -> None:
     with pytest.raises(InvalidInputError):
         bad()
+
+
+@pytest.mark.parametrize("call", ["inverse_kinematics", "singularity", "evaluate", "limbs"])
+def test_non_pose_message_says_how_to_build_one(call: str) -> None:
+    with pytest.raises(InvalidInputError, match=r"expected a screwkin\.Pose, got tuple.*Pose\("):
+        getattr(SYM, call)((np.zeros(3), np.eye(3)))
+
+
+@pytest.mark.parametrize("call", ["singularity", "evaluate"])
+def test_batched_pose_message_names_the_call(call: str) -> None:
+    batch = Pose(np.tile([0.0, 0.0, 0.2], (2, 1)), np.tile(np.eye(3), (2, 1, 1)))
+    with pytest.raises(InvalidInputError, match=rf"{call}\(\) takes one numeric pose"):
+        getattr(SYM, call)(batch)
 
 
 # -- Jacobians ----------------------------------------------------------------------------------

@@ -319,13 +319,44 @@ def test_evaluate_rejects_batches_and_non_poses_like_the_reference() -> None:
     np.testing.assert_allclose(model.evaluate(pose).Jx, model.jacobians(pose)[0], atol=TOL)
 
 
-def test_geometry_is_cached_per_model_and_follows_with_branches() -> None:
+def test_geometry_is_packed_once_read_only_and_follows_with_branches() -> None:
     model = TsaiTahmasebi.symmetric()
     g = _tt_fast.geometry(model)
     assert _tt_fast.geometry(model) is g and g.shape == (_tt_fast.GEOMETRY_SIZE,)
+    assert not g.flags.writeable
+    expected = _tt_fast.pack_geometry(
+        model.platform_points,
+        model.revolute_axes,
+        model.limb_lengths,
+        model.sigma,
+        model.kappa,
+        model.characteristic_length,
+    )
+    np.testing.assert_array_equal(g, expected)
     flipped = model.with_branches((-1, -1, -1))
     pose = Pose(np.array([0.0, 0.0, 0.2]), np.eye(3))
     assert not np.allclose(model.evaluate(pose).q, flipped.evaluate(pose).q)
+
+
+def test_fast_paths_do_not_write_onto_the_model() -> None:
+    model = TsaiTahmasebi.symmetric()
+    attributes = dict(vars(model))
+    pose = Pose(np.array([0.01, 0.0, 0.2]), exp_so3(np.array([0.1, 0.0, 0.05])))
+    model.evaluate(pose, gradients=True)
+    model.state_vector(pose)
+    model.evaluate_batch(pose.position[None], pose.rotation)
+    model.forward_kinematics(model.inverse_kinematics(pose), pose)
+    assert vars(model).keys() == attributes.keys()
+    assert all(vars(model)[k] is v for k, v in attributes.items())
+
+
+def test_thresholds_are_defined_once_for_both_paths() -> None:
+    from screwkin.manipulators import tsai_tahmasebi
+
+    for name in ("PENCIL_EPS", "REACH_ROUNDING", "VERTICAL_AXIS_EPS", "branch_gap_tolerance"):
+        assert getattr(tsai_tahmasebi, name) is getattr(_tt_fast, name)
+    Lc, res = 0.1, 1e-13
+    assert _tt_fast.branch_gap_tolerance(Lc, res) == 1e-8 * Lc + 1e3 * res
 
 
 # -- the compiled single-pose check in Pose --------------------------------------------------

@@ -115,6 +115,22 @@ def test_case_counts(name: str) -> None:
         assert np.all(np.isfinite(arr))
 
 
+def test_singularity_builds_the_limb_geometry_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The report reuses one IK (limb geometry) for the margins and the closure Jacobians."""
+    model, pose, kind, jq, jx = CASES["one_vertical_plane"]
+    calls = []
+    original = TsaiTahmasebi.limb_geometry
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(TsaiTahmasebi, "limb_geometry", counting)
+    rep = model.singularity(pose)
+    assert len(calls) == 1
+    assert (rep.kind, rep.jq_nullity, rep.jx_nullity) == (kind, jq, jx)
+
+
 def test_regular_pose_report() -> None:
     rep = SYM.singularity(Pose([0.0, 0.0, 0.2], np.eye(3)))
     assert (rep.kind, rep.jq_nullity, rep.jx_nullity) == ("regular", 0, 0)

@@ -145,3 +145,58 @@ def test_bad_input() -> None:
         wmap.free("loose")
     with pytest.raises(InvalidInputError, match="mask"):
         wmap.measure(np.ones((2, 2), dtype=bool))
+
+
+class _Counting:
+    """Wraps a batch model and counts the poses it was asked to evaluate."""
+
+    def __init__(self, model, n_motors: bool = True) -> None:
+        self.model = model
+        self.poses = 0
+        if n_motors:
+            self.n_motors = model.n_motors
+
+    def evaluate_batch(self, positions: np.ndarray, rotations: np.ndarray) -> BatchKinematics:
+        self.poses += positions.shape[0]
+        return self.model.evaluate_batch(positions, rotations)
+
+
+@pytest.mark.parametrize(
+    "bounds",
+    [
+        (1.0, -1.0),
+        (np.zeros(6), np.full(6, np.nan)),
+        (np.zeros(5), np.ones(5)),
+        ("low", "high"),
+        (0.0,),
+        np.zeros((2, 6, 2)),
+    ],
+)
+def test_motor_bounds_are_validated_before_any_pose_is_evaluated(bounds) -> None:
+    x = np.linspace(-0.05, 0.05, 5)
+    spy = _Counting(MODEL)
+    with pytest.raises(InvalidInputError, match="motor_bounds"):
+        workspace_slice(spy, x, x, 0.2, motor_bounds=bounds, chunk=4)
+    assert spy.poses == 0
+
+
+def test_motor_bounds_of_a_model_without_n_motors_are_sized_from_its_output() -> None:
+    x = np.linspace(-0.05, 0.05, 5)
+    spy = _Counting(MODEL, n_motors=False)
+    with pytest.raises(InvalidInputError, match="motor_bounds"):
+        workspace_slice(spy, x, x, 0.2, motor_bounds=(1.0, -1.0))
+    assert spy.poses == 0  # values are checked before evaluating, the count after the first chunk
+    with pytest.raises(InvalidInputError, match=r"motor_bounds.*\(6,\)"):
+        workspace_slice(spy, x, x, 0.2, motor_bounds=(np.zeros(5), np.ones(5)))
+    bounded = workspace_slice(spy, x, x, 0.2, motor_bounds=(-0.3, 0.3), chunk=4)
+    reference = workspace_slice(MODEL, x, x, 0.2, motor_bounds=(-0.3, 0.3))
+    np.testing.assert_array_equal(bounded.reachable, reference.reachable)
+
+
+@pytest.mark.parametrize("chunk", ["a", None, 0, -3, 2.5, float("inf"), True])
+def test_chunk_must_be_a_positive_integer(chunk) -> None:
+    x = np.linspace(0, 0.1, 3)
+    spy = _Counting(MODEL)
+    with pytest.raises(InvalidInputError, match="chunk"):
+        workspace_slice(spy, x, x, 0.2, chunk=chunk)
+    assert spy.poses == 0

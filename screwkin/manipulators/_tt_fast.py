@@ -57,10 +57,14 @@ from .base import BatchKinematics, KinematicState
 __all__ = [
     "GEOMETRY_SIZE",
     "NZ_FLOOR",
+    "PENCIL_EPS",
+    "REACH_ROUNDING",
     "REASON_MISS",
     "REASON_VERTICAL_AXIS",
     "STATE_SIZE",
+    "VERTICAL_AXIS_EPS",
     "batch",
+    "branch_gap_tolerance",
     "evaluate_many",
     "evaluate_pose",
     "forward_kinematics",
@@ -80,8 +84,12 @@ _B, _E, _L, _S, _K, _LC = 0, 9, 18, 21, 24, 27
 STATE_SIZE = 106
 _Q, _JX, _JQ, _MI, _MF, _G = 0, 6, 42, 78, 81, 82
 
-#: ``|z x s_6|`` below this means the revolute axis is vertical (no foot circle is defined).
-H_EPS = 1e-12
+# The thresholds below are shared with the reference model (tsai_tahmasebi.py imports them), so
+# that both paths take the same branches; they live here because numba needs module constants.
+
+#: ``|z x s_6|`` at or below this means the revolute axis is vertical: the limb plane (and the
+#: foot circle) is undefined.
+VERTICAL_AXIS_EPS = 1e-12
 
 #: Reach overshoot (relative to ``L``) treated as rounding and clamped to the boundary.
 REACH_ROUNDING = 1e-12
@@ -90,7 +98,8 @@ REACH_ROUNDING = 1e-12
 #: an inverse singularity.
 NZ_FLOOR = 1e-12
 
-#: ``|y x n|`` (or ``|n x x|``) below this selects the fallback line in eqs. (10)-(11).
+#: Below this ``|y x n|`` (resp. ``|n x x|``) the paper's ``s_r1`` (``s_r2``) of eqs. (10)-(11) is
+#: 0/0 and the fallback line ``x`` (``y``) is used.
 PENCIL_EPS = 1e-9
 
 #: Reason codes of an unreachable limb.
@@ -101,6 +110,17 @@ REASON_VERTICAL_AXIS = 2
 _WB, _WS6, _WU, _WW, _WA, _WS5, _WN = 0, 3, 6, 9, 12, 15, 18
 _WC, _WSN, _WH = 21, 22, 23
 _NW = 24
+
+# Columns of the per-limb Gram buffer (shape (3, 4)) filled by _gram_dets: the entries of
+# G_i = M_i M_i^T and its determinant.
+_G11, _G22, _G12, _GDET = 0, 1, 2, 3
+
+
+def branch_gap_tolerance(characteristic_length: float, residual: Any) -> Any:
+    """Largest ``max |IK(pose) - q|`` (metres) for which a forward-kinematics solution with
+    loop-closure residual ``residual`` (metres) counts as being on the model's IK branches:
+    ``1e-8 Lc + 1e3 residual`` (used by the fast and the reference forward kinematics)."""
+    return 1e-8 * characteristic_length + 1e3 * residual
 
 
 def pack_geometry(
@@ -131,9 +151,10 @@ def pack_geometry(
     Returns
     -------
     numpy.ndarray
-        ``(GEOMETRY_SIZE,)`` packed vector.
+        ``(GEOMETRY_SIZE,)`` packed vector, read-only (a new array, sharing no memory with the
+        arguments).
     """
-    return np.concatenate(
+    g = np.concatenate(
         [
             np.asarray(points, dtype=float).reshape(9),
             np.asarray(axes, dtype=float).reshape(9),
@@ -143,6 +164,8 @@ def pack_geometry(
             [float(characteristic_length)],
         ]
     )
+    g.setflags(write=False)
+    return g
 
 
 # ----------------------------------------------------------------------------------------------
@@ -178,7 +201,7 @@ def _ik(p, R, g, W):
         sy = R[1, 0] * ex + R[1, 1] * ey + R[1, 2] * ez
         sz = R[2, 0] * ex + R[2, 1] * ey + R[2, 2] * ez
         h = math.sqrt(sx * sx + sy * sy)
-        if h <= H_EPS:
+        if h <= VERTICAL_AXIS_EPS:
             return i, REASON_VERTICAL_AXIS, abs(Bz), L * h
         if abs(Bz) - L * h > REACH_ROUNDING * L:
             return i, REASON_MISS, abs(Bz), L * h
@@ -237,7 +260,9 @@ def _margin_matrix(p, g, W, M):
 
 @njit(cache=True)
 def _gram_dets(M, gd):
-    """``det(M_i M_i^T)`` of each limb's 2x6 block into ``gd``; returns their product."""
+    """Gram entries ``g11, g22, g12`` and ``det(M_i M_i^T)`` of each limb's 2x6 block into the
+    ``(3, 4)`` buffer ``gd`` (columns ``_G11, _G22, _G12, _GDET``); returns the product of the
+    three determinants."""
     prod = 1.0
     for i in range(3):
         g11 = 0.0
@@ -249,8 +274,11 @@ def _gram_dets(M, gd):
             g11 += a * a
             g22 += b * b
             g12 += a * b
-        gd[i] = g11 * g22 - g12 * g12
-        prod *= gd[i]
+        gd[i, _G11] = g11
+        gd[i, _G22] = g22
+        gd[i, _G12] = g12
+        gd[i, _GDET] = g11 * g22 - g12 * g12
+        prod *= gd[i, _GDET]
     return prod
 
 
@@ -308,7 +336,7 @@ def _gradients(p, g, W, M, gd, fwd, G, work, sub, perm):
     C = np.empty((6, 6))
     det_m = cofactors(M, C, work, sub, perm)
     sgn = 1.0 if det_m > 0.0 else (-1.0 if det_m < 0.0 else 0.0)
-    prod = gd[0] * gd[1] * gd[2]
+    prod = gd[0, _GDET] * gd[1, _GDET] * gd[2, _GDET]
     inv_sqrt = 1.0 / math.sqrt(prod)
     # per limb: foot velocity map K_i (2 x 6)
     K = np.empty((3, 2, 6))
@@ -394,9 +422,7 @@ def _gradients(p, g, W, M, gd, fwd, G, work, sub, perm):
                 ddet += C[r, c] * dM[r, c]
         slog = 0.0
         for i in range(3):
-            g11 = 0.0
-            g22 = 0.0
-            g12 = 0.0
+            g11, g22, g12 = gd[i, _G11], gd[i, _G22], gd[i, _G12]
             dg11 = 0.0
             dg22 = 0.0
             dg12 = 0.0
@@ -405,13 +431,10 @@ def _gradients(p, g, W, M, gd, fwd, G, work, sub, perm):
                 b = M[2 * i + 1, k]
                 da = dM[2 * i, k]
                 db = dM[2 * i + 1, k]
-                g11 += a * a
-                g22 += b * b
-                g12 += a * b
                 dg11 += 2.0 * a * da
                 dg22 += 2.0 * b * db
                 dg12 += da * b + a * db
-            slog += (dg11 * g22 + g11 * dg22 - 2.0 * g12 * dg12) / gd[i]
+            slog += (dg11 * g22 + g11 * dg22 - 2.0 * g12 * dg12) / gd[i, _GDET]
         G[3, j] = sgn * ddet * inv_sqrt - 0.5 * fwd * slog
 
 
@@ -448,7 +471,7 @@ def evaluate_pose(p, R, g, gradients):
     M = np.empty((6, 6))
     work = np.empty((6, 6))
     perm = np.empty(6, dtype=np.int64)
-    gd = np.empty(3)
+    gd = np.empty((3, 4))
     fwd = _margins(p, g, W, M, work, perm, gd)
     Jx = np.empty((6, 6))
     Jq = np.empty((6, 6))
@@ -505,7 +528,7 @@ def evaluate_many(P, R, g, rotation_tol, q, inverse, forward, reachable):
     M = np.empty((6, 6))
     work = np.empty((6, 6))
     perm = np.empty(6, dtype=np.int64)
-    gd = np.empty(3)
+    gd = np.empty((3, 4))
     count = 0
     for k in range(n):
         p = P[k]
@@ -672,19 +695,9 @@ def forward_kinematics(q, p0, R0, g, tol, max_iter):
 
 
 def geometry(model: Any) -> np.ndarray:
-    """Packed geometry of a :class:`TsaiTahmasebi` model (cached on the instance)."""
-    g = model.__dict__.get("_fast_geometry")
-    if g is None:
-        g = pack_geometry(
-            model.platform_points,
-            model.revolute_axes,
-            model.limb_lengths,
-            model.sigma,
-            model.kappa,
-            model.characteristic_length,
-        )
-        model.__dict__["_fast_geometry"] = g
-    return g
+    """Packed geometry of a :class:`TsaiTahmasebi` model: the read-only vector its constructor
+    built with :func:`pack_geometry` from its (read-only) parameters."""
+    return model._fast_geometry
 
 
 def _contiguous(x: np.ndarray) -> np.ndarray:
@@ -827,7 +840,7 @@ def solve_forward(
 
     Runs the reference's damped Newton iteration (compiled) and accepts the result when it
     converged and the model's own IK gives back ``q`` (the reference's branch test,
-    ``|IK - q| <= 1e-8 Lc + 1e3 residual``).
+    :func:`branch_gap_tolerance`).
 
     Returns
     -------
@@ -848,6 +861,6 @@ def solve_forward(
         float(tolerance),
         int(max_iterations),
     )
-    if not ok or gap > 1e-8 * model.characteristic_length + 1e3 * res:
+    if not ok or gap > branch_gap_tolerance(model.characteristic_length, res):
         return None
     return Pose(p, R)

@@ -80,20 +80,16 @@ from ..pose import Pose, hat, log_so3
 from ..singularity import NULLITY_TOLERANCE, pencil_normaliser
 from ..singularity import report as singularity_report
 from . import _tt_fast
+from ._checks import check_pose, single_numeric
+from ._tt_fast import PENCIL_EPS, REACH_ROUNDING, VERTICAL_AXIS_EPS, branch_gap_tolerance
 from .base import BatchKinematics, KinematicState, SingularityReport
 from .loop_closure import LoopClosure
 
 __all__ = ["COS_PHI_FLOOR", "PENCIL_EPS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
 
-#: Below this ``|y x n|`` (resp. ``|n x x|``) the paper's ``s_r1`` (``s_r2``) is 0/0 and the
-#: fallback line ``x`` (``y``) is used.
-PENCIL_EPS = 1e-9
-
-#: Below this ``|z x s6|`` a revolute axis counts as vertical: the limb plane is undefined.
-VERTICAL_AXIS_EPS = 1e-12
-
-#: Reach overshoot (relative to ``L_i``) treated as rounding and clamped to the boundary.
-REACH_ROUNDING = 1e-12
+# PENCIL_EPS (the 0/0 fallback of the reciprocal lines), VERTICAL_AXIS_EPS (a vertical
+# revolute axis) and REACH_ROUNDING (reach overshoot clamped as rounding) are defined once, in
+# the compiled kernel module, so that this reference and the fast path agree.
 
 #: In the margin *gradient* Function only, ``cos(phi) = x / sqrt(max(x, floor^2))`` with
 #: ``x = 1 - sin^2(phi)``: equal to ``sqrt(x)`` for ``cos(phi) >= floor``, and with derivative
@@ -164,26 +160,22 @@ class MarginFunctions:
     gradients: ca.Function
 
 
-def _stack(vectors: list[Any]) -> Any:
-    """Stack per-limb vectors: ``(..., 3, 3)`` numeric, rows of a CasADi matrix symbolic."""
-    if bk.is_symbolic(*vectors):
-        return ca.horzcat(*vectors).T
-    return np.stack(np.broadcast_arrays(*vectors), axis=-2)
+def _positive_length(value: Any, name: str) -> float:
+    """``value`` as a positive finite length in metres, else :class:`InvalidInputError`."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, f"expected a length in metres, got {value!r}") from exc
+    if not np.isfinite(x) or x <= 0:
+        raise InvalidInputError(name, f"must be positive and finite, got {x}")
+    return x
 
 
-def _stack_scalars(values: list[Any]) -> Any:
-    if bk.is_symbolic(*values):
-        return ca.vertcat(*values)
-    return np.stack(np.broadcast_arrays(*values), axis=-1)
-
-
-def _check_pose(pose: Any) -> Pose:
-    if not isinstance(pose, Pose):
-        raise InvalidInputError(
-            "pose",
-            f"expected a screwkin.Pose, got {type(pose).__name__}; build one with Pose(p, R)",
-        )
-    return pose
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only float64 copy of ``a``."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 class TsaiTahmasebi:
@@ -275,15 +267,20 @@ class TsaiTahmasebi:
                 )
         z_cross_e = np.stack([-e[:, 1], e[:, 0], np.zeros(3)], axis=-1)
         kappa = np.sign(np.einsum("ij,ij->i", z_cross_e, b))
+        kappa = np.where(kappa == 0, 1.0, kappa)
+        # Read-only copies: the reference path, LoopClosure and the packed vector of the compiled
+        # path all read these, so none of them may change after construction.
+        b, e, L, sigma, kappa = (_frozen(a) for a in (b, e, L, sigma, kappa))
         self.platform_points = b
         self.revolute_axes = e
         self.limb_lengths = L
         self.branches = tuple(int(s) for s in sigma)
         self.sigma = sigma
-        self.kappa = np.where(kappa == 0, 1.0, kappa)
+        self.kappa = kappa
         self.characteristic_length = Lc
         self._explicit_lc = characteristic_length
         self._loop = LoopClosure(b, e, L, Lc)
+        self._fast_geometry = _tt_fast.pack_geometry(b, e, L, sigma, kappa, Lc)
         self._margin_functions: MarginFunctions | None = None
 
     # -- construction ----------------------------------------------------------------------------
@@ -297,13 +294,12 @@ class TsaiTahmasebi:
     ) -> TsaiTahmasebi:
         """The equilateral design: ``b_i`` at 90, 210, 330 deg from ``u`` at ``platform_radius``,
         tangential (counter-clockwise) axes ``e_i = (-sin th_i, cos th_i, 0)``, equal limbs."""
-        r = float(platform_radius)
-        if not np.isfinite(r) or r <= 0:
-            raise InvalidInputError("platform_radius", f"must be positive and finite, got {r}")
+        r = _positive_length(platform_radius, "platform_radius")
+        length = _positive_length(limb_length, "limb_length")
         th = np.deg2rad([90.0, 210.0, 330.0])
         b = r * np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
         e = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=-1)
-        return cls(b, e, np.full(3, float(limb_length)), branches)
+        return cls(b, e, np.full(3, length), branches)
 
     def with_branches(self, branches: Sequence[int]) -> TsaiTahmasebi:
         """The same design with other IK branches (same characteristic length)."""
@@ -332,7 +328,7 @@ class TsaiTahmasebi:
             Numeric poses only: naming the first limb that cannot reach (and the batch index),
             with the miss ``|B_iz| - L_i |w_iz|`` in metres.
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         p, R = pose.position, pose.rotation
         symbolic = pose.is_symbolic
         A, B, s5, s6, n, cphi = [], [], [], [], [], []
@@ -366,9 +362,8 @@ class TsaiTahmasebi:
             s6.append(s6i)
             n.append(bk.cross(s5i, s6i))
             cphi.append(cos_phi)
-        return LimbGeometry(
-            _stack(A), _stack(B), _stack(s5), _stack(s6), _stack(n), _stack_scalars(cphi), p
-        )
+        rows = bk.stack_rows
+        return LimbGeometry(rows(A), rows(B), rows(s5), rows(s6), rows(n), bk.vector(*cphi), p)
 
     def _check_reach(self, i: int, Bz: np.ndarray, cn: np.ndarray, batch: tuple) -> None:
         L = self.limb_lengths[i]
@@ -486,7 +481,7 @@ class TsaiTahmasebi:
         """One :class:`~screwkin.limb.Limb` per leg: the six screws of :meth:`joint_screws`,
         actuated joints ``(0, 1)`` (the two motor axes), reference point ``P`` so that
         ``parallel_jacobians(m.limbs(pose))`` acts on ``xdot = [omega; v_P]``. One pose."""
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         if pose.batch_shape != ():
             raise InvalidInputError("pose", "limbs() takes one pose, not a batch")
         return [Limb(s, (0, 1)) for s in self.joint_screws(pose)]
@@ -511,7 +506,7 @@ class TsaiTahmasebi:
         return blocks
 
     def forward_margin(self, pose: Pose, geometry: LimbGeometry | None = None) -> Any:
-        """Forward margin ``|det M| / prod_i sqrt(det G_i)`` in ``[0, 1]``; ``(...)`` or scalar.
+        r"""Forward margin ``|det M| / prod_i sqrt(det G_i)`` in ``[0, 1]``; ``(...)`` or scalar.
 
         Equal to :func:`~screwkin.singularity.pencil_margin` of :meth:`forward_rows`, but the
         6x6 determinant is reduced to a 4x4 one. ``det M`` does not change when the moments are
@@ -520,9 +515,9 @@ class TsaiTahmasebi:
         orthonormal frame ``(s5_1, s6_1, n_1)`` (a rotation) and expanding along those two rows
         leaves
 
-        .. math:: \\det M = \\det N, \\qquad N = \begin{bmatrix}
-                  ((A_j - A_1) \times s)^T / L_c & s \\cdot n_1 \\end{bmatrix}_{
-                  s \\in \\{s_{5,j},\\, s_{6,j}\\},\\ j = 2, 3} \\quad (4 \times 4),
+        .. math:: \det M = \det N, \qquad N = \begin{bmatrix}
+                  ((A_j - A_1) \times s)^T / L_c & s \cdot n_1 \end{bmatrix}_{
+                  s \in \{s_{5,j},\, s_{6,j}\},\ j = 2, 3} \quad (4 \times 4),
 
         about 80 operations instead of some 2000 for CasADi's symbolic 6x6 determinant, which
         keeps the trajectory optimiser's Hessians small. The Gram determinants ``G_i`` keep the
@@ -573,7 +568,7 @@ class TsaiTahmasebi:
         UnreachablePoseError
             If the pose is unreachable (so the margins are undefined there).
         """
-        pose = _check_pose(pose)
+        pose = check_pose(pose)
         if pose.is_symbolic:
             raise InvalidInputError("pose", "margin_gradients is numeric; use margin_functions()")
         self.limb_geometry(pose)
@@ -593,8 +588,19 @@ class TsaiTahmasebi:
 
         ``Phi_x`` acts on ``[Lc omega; v_P]``; see :mod:`.loop_closure`. Numeric only.
         """
-        pose = _check_pose(pose)
-        q = self.inverse_kinematics(pose)
+        pose = check_pose(pose)
+        if pose.is_symbolic:
+            raise InvalidInputError(
+                "pose", "loop_closure_jacobians is numeric; pass a Pose of float arrays"
+            )
+        return self._closure_jacobians(pose, self.limb_geometry(pose))
+
+    def _closure_jacobians(
+        self, pose: Pose, geometry: LimbGeometry
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(Phi_x, Phi_q)`` at the feet ``(A_ix, A_iy, 0)`` of an already built geometry."""
+        A = geometry.A
+        q = A[..., :2].reshape((*A.shape[:-2], 6))
         return self._loop.jacobians(pose.position, pose.rotation, self._loop.feet(q))
 
     def singularity(self, pose: Pose, tolerance: float = NULLITY_TOLERANCE) -> SingularityReport:
@@ -606,15 +612,11 @@ class TsaiTahmasebi:
         loop-closure Jacobians ``Phi_q`` (motor velocities that leave the platform still) and
         ``Phi_x`` (platform twists allowed with the motors locked); no screw basis is involved.
         """
-        pose = _check_pose(pose)
-        if pose.is_symbolic or pose.batch_shape != ():
-            raise InvalidInputError("pose", "singularity() takes one numeric pose")
+        pose = single_numeric(pose, "singularity()")
         g = self.limb_geometry(pose)
         m_inv = self.inverse_margins(pose, g)
         m_fwd = float(self.forward_margin(pose, g))
-        Phi_x, Phi_q = self._loop.jacobians(
-            pose.position, pose.rotation, self._loop.feet(self.inverse_kinematics(pose))
-        )
+        Phi_x, Phi_q = self._closure_jacobians(pose, g)
         return singularity_report(m_inv, m_fwd, Phi_x, Phi_q, tolerance)
 
     # -- one call for the planner -----------------------------------------------------------------
@@ -627,9 +629,7 @@ class TsaiTahmasebi:
         """
         if fast and (state := _tt_fast.state(self, pose, gradients)) is not None:
             return state
-        pose = _check_pose(pose)
-        if pose.is_symbolic or pose.batch_shape != ():
-            raise InvalidInputError("pose", "evaluate() takes one numeric pose")
+        pose = single_numeric(pose, "evaluate()")
         g = self.limb_geometry(pose)
         Jx, Jq = self.jacobians(pose, g)
         return KinematicState(
@@ -704,7 +704,7 @@ class TsaiTahmasebi:
             if sol is not None:
                 return sol
         q = self._check_q(q)
-        guess = _check_pose(guess)
+        guess = check_pose(guess)
         if guess.is_symbolic or guess.batch_shape != q.shape[:-1] or q.ndim > 2:
             raise InvalidInputError(
                 "guess",
@@ -744,7 +744,7 @@ class TsaiTahmasebi:
                 iterations=int(res.iterations.max()),
             ) from exc
         gap = np.abs(q_back - q).max(axis=-1)
-        if np.any(gap > 1e-8 * self.characteristic_length + 1e3 * np.max(res.residual)):
+        if np.any(gap > branch_gap_tolerance(self.characteristic_length, np.max(res.residual))):
             k = int(np.argmax(gap))
             branches = self._branches_of(sol[k], q[k])
             raise ForwardKinematicsError(
