@@ -20,8 +20,6 @@ The shipped scenarios are found in ``<repository>/scenarios`` next to the ``plan
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,24 +27,14 @@ from typing import Any
 
 import numpy as np
 
+from ._cli_common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, BadInputError, err, output_dir, slug
+from ._cli_common import console as _console
 from .errors import ScenarioError
-from .report import ScenarioResult
+from .report import ScenarioResult, dump_json
 
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-
 DEFAULT_OUT = Path("screwplan-out")
-
-
-class _BadInputError(Exception):
-    """Bad command-line input that is not about a scenario file (exit code 2)."""
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or "scenario"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,18 +111,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return args.func(args)
-    except ScenarioError as exc:
-        _err(f"bad input: {exc}")
-        return EXIT_USAGE
-    except _BadInputError as exc:
-        _err(f"bad input: {exc}")
+    except (ScenarioError, BadInputError) as exc:
+        err(f"bad input: {exc}")
         return EXIT_USAGE
     except KeyboardInterrupt:
-        _err("interrupted")
+        err("interrupted")
         return 130
     except Exception as exc:
         if is_failure(exc):
-            _err(f"failed: {type(exc).__name__}: {exc}")
+            err(f"failed: {type(exc).__name__}: {exc}")
             return EXIT_FAILED
         raise
 
@@ -143,28 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 # helpers
 
 
-def _console(stderr: bool = False) -> Any:
-    from rich.console import Console
-
-    stream = sys.stderr if stderr else sys.stdout
-    width = None if stream.isatty() else 140
-    return Console(stderr=stderr, highlight=False, width=width)
-
-
-def _err(message: str) -> None:
-    print(f"screwplan: {message}", file=sys.stderr)
-
-
 def _output_dir(args: argparse.Namespace, default: Path) -> Path:
-    out = args.output if args.output is not None else default
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        reason = exc.strerror or str(exc)
-        raise _BadInputError(f"-o {out}: cannot create the output folder ({reason})") from None
-    if not out.is_dir():
-        raise _BadInputError(f"-o {out}: not a folder")
-    return out
+    return output_dir(args.output if args.output is not None else default)
 
 
 def _load(path: Path, quick: bool = False) -> Any:
@@ -172,23 +137,6 @@ def _load(path: Path, quick: bool = False) -> Any:
 
     scenario = load_scenario(path)
     return scenario.quick() if quick else scenario
-
-
-def _write_json(path: Path, doc: dict[str, Any]) -> None:
-    def clean(v: Any) -> Any:
-        if isinstance(v, float) and not np.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        if isinstance(v, np.ndarray):
-            return clean(v.tolist())
-        if isinstance(v, np.generic):
-            return clean(v.item())
-        return v
-
-    path.write_text(json.dumps(clean(doc), indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
 def _plan_plots(out: Path, scenario: Any, plan: Any, prefix: str = "") -> list[Path]:
@@ -270,8 +218,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario, args.quick)
     rate = args.rate if args.rate is not None else scenario.output.sample_rate
     if not (np.isfinite(rate) and rate > 0):
-        raise _BadInputError(f"--rate: must be a positive rate in Hz, got {rate}")
-    out = _output_dir(args, DEFAULT_OUT / _slug(scenario.name))
+        raise BadInputError(f"--rate: must be a positive rate in Hz, got {rate}")
+    out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
     with console.status(f"planning {scenario.name}"):
         plan = plan_scenario(scenario)
@@ -282,11 +230,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         files += _plan_plots(out, scenario, plan)
     result = result_of(scenario, plan)
     result.files = [f.name for f in files]
-    _write_json(out / "plan.json", result.to_dict())
+    dump_json(result.to_dict(), out / "plan.json")
     _print_summary(console, [result], f"screwplan plan: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and plan.json to {out}")
     if plan.violations:
-        _err("the trajectory breaks limits on the 1 kHz resampling: " + "; ".join(plan.violations))
+        err("the trajectory breaks limits on the 1 kHz resampling: " + "; ".join(plan.violations))
         return EXIT_FAILED
     return EXIT_OK
 
@@ -295,7 +243,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from .pipeline import plan_scenario, result_of, track_scenario
 
     scenario = _load(args.scenario, args.quick)
-    out = _output_dir(args, DEFAULT_OUT / _slug(scenario.name))
+    out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
     with console.status(f"planning {scenario.name}"):
         plan = plan_scenario(scenario)
@@ -315,11 +263,11 @@ def _cmd_track(args: argparse.Namespace) -> int:
         files += _track_plots(out, scenario, track)
     result = result_of(scenario, plan, track)
     result.files = [f.name for f in files]
-    _write_json(out / "track.json", result.to_dict())
+    dump_json(result.to_dict(), out / "track.json")
     _print_summary(console, [result], f"screwplan track: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and track.json to {out}")
     if track.violations:
-        _err("the closed loop broke hard limits: " + "; ".join(track.violations[:10]))
+        err("the closed loop broke hard limits: " + "; ".join(track.violations[:10]))
         return EXIT_FAILED
     return EXIT_OK
 
@@ -328,11 +276,11 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     from .pipeline import analyze_scenario, singularity_map
 
     if args.resolution < 5 or args.resolution > 2001:
-        raise _BadInputError(
+        raise BadInputError(
             f"--resolution: expected 5 to 2001 cells per side, got {args.resolution}"
         )
     scenario = _load(args.scenario)
-    out = _output_dir(args, DEFAULT_OUT / _slug(scenario.name))
+    out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
     with console.status(f"mapping the workspace of {scenario.name}"):
         a = analyze_scenario(scenario, resolution=args.resolution)
@@ -408,7 +356,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         "free_area_m2": a.free_area,
         "files": files,
     }
-    _write_json(out / "analysis.json", summary)
+    dump_json(summary, out / "analysis.json")
     console.print(
         f"{scenario.name}: reachable {100 * a.reachable.mean():.1f}% "
         f"({1e4 * a.reachable_area:.4g} cm²), singularity-free {100 * a.free_fraction:.1f}% "
@@ -427,7 +375,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     paths = list(args.scenarios) or shipped_scenarios()
     if not paths:
-        raise _BadInputError("no scenario files given and none shipped")
+        raise BadInputError("no scenario files given and none shipped")
     scenarios = [_load(p, args.quick) for p in paths]  # bad input stops before any work
     out = _output_dir(args, DEFAULT_OUT)
     track = not args.no_track
@@ -444,7 +392,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     with progress:
         task = progress.add_task("bench", total=len(scenarios))
         for scenario in scenarios:
-            sub = out / _slug(scenario.name)
+            sub = out / slug(scenario.name)
             sub.mkdir(exist_ok=True)
             plan = tr = error = None
             files: list[Path] = []
@@ -488,7 +436,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     console.print(f"report: {out / 'report.md'}, {out / 'report.json'}")
     failed = [r for r in results if not r.ok]
     for r in failed:
-        _err(f"{r.name} failed: {r.reason}")
+        err(f"{r.name} failed: {r.reason}")
     return EXIT_FAILED if failed else EXIT_OK
 
 

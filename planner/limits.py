@@ -14,7 +14,14 @@ import numpy as np
 
 from .errors import InvalidLimitsError
 
-__all__ = ["FootDisk", "FootPolygon", "MotorLimits", "PlatformBounds", "SingularityMargin"]
+__all__ = [
+    "FootDisk",
+    "FootPolygon",
+    "MotorLimits",
+    "PlatformBounds",
+    "SingularityMargin",
+    "pose_violations",
+]
 
 
 def _per_axis(value: Any, n: int, name: str, *, allow_inf: bool = False) -> np.ndarray:
@@ -284,3 +291,57 @@ class PlatformBounds:
             raise InvalidLimitsError(
                 "spherical_cone", f"must be in (0, pi], got {self.spherical_cone}"
             )
+
+
+def pose_violations(
+    model: Any,
+    limits: MotorLimits,
+    margin: SingularityMargin | None,
+    bounds: PlatformBounds | None,
+    pose: Any,
+) -> list[str]:
+    """Describe every limit one platform pose breaks; empty when the pose holds them all.
+
+    The one check of a fixed pose (a scenario's start, goal, waypoint or path pose, the
+    planner's given poses): the travel limits and foot regions of ``q = IK(pose)``
+    (:meth:`MotorLimits.violations`), the singularity ``margin`` on the model's inverse and
+    forward margins, and the platform ``bounds``: height ``z_min <= p_z <= z_max`` (m), tilt
+    ``acos(R_zz) <= tilt_max`` and, for a model with limb geometry (Tsai-Tahmasebi), every
+    limb's angle ``acos(s5_iz)`` to the base normal within ``spherical_cone``.
+
+    Parameters
+    ----------
+    model
+        The robot model (``inverse_kinematics``, ``inverse_margins``, ``forward_margin``).
+    limits, margin, bounds
+        What the pose must hold (``margin`` and ``bounds`` may be ``None``).
+    pose
+        One numeric :class:`~screwkin.Pose`.
+
+    Raises
+    ------
+    screwkin.errors.ScrewkinError
+        When the robot cannot reach the pose (from the model's inverse kinematics); the callers
+        wrap it in their own error.
+    """
+    q = np.asarray(model.inverse_kinematics(pose), dtype=float)
+    out = limits.violations(q=q)
+    if margin is not None:
+        out += margin.violations(model.inverse_margins(pose), model.forward_margin(pose))
+    if bounds is None:
+        return out
+    z = float(pose.position[2])
+    if not bounds.z_min <= z <= bounds.z_max:
+        out.append(f"height {z:.4g} m outside bounds [{bounds.z_min:.4g}, {bounds.z_max:.4g}] m")
+    tilt = float(np.arccos(np.clip(pose.rotation[2, 2], -1.0, 1.0)))
+    if tilt > bounds.tilt_max:
+        out.append(f"tilt {np.degrees(tilt):.3g} deg above {np.degrees(bounds.tilt_max):.3g} deg")
+    if bounds.spherical_cone is not None and hasattr(model, "limb_geometry"):
+        s5z = np.asarray(model.limb_geometry(pose).s5, dtype=float)[:, 2]
+        cone = np.arccos(np.clip(s5z, -1.0, 1.0))
+        if np.any(cone > bounds.spherical_cone):
+            out.append(
+                f"limb angle {np.degrees(cone.max()):.3g} deg at its spherical joint outside the "
+                f"cone of {np.degrees(bounds.spherical_cone):.3g} deg"
+            )
+    return out

@@ -16,6 +16,7 @@ import numpy as np
 
 __all__ = [
     "bench_summary",
+    "figure",
     "margins",
     "motor_profiles",
     "platform_path",
@@ -25,7 +26,9 @@ __all__ = [
 ]
 
 
-def _figure(nrows: int = 1, ncols: int = 1, *, size: tuple[float, float] = (8.0, 6.0), **kw: Any):
+def figure(nrows: int = 1, ncols: int = 1, *, size: tuple[float, float] = (8.0, 6.0), **kw: Any):
+    """A new Agg-backed figure and its ``(nrows, ncols)`` array of axes (``size`` in inches;
+    ``kw`` goes to :meth:`matplotlib.figure.Figure.subplots`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -85,7 +88,7 @@ def motor_profiles(
     if labels is None:
         labels = [f"{'xy'[j % 2]}{j // 2 + 1}" for j in range(n)] if n == 6 else None
     labels = labels or [f"q{j + 1}" for j in range(n)]
-    fig, axes = _figure(3, 1, size=(8.0, 7.5), sharex=True)
+    fig, axes = figure(3, 1, size=(8.0, 7.5), sharex=True)
     rows = (
         (q, f"position ({unit})", lower, upper),
         (qdot, f"velocity ({unit}/s)", _neg(velocity_limit), velocity_limit),
@@ -124,7 +127,7 @@ def margins(
     times = np.asarray(times, dtype=float)
     inv = np.asarray(inverse_margins, dtype=float).reshape(len(times), -1)
     fwd = np.asarray(forward_margin, dtype=float).reshape(len(times))
-    fig, axes = _figure(2, 1, size=(8.0, 5.0), sharex=True)
+    fig, axes = figure(2, 1, size=(8.0, 5.0), sharex=True)
     ax = axes[0, 0]
     for i in range(inv.shape[1]):
         ax.plot(times, inv[:, i], lw=1.2, label=f"limb {i + 1}")
@@ -154,7 +157,7 @@ def platform_path(
 ) -> Any:
     """The platform centroid's path in 3D (m), optionally with a reference path and waypoints."""
     p = np.asarray(positions, dtype=float)
-    fig, axes = _figure(1, 1, size=(6.5, 5.5), subplot_kw={"projection": "3d"})
+    fig, axes = figure(1, 1, size=(6.5, 5.5), subplot_kw={"projection": "3d"})
     ax = axes[0, 0]
     if reference is not None:
         r = np.asarray(reference, dtype=float)
@@ -189,7 +192,7 @@ def tracking(
     """
     times = np.asarray(times, dtype=float)
     ncols = 2 if tick_times is not None else 1
-    fig, axes = _figure(2, ncols, size=(9.0 if ncols == 2 else 7.0, 5.0))
+    fig, axes = figure(2, ncols, size=(9.0 if ncols == 2 else 7.0, 5.0))
     ax = axes[0, 0]
     ax.plot(times, 1e3 * np.asarray(position_error, dtype=float), lw=1.2)
     ax.set_ylabel("position error (mm)")
@@ -252,7 +255,7 @@ def workspace_map(
     v = np.array(values, dtype=float)
     if reachable is not None:
         v = np.where(np.asarray(reachable, dtype=bool), v, np.nan)
-    fig, axes = _figure(1, 1, size=(6.5, 5.2))
+    fig, axes = figure(1, 1, size=(6.5, 5.2))
     ax = axes[0, 0]
     mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(v), shading="auto", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=label)
@@ -286,7 +289,7 @@ def bench_summary(
         return np.array([np.nan if v is None else v for v in xs], dtype=float)
 
     idx = np.arange(len(names))
-    fig, axes = _figure(1, 2, size=(10.0, max(3.0, 0.5 * len(names) + 1.5)))
+    fig, axes = figure(1, 2, size=(10.0, max(3.0, 0.5 * len(names) + 1.5)))
     ax = axes[0, 0]
     ax.barh(idx - 0.2, clean(speed_ratio), height=0.4, label="speed")
     ax.barh(idx + 0.2, clean(acceleration_ratio), height=0.4, label="acceleration")

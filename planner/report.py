@@ -16,7 +16,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["ScenarioResult", "summary_table", "write_json", "write_markdown"]
+import numpy as np
+
+__all__ = [
+    "ScenarioResult",
+    "dump_json",
+    "jsonable",
+    "summary_table",
+    "write_json",
+    "write_markdown",
+]
 
 
 @dataclass
@@ -87,13 +96,31 @@ class ScenarioResult:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict (non-finite floats become ``None``)."""
-        return {k: _json_value(v) for k, v in asdict(self).items()}
+        return jsonable(asdict(self))
 
 
-def _json_value(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
+    """``v`` as plain JSON data, recursively: non-finite floats become ``None``, numpy arrays
+    lists, numpy scalars Python numbers, tuples lists; dicts and lists are cleaned item by item.
+    """
     if isinstance(v, float) and not math.isfinite(v):
         return None
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    if isinstance(v, np.generic):
+        return jsonable(v.item())
     return v
+
+
+def dump_json(doc: Any, path: str | Path) -> Path:
+    """Write :func:`jsonable` ``(doc)`` to ``path`` (indented, strict JSON: no NaN or inf)."""
+    path = Path(path)
+    path.write_text(json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -191,13 +218,15 @@ def _environment() -> dict[str, str]:
 def write_json(
     results: list[ScenarioResult], path: str | Path, extra: dict[str, Any] | None = None
 ) -> Path:
-    """Write ``{"environment": ..., "scenarios": [...]}`` (plus ``extra``) to ``path``."""
-    path = Path(path)
+    """Write ``{"environment": ..., "scenarios": [...]}`` (plus ``extra``) to ``path``.
+
+    Values are cleaned by :func:`jsonable` (non-finite floats, also nested in ``extra``, become
+    ``null``).
+    """
     doc: dict[str, Any] = {"environment": _environment()}
     doc.update(extra or {})
     doc["scenarios"] = [r.to_dict() for r in results]
-    path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    return path
+    return dump_json(doc, path)
 
 
 def write_markdown(

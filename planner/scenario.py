@@ -61,7 +61,14 @@ from screwkin.errors import ScrewkinError
 from screwkin.pose import exp_so3, log_so3
 
 from .errors import InvalidLimitsError, ScenarioError
-from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, SingularityMargin
+from .limits import (
+    FootDisk,
+    FootPolygon,
+    MotorLimits,
+    PlatformBounds,
+    SingularityMargin,
+    pose_violations,
+)
 from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
 
 __all__ = [
@@ -75,6 +82,7 @@ __all__ = [
     "Task",
     "TsaiTahmasebiSpec",
     "load_scenario",
+    "read_branches",
     "scenarios_dir",
     "shipped_scenarios",
 ]
@@ -439,10 +447,18 @@ def _length(t: TomlTable, key: str, default: Any = MISSING) -> Any:
     return t.number(key, default, low=0.0, low_open=True, high=MAX_LENGTH_M, unit="m")
 
 
-def _branches(t: TomlTable) -> tuple[int, int, int]:
+def read_branches(t: TomlTable) -> tuple[int, int, int]:
+    """The IK branch of each limb, ``t.branches``: three entries, each 1 or -1 (default all 1).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``<table>.branches`` for anything else.
+    """
     b = t.raw("branches", [1, 1, 1])
     if not (isinstance(b, list) and len(b) == 3 and all(v in (1, -1) for v in b)):
-        raise t.error("branches", f"expected three entries, each +1 or -1, got {type_name(b)}")
+        got = repr(b) if isinstance(b, list) else type_name(b)
+        raise t.error("branches", f"expected three entries, each +1 or -1, got {got}")
     if any(isinstance(v, bool) for v in b):
         raise t.error("branches", "entries must be the integers 1 or -1, not booleans")
     return (int(b[0]), int(b[1]), int(b[2]))
@@ -456,7 +472,7 @@ def _robot(t: TomlTable) -> RobotSpec:
     symmetric = ("platform_radius_m", "limb_length_m")
     given_general = [k for k in general if t.has(k)]
     given_symmetric = [k for k in symmetric if t.has(k)]
-    branches = _branches(t)
+    branches = read_branches(t)
     if given_general and given_symmetric:
         raise t.error(
             given_general[0],
@@ -636,12 +652,16 @@ def _fixed_path(t: TomlTable) -> FixedPath:
     if len(vertices) < 2:
         raise t.error("vertices", f"a polyline needs at least 2 vertex poses, got {len(vertices)}")
     for i in range(len(vertices) - 1):
-        a, b = vertices[i], vertices[i + 1]
-        if np.allclose(a.position, b.position) and np.allclose(a.rotvec, b.rotvec):
+        if _coincide(vertices[i], vertices[i + 1]):
             raise t.error(f"vertices[{i + 1}]", "repeats the previous vertex")
     t.known.update(("center_m", "radius_m", "rotvec_deg", "start_angle_deg", "sweep_deg"))
     t.finish()
     return FixedPath(shape="polyline", samples=samples, vertices=vertices)
+
+
+def _coincide(a: PoseSpec, b: PoseSpec) -> bool:
+    """True when two poses are the same (positions and rotation matrices equal to ``allclose``)."""
+    return np.allclose(a.position, b.position) and np.allclose(exp_so3(a.rotvec), exp_so3(b.rotvec))
 
 
 def _task(t: TomlTable) -> Task:
@@ -664,6 +684,15 @@ def _task(t: TomlTable) -> Task:
         raise t.error("waypoints", "kind 'point_to_point' takes no waypoints; use 'waypoints'")
     if t.has("path"):
         raise t.error("path", f"kind {kind!r} takes no fixed path; use kind 'fixed_path'")
+    names = ["start", *(f"waypoints[{i}]" for i in range(len(waypoints))), "goal"]
+    poses = (start, *waypoints, goal)
+    for i in range(1, len(poses)):
+        if _coincide(poses[i - 1], poses[i]):
+            raise t.error(
+                names[i],
+                f"repeats the previous pose (task.{names[i - 1]}): there is nothing to plan "
+                "between them; move or drop it",
+            )
     t.finish()
     return Task(kind=kind, start=start, goal=goal, waypoints=waypoints)
 
@@ -750,8 +779,6 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     path = Path(path)
     root = TomlTable.from_file(path)
     meta = root.table("scenario", {})
-    if isinstance(meta, dict):
-        meta = TomlTable(path, "scenario", meta)
     name = meta.string("name", path.stem)
     description = meta.string("description", "")
     meta.finish()
@@ -762,6 +789,13 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     bounds_table = root.table("bounds", None)
     bounds = None if bounds_table is None else _bounds(bounds_table)
     task = _task(root.table("task"))
+    if task.kind == "fixed_path" and limits.jerk is not None:
+        raise ScenarioError(
+            str(path),
+            "limits.jerk_m_per_s3",
+            "a fixed_path task is timed to second order (velocity and acceleration), which "
+            "cannot hold a jerk limit; remove the key or use kind 'point_to_point'/'waypoints'",
+        )
     scenario = Scenario(
         path=path,
         name=name,
@@ -813,19 +847,8 @@ def check_scenario_poses(scenario: Scenario) -> None:
 def _check_pose(scenario: Scenario, model: Any, key: str, pose: Pose) -> None:
     path = str(scenario.path)
     try:
-        q = np.asarray(model.inverse_kinematics(pose), dtype=float)
-        report = model.singularity(pose)
+        broken = pose_violations(model, scenario.limits, scenario.margin, scenario.bounds, pose)
     except ScrewkinError as exc:
         raise ScenarioError(path, key, f"the robot cannot reach this pose: {exc}") from None
-    broken = scenario.limits.violations(q=q)
-    broken += scenario.margin.violations(report.inverse_margins, report.forward_margin)
-    b = scenario.bounds
-    if b is not None:
-        z = float(pose.position[2])
-        if not b.z_min <= z <= b.z_max:
-            broken.append(f"height {z:.4g} m outside bounds [{b.z_min:.4g}, {b.z_max:.4g}] m")
-        tilt = math.acos(max(-1.0, min(1.0, float(pose.rotation[2, 2]))))
-        if tilt > b.tilt_max:
-            broken.append(f"tilt {math.degrees(tilt):.3g} deg above {math.degrees(b.tilt_max):.3g}")
     if broken:
         raise ScenarioError(path, key, "the pose breaks the robot's limits: " + "; ".join(broken))

@@ -102,7 +102,7 @@ from screwkin.pose import exp_so3
 
 from .errors import InfeasibleProblemError, LimitViolationError, PlannerError, ScenarioError
 from .limits import MotorLimits, SingularityMargin
-from .scenario import FixedPath, PoseSpec, Scenario, load_scenario, scenarios_dir
+from .scenario import FixedPath, Scenario, load_scenario, read_branches, scenarios_dir
 from .toml_table import TomlTable
 
 __all__ = [
@@ -126,6 +126,7 @@ __all__ = [
     "peak_motor_speed",
     "reachable_volume",
     "region_map",
+    "region_score",
     "revolute_axes",
     "sample_designs",
     "scenario_duration",
@@ -466,9 +467,36 @@ def region_map(model: Any, region: Region, travel: float = math.inf) -> Any:
     return workspace_slice(model, *region.axes, region.height, region.rotation, motor_bounds=bounds)
 
 
+def region_score(kind: str, wmap: Any, margin: SingularityMargin | None = None) -> float:
+    """The value of a region score ``kind`` (:data:`SCORE_KINDS`) on a workspace map.
+
+    ``reachable_volume``: :meth:`~screwkin.workspace.WorkspaceMap.measure` (m^3; m^2 on a
+    slice); ``free_volume``: :meth:`~screwkin.workspace.WorkspaceMap.free_measure` for
+    ``margin``; ``min_inverse_margin`` / ``min_forward_margin``: the smallest margin over the
+    grid (0 at an unreachable point).
+
+    Raises
+    ------
+    PlannerError
+        For a kind that is not a region score, or ``free_volume`` without a margin.
+    """
+    if kind == "reachable_volume":
+        return float(wmap.measure())
+    if kind == "free_volume":
+        if margin is None:
+            raise PlannerError("region_score: 'free_volume' needs a SingularityMargin")
+        return float(wmap.free_measure(margin))
+    if kind == "min_inverse_margin":
+        return float(wmap.inverse_margin.min())
+    if kind == "min_forward_margin":
+        return float(wmap.forward_margin.min())
+    region_kinds = [k for k, (needs, _) in SCORE_KINDS.items() if needs == "region"]
+    raise PlannerError(f"region_score: {kind!r} is not a region score (one of {region_kinds})")
+
+
 def reachable_volume(model: Any, region: Region, travel: float = math.inf) -> float:
     """Volume (m^3; m^2 on a slice) of the reachable part of ``region`` with feet in travel."""
-    return region_map(model, region, travel).measure()
+    return region_score("reachable_volume", region_map(model, region, travel))
 
 
 def free_volume(
@@ -476,13 +504,13 @@ def free_volume(
 ) -> float:
     """Volume (m^3; m^2 on a slice) of the reachable part of ``region`` where both margins are
     at least ``margin`` (:meth:`screwkin.workspace.WorkspaceMap.free`)."""
-    return region_map(model, region, travel).free_measure(margin)
+    return region_score("free_volume", region_map(model, region, travel), margin)
 
 
 def min_margins(model: Any, region: Region, travel: float = math.inf) -> tuple[float, float]:
     """Smallest inverse and forward margins over the region's grid (0 at an unreachable point)."""
     wmap = region_map(model, region, travel)
-    return float(wmap.inverse_margin.min()), float(wmap.forward_margin.min())
+    return region_score("min_inverse_margin", wmap), region_score("min_forward_margin", wmap)
 
 
 def _task_path(model: Any, task: ScenarioTask, travel: float) -> tuple[Any, MotorLimits]:
@@ -552,13 +580,7 @@ def evaluate_design(spec: SweepSpec, design: Design) -> DesignResult:
             if score.region is not None:
                 if score.region.name not in maps:
                     maps[score.region.name] = region_map(model, score.region, travel)
-                wmap = maps[score.region.name]
-                value = {
-                    "reachable_volume": lambda w: w.measure(),
-                    "free_volume": lambda w, m=score.margin: w.free_measure(m),
-                    "min_inverse_margin": lambda w: float(w.inverse_margin.min()),
-                    "min_forward_margin": lambda w: float(w.forward_margin.min()),
-                }[score.kind](wmap)
+                value = region_score(score.kind, maps[score.region.name], score.margin)
             else:
                 try:
                     if score.kind == "duration":
@@ -679,18 +701,9 @@ def _task_poses(scenario: Scenario, samples: int) -> Pose:
     task, size = scenario.task, scenario.robot.size
     if task.path is not None:
         return task.path.poses(size)
-    vertices: list[PoseSpec] = []
-    for v in (task.start, *task.waypoints, task.goal):
-        if (
-            vertices
-            and np.allclose(v.position, vertices[-1].position)
-            and np.allclose(v.rotvec, vertices[-1].rotvec)
-        ):
-            continue
-        vertices.append(v)
-    if len(vertices) < 2:
-        raise ScenarioError(str(scenario.path), "task", "the task does not move the platform")
-    return FixedPath(shape="polyline", samples=samples, vertices=tuple(vertices)).poses(size)
+    # the loader rejects a pose that repeats the previous one, so every segment has a length
+    vertices = (task.start, *task.waypoints, task.goal)
+    return FixedPath(shape="polyline", samples=samples, vertices=vertices).poses(size)
 
 
 def _load_task(t: TomlTable, sweep_path: Path, cache: dict[Path, Scenario]) -> ScenarioTask:
@@ -783,15 +796,9 @@ def _fixed(t: TomlTable | None) -> tuple[dict[str, float], tuple[int, int, int]]
         if name == "motor_travel_m" and t.has(name) and t.raw(name) == math.inf:
             continue
         fixed[name] = t.number(name, default, low=lo, high=hi, low_open=lo == 0.0, unit=unit)
-    b = t.raw("branches", [1, 1, 1])
-    if not (
-        isinstance(b, list)
-        and len(b) == 3
-        and all(v in (1, -1) and not isinstance(v, bool) for v in b)
-    ):
-        raise t.error("branches", f"expected three entries, each 1 or -1, got {b!r}")
+    branches = read_branches(t)
     t.finish()
-    return fixed, (int(b[0]), int(b[1]), int(b[2]))
+    return fixed, branches
 
 
 _SCORE_KEYS = {
@@ -825,7 +832,6 @@ def _score(t: TomlTable, regions: dict[str, Region], sweep_path: Path, cache: di
         region = regions[ref]
         if kind == "free_volume":
             m = t.table("margin", {})
-            m = m if isinstance(m, TomlTable) else TomlTable(t.path, t.dotted("margin"), m)
             d = SingularityMargin()
             margin = SingularityMargin(
                 inverse=m.number("inverse", d.inverse, low=0.0, high=1.0, high_open=True),
@@ -834,6 +840,13 @@ def _score(t: TomlTable, regions: dict[str, Region], sweep_path: Path, cache: di
             m.finish()
     else:
         task = _load_task(t, sweep_path, cache)
+        if kind == "duration" and task.limits.jerk is not None:
+            raise t.error(
+                "scenario",
+                f"{task.path.name} has a jerk limit (limits.jerk_m_per_s3), but a duration score "
+                "times the path to second order (velocity and acceleration), which cannot hold "
+                "it; use a scenario without a jerk limit",
+            )
         if kind == "peak_motor_speed":
             duration = t.number("duration_s", low=0.0, low_open=True, unit="s")
     t.finish()
@@ -861,7 +874,6 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     root = TomlTable.from_file(path)
 
     meta = root.table("sweep", {})
-    meta = meta if isinstance(meta, TomlTable) else TomlTable(path, "sweep", meta)
     name = meta.string("name", path.stem)
     description = meta.string("description", "")
     seed = meta.integer("seed", 0, low=0)
@@ -883,7 +895,6 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     fixed, branches = _fixed(design_table)
 
     ptable = root.table("parameters", {})
-    ptable = ptable if isinstance(ptable, TomlTable) else TomlTable(path, "parameters", ptable)
     parameters = []
     for pname in list(ptable.data):
         parameters.append(_parameter(ptable.table(pname), pname))
@@ -912,7 +923,6 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         raise root.error("sampling", f"{n_designs} designs; at most {_MAX_DESIGNS} per sweep")
 
     rtable = root.table("regions", {})
-    rtable = rtable if isinstance(rtable, TomlTable) else TomlTable(path, "regions", rtable)
     regions = {rname: _region(rtable.table(rname), rname) for rname in list(rtable.data)}
     rtable.finish()
 
@@ -945,7 +955,6 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         constraints.append(Constraint(target, lo, hi))
 
     pt = root.table("pareto", {})
-    pt = pt if isinstance(pt, TomlTable) else TomlTable(path, "pareto", pt)
     chosen = pt.raw("scores", names)
     if not (isinstance(chosen, list) and chosen and all(isinstance(x, str) for x in chosen)):
         raise pt.error("scores", f"expected a non-empty list of score names, got {chosen!r}")

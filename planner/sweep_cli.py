@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
-import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_sweep_parser", "run_sweep_command"]
+from ._cli_common import EXIT_FAILED, EXIT_OK, BadInputError, console, err, output_dir, slug
 
-_EXIT_OK, _EXIT_FAILED, _EXIT_USAGE = 0, 1, 2
+__all__ = ["add_sweep_parser", "run_sweep_command"]
 
 
 def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
@@ -61,40 +59,29 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _err(message: str) -> None:
-    print(f"screwplan: {message}", file=sys.stderr)
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or "sweep"
-
-
 def run_sweep_command(args: argparse.Namespace) -> int:
-    """Run ``screwplan sweep`` with parsed arguments; return the exit code."""
-    from rich.console import Console
+    """Run ``screwplan sweep`` with parsed arguments; return the exit code.
+
+    Raises
+    ------
+    BadInputError, ScenarioError
+        On a bad argument or sweep file; :func:`planner.cli.main` reports them with exit code 2.
+    """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .sweep import load_sweep
     from .sweep_runner import run_sweep
 
     if args.workers is not None and args.workers < 1:
-        _err(f"bad input: --workers: expected a positive number of workers, got {args.workers}")
-        return _EXIT_USAGE
+        raise BadInputError(f"--workers: expected a positive number of workers, got {args.workers}")
     if args.batch_size is not None and args.batch_size < 1:
-        _err(f"bad input: --batch-size: expected a positive integer, got {args.batch_size}")
-        return _EXIT_USAGE
+        raise BadInputError(f"--batch-size: expected a positive integer, got {args.batch_size}")
     if args.serial and (args.scheduler or args.workers):
-        _err("bad input: --serial runs without Dask; drop --scheduler/--workers or --serial")
-        return _EXIT_USAGE
+        raise BadInputError("--serial runs without Dask; drop --scheduler/--workers or --serial")
     spec = load_sweep(args.sweep)
-    out = args.output or Path("screwplan-out") / f"sweep-{_slug(spec.name)}"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        _err(f"bad input: -o {out}: cannot create the output folder ({exc.strerror})")
-        return _EXIT_USAGE
+    out = output_dir(args.output or Path("screwplan-out") / f"sweep-{slug(spec.name, 'sweep')}")
 
-    console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
+    stdout = console()
     where = (
         "serially"
         if args.serial
@@ -108,7 +95,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         TextColumn("{task.completed}/{task.total} designs"),
         TextColumn("{task.fields[failed]} failed"),
         TimeElapsedColumn(),
-        console=Console(stderr=True, highlight=False),
+        console=console(stderr=True),
     )
     with progress:
         task = progress.add_task(f"sweep {spec.name}", total=None, failed=0)
@@ -128,23 +115,23 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                 restart=args.restart,
             )
         except KeyboardInterrupt:
-            _err(f"the results so far are in {out}; rerun the same command to resume")
+            err(f"the results so far are in {out}; rerun the same command to resume")
             raise
 
     rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
-    console.print(
+    stdout.print(
         f"{spec.name}: {outcome.evaluated} designs evaluated {where} in {outcome.elapsed:.1f} s "
         f"({rate:.1f} designs/s), {outcome.skipped} already done, {outcome.failed} failed"
     )
     if not args.no_plots and outcome.table:
         outcome.files.update(_plots(spec, outcome, out))
-    _print_front(console, spec, outcome)
-    console.print("wrote " + ", ".join(str(p) for p in outcome.files.values()))
+    _print_front(stdout, spec, outcome)
+    stdout.print("wrote " + ", ".join(str(p) for p in outcome.files.values()))
     ok = [r for r in outcome.table if r["status"] == "ok"]
     if outcome.table and not ok:
-        _err("every design failed; see the error column of " + str(outcome.files["results"]))
-        return _EXIT_FAILED
-    return _EXIT_OK
+        err("every design failed; see the error column of " + str(outcome.files["results"]))
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def _plots(spec: Any, outcome: Any, out: Path) -> dict[str, Path]:

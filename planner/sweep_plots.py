@@ -11,20 +11,10 @@ from collections.abc import Sequence
 from itertools import combinations
 from typing import Any
 
-import numpy as np
-
+from .plots import figure
 from .sweep import SweepSpec
 
 __all__ = ["parameters_figure", "pareto_figure"]
-
-
-def _figure(nrows: int, ncols: int, size: tuple[float, float]) -> tuple[Any, np.ndarray]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
 def _label(spec: SweepSpec, name: str) -> str:
@@ -64,7 +54,7 @@ def pareto_figure(spec: SweepSpec, table: Sequence[dict[str, Any]], front: Seque
     pairs = list(combinations(names, 2)) or [("design_id", names[0])]
     ncols = min(3, len(pairs))
     nrows = math.ceil(len(pairs) / ncols)
-    fig, axes = _figure(nrows, ncols, (4.2 * ncols, 3.6 * nrows))
+    fig, axes = figure(nrows, ncols, size=(4.2 * ncols, 3.6 * nrows))
     groups = _groups(table, front, names)
     for k, (a, b) in enumerate(pairs):
         ax = axes[k // ncols, k % ncols]
@@ -88,7 +78,7 @@ def parameters_figure(
     """Each Pareto score against each swept parameter (rows: scores, columns: parameters)."""
     names = list(spec.pareto)
     params = [p.name for p in spec.parameters]
-    fig, axes = _figure(len(names), len(params), (3.4 * len(params), 2.8 * len(names)))
+    fig, axes = figure(len(names), len(params), size=(3.4 * len(params), 2.8 * len(names)))
     groups = _groups(table, front, names)
     for i, score in enumerate(names):
         for j, param in enumerate(params):

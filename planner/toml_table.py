@@ -197,8 +197,14 @@ class TomlTable:
         return arr
 
     def table(self, key: str, default: Any = MISSING) -> Any:
+        """The sub-table ``key`` as a :class:`TomlTable`.
+
+        A missing table gives ``default``: a dict default (e.g. ``{}`` for an optional table
+        whose keys all have defaults) is wrapped in a :class:`TomlTable` with this key's prefix,
+        so callers read it like a given one; any other default (e.g. ``None``) is returned as is.
+        """
         x = self.raw(key, default, hint="a table")
-        if key not in self.data:
+        if key not in self.data and not isinstance(x, dict):
             return x
         return TomlTable(self.path, self.dotted(key), x)
 

@@ -541,7 +541,8 @@ def time_optimal_along_path(
         Too few poses, bad gridpoints or tolerance, a path that does not move the motors, or a
         tolerance that would need more than :data:`MAX_GRIDPOINTS` gridpoints.
     InvalidLimitsError
-        Limits for a different number of motor axes.
+        Limits for a different number of motor axes, or with a jerk limit (the timing is second
+        order: it cannot hold one).
     LimitViolationError
         A path pose that is unreachable, outside the travel limits or foot regions, or closer
         to a singularity than ``margin``; the message says where along the path.
@@ -550,6 +551,13 @@ def time_optimal_along_path(
     """
     if not isinstance(limits, MotorLimits):
         raise InvalidLimitsError("limits", f"expected a MotorLimits, got {type(limits).__name__}")
+    if limits.jerk is not None:
+        raise InvalidLimitsError(
+            "jerk",
+            "the fixed-path timing is second order (velocity and acceleration) and cannot hold "
+            "a jerk limit; drop the jerk limit (MotorLimits(jerk=None)) or plan a free path "
+            "with plan_trajectory, which enforces it",
+        )
     if margin is not None and not isinstance(margin, SingularityMargin):
         raise InvalidLimitsError("margin", "expected a SingularityMargin or None")
     if not (isinstance(interior_checks, int) and interior_checks >= 0):

@@ -39,7 +39,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 
 from ._compiled import compiler
 from .errors import InfeasibleProblemError, LimitViolationError
-from .limits import FootDisk, MotorLimits, PlatformBounds, SingularityMargin
+from .limits import FootDisk, MotorLimits, PlatformBounds, SingularityMargin, pose_violations
 from .trajectory import KnotTrajectory
 from .transcription import GridStructure, NLPSolution, Transcription, transcription
 from .verification import LimitCheck, check_trajectory
@@ -459,29 +459,15 @@ def _describe(k: int, n: int) -> str:
 
 
 def _check_fixed_poses(problem: TrajectoryProblem, options: PlanOptions) -> None:
-    """Raise :class:`LimitViolationError` if a given pose already breaks a limit."""
+    """Raise :class:`LimitViolationError` if a given pose already breaks a limit
+    (:func:`planner.limits.pose_violations`)."""
     model, n = problem.model, len(problem.poses)
     for k, pose in enumerate(problem.poses):
         what = _describe(k, n)
         try:
-            q = np.asarray(model.inverse_kinematics(pose), dtype=float)
+            bad = pose_violations(model, problem.limits, problem.margin, problem.bounds, pose)
         except ScrewkinError as exc:
             raise LimitViolationError(what, [f"unreachable: {exc}"]) from exc
-        bad = problem.limits.violations(q=q)
-        bad += problem.margin.violations(model.inverse_margins(pose), model.forward_margin(pose))
-        b = problem.bounds
-        if b is not None:
-            z = pose.position[2]
-            if not b.z_min <= z <= b.z_max:
-                bad.append(f"height {z:.4g} m outside [{b.z_min:.4g}, {b.z_max:.4g}]")
-            tilt = float(np.arccos(np.clip(pose.rotation[2, 2], -1, 1)))
-            if tilt > b.tilt_max:
-                bad.append(f"tilt {tilt:.4g} rad above {b.tilt_max:.4g}")
-            if b.spherical_cone is not None and hasattr(model, "limb_geometry"):
-                s5z = np.asarray(model.limb_geometry(pose).s5)[:, 2]
-                cone = np.arccos(np.clip(s5z, -1, 1))
-                if np.any(cone > b.spherical_cone):
-                    bad.append(f"limb angle {cone.max():.4g} rad outside the spherical cone")
         if bad:
             raise LimitViolationError(what, bad)
 

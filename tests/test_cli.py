@@ -206,3 +206,60 @@ def test_list_names_every_shipped_scenario(capsys: pytest.CaptureFixture[str]) -
     out = capsys.readouterr().out
     for path in scenarios_dir().glob("*.toml"):
         assert path.name in out
+
+
+@pytest.mark.parametrize(
+    ("file", "old", "new", "key"),
+    [
+        (
+            "pick_and_place.toml",
+            "[planner]",
+            "[bounds]\nspherical_cone_deg = 5\n\n[planner]",
+            "task.start",
+        ),
+        (
+            "machining_circle.toml",
+            "[limits]\n",
+            "[limits]\njerk_m_per_s3 = 10\n",
+            "limits.jerk_m_per_s3",
+        ),
+        (
+            "pick_and_place.toml",
+            "goal = { position_m = [0.06, 0.03, 0.17], rotvec_deg = [0.0, 0.0, 30.0] }",
+            "goal = { position_m = [-0.06, -0.02, 0.17], rotvec_deg = [0.0, 0.0, 0.0] }",
+            "task.goal",
+        ),
+    ],
+    ids=["start-outside-the-cone", "jerk-on-a-fixed-path", "goal-equals-start"],
+)
+def test_scenarios_the_planner_would_refuse_exit_2_naming_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], file: str, old: str, new: str, key: str
+) -> None:
+    text = (scenarios_dir() / file).read_text(encoding="utf-8")
+    assert old in text
+    path = tmp_path / file
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    assert (
+        main(["plan", str(path), "-o", str(tmp_path / "out"), "--quick", "--no-plots"])
+        == EXIT_USAGE
+    )
+    err = capsys.readouterr().err
+    assert f"{path}: {key}: " in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_json_reports_clean_nested_non_finite_and_numpy_values(tmp_path: Path) -> None:
+    from planner.report import ScenarioResult, write_json
+
+    extra = {
+        "options": {"bound": float("inf"), "values": np.array([1.0, np.nan]), "n": np.int64(3)}
+    }
+    r = ScenarioResult("a", "a.toml", "tsai_tahmasebi", "fixed_path", duration_s=float("nan"))
+    doc = json.loads(write_json([r], tmp_path / "report.json", extra=extra).read_text())
+    assert doc["options"] == {"bound": None, "values": [1.0, None], "n": 3}
+    assert doc["scenarios"][0]["duration_s"] is None
+    from planner.report import dump_json, jsonable
+
+    nested = {"a": [(np.float64(np.inf), 2.5)], "b": {"c": np.zeros(2)}}
+    assert jsonable(nested) == {"a": [[None, 2.5]], "b": {"c": [0.0, 0.0]}}
+    assert json.loads(dump_json(nested, tmp_path / "x.json").read_text()) == jsonable(nested)

@@ -229,6 +229,20 @@ BROKEN = [
         "fixed_path",
     ),
     (
+        "a start outside the spherical-joint cone",
+        "[planner]",
+        "[bounds]\nspherical_cone_deg = 5\n[planner]",
+        "task.start",
+        "outside the cone of 5 deg",
+    ),
+    (
+        "a goal equal to the start",
+        "goal = { position_m = [0.05, 0.02, 0.17], rotvec_deg = [0.0, 0.0, 20.0] }",
+        "goal = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, 0.0] }",
+        "task.goal",
+        "repeats the previous pose (task.start)",
+    ),
+    (
         "solver typo",
         "[planner]",
         '[controller]\nsolver = "osq"\n[planner]',
@@ -325,3 +339,122 @@ def test_a_fixed_path_task_takes_no_start_pose(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as info:
         load_scenario(write(tmp_path, text))
     assert info.value.key == "task.start" and "task.path" in str(info.value)
+
+
+def test_a_repeated_waypoint_names_its_key(tmp_path: Path) -> None:
+    tour = GOOD.replace('kind = "point_to_point"', 'kind = "waypoints"')
+    wp = "[[task.waypoints]]\nposition_m = [0.02, 0.01, 0.18]\n"
+    # a waypoint equal to the start, one equal to the waypoint before it, the goal equal to the
+    # last waypoint; a loop back to the start (not consecutive) is a valid tour
+    start = "[[task.waypoints]]\nposition_m = [0.0, 0.0, 0.17]\n"
+    goal = "[[task.waypoints]]\nposition_m = [0.05, 0.02, 0.17]\nrotvec_deg = [0.0, 0.0, 20.0]\n"
+    cases = [(start, "task.waypoints[0]"), (wp + wp, "task.waypoints[1]"), (wp + goal, "task.goal")]
+    for i, (extra, key) in enumerate(cases):
+        path = write(tmp_path, tour.replace("[planner]", extra + "[planner]"), f"t{i}.toml")
+        with pytest.raises(ScenarioError, match="repeats the previous pose") as info:
+            load_scenario(path)
+        assert info.value.key == key, str(info.value)
+    loop = tour.replace(
+        "goal = { position_m = [0.05, 0.02, 0.17], rotvec_deg = [0.0, 0.0, 20.0] }",
+        "goal = { position_m = [0.0, 0.0, 0.17] }",
+    ).replace("[planner]", wp + "[planner]")
+    assert len(load_scenario(write(tmp_path, loop, "loop.toml")).task.waypoints) == 1
+
+
+def test_the_same_orientation_by_another_rotation_vector_repeats_the_pose(tmp_path: Path) -> None:
+    """+180 and -180 deg about z are one rotation: the goal repeats the start."""
+    text = GOOD.replace(
+        "start = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, 0.0] }",
+        "start = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, 180.0] }",
+    ).replace(
+        "goal = { position_m = [0.05, 0.02, 0.17], rotvec_deg = [0.0, 0.0, 20.0] }",
+        "goal = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, -180.0] }",
+    )
+    with pytest.raises(ScenarioError, match="repeats the previous pose") as info:
+        load_scenario(write(tmp_path, text), check_poses=False)
+    assert info.value.key == "task.goal"
+
+
+def test_a_jerk_limit_on_a_fixed_path_task_is_rejected(tmp_path: Path) -> None:
+    text = (scenarios_dir() / "machining_circle.toml").read_text(encoding="utf-8")
+    assert "[limits]\n" in text and "jerk" not in text
+    path = write(tmp_path, text.replace("[limits]\n", "[limits]\njerk_m_per_s3 = 10\n"))
+    with pytest.raises(ScenarioError, match="second order") as info:
+        load_scenario(path, check_poses=False)
+    assert info.value.key == "limits.jerk_m_per_s3"
+    # a jerk limit on a free-path task stays valid
+    jerk = GOOD.replace("[limits]\n", "[limits]\njerk_m_per_s3 = 10\n")
+    assert load_scenario(write(tmp_path, jerk, "free.toml")).limits.jerk[0] == 10.0
+
+
+def test_the_loader_and_the_planner_check_fixed_poses_alike(tmp_path: Path) -> None:
+    """One pose check: the loader's ScenarioError lists exactly the planner's violations."""
+    from planner import LimitViolationError, PlatformBounds, plan_trajectory
+
+    text = GOOD.replace(
+        "[planner]", "[bounds]\nspherical_cone_deg = 5\ntilt_max_deg = 10\n[planner]"
+    ).replace("rotvec_deg = [0.0, 0.0, 0.0]", "rotvec_deg = [15.0, 0.0, 0.0]", 1)
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    s = load_scenario(path, check_poses=False)
+    assert isinstance(s.bounds, PlatformBounds)
+    with pytest.raises(LimitViolationError) as planned:
+        plan_trajectory(
+            s.build_model(),
+            s.task.start.to_pose(),
+            s.task.goal.to_pose(),
+            limits=s.limits,
+            margin=s.margin,
+            bounds=s.bounds,
+            knots=10,
+        )
+    assert info.value.key == "task.start"
+    assert str(info.value).endswith("; ".join(planned.value.violations))
+    assert any("tilt 15 deg above 10 deg" in v for v in planned.value.violations)
+    assert any("cone of 5 deg" in v for v in planned.value.violations)
+
+
+def test_pose_violations_against_the_limb_angles_from_the_joint_points() -> None:
+    """The cone check, against the limb angle computed from the foot A_i = (q_2i, q_2i+1, 0)
+    and the joint B_i = p + R b_i: it holds just above the largest angle and fails just below."""
+    from planner import PlatformBounds
+    from planner.limits import pose_violations
+    from screwkin import Pose
+
+    model = TsaiTahmasebiSpec(branches=(1, 1, 1), platform_radius=0.1, limb_length=0.25).build()
+    limits = MotorLimits(velocity=0.5, acceleration=5.0)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        pose = Pose.from_rotvec(
+            np.array([*rng.uniform(-0.04, 0.04, 2), rng.uniform(0.15, 0.2)]),
+            rng.uniform(-0.2, 0.2, 3),
+        )
+        q = np.asarray(model.inverse_kinematics(pose)).reshape(3, 2)
+        A = np.column_stack([q, np.zeros(3)])
+        B = pose.position + model.platform_points @ pose.rotation.T
+        d = B - A
+        worst = float(np.arccos(d[:, 2] / np.linalg.norm(d, axis=1)).max())
+        assert (
+            pose_violations(model, limits, None, PlatformBounds(spherical_cone=worst + 1e-6), pose)
+            == []
+        )
+        broken = pose_violations(
+            model, limits, None, PlatformBounds(spherical_cone=worst - 1e-6), pose
+        )
+        assert len(broken) == 1 and "spherical joint" in broken[0]
+
+
+def test_a_missing_optional_table_reads_as_an_empty_table(tmp_path: Path) -> None:
+    from planner.toml_table import TomlTable
+
+    root = TomlTable(tmp_path / "f.toml", "", {"given": {"a": 1}})
+    missing = root.table("absent", {})
+    assert isinstance(missing, TomlTable) and missing.prefix == "absent"
+    assert missing.number("x", 2.0) == 2.0
+    missing.finish()
+    assert root.table("absent", None) is None
+    assert root.table("given", {}).integer("a") == 1
+    with pytest.raises(ScenarioError, match="missing required key") as info:
+        missing.number("y")
+    assert info.value.key == "absent.y"

@@ -547,3 +547,94 @@ def test_the_module_docstring_example_is_a_valid_sweep(tmp_path):
     spec = load_sweep(write(tmp_path, "\n".join(line[4:] for line in text.splitlines())))
     result = evaluate_design(spec, sample_designs(spec)[0])
     assert result.status == "ok" and set(result.scores) == {"free_volume_m3", "pick_time_s"}
+
+
+# --------------------------------------------------------------------------------------------
+# one implementation shared with the scenario loader and the command line
+
+
+def test_region_score_is_what_the_public_scores_and_evaluate_design_give(spec):
+    from planner.errors import PlannerError
+    from planner.sweep import free_volume, region_map, region_score
+
+    design = sample_designs(spec)[0]
+    model = build_model(design.values)
+    travel = design.values["motor_travel_m"]
+    work, margin = spec.scores[1].region, spec.scores[1].margin
+    wmap = region_map(model, work, travel)
+    result = evaluate_design(spec, design)
+    assert region_score("reachable_volume", wmap) == reachable_volume(model, work, travel)
+    assert region_score("reachable_volume", wmap) == result.scores["volume"]
+    assert region_score("free_volume", wmap, margin) == free_volume(model, work, margin, travel)
+    assert region_score("free_volume", wmap, margin) == result.scores["free"]
+    assert 0 < result.scores["free"] < result.scores["volume"]
+    zone = spec.scores[2].region
+    zmap = region_map(model, zone, travel)
+    assert (
+        region_score("min_inverse_margin", zmap),
+        region_score("min_forward_margin", zmap),
+    ) == min_margins(model, zone, travel)
+    assert region_score("min_inverse_margin", zmap) == result.scores["zone_inverse"]
+    with pytest.raises(PlannerError, match="not a region score"):
+        region_score("duration", wmap)
+    with pytest.raises(PlannerError, match="needs a SingularityMargin"):
+        region_score("free_volume", wmap)
+
+
+@pytest.mark.parametrize(
+    ("branches", "words"),
+    [("[1, 2, 1]", r"each \+1 or -1, got \[1, 2, 1\]"), ("[true, 1, 1]", "not booleans")],
+)
+def test_branches_are_checked_as_in_a_scenario_file(tmp_path, branches, words):
+    path = write(tmp_path, SWEEP.replace("[design]", f"[design]\nbranches = {branches}", 1))
+    with pytest.raises(ScenarioError, match=words) as err:
+        load_sweep(path)
+    assert err.value.key == "design.branches"
+
+
+def test_a_duration_score_on_a_scenario_with_a_jerk_limit_is_rejected(tmp_path):
+    from planner.scenario import scenarios_dir
+
+    text = (scenarios_dir() / "pick_and_place.toml").read_text(encoding="utf-8")
+    (tmp_path / "jerky.toml").write_text(
+        text.replace("[limits]\n", "[limits]\njerk_m_per_s3 = 50\n"), encoding="utf-8"
+    )
+    sweep = SWEEP.replace(
+        'kind = "duration"\nscenario = "pick_and_place"',
+        'kind = "duration"\nscenario = "jerky.toml"',
+    )
+    assert sweep != SWEEP
+    with pytest.raises(ScenarioError, match="second order") as err:
+        load_sweep(write(tmp_path, sweep))
+    assert err.value.key == "scores[3].scenario"
+    # the peak motor speed does not time the path: a jerk limit there is fine
+    peak = SWEEP.replace(
+        'name = "peak"\nkind = "peak_motor_speed"\nscenario = "pick_and_place"',
+        'name = "peak"\nkind = "peak_motor_speed"\nscenario = "jerky.toml"',
+    )
+    assert peak != SWEEP
+    assert load_sweep(write(tmp_path, peak, "peak.toml")).scores[4].task.limits.jerk is not None
+
+
+def test_sweep_argument_errors_raise_the_cli_bad_input_error(tmp_path):
+    import argparse
+
+    from planner._cli_common import BadInputError
+    from planner.sweep_cli import add_sweep_parser
+
+    parser = argparse.ArgumentParser()
+    add_sweep_parser(parser.add_subparsers())
+    path = str(write(tmp_path))
+    for extra, flag in (
+        (["--workers", "0"], "--workers"),
+        (["--batch-size", "0"], "--batch-size"),
+        (["--serial", "--workers", "2"], "--serial"),
+    ):
+        args = parser.parse_args(["sweep", path, "-o", str(tmp_path / "o"), *extra])
+        with pytest.raises(BadInputError, match=flag):
+            args.func(args)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    args = parser.parse_args(["sweep", path, "-o", str(blocker), "--serial"])
+    with pytest.raises(BadInputError, match="-o"):
+        args.func(args)

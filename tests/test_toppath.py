@@ -450,3 +450,13 @@ def test_foot_travel_region_is_checked_on_the_path():
     limits = MotorLimits(0.3, 2.0, foot_regions=regions)
     with pytest.raises(LimitViolationError, match="foot 1 leaves its travel region"):
         time_optimal_along_path(TT, poses, limits)
+
+
+def test_a_jerk_limit_is_refused_not_ignored():
+    """The timing is second order: a jerk limit cannot be held, so it is an error."""
+    poses = toy_path()
+    limits = MotorLimits(0.1, 1.0, jerk=10.0)
+    with pytest.raises(InvalidLimitsError, match=r"second order.*plan_trajectory") as info:
+        time_optimal_along_path(ToyLegs(), poses, limits)
+    assert info.value.name == "jerk"
+    assert time_optimal_along_path(ToyLegs(), poses, MotorLimits(0.1, 1.0)).duration > 0
