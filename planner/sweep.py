@@ -127,7 +127,6 @@ __all__ = [
     "reachable_volume",
     "region_map",
     "region_score",
-    "revolute_axes",
     "sample_designs",
     "scenario_duration",
 ]
@@ -405,20 +404,6 @@ class DesignResult:
 # the design -> model builder
 
 
-def revolute_axes(angle_deg: float) -> np.ndarray:
-    """Revolute axes ``e_i = cos(a) t_i + sin(a) o_i`` of the three limbs, ``(3, 3)``.
-
-    ``t_i = (-sin th_i, cos th_i, 0)`` is tangential and ``o_i = (cos th_i, sin th_i, 0)`` points
-    outwards at ``th_i = 90, 210, 330`` deg (the joint angles of
-    :meth:`~screwkin.manipulators.TsaiTahmasebi.symmetric`).
-    """
-    th = np.deg2rad([90.0, 210.0, 330.0])
-    a = math.radians(float(angle_deg))
-    t = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=-1)
-    o = np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
-    return math.cos(a) * t + math.sin(a) * o
-
-
 def build_model(values: Mapping[str, float], branches: Sequence[int] = (1, 1, 1)) -> Any:
     """The :class:`~screwkin.manipulators.TsaiTahmasebi` model of one design.
 
@@ -437,11 +422,12 @@ def build_model(values: Mapping[str, float], branches: Sequence[int] = (1, 1, 1)
     """
     from screwkin.manipulators import TsaiTahmasebi
 
-    r = float(values["platform_radius_m"])
-    th = np.deg2rad([90.0, 210.0, 330.0])
-    b = r * np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
-    e = revolute_axes(values["revolute_axis_angle_deg"])
-    return TsaiTahmasebi(b, e, np.full(3, float(values["limb_length_m"])), tuple(branches))
+    return TsaiTahmasebi.symmetric(
+        platform_radius=float(values["platform_radius_m"]),
+        limb_length=float(values["limb_length_m"]),
+        branches=tuple(branches),
+        axis_angle=math.radians(float(values["revolute_axis_angle_deg"])),
+    )
 
 
 def design_limits(limits: MotorLimits, travel: float) -> MotorLimits:

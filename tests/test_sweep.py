@@ -22,7 +22,6 @@ from planner.sweep import (
     pareto_front,
     peak_motor_speed,
     reachable_volume,
-    revolute_axes,
     sample_designs,
 )
 from planner.sweep_runner import (
@@ -149,7 +148,7 @@ def test_failed_design_is_reported_with_its_error_and_the_rest_complete(spec, tm
     assert out.complete and out.failed == 1
     bad = out.table[2]
     assert bad["status"] == "failed" and not bad["feasible"]
-    assert "InvalidInputError" in bad["error"] and "limb_lengths" in bad["error"]
+    assert "InvalidInputError" in bad["error"] and "limb_length: must be positive" in bad["error"]
     assert all(bad[s] is None for s in spec.score_names)
     others = [r for r in out.table if r["design_id"] != 2]
     assert all(r["status"] == "ok" and r["error"] == "" for r in others)
@@ -286,7 +285,7 @@ def test_axis_angle_zero_is_the_symmetric_design_and_angles_turn_the_axes():
     np.testing.assert_allclose(
         model.inverse_kinematics(pose), reference.inverse_kinematics(pose), atol=1e-15
     )
-    e = revolute_axes(25.0)
+    e = build_model({**values, "revolute_axis_angle_deg": 25.0}).revolute_axes
     b = reference.platform_points / 0.1
     tangential = np.cross([0.0, 0.0, 1.0], b)
     np.testing.assert_allclose(np.linalg.norm(e, axis=1), 1.0)

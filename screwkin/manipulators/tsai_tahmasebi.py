@@ -291,15 +291,28 @@ class TsaiTahmasebi:
         platform_radius: float = 0.1,
         limb_length: float = 0.25,
         branches: Sequence[int] = (1, 1, 1),
+        axis_angle: float = 0.0,
     ) -> TsaiTahmasebi:
-        """The equilateral design: ``b_i`` at 90, 210, 330 deg from ``u`` at ``platform_radius``,
-        tangential (counter-clockwise) axes ``e_i = (-sin th_i, cos th_i, 0)``, equal limbs."""
+        """The equilateral design with equal limbs.
+
+        ``b_i`` lie at 90, 210, 330 deg from ``u`` at ``platform_radius`` (m). The revolute axes
+        are ``e_i = cos(a) t_i + sin(a) o_i`` with ``t_i = (-sin th_i, cos th_i, 0)`` tangential
+        (counter-clockwise), ``o_i = b_i / |b_i|`` outward and ``a = axis_angle`` (rad); the
+        default ``a = 0`` is the tangential design of the paper.
+        """
         r = _positive_length(platform_radius, "platform_radius")
         length = _positive_length(limb_length, "limb_length")
+        try:
+            a = float(axis_angle)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("axis_angle", f"expected radians, got {axis_angle!r}") from exc
+        if not np.isfinite(a):
+            raise InvalidInputError("axis_angle", f"must be finite, got {a}")
         th = np.deg2rad([90.0, 210.0, 330.0])
-        b = r * np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
-        e = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=-1)
-        return cls(b, e, np.full(3, length), branches)
+        o = np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
+        t = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=-1)
+        e = t if a == 0.0 else np.cos(a) * t + np.sin(a) * o
+        return cls(r * o, e, np.full(3, length), branches)
 
     def with_branches(self, branches: Sequence[int]) -> TsaiTahmasebi:
         """The same design with other IK branches (same characteristic length)."""
