@@ -23,8 +23,9 @@ Run: ``python benchmarks/bench_toppath.py``.
 
 from __future__ import annotations
 
-import time
+import functools
 
+import _timing
 import numpy as np
 import toppra
 import toppra.algorithm
@@ -40,17 +41,13 @@ REPEATS = 60
 GRIDPOINTS = 100
 
 
-def median_time(fn, repeats=REPEATS):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+#: ``median_time(fn)``: median over REPEATS single calls of ``fn``, s (one untimed call first).
+median_time = functools.partial(_timing.median_time, number=1, repeats=REPEATS)
 
 
 def tt_path(n=30):
+    """The test loop of ``tests/test_toppath.py`` (its copy stays there: tests do not import
+    benchmarks)."""
     s = np.linspace(0, 1, n)
     pos = np.stack(
         [0.05 * np.sin(2 * np.pi * s), 0.04 * (1 - np.cos(2 * np.pi * s)), 0.15 + 0.02 * s], 1

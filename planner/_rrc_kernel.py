@@ -31,6 +31,7 @@ __all__ = [
     "clip_check",
     "count_active",
     "finish",
+    "pose_error",
     "rotation_log",
     "tick",
 ]
@@ -125,6 +126,35 @@ def rotation_log(R: np.ndarray, out: np.ndarray) -> None:
     else:
         k = t / (2.0 * math.sin(t))
         out[0], out[1], out[2] = k * v0, k * v1, k * v2
+
+
+@njit(cache=True)
+def pose_error(
+    Rm: np.ndarray,
+    pm: np.ndarray,
+    Rt: np.ndarray,
+    pt: np.ndarray,
+    ff: np.ndarray,
+    K: np.ndarray,
+    err: np.ndarray,
+    xd: np.ndarray,
+) -> None:
+    """Pose error and desired twist of one tick, written into ``err`` and ``xd`` (``(6,)``).
+
+    ``err = [log(R_t R_m^T); p_t - p_m]`` (rad, m; :meth:`screwkin.pose.Pose.error_to`) and
+    ``xd = ff + K err`` (``K`` the ``(6,)`` diagonal gain, 1/s)."""
+    Re = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += Rt[i, k] * Rm[j, k]
+            Re[i, j] = s
+    rotation_log(Re, err)
+    for i in range(3):
+        err[3 + i] = pt[i] - pm[i]
+    for i in range(6):
+        xd[i] = ff[i] + K[i] * err[i]
 
 
 @njit(cache=True)
@@ -282,19 +312,7 @@ def assemble_rows(
         margins[i] = kin[o + i]
     o += nb
     G = kin[o : o + 6 * nb].reshape(nb, 6)
-    # pose error [log(R_t R^T); p_t - p]
-    Re = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += Rt[i, k] * Rm[j, k]
-            Re[i, j] = s
-    rotation_log(Re, err)
-    for i in range(3):
-        err[3 + i] = pt[i] - pm[i]
-    for i in range(6):
-        xd[i] = ff[i] + K[i] * err[i]
+    pose_error(Rm, pm, Rt, pt, ff, K, err, xd)
     for i in range(G.shape[0]):
         if not np.isfinite(margins[i]):
             return KIN_SINGULAR
@@ -513,18 +531,7 @@ def tick(
     if not kin_ok:
         for i in range(mr):
             relaxed_row[i] = False
-        Re = np.empty((3, 3))
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += Rt[i, k] * Rm[j, k]
-                Re[i, j] = s
-        rotation_log(Re, err)
-        for i in range(3):
-            err[3 + i] = pt[i] - pm[i]
-        for i in range(6):
-            xd[i] = ff[i] + K[i] * err[i]
+        pose_error(Rm, pm, Rt, pt, ff, K, err, xd)
         return count
     status = assemble_rows(Rm, pm, Rt, pt, q, ff, kin, fb, qd, ci, relaxed_row)
     if status == KIN_SINGULAR:

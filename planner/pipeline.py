@@ -7,8 +7,9 @@ Stages
 ------
 * :func:`plan_scenario`: :func:`planner.trajopt.plan_trajectory` for point-to-point and
   waypoint tasks, :func:`planner.toppath.time_optimal_along_path` for fixed paths; then the
-  trajectory is resampled at ``CHECK_RATE`` through the inverse kinematics and its peaks,
-  margins and limit violations measured (:class:`PlanOutcome`).
+  trajectory is resampled once at ``CHECK_RATE`` through the inverse kinematics and its peaks,
+  margins and limit violations measured on that sample (:class:`PlanOutcome`; for a planned
+  trajectory the planner's own check at that rate is reused).
 * :func:`track_scenario`: :class:`planner.rrc.ResolvedRateController` in closed loop with the
   robot (:func:`planner.simulate.simulate`) following the planned trajectory
   (:class:`TrackOutcome`).
@@ -184,8 +185,16 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
     sample = traj.sample_at_rate(CHECK_RATE)
     from .verification import check_trajectory
 
+    # One resampling for the figures and the check; a planned trajectory's own final check
+    # (same rate, tolerance and limits) is reused by check_trajectory instead.
     check = check_trajectory(
-        traj, scenario.limits, scenario.margin, scenario.bounds, CHECK_RATE, CHECK_TOLERANCE
+        traj,
+        scenario.limits,
+        scenario.margin,
+        scenario.bounds,
+        CHECK_RATE,
+        CHECK_TOLERANCE,
+        sample=sample,
     )
     return PlanOutcome(traj, solve_time, sample, list(check.broken), active)
 

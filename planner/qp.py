@@ -18,6 +18,8 @@ controller overwrites in place; the backends turn it into what each solver wants
 * :class:`DaqpBackend` calls ``daqp.solve`` directly, with the box rows as DAQP's simple bounds.
 * :class:`QpsolversBackend` sends :meth:`DenseQP.to_problem` to any ``qpsolvers`` backend by name
   (the user-facing interface; slower, as ``qpsolvers`` validates and converts each call).
+  ``qpsolvers`` is imported only by this backend and :func:`to_problem`, so importing
+  :mod:`planner` does not pay for it.
 
 Every backend returns a :class:`QPResult`; none raises on a failed solve (the caller decides
 what a failed tick does).
@@ -28,13 +30,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import qpsolvers
-import scipy.sparse as sp
 from numba import njit
 
 from .errors import InvalidLimitsError
+
+if TYPE_CHECKING:
+    import qpsolvers
 
 __all__ = [
     "QP_INFINITY",
@@ -184,11 +188,6 @@ class DenseQP:
     def u(self, value: np.ndarray) -> None:
         self._u[...] = value
 
-    def full_constraints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(C, lo, hi)`` with ``C = [I; A]``, the whole constraint set ``lo <= C x <= hi``."""
-        C = np.vstack([np.eye(self.n), self.A])
-        return C, np.concatenate([self.lb, self.l]), np.concatenate([self.ub, self.u])
-
     def violation(self, x: np.ndarray) -> float:
         """Largest constraint violation of ``x`` (0 when feasible), in the rows' units."""
         r = self.A @ x
@@ -224,6 +223,8 @@ def to_problem(
     Two-sided rows become two rows of ``G``; infinite (or ``>= QP_INFINITY``) bounds are
     dropped; the box goes to ``lb``/``ub``. All arrays are copied.
     """
+    import qpsolvers  # here, not at module level: it costs ~0.2 s of import time
+
     up = np.isfinite(u) & (np.abs(u) < QP_INFINITY)
     lo = np.isfinite(l) & (np.abs(l) < QP_INFINITY)
     G = np.vstack([A[up], -A[lo]])
@@ -385,6 +386,8 @@ class OsqpBackend(QPBackend):
         _gather(qp.data, self._index, self._n_copy, self._buf)
 
     def _setup(self, qp: DenseQP) -> None:
+        import scipy.sparse as sp
+
         n, m = self._n, self._n + qp.m_rows
         P = sp.csc_matrix((self._px.copy(), self._p_indices, self._p_indptr), shape=(n, n))
         A = sp.csc_matrix((self._ax.copy(), self._a_indices, self._a_indptr), shape=(m, n))
@@ -503,6 +506,9 @@ class QpsolversBackend(QPBackend):
     """
 
     def __init__(self, name: str, **solver_options: object) -> None:
+        import qpsolvers
+
+        self._qpsolvers = qpsolvers
         if name not in qpsolvers.available_solvers:
             raise InvalidLimitsError(
                 "solver",
@@ -515,7 +521,7 @@ class QpsolversBackend(QPBackend):
 
     def solve(self, qp: DenseQP) -> QPResult:
         try:
-            sol = qpsolvers.solve_problem(
+            sol = self._qpsolvers.solve_problem(
                 qp.to_problem(), solver=self.name, initvals=self._x, **self.options
             )
         except Exception as exc:  # a backend's own error: report it as a failed solve

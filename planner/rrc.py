@@ -100,17 +100,19 @@ per-tick array is a segment of buffers preallocated at construction, the assembl
 solve and the check after it are one compiled call each (:mod:`planner._rrc_kernel`), the
 kinematics come packed from the model's ``state_vector`` when it has one (else ``evaluate`` is
 packed), and :attr:`ResolvedRateController.last` builds its :class:`StepReport` from copies of
-the buffers only when it is read.
+the buffers only when it is read. A loop that needs only the status and the number of active
+constraints each tick reads :attr:`~ResolvedRateController.last_status` and
+:attr:`~ResolvedRateController.last_n_active`, which count on the live buffers (one compiled
+call, no report).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import qpsolvers
 
 from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose
@@ -119,6 +121,9 @@ from . import _rrc_kernel as _k
 from .errors import InvalidLimitsError, InvalidStateError
 from .limits import FootDisk, FootPolygon, MotorLimits, SingularityMargin
 from .qp import DenseQP, OsqpSettings, QPBackend, make_backend, to_problem
+
+if TYPE_CHECKING:
+    import qpsolvers
 
 __all__ = [
     "ControllerGains",
@@ -550,6 +555,11 @@ class ResolvedRateController:
         # The report of the last tick is built when ``last`` is read (see ``last``).
         self._last: StepReport | None = None
         self._pending: tuple[str, str, int, bool, bool] | None = None
+        # What the cheap accessors ``last_status`` / ``last_n_active`` need of the last tick.
+        self._status: str | None = None
+        self._rows = False
+        self._no_rows = np.zeros((0, n))
+        self._no_bounds = np.zeros(0)
 
     def _init_buffers(self, n_poly: int) -> None:
         """Preallocate everything a tick touches: one flat float buffer ``_fb`` (constants,
@@ -656,14 +666,29 @@ class ResolvedRateController:
         return self._last
 
     @property
+    def last_status(self) -> str | None:
+        """:attr:`StepReport.status` of the last :meth:`step` (``None`` before the first),
+        without building the report."""
+        return self._status
+
+    @property
+    def last_n_active(self) -> int:
+        """:attr:`StepReport.n_active` of the last :meth:`step` (0 before the first), counted
+        on the live buffers without building the report (one compiled call, no copies)."""
+        if self._status is None:
+            return 0
+        qp = self._qp
+        if not self._rows:
+            return _k.count_active(
+                self._f["x"], qp.lb, qp.ub, self._no_rows, self._no_bounds, self._no_bounds,
+                ACTIVE_TOLERANCE, 1e-5,
+            )  # fmt: skip
+        return _k.count_active(self._f["x"], qp.lb, qp.ub, qp.A, qp.l, qp.u, ACTIVE_TOLERANCE, 1e-5)
+
+    @property
     def previous_command(self) -> np.ndarray:
         """The last command (the reference of the acceleration limit), ``(n,)``."""
         return self._u_prev.copy()
-
-    @property
-    def rest_position(self) -> np.ndarray:
-        """``q + tau v_est`` offset estimate: ``tau v_est`` (zeros without motor lag)."""
-        return self.motor_lag * self._v_est
 
     def reset(self, qdot: Any = None, motor_velocity: Any = None) -> None:
         """Set the previous command (default zeros; projected into the velocity box and the
@@ -776,7 +801,7 @@ class ResolvedRateController:
             return self._fallback(
                 f"solver: {res.status}, rows violated by {viol:.2e}", rows=True, margins=True
             )
-        self._pending = ("relaxed" if code else "solved", res.status, res.iterations, True, True)
+        self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
         return x
 
     def _pack_state(self, st: Any) -> None:
@@ -900,5 +925,13 @@ class ResolvedRateController:
         if self.motor_lag > 0:
             self._v_est[:] = u + (self._v_est - u) * self._lag_alpha
         self._backend.reset()
-        self._pending = ("fallback", why, -1, rows, margins)
+        self._commit("fallback", why, -1, rows, margins)
         return u.copy()
+
+    def _commit(
+        self, status: str, solver_status: str, iterations: int, rows: bool, margins: bool
+    ) -> None:
+        """Record the tick's outcome for :attr:`last` (built when read) and the accessors."""
+        self._pending = (status, solver_status, iterations, rows, margins)
+        self._status = status
+        self._rows = rows

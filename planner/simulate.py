@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -111,6 +112,20 @@ def _noise_std(noise: Any) -> tuple[float, float]:
     return float(arr[0]), float(arr[1])
 
 
+def _outcome_reader(controller: Any) -> Callable[[], tuple[str, int]]:
+    """``() -> (status, n_active)`` of the controller's last tick: from the cheap accessors
+    ``last_status`` / ``last_n_active`` when it has them (no report is built), else from
+    ``controller.last``."""
+    if hasattr(controller, "last_status") and hasattr(controller, "last_n_active"):
+        return lambda: (controller.last_status, controller.last_n_active)
+
+    def from_report() -> tuple[str, int]:
+        last = controller.last
+        return last.status, last.n_active
+
+    return from_report
+
+
 def simulate(
     model: Any,
     controller: Any,
@@ -130,7 +145,7 @@ def simulate(
         The robot (``forward_kinematics``, ``inverse_kinematics``, ``evaluate``).
     controller
         A :class:`~planner.rrc.ResolvedRateController` (``step``, ``dt``, ``limits``,
-        ``margin``, ``last``).
+        ``margin``, and ``last_status`` / ``last_n_active`` or ``last``).
     trajectory_or_target
         A fixed target :class:`~screwkin.pose.Pose`, or a trajectory (anything with
         ``duration``, ``pose_at(t)`` and ``twist_at(t)``).
@@ -211,6 +226,7 @@ def simulate(
     statuses: dict[str, int] = {}
     v = np.zeros(n)
     Q[0], V[0], P[0], R[0] = q, v, pose.position, pose.rotation
+    outcome = _outcome_reader(controller)
     failure = None
     k_done = 0
     for k in range(n_ticks):
@@ -222,9 +238,8 @@ def simulate(
         t0 = time.perf_counter()
         u = controller.step(q, meas, target, None if is_target else ref_tw[k])
         tick[k] = time.perf_counter() - t0
-        last = controller.last
-        statuses[last.status] = statuses.get(last.status, 0) + 1
-        active[k] = last.n_active
+        status, active[k] = outcome()
+        statuses[status] = statuses.get(status, 0) + 1
         if lag > 0:
             q = q + dt * u + lag * (1 - alpha) * (v - u)
             v = u + alpha * (v - u)

@@ -173,14 +173,29 @@ class Trajectory(ABC):
             t = np.append(t, T)
         return self.sample(np.minimum(t, T))
 
-    def to_npz(self, path: str | Path, rate: float) -> None:
+    def _export_sample(self, rate: float, sample: TrajectorySample | None) -> TrajectorySample:
+        """``sample`` when given (it must be ``sample_at_rate(rate)``), else that sampling."""
+        if sample is None:
+            return self.sample_at_rate(rate)
+        if not isinstance(sample, TrajectorySample):
+            raise InvalidInputError(
+                "sample", f"expected a TrajectorySample, got {type(sample).__name__}"
+            )
+        return sample
+
+    def to_npz(
+        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+    ) -> None:
         """Write motor setpoints, poses, twists and margins sampled at ``rate`` Hz to ``.npz``.
 
         Arrays: ``times`` (s), ``q`` (m), ``qdot`` (m/s), ``qddot`` (m/s^2), ``position`` (m),
         ``rotation`` (N, 3, 3), ``rotvec`` (rad), ``twist`` (rad/s, m/s), ``inverse_margins``,
         ``forward_margin``, ``rate`` (Hz).
+
+        ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
+        given, not resampled).
         """
-        smp = self.sample_at_rate(rate)
+        smp = self._export_sample(rate, sample)
         np.savez(
             path,
             times=smp.times,
@@ -196,15 +211,20 @@ class Trajectory(ABC):
             rate=np.float64(rate),
         )
 
-    def to_csv(self, path: str | Path, rate: float) -> None:
+    def to_csv(
+        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+    ) -> None:
         """Write motor setpoints and poses sampled at ``rate`` Hz to a CSV file.
 
         One row per sample; the header names each column with its unit: ``t_s``, ``q{j}_m``,
         ``qdot{j}_m_per_s``, ``qddot{j}_m_per_s2``, ``px_m`` .. ``pz_m``, ``rx_rad`` .. ``rz_rad``
         (rotation vector), ``wx_rad_per_s`` .. ``vz_m_per_s`` (twist), ``inverse_margin{i}``,
         ``forward_margin``.
+
+        ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
+        given, not resampled).
         """
-        smp = self.sample_at_rate(rate)
+        smp = self._export_sample(rate, sample)
         n = smp.q.shape[1]
         names = ["t_s"]
         names += [f"q{j}_m" for j in range(n)]
@@ -309,7 +329,6 @@ class KnotTrajectory(Trajectory):
         self.knot_poses = poses
         self.knot_twists = tw
         self.knot_twist_rates = rates
-        self._t0 = float(t[0])
         self._t = t - t[0]
         h = np.diff(self._t)
         self._h = h
@@ -348,11 +367,6 @@ class KnotTrajectory(Trajectory):
     @property
     def knot_times(self) -> np.ndarray:
         return self._t.copy()
-
-    @property
-    def start_time(self) -> float:
-        """The absolute time of the first knot, s (sample times are relative to it)."""
-        return self._t0
 
     @property
     def degree(self) -> int:

@@ -39,6 +39,9 @@ class LimitCheck:
         The relative tolerance used.
     excess
         Per family the relative excess at every sample, ``(n_samples,)``.
+    rate
+        The sampling rate of :func:`check_trajectory`, Hz (``None`` when the check was made
+        on a sample given to it, whose rate it does not know).
     """
 
     times: np.ndarray
@@ -46,16 +49,12 @@ class LimitCheck:
     families: dict[str, float]
     tolerance: float
     excess: dict[str, np.ndarray]
+    rate: float | None = None
 
     @property
     def ok(self) -> bool:
         """True when no sample breaks a limit by more than the tolerance."""
         return bool(np.all(self.worst <= self.tolerance))
-
-    @property
-    def max_excess(self) -> float:
-        """Largest relative excess over any limit (negative: every limit holds with slack)."""
-        return float(self.worst.max()) if self.worst.size else -np.inf
 
     @property
     def broken(self) -> list[str]:
@@ -71,6 +70,8 @@ def check_trajectory(
     bounds: PlatformBounds | None = None,
     rate: float = 1000.0,
     tolerance: float = 1e-3,
+    *,
+    sample: Any = None,
 ) -> LimitCheck:
     """Sample ``trajectory`` at ``rate`` Hz and measure every limit's relative excess.
 
@@ -84,8 +85,23 @@ def check_trajectory(
         Sampling rate, Hz.
     tolerance
         Relative slack (see the module docstring).
+    sample
+        ``trajectory.sample_at_rate(rate)`` when the caller already has it
+        (:class:`~planner.trajectory.TrajectorySample`); it is used as given, not resampled.
+
+    Returns
+    -------
+    LimitCheck
+        The check. A planned trajectory carries the planner's own final check
+        (``trajectory.stats.check``, :class:`~planner.trajopt.PlanStats`); when that one was
+        made at the same ``rate`` and ``tolerance`` against the very ``limits``, ``margin``
+        and ``bounds`` objects of its problem (``trajectory.problem``), it is returned instead
+        of being computed again (same trajectory, same samples: the same numbers).
     """
-    smp = trajectory.sample_at_rate(rate)
+    done = _planner_check(trajectory, limits, margin, bounds, rate, tolerance)
+    if done is not None:
+        return done
+    smp = trajectory.sample_at_rate(rate) if sample is None else sample
     t = smp.times
     cols: dict[str, np.ndarray] = {}
 
@@ -144,4 +160,33 @@ def check_trajectory(
     stacked = np.stack(list(cols.values()), axis=1) if cols else np.zeros((len(t), 0))
     worst = stacked.max(axis=1) if cols else np.full(len(t), -np.inf)
     families = {k: float(v.max()) for k, v in cols.items()}
-    return LimitCheck(t, worst, families, float(tolerance), cols)
+    return LimitCheck(
+        t, worst, families, float(tolerance), cols, None if sample is not None else float(rate)
+    )
+
+
+def _planner_check(
+    trajectory: Any,
+    limits: MotorLimits,
+    margin: SingularityMargin | None,
+    bounds: PlatformBounds | None,
+    rate: float,
+    tolerance: float,
+) -> LimitCheck | None:
+    """The check the planner already made of ``trajectory`` with these settings, or ``None``.
+
+    Reused only when it is a :class:`LimitCheck` made by :func:`check_trajectory` at the same
+    rate and tolerance, and the trajectory's problem holds the same limit objects (identity,
+    so a changed or rebuilt limit set is always checked afresh)."""
+    check = getattr(getattr(trajectory, "stats", None), "check", None)
+    problem = getattr(trajectory, "problem", None)
+    if not isinstance(check, LimitCheck) or problem is None or check.rate is None:
+        return None
+    same = (
+        check.rate == float(rate)
+        and check.tolerance == float(tolerance)
+        and getattr(problem, "limits", None) is limits
+        and getattr(problem, "margin", None) is margin
+        and getattr(problem, "bounds", None) is bounds
+    )
+    return check if same else None

@@ -7,33 +7,21 @@ import math
 import numpy as np
 import pytest
 import qpsolvers
+from conftest import DT, HOME
 from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import InvalidLimitsError, MotorLimits, SingularityMargin
-from planner._rrc_kernel import rotation_log
+from planner._rrc_kernel import pose_error, rotation_log
 from planner.errors import InvalidStateError
 from planner.limits import FootDisk
 from planner.rrc import ControllerGains, ResolvedRateController, TaskWeights, braking_velocity
 from planner.simulate import simulate
 from screwkin import Pose
 from screwkin.errors import UnreachablePoseError
-from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import exp_so3, log_so3
 
-DT = 1e-3
-HOME = Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
 MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
-
-
-@pytest.fixture(scope="module")
-def model():
-    return TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
-
-
-@pytest.fixture(scope="module")
-def q_home(model):
-    return np.asarray(model.inverse_kinematics(HOME), dtype=float)
 
 
 def limits_around(q, travel=0.05, **kw):
@@ -321,6 +309,63 @@ def test_introspection(model, q_home):
     assert rep.n_active == len(rep.active_constraints)
     np.testing.assert_allclose(rep.task_residual, rep.twist - rep.desired_twist)
     assert rep.slack > 0  # the first tick cannot reach the desired twist (acceleration)
+
+
+def test_pose_error_kernel_is_error_to_and_feedforward(model):
+    """The shared compiled pose error against :meth:`Pose.error_to` (an independent numpy
+    derivation) and ``xd = ff + K e``."""
+    rng = np.random.default_rng(4)
+    K = rng.uniform(0.5, 30.0, 6)
+    for _ in range(30):
+        m = Pose.from_rotvec(rng.standard_normal(3) * 0.1, rng.standard_normal(3) * 1.2)
+        t = Pose.from_rotvec(rng.standard_normal(3) * 0.1, rng.standard_normal(3) * 1.2)
+        ff = rng.standard_normal(6)
+        err, xd = np.empty(6), np.empty(6)
+        pose_error(m.rotation, m.position, t.rotation, t.position, ff, K, err, xd)
+        np.testing.assert_allclose(err, m.error_to(t), atol=1e-12)
+        np.testing.assert_allclose(xd, ff + K * m.error_to(t), atol=1e-11)
+
+
+def test_cheap_accessors_match_the_report(model, q_home):
+    """``last_status`` / ``last_n_active`` (live buffers, no report) equal ``last.status`` /
+    ``last.n_active`` (copies) on solved, relaxed and fallback ticks, with and without rows."""
+    lim = limits_around(q_home, travel=0.05)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    assert ctrl.last_status is None and ctrl.last_n_active == 0 and ctrl.last is None
+    seen = set()
+
+    def compare():
+        seen.add(ctrl.last_status)
+        assert ctrl.last_status == ctrl.last.status
+        assert ctrl.last_n_active == ctrl.last.n_active == len(ctrl.last.active_constraints)
+
+    # solved: a small step from home
+    for _ in range(5):
+        ctrl.step(q_home, HOME, Pose(np.array([0.005, 0.0, 0.17]), np.eye(3)))
+        compare()
+    # relaxed: too fast toward a limit that is too close
+    q = q_home.copy()
+    q[0] = lim.upper[0] - 1e-3
+    pose = model.forward_kinematics(q, HOME)
+    ctrl.reset(qdot=np.array([0.4, 0, 0, 0, 0, 0]))
+    target = Pose(np.array([0.03, -0.01, 0.172]), np.eye(3))
+    for _ in range(60):
+        u = ctrl.step(q, pose, target)
+        compare()
+        q = q + DT * u
+        pose = model.forward_kinematics(q, pose)
+    # fallback before any row was built (the kinematics failed): no QP rows to count
+    bad = ResolvedRateController(_Unreachable(), limits_around(q_home), MARGIN, DT)
+    bad.reset(qdot=np.full(6, 0.3))
+    for _ in range(3):
+        bad.step(q_home, HOME, HOME)
+        assert bad.last_status == "fallback" and bad.last.qp is None
+        assert bad.last_n_active == bad.last.n_active
+    assert {"solved", "relaxed"} <= seen
+    # reading ``last`` in between does not change what the accessors say
+    ctrl.step(q, pose, HOME)
+    rep = ctrl.last
+    assert (ctrl.last_status, ctrl.last_n_active) == (rep.status, rep.n_active)
 
 
 def test_report_is_a_snapshot_of_its_tick(model, q_home):

@@ -6,27 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from conftest import DT, HOME
 
 from planner import MotorLimits, SingularityMargin
 from planner.errors import InvalidStateError
 from planner.rrc import ResolvedRateController
 from planner.simulate import simulate
 from screwkin import Pose
-from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import exp_so3
-
-DT = 1e-3
-HOME = Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
-
-
-@pytest.fixture(scope="module")
-def model():
-    return TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
-
-
-@pytest.fixture(scope="module")
-def q_home(model):
-    return np.asarray(model.inverse_kinematics(HOME), dtype=float)
 
 
 class PiecewiseTargets:

@@ -252,3 +252,72 @@ def test_csv_and_npz_export(tmp_path):
     np.testing.assert_allclose(data[:, 1:7], smp.q, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(npz["qddot"], smp.qddot)
     assert float(npz["rate"]) == rate
+
+
+def test_exports_of_a_ready_sample_are_the_same_files(tmp_path):
+    """``to_csv`` / ``to_npz`` with ``sample=sample_at_rate(rate)`` write what they write when
+    they sample themselves; anything but a TrajectorySample is refused."""
+    model = ToyLegs()
+    timing = PathTiming.from_sdot_squared(np.linspace(0, 1, 9), [0, 1, 2, 2, 2, 2, 2, 1, 0])
+    traj = Trajectory.from_path(model, _toy_path(8), timing)
+    rate = 250.0
+    smp = traj.sample_at_rate(rate)
+    traj.to_csv(tmp_path / "a.csv", rate)
+    traj.to_csv(tmp_path / "b.csv", rate, sample=smp)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    traj.to_npz(tmp_path / "a.npz", rate)
+    traj.to_npz(tmp_path / "b.npz", rate, sample=smp)
+    a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k])
+    with pytest.raises(InvalidInputError, match="sample"):
+        traj.to_csv(tmp_path / "c.csv", rate, sample=smp.q)
+    with pytest.raises(InvalidInputError, match="sample"):
+        traj.to_npz(tmp_path / "c.npz", rate, sample={"times": smp.times})
+
+
+def _same_check(a, b):
+    np.testing.assert_array_equal(a.times, b.times)
+    np.testing.assert_array_equal(a.worst, b.worst)
+    assert a.families == b.families and a.excess.keys() == b.excess.keys()
+    for k in a.excess:
+        np.testing.assert_array_equal(a.excess[k], b.excess[k])
+
+
+def test_check_trajectory_reuses_a_sample_and_the_planner_check():
+    """``sample=`` gives the check of the trajectory's own resampling; a planner's stored check
+    (``stats.check``) is returned only for the same rate, tolerance and limit objects."""
+    from types import SimpleNamespace
+
+    from planner import MotorLimits, SingularityMargin
+    from planner.verification import check_trajectory
+
+    model = ToyLegs()
+    timing = PathTiming.from_sdot_squared(np.linspace(0, 1, 9), [0, 1, 2, 2, 2, 2, 2, 1, 0])
+    traj = Trajectory.from_path(model, _toy_path(8), timing)
+    lim = MotorLimits(velocity=0.05, acceleration=0.2)
+    mar = SingularityMargin(inverse=0.1, forward=0.05)
+    fresh = check_trajectory(traj, lim, mar, None, 250.0, 1e-3)
+    assert fresh.rate == 250.0 and not fresh.ok  # a check with something to find
+    given_sample = check_trajectory(
+        traj, lim, mar, None, 250.0, 1e-3, sample=traj.sample_at_rate(250.0)
+    )
+    _same_check(given_sample, fresh)
+    assert given_sample.rate is None  # not offered for reuse: its rate is the caller's word
+
+    traj.stats = SimpleNamespace(check=fresh)
+    traj.problem = SimpleNamespace(limits=lim, margin=mar, bounds=None)
+    assert check_trajectory(traj, lim, mar, None, 250.0, 1e-3) is fresh
+    for args in (
+        (lim, mar, None, 250.0, 2e-3),  # another tolerance
+        (lim, mar, None, 500.0, 1e-3),  # another rate
+        (MotorLimits(velocity=0.05, acceleration=0.2), mar, None, 250.0, 1e-3),  # equal copy
+        (lim, None, None, 250.0, 1e-3),  # no margin
+    ):
+        other = check_trajectory(traj, *args)
+        assert other is not fresh
+        del traj.stats, traj.problem
+        _same_check(other, check_trajectory(traj, *args))
+        traj.stats = SimpleNamespace(check=fresh)
+        traj.problem = SimpleNamespace(limits=lim, margin=mar, bounds=None)
