@@ -213,7 +213,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .pipeline import plan_scenario, result_of
+    from .pipeline import CHECK_RATE, plan_scenario, result_of
 
     scenario = _load(args.scenario, args.quick)
     rate = args.rate if args.rate is not None else scenario.output.sample_rate
@@ -223,8 +223,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     console = _console()
     with console.status(f"planning {scenario.name}"):
         plan = plan_scenario(scenario)
-    plan.trajectory.to_csv(out / "trajectory.csv", rate)
-    plan.trajectory.to_npz(out / "trajectory.npz", rate)
+    smp = plan.sample if rate == CHECK_RATE else plan.trajectory.sample_at_rate(rate)
+    plan.trajectory.to_csv(out / "trajectory.csv", rate, sample=smp)
+    plan.trajectory.to_npz(out / "trajectory.npz", rate, sample=smp)
     files = [out / "trajectory.csv", out / "trajectory.npz"]
     if not args.no_plots:
         files += _plan_plots(out, scenario, plan)
