@@ -310,6 +310,17 @@ def plan_trajectory(
     warm_started = lam is not None
     backoff: dict[str, np.ndarray] = {}
     rounds_on_grid, split = 0, False
+
+    def verify(trajectory: KnotTrajectory) -> LimitCheck:
+        return check_trajectory(
+            trajectory,
+            problem.limits,
+            problem.margin,
+            problem.bounds,
+            options.check_rate,
+            options.check_tolerance,
+        )
+
     while True:
         sol = _solve(tr, problem, fractions, x0, lam, options, backoff)
         iterations += sol.iterations
@@ -321,14 +332,7 @@ def plan_trajectory(
                 "no trajectory holds every limit at the knots",
             )
         traj = _trajectory(tr, problem, fractions, sol)
-        check = check_trajectory(
-            traj,
-            problem.limits,
-            problem.margin,
-            problem.bounds,
-            options.check_rate,
-            options.check_tolerance,
-        )
+        check = verify(traj)
         if check.ok:
             break
         if rounds_on_grid < options.max_refinements and _tighten(backoff, check, traj, tr):
@@ -349,14 +353,7 @@ def plan_trajectory(
     if check.ok:
         traj, time_scale = _stretch_to_rate_limits(traj, check)
         if time_scale > 1.0:
-            check = check_trajectory(
-                traj,
-                problem.limits,
-                problem.margin,
-                problem.bounds,
-                options.check_rate,
-                options.check_tolerance,
-            )
+            check = verify(traj)
     if not check.ok and options.strict:
         raise InfeasibleProblemError(
             "limits_broken_between_knots",
