@@ -65,6 +65,8 @@ class QPResult:
     ----------
     x
         Primal solution ``(n,)`` (a fresh array), or ``None`` when the solver found none.
+        OSQP also returns its last iterate when it reached ``max_iter`` (``status`` says so):
+        an approximate solution, for a caller that checks the constraints itself.
     status
         The solver's own status string (``"solved"``, ``"primal infeasible"``, ...).
     iterations
@@ -298,6 +300,19 @@ class OsqpSettings:
     ``max_iter`` (25: 2645 iterations), so 25 stays. ``check_termination = 1`` costs more in
     residual checks than it saves in iterations; ``check_dualgap``, ``sigma`` and ``alpha``
     made no difference here.
+
+    Failed ticks (issue 5). Ticks whose acceleration box ``a dt`` is tiny against the cost
+    gradient are LP-like (the quadratic term barely curves the feasible set, the solution is a
+    vertex), which ADMM converges to slowly: the cold first tick of a start from rest with foot
+    polygons needs ~7000 iterations, the ramp ticks after it ~1000. A tick that reaches
+    ``max_iter`` therefore keeps its workspace (iterate and adapted ``rho``): a second
+    ``solve`` continues where the first stopped (``max_iter_retries`` times in the same tick),
+    the iterate is returned with its "maximum iterations reached" status (the controller
+    accepts it only if it passes its hard-limit check), and the next tick warm starts from it.
+    Dropping the workspace after such a tick made every tick start cold, and fail, again.
+    Only statuses whose iterates are no warm start (infeasibility certificates, non-finite
+    values) drop the workspace. Scaling does not help here: ``scaling=10`` took a closed loop
+    with foot polygons from 1 to 63 ``max_iter`` ticks.
     """
 
     eps_abs: float = 1e-7
@@ -308,6 +323,7 @@ class OsqpSettings:
     rho: float = 0.1
     adaptive_rho_interval: int = 25
     scaling: int = 0
+    max_iter_retries: int = 1
 
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel", "rho"):
@@ -316,6 +332,10 @@ class OsqpSettings:
                 raise InvalidLimitsError(f"osqp.{name}", f"must be positive, got {v!r}")
         if self.max_iter < 1:
             raise InvalidLimitsError("osqp.max_iter", "must be at least 1")
+        if not (isinstance(self.max_iter_retries, int) and self.max_iter_retries >= 0):
+            raise InvalidLimitsError(
+                "osqp.max_iter_retries", f"must be an integer >= 0, got {self.max_iter_retries!r}"
+            )
 
 
 class OsqpBackend(QPBackend):
@@ -381,6 +401,9 @@ class OsqpBackend(QPBackend):
         self._u = self._buf[n_p + nnz + m :]
         self._solver = None
         self._n = n
+        status = getattr(osqp, "SolverStatus", None)
+        #: OSQP's ``status_val`` for "maximum iterations reached" (7 in OSQP 1.x, -2 before).
+        self._max_iter_val = int(status.OSQP_MAX_ITER_REACHED) if status is not None else -2
 
     def _fill(self, qp: DenseQP) -> None:
         _gather(qp.data, self._index, self._n_copy, self._buf)
@@ -428,11 +451,23 @@ class OsqpBackend(QPBackend):
         core.solve()
         info = core.info
         iterations = info.iter
-        if info.status_val not in (1, 2):  # solved, solved inaccurate
+        for _ in range(self.settings.max_iter_retries):
+            if info.status_val != self._max_iter_val:
+                break
+            core.solve()  # continues from the iterate (and rho) where max_iter stopped
+            info = core.info
+            iterations += info.iter
+        status_val = info.status_val
+        if status_val not in (1, 2, self._max_iter_val):  # solved, inaccurate, max_iter
+            # Infeasibility certificates and the like leave iterates that are no warm start.
+            self.reset()
             return QPResult(None, info.status, iterations)
         x = np.array(core.solution.x)
         if not _all_finite(x):
+            self.reset()
             return QPResult(None, info.status, iterations)
+        # At max_iter the iterate is an approximate solution: returned with its status; the
+        # caller accepts it only if it passes its own check of the hard limits.
         return QPResult(x, info.status, iterations)
 
     def reset(self) -> None:

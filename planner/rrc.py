@@ -795,11 +795,11 @@ class ResolvedRateController:
         res = self._backend.solve(self._qp)
         x = res.x
         if x is None:
-            return self._fallback(f"solver: {res.status}", rows=True, margins=True)
+            return self._fallback(f"solver: {res.status}", True, True, res.iterations)
         viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
-                f"solver: {res.status}, rows violated by {viol:.2e}", rows=True, margins=True
+                f"solver: {res.status}, rows violated by {viol:.2e}", True, True, res.iterations
             )
         self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
         return x
@@ -908,11 +908,11 @@ class ResolvedRateController:
                 return False
         return True
 
-    def _fallback(self, why: str, rows: bool, margins: bool) -> np.ndarray:
+    def _fallback(self, why: str, rows: bool, margins: bool, iterations: int = -1) -> np.ndarray:
         """The braking command (see :meth:`_braking_command`), committed and reported.
 
         ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
-        evaluated."""
+        evaluated; ``iterations``: the solver's, if it ran."""
         f = self._f
         u = self._braking_command(self._qp.lb, self._qp.ub)
         f["x"][:] = u
@@ -924,8 +924,10 @@ class ResolvedRateController:
         self._u_prev[:] = u
         if self.motor_lag > 0:
             self._v_est[:] = u + (self._v_est - u) * self._lag_alpha
-        self._backend.reset()
-        self._commit("fallback", why, -1, rows, margins)
+        # The backend keeps its warm start: dropping it after a tick that ran out of iterations
+        # made the next tick start cold and fail the same way, forever (issue 5); backends drop
+        # it themselves after failures that leave no usable iterate.
+        self._commit("fallback", why, iterations, rows, margins)
         return u.copy()
 
     def _commit(

@@ -262,6 +262,26 @@ def test_foot_speed_and_acceleration_polygons_hold(model, q_home):
     assert np.linalg.norm(acc, axis=2).max() <= 2.0 * DT + 1e-12
 
 
+@pytest.mark.parametrize("lag", [0.0, 0.01])
+def test_osqp_does_not_stall_on_foot_polygons_from_rest(model, q_home, lag):
+    """Issue 5: from rest with foot polygons the cold first QP needs ~7000 ADMM iterations;
+    the controller used to drop OSQP's workspace after that failed tick, so every tick started
+    cold, failed and braked: the robot never moved. It must now track like DAQP does."""
+    lim = limits_around(q_home, travel=0.03, foot_speed=0.4, foot_acceleration=6.0)
+    target = Pose.from_rotvec([0.04, 0.02, 0.18], [0.1, 0.0, 0.3])
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT, solver="osqp", motor_lag=lag)
+    res = simulate(model, ctrl, target, duration=2000 * DT, pose0=HOME, motor_lag=lag)
+    assert res.completed and res.violations == []
+    assert res.statuses.get("fallback", 0) <= 1
+    assert res.position_error[-1] < 0.5 * res.position_error[0]
+    # the same end state as the active-set solver (the travel limits bind there)
+    ref = ResolvedRateController(model, lim, MARGIN, DT, solver="daqp", motor_lag=lag)
+    res_ref = simulate(model, ref, target, duration=2000 * DT, pose0=HOME, motor_lag=lag)
+    assert np.allclose(res.q[-1], res_ref.q[-1], atol=1e-6)
+    speeds = np.linalg.norm(res.qdot.reshape(-1, 3, 2), axis=2)
+    assert speeds.max() <= 0.4 + 1e-9
+
+
 def test_foot_regions_hold(model, q_home):
     feet = q_home.reshape(3, 2)
     regions = tuple(FootDisk(tuple(f), 0.01) for f in feet)
