@@ -39,6 +39,7 @@ __all__ = [
     "TrackOutcome",
     "TrackingError",
     "analyze_scenario",
+    "controller_for",
     "plan_scenario",
     "result_of",
     "singularity_map",
@@ -199,22 +200,31 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
     return PlanOutcome(traj, solve_time, sample, list(check.broken), active)
 
 
-def track_scenario(scenario: Scenario, plan: PlanOutcome, model: Any = None) -> TrackOutcome:
-    """Track the planned trajectory with the QP resolved-rate controller in closed loop."""
+def controller_for(scenario: Scenario, model: Any) -> Any:
+    """The :class:`~planner.rrc.ResolvedRateController` of the scenario's ``[controller]``."""
     from .rrc import ControllerGains, ResolvedRateController
-    from .simulate import simulate
 
-    model = scenario.build_model() if model is None else model
     c = scenario.controller
-    controller = ResolvedRateController(
+    return ResolvedRateController(
         model,
         scenario.limits,
         scenario.margin,
         dt=1.0 / c.rate,
         solver=c.solver,
-        gains=ControllerGains(position=c.position_gain, orientation=c.orientation_gain),
+        gains=ControllerGains(
+            position=c.position_gain, orientation=c.orientation_gain, barrier=c.barrier_gain
+        ),
         motor_lag=c.motor_lag,
     )
+
+
+def track_scenario(scenario: Scenario, plan: PlanOutcome, model: Any = None) -> TrackOutcome:
+    """Track the planned trajectory with the QP resolved-rate controller in closed loop."""
+    from .simulate import simulate
+
+    model = scenario.build_model() if model is None else model
+    c = scenario.controller
+    controller = controller_for(scenario, model)
     result = simulate(
         model,
         controller,

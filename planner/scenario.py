@@ -336,7 +336,8 @@ class ControllerSettings:
     """Settings of the resolved-rate controller and its closed-loop simulation.
 
     ``rate``: control rate (Hz, ``dt = 1 / rate``); ``solver``: a qpsolvers backend name;
-    ``position_gain`` and ``orientation_gain`` (1/s); ``motor_lag`` (s, 0 for none);
+    ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): how fast a margin
+    may approach its bound, ``dm/dt >= -barrier_gain (m - m_min)``; ``motor_lag`` (s, 0 for none);
     ``noise_position`` (m) and ``noise_orientation`` (rad): standard deviations of the measurement
     noise; ``settle``: extra time simulated after the trajectory ends (s); ``seed`` of the noise.
     """
@@ -345,6 +346,7 @@ class ControllerSettings:
     solver: str = "osqp"
     position_gain: float = 20.0
     orientation_gain: float = 20.0
+    barrier_gain: float = 5.0
     motor_lag: float = 0.0
     noise_position: float = 0.0
     noise_orientation: float = 0.0
@@ -727,6 +729,7 @@ def _controller(t: TomlTable | None) -> ControllerSettings:
         orientation_gain=t.number(
             "orientation_gain_per_s", d.orientation_gain, unit="1/s", **positive
         ),
+        barrier_gain=t.number("barrier_gain_per_s", d.barrier_gain, unit="1/s", **positive),
         motor_lag=t.number("motor_lag_s", d.motor_lag, unit="s", **nonneg),
         noise_position=t.number("noise_position_m", d.noise_position, unit="m", **nonneg),
         noise_orientation=t.number(

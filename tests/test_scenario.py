@@ -103,6 +103,20 @@ def test_values_and_units_are_converted_to_si(tmp_path: Path) -> None:
     assert quick.planner.knots == 8 and s.planner.knots == 20
 
 
+def test_the_barrier_gain_reaches_the_controller(tmp_path: Path) -> None:
+    from planner.pipeline import controller_for
+
+    s = load_scenario(
+        write(
+            tmp_path,
+            GOOD.replace("[planner]", "[controller]\nbarrier_gain_per_s = 20.0\n[planner]", 1),
+        )
+    )
+    assert s.controller.barrier_gain == 20.0
+    assert load_scenario(write(tmp_path, GOOD, "default.toml")).controller.barrier_gain == 5.0
+    assert controller_for(s, s.build_model()).gains.barrier == 20.0
+
+
 def test_fixed_path_samples_lie_on_the_circle(tmp_path: Path) -> None:
     path = next(p for p in SHIPPED if load_scenario(p, check_poses=False).task.kind == "fixed_path")
     s = load_scenario(path)
@@ -248,6 +262,13 @@ BROKEN = [
         '[controller]\nsolver = "osq"\n[planner]',
         "controller.solver",
         "osqp",
+    ),
+    (
+        "non-positive barrier gain",
+        "[planner]",
+        "[controller]\nbarrier_gain_per_s = 0.0\n[planner]",
+        "controller.barrier_gain_per_s",
+        "(0, inf)",
     ),
 ]
 
