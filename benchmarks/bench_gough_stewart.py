@@ -19,7 +19,7 @@ import numpy as np
 from _timing import per_batch, per_call
 
 from screwkin.jacobian import parallel_jacobians
-from screwkin.manipulators.gough_stewart import GoughStewart
+from screwkin.manipulators.gough_stewart.model import GoughStewart
 from screwkin.pose import Pose, exp_so3
 
 

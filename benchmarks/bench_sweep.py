@@ -3,7 +3,7 @@
 The sweep is ``sweeps/example.toml`` (96 Latin-hypercube designs; per design: two workspace
 grids, two time-optimal timings and one peak-speed evaluation). Figures:
 
-* serial: :func:`planner.sweep_runner.run_sweep` with ``executor="serial"`` in this process,
+* serial: :func:`planner.app.sweep_runner.run_sweep` with ``executor="serial"`` in this process,
   after one warm-up design (numba compilation);
 * cluster, warm: the same sweep sent to an already running ``LocalCluster`` of 2 single-threaded
   worker processes through its scheduler address (the ``--scheduler`` path), workers warmed up,
@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from planner.sweep import evaluate_design, load_sweep, sample_designs
-from planner.sweep_runner import require_distributed, run_sweep
+from planner.app.sweep import evaluate_design, load_sweep, sample_designs
+from planner.app.sweep_runner import require_distributed, run_sweep
 
 SWEEP = Path(__file__).resolve().parent.parent / "sweeps" / "example.toml"
 REPEATS = 3

@@ -1,4 +1,4 @@
-"""Time-optimal timing along a fixed path: planner.toppath against the toppra package.
+"""Time-optimal timing along a fixed path: planner.topp.toppath against the toppra package.
 
 Both solve the same problem: the motor spline through the IK of the same path poses (scipy
 ``CubicSpline`` here, ``toppra.SplineInterpolator`` there, both not-a-knot), per-axis velocity
@@ -6,7 +6,7 @@ and acceleration limits, the same 100 uniform gridpoints, rest to rest; toppra w
 ``seidel`` solver wrapper. Timings are medians over repeats in one run.
 
 * "solve": toppra's ``compute_parameterization`` (its constraint data were evaluated on the path
-  when the ``TOPPRA`` object was built) against ``planner.toppath.solve_timing`` (which also
+  when the ``TOPPRA`` object was built) against ``planner.topp.toppath.solve_timing`` (which also
   evaluates ``q'``, ``q''`` on the grid and builds the stage rows);
 * "end to end": toppra from motor knots (interpolator, constraints, algorithm object, solve)
   against ``time_optimal_along_path`` from poses (IK, splines, travel and margin checks on the
@@ -32,8 +32,8 @@ import toppra.algorithm
 import toppra.constraint
 
 from planner import MotorLimits, SingularityMargin, time_optimal_along_path
-from planner.path import SplinePath
-from planner.toppath import discretisation_bound, solve_timing, solve_timing_adaptive
+from planner.topp.toppath import discretisation_bound, solve_timing, solve_timing_adaptive
+from planner.trajectory.path import SplinePath
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 

@@ -30,10 +30,10 @@ from planner import (
     plan_trajectory,
     time_optimal_along_path,
 )
-from planner.trajopt import _state_problem, _structure
-from planner.transcription import transcription
+from planner.trajopt.plan import _state_problem, _structure
+from planner.trajopt.transcription import transcription
 from screwkin import Pose
-from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import exp_so3, log_so3
 
 MODEL = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)

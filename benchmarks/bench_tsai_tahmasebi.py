@@ -22,8 +22,8 @@ import casadi as ca
 import numpy as np
 from _timing import per_batch, per_call
 
-from screwkin.manipulators import _tt_fast
-from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt_fast
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 from screwkin.workspace import workspace_volume
 

@@ -1,5 +1,7 @@
 """planner: trajectory optimisation and QP resolved-rate control on screwkin models."""
 
+from .control.rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights
+from .control.simulate import SimulationResult, simulate
 from .errors import (
     InfeasibleProblemError,
     InvalidLimitsError,
@@ -9,11 +11,9 @@ from .errors import (
     ScenarioError,
 )
 from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, SingularityMargin
-from .rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights
-from .simulate import SimulationResult, simulate
-from .toppath import time_optimal_along_path
-from .trajectory import Trajectory, TrajectorySample
-from .trajopt import PlannedTrajectory, PlanOptions, PlanStats, plan_trajectory
+from .topp.toppath import time_optimal_along_path
+from .trajectory.result import Trajectory, TrajectorySample
+from .trajopt.plan import PlannedTrajectory, PlanOptions, PlanStats, plan_trajectory
 
 __all__ = [
     "ControllerGains",

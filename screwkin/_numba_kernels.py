@@ -1,7 +1,8 @@
 """Small compiled (numba) kernels shared by the fast paths: dense LU, cofactors, SO(3).
 
 Private to screwkin. The callers are the scalar-loop fast paths of the robot models
-(:mod:`screwkin.manipulators._tt_fast`, :mod:`screwkin.manipulators._gs_fast`) and, once this
+(:mod:`screwkin.manipulators.tsai_tahmasebi._compiled`,
+:mod:`screwkin.manipulators.gough_stewart._compiled`) and, once this
 module is loaded, the single-pose check of :class:`screwkin.pose.Pose` (:func:`pose_ok`; before
 that ``Pose`` uses its plain-Python twin, so ``import screwkin`` does not import numba). Every
 kernel works on caller-owned buffers where that saves an allocation in a hot loop, and none of

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from planner import InfeasibleProblemError
-from planner import pipeline as pipeline_module
-from planner.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
-from planner.scenario import scenarios_dir
+from planner.app import pipeline as pipeline_module
+from planner.app.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
+from planner.app.scenario import scenarios_dir
 
 # The fastest shipped scenario (a fixed path: TOPP timing, no IPOPT) drives the command tests.
 FAST = scenarios_dir() / "machining_circle.toml"
@@ -34,7 +34,7 @@ acceleration = 5.0
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "planner.cli", *args],
+        [sys.executable, "-m", "planner.app.cli", *args],
         capture_output=True,
         text=True,
         timeout=120,
@@ -44,7 +44,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_console_script_is_declared() -> None:
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "screwplan"]
-    assert ep.value == "planner.cli:main"
+    assert ep.value == "planner.app.cli:main"
     assert ep.load() is main
 
 
@@ -191,8 +191,8 @@ def test_planning_failure_exits_1_with_the_reason(
 
 def test_plotting_stays_out_of_the_core() -> None:
     code = (
-        "import sys; import screwkin, screwkin.manipulators, planner, planner.cli, "
-        "planner.pipeline, planner.report, planner.scenario; "
+        "import sys; import screwkin, screwkin.manipulators, planner, planner.app.cli, "
+        "planner.app.pipeline, planner.app.report, planner.app.scenario; "
         "print(sorted(m for m in ('matplotlib', 'rich') if m in sys.modules))"
     )
     proc = subprocess.run(
@@ -249,7 +249,7 @@ def test_scenarios_the_planner_would_refuse_exit_2_naming_the_key(
 
 
 def test_json_reports_clean_nested_non_finite_and_numpy_values(tmp_path: Path) -> None:
-    from planner.report import ScenarioResult, write_json
+    from planner.app.report import ScenarioResult, write_json
 
     extra = {
         "options": {"bound": float("inf"), "values": np.array([1.0, np.nan]), "n": np.int64(3)}
@@ -258,7 +258,7 @@ def test_json_reports_clean_nested_non_finite_and_numpy_values(tmp_path: Path) -
     doc = json.loads(write_json([r], tmp_path / "report.json", extra=extra).read_text())
     assert doc["options"] == {"bound": None, "values": [1.0, None], "n": 3}
     assert doc["scenarios"][0]["duration_s"] is None
-    from planner.report import dump_json, jsonable
+    from planner.app.report import dump_json, jsonable
 
     nested = {"a": [(np.float64(np.inf), 2.5)], "b": {"c": np.zeros(2)}}
     assert jsonable(nested) == {"a": [[None, 2.5]], "b": {"c": [0.0, 0.0]}}

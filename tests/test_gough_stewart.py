@@ -441,7 +441,7 @@ def test_evaluate_names_the_zero_leg_like_the_reference(g: GoughStewart, leg: in
 
 
 def test_fast_state_fills_q_deterministically_at_a_zero_leg(g: GoughStewart) -> None:
-    from screwkin.manipulators._gs_fast import fast_state
+    from screwkin.manipulators.gough_stewart._compiled import fast_state
 
     pose = Pose(g.base_points[2] - g.platform_points[2], np.eye(3))
     for _ in range(3):  # fresh buffers each call: no leftover memory may leak into q
@@ -458,7 +458,10 @@ def test_fast_state_fills_q_deterministically_at_a_zero_leg(g: GoughStewart) -> 
 
 
 def test_coincidence_threshold_is_defined_once() -> None:
-    from screwkin.manipulators import _checks, _gs_fast, gough_stewart, three_rps
+    from screwkin.manipulators import _checks
+    from screwkin.manipulators.gough_stewart import _compiled as _gs_fast
+    from screwkin.manipulators.gough_stewart import model as gough_stewart
+    from screwkin.manipulators.three_rps import model as three_rps
 
     assert gough_stewart.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
     assert three_rps.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL

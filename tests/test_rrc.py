@@ -1,4 +1,5 @@
-"""Tests of the QP resolved-rate controller (planner.rrc, planner.qp, planner._rrc_kernel)."""
+"""Tests of the QP resolved-rate controller (planner.control.rrc, planner.control.qp,
+planner.control._kernel)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import InvalidLimitsError, MotorLimits, SingularityMargin
-from planner._rrc_kernel import pose_error, rotation_log
+from planner.control._kernel import pose_error, rotation_log
+from planner.control.rrc import (
+    ControllerGains,
+    ResolvedRateController,
+    TaskWeights,
+    braking_velocity,
+)
+from planner.control.simulate import simulate
 from planner.errors import InvalidStateError
 from planner.limits import FootDisk
-from planner.rrc import ControllerGains, ResolvedRateController, TaskWeights, braking_velocity
-from planner.simulate import simulate
 from screwkin import Pose
 from screwkin.errors import UnreachablePoseError
 from screwkin.pose import exp_so3, log_so3
@@ -481,7 +487,7 @@ def test_state_vector_is_evaluate_packed(model):
 
 def test_dense_qp_views_and_setters():
     """The QP data lives in one flat array: assigning an attribute copies into it."""
-    from planner.qp import DenseQP
+    from planner.control.qp import DenseQP
 
     qp = DenseQP(3, np.ones((2, 3), dtype=bool), ["a", "b"])
     P = np.arange(9.0).reshape(3, 3)

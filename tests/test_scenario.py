@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planner import MotorLimits, ScenarioError, SingularityMargin
-from planner.scenario import (
+from planner.app.scenario import (
     GoughStewartSpec,
     TsaiTahmasebiSpec,
     load_scenario,
@@ -104,7 +104,7 @@ def test_values_and_units_are_converted_to_si(tmp_path: Path) -> None:
 
 
 def test_the_barrier_gain_reaches_the_controller(tmp_path: Path) -> None:
-    from planner.pipeline import controller_for
+    from planner.app.pipeline import controller_for
 
     s = load_scenario(
         write(
@@ -467,7 +467,7 @@ def test_pose_violations_against_the_limb_angles_from_the_joint_points() -> None
 
 
 def test_a_missing_optional_table_reads_as_an_empty_table(tmp_path: Path) -> None:
-    from planner.toml_table import TomlTable
+    from planner.app.toml_table import TomlTable
 
     root = TomlTable(tmp_path / "f.toml", "", {"given": {"a": 1}})
     missing = root.table("absent", {})

@@ -1,4 +1,5 @@
-"""Tests of the closed-loop simulation (planner.simulate) and a long soak of the controller."""
+"""Tests of the closed-loop simulation (planner.control.simulate) and a long soak of the
+controller."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ import pytest
 from conftest import DT, HOME
 
 from planner import MotorLimits, SingularityMargin
+from planner.control.rrc import ResolvedRateController
+from planner.control.simulate import simulate
 from planner.errors import InvalidStateError
-from planner.rrc import ResolvedRateController
-from planner.simulate import simulate
 from screwkin import Pose
 from screwkin.pose import exp_so3
 

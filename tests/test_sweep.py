@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from planner.errors import ScenarioError
-from planner.sweep import (
+from planner.app.sweep import (
     Design,
     build_model,
     evaluate_design,
@@ -24,12 +23,13 @@ from planner.sweep import (
     reachable_volume,
     sample_designs,
 )
-from planner.sweep_runner import (
+from planner.app.sweep_runner import (
     SweepExecutionError,
     read_table,
     require_distributed,
     run_sweep,
 )
+from planner.errors import ScenarioError
 from screwkin.errors import UnreachablePoseError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
@@ -157,7 +157,7 @@ def test_failed_design_is_reported_with_its_error_and_the_rest_complete(spec, tm
 
 
 def test_resume_skips_finished_designs_and_drops_a_cut_row(spec, tmp_path, monkeypatch):
-    import planner.sweep_runner as runner
+    import planner.app.sweep_runner as runner
 
     reference = run_sweep(spec, tmp_path / "ref", executor="serial")
     out = tmp_path / "resumed"
@@ -338,7 +338,7 @@ def test_peak_motor_speed_against_finite_differences_of_the_inverse_kinematics(s
     task = spec.scores[4].task
     T = 1.0
     peak = peak_motor_speed(model, task, T, 0.45)
-    from planner.path import SplinePath
+    from planner.trajectory.path import SplinePath
 
     path = SplinePath(model, task.poses)
     t = np.linspace(0.0, T, 4001)
@@ -460,7 +460,7 @@ def test_spec_survives_pickling_for_remote_workers(spec):
 def test_a_lost_task_records_its_designs_as_failed_and_the_sweep_goes_on(
     spec, tmp_path, monkeypatch
 ):
-    import planner.sweep_runner as runner
+    import planner.app.sweep_runner as runner
 
     real = runner.evaluate_batch
 
@@ -483,7 +483,7 @@ def test_a_lost_task_records_its_designs_as_failed_and_the_sweep_goes_on(
 
 
 def test_cli_sweep_writes_table_front_and_plots(tmp_path, capsys):
-    from planner.cli import main
+    from planner.app.cli import main
 
     path = write(tmp_path)
     out = tmp_path / "out"
@@ -505,7 +505,7 @@ def test_cli_sweep_writes_table_front_and_plots(tmp_path, capsys):
     ],
 )
 def test_cli_bad_arguments_exit_2(tmp_path, capsys, args, needle):
-    from planner.cli import main
+    from planner.app.cli import main
 
     assert main(["sweep", str(write(tmp_path)), "-o", str(tmp_path / "o"), *args]) == 2
     err = capsys.readouterr().err
@@ -513,7 +513,7 @@ def test_cli_bad_arguments_exit_2(tmp_path, capsys, args, needle):
 
 
 def test_cli_bad_sweep_file_exits_2_naming_file_and_key(tmp_path, capsys):
-    from planner.cli import main
+    from planner.app.cli import main
 
     path = write(tmp_path, SWEEP.replace('kind = "reachable_volume"', 'kind = "volume"'))
     assert main(["sweep", str(path), "-o", str(tmp_path / "o"), "--serial"]) == 2
@@ -524,7 +524,7 @@ def test_cli_bad_sweep_file_exits_2_naming_file_and_key(tmp_path, capsys):
 def test_existing_scheduler_by_address_and_an_unreachable_one(spec, tmp_path, monkeypatch):
     import logging
 
-    import planner.sweep_runner as runner
+    import planner.app.sweep_runner as runner
 
     distributed = require_distributed()
     with distributed.LocalCluster(
@@ -539,9 +539,9 @@ def test_existing_scheduler_by_address_and_an_unreachable_one(spec, tmp_path, mo
 
 
 def test_the_module_docstring_example_is_a_valid_sweep(tmp_path):
-    import planner.sweep
+    import planner.app.sweep
 
-    doc = planner.sweep.__doc__
+    doc = planner.app.sweep.__doc__
     text = doc[doc.index("    [sweep]") : doc.index("Scores (all")]
     spec = load_sweep(write(tmp_path, "\n".join(line[4:] for line in text.splitlines())))
     result = evaluate_design(spec, sample_designs(spec)[0])
@@ -553,8 +553,8 @@ def test_the_module_docstring_example_is_a_valid_sweep(tmp_path):
 
 
 def test_region_score_is_what_the_public_scores_and_evaluate_design_give(spec):
+    from planner.app.sweep import free_volume, region_map, region_score
     from planner.errors import PlannerError
-    from planner.sweep import free_volume, region_map, region_score
 
     design = sample_designs(spec)[0]
     model = build_model(design.values)
@@ -592,7 +592,7 @@ def test_branches_are_checked_as_in_a_scenario_file(tmp_path, branches, words):
 
 
 def test_a_duration_score_on_a_scenario_with_a_jerk_limit_is_rejected(tmp_path):
-    from planner.scenario import scenarios_dir
+    from planner.app.scenario import scenarios_dir
 
     text = (scenarios_dir() / "pick_and_place.toml").read_text(encoding="utf-8")
     (tmp_path / "jerky.toml").write_text(
@@ -618,8 +618,8 @@ def test_a_duration_score_on_a_scenario_with_a_jerk_limit_is_rejected(tmp_path):
 def test_sweep_argument_errors_raise_the_cli_bad_input_error(tmp_path):
     import argparse
 
-    from planner._cli_common import BadInputError
-    from planner.sweep_cli import add_sweep_parser
+    from planner.app._cli_common import BadInputError
+    from planner.app.sweep_cli import add_sweep_parser
 
     parser = argparse.ArgumentParser()
     add_sweep_parser(parser.add_subparsers())

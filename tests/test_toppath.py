@@ -1,4 +1,5 @@
-"""Tests of planner.toppath: time-optimal timing of a fixed path, against toppra and closed form.
+"""Tests of planner.topp.toppath: time-optimal timing of a fixed path, against toppra and closed
+form.
 
 The reference is the ``toppra`` package (TOPP-RA, seidel solver) on the same motor spline
 (``toppra.SplineInterpolator`` through the same IK knots), with the same gridpoints and limits.
@@ -22,11 +23,11 @@ from planner import (
     MotorLimits,
     SingularityMargin,
     time_optimal_along_path,
-    toppath,
 )
-from planner._topp_core import backward_pass
-from planner.path import SplinePath
-from planner.toppath import discretisation_bound, stage_rows
+from planner.topp import toppath
+from planner.topp._core import backward_pass
+from planner.topp.toppath import discretisation_bound, stage_rows
+from planner.trajectory.path import SplinePath
 from screwkin.errors import InvalidInputError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3

@@ -1,4 +1,4 @@
-"""Tests of planner.trajectory (and the path/timing/interpolation pieces it is built from).
+"""Tests of planner.trajectory.result (and the path/timing/interpolation pieces it is built from).
 
 Every derivative the trajectory reports is checked against finite differences of the quantity
 it differentiates (poses, inverse kinematics, the reported velocities), which use none of the
@@ -16,9 +16,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import Trajectory, TrajectorySample
-from planner._interp import left_jacobian, left_jacobian_derivative
-from planner.path import PathTiming, SplinePath
-from planner.trajectory import KnotTrajectory, PathTrajectory
+from planner.trajectory._interp import left_jacobian, left_jacobian_derivative
+from planner.trajectory.path import PathTiming, SplinePath
+from planner.trajectory.result import KnotTrajectory, PathTrajectory
 from screwkin.errors import InvalidInputError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
@@ -291,7 +291,7 @@ def test_check_trajectory_reuses_a_sample_and_the_planner_check():
     from types import SimpleNamespace
 
     from planner import MotorLimits, SingularityMargin
-    from planner.verification import check_trajectory
+    from planner.trajectory.verification import check_trajectory
 
     model = ToyLegs()
     timing = PathTiming.from_sdot_squared(np.linspace(0, 1, 9), [0, 1, 2, 2, 2, 2, 2, 1, 0])

@@ -1,4 +1,4 @@
-"""Tests of the free-path trajectory optimiser (`planner.trajopt`).
+"""Tests of the free-path trajectory optimiser (`planner.trajopt.plan`).
 
 Every check recomputes what it verifies independently of the optimiser: motor positions by the
 model's inverse kinematics of the resampled poses, motor rates by finite differences of those,
@@ -26,20 +26,20 @@ from planner import (
     plan_trajectory,
     time_optimal_along_path,
 )
-from planner._compiled import compiler
-from planner.knot_kinematics import knot_function
-from planner.trajectory import motor_rates
-from planner.trajopt import (
+from planner.trajectory.result import motor_rates
+from planner.trajopt._compiled import compiler
+from planner.trajopt.knot_kinematics import knot_function
+from planner.trajopt.plan import (
     _parameters,
     _state_problem,
     _straight_guess,
     _structure,
     _uniform_fractions,
 )
-from planner.transcription import transcription
+from planner.trajopt.transcription import transcription
 from screwkin import Pose
 from screwkin.errors import InvalidInputError
-from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import exp_so3, log_so3
 
 KNOTS = 25

@@ -170,7 +170,8 @@ def test_docstrings_have_no_escape_characters() -> None:
     import screwkin._numba_kernels
     import screwkin.pose
     import screwkin.workspace
-    from screwkin.manipulators import _tt_fast, tsai_tahmasebi
+    from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt_fast
+    from screwkin.manipulators.tsai_tahmasebi import model as tsai_tahmasebi
 
     modules = (tsai_tahmasebi, _tt_fast, screwkin.pose, screwkin.workspace, screwkin._numba_kernels)
     docs = {}
@@ -183,7 +184,7 @@ def test_docstrings_have_no_escape_characters() -> None:
             if inspect.isclass(obj):
                 for attr, member in vars(obj).items():
                     docs[f"{mod.__name__}.{name}.{attr}"] = inspect.getdoc(member)
-    assert "screwkin.manipulators.tsai_tahmasebi.TsaiTahmasebi.forward_margin" in docs
+    assert "screwkin.manipulators.tsai_tahmasebi.model.TsaiTahmasebi.forward_margin" in docs
     bad = [k for k, d in docs.items() if d and any(c in d for c in "\b\t\f\v\r\a\x00")]
     assert bad == []
 

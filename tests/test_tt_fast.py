@@ -15,9 +15,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from screwkin.errors import ForwardKinematicsError, InvalidInputError, UnreachablePoseError
-from screwkin.manipulators import _tt_fast
 from screwkin.manipulators.base import BatchKinematics, KinematicState
-from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt_fast
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import (
     ROTATION_TOLERANCE,
     Pose,
@@ -351,7 +351,7 @@ def test_fast_paths_do_not_write_onto_the_model() -> None:
 
 
 def test_thresholds_are_defined_once_for_both_paths() -> None:
-    from screwkin.manipulators import tsai_tahmasebi
+    from screwkin.manipulators.tsai_tahmasebi import model as tsai_tahmasebi
 
     for name in ("PENCIL_EPS", "REACH_ROUNDING", "VERTICAL_AXIS_EPS", "branch_gap_tolerance"):
         assert getattr(tsai_tahmasebi, name) is getattr(_tt_fast, name)

@@ -9,7 +9,7 @@ import pytest
 
 from screwkin.errors import InvalidInputError, UnreachablePoseError
 from screwkin.manipulators.base import BatchKinematics
-from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 from screwkin.workspace import (
     BatchKinematicModel,

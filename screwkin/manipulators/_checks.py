@@ -14,7 +14,7 @@ import numpy as np
 from ..backend import is_symbolic
 from ..errors import InvalidInputError, UnreachablePoseError
 from ..pose import Pose
-from ._gs_fast import COINCIDENCE_TOL
+from .gough_stewart._compiled import COINCIDENCE_TOL
 
 __all__ = [
     "characteristic_length_of",

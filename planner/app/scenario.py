@@ -1,0 +1,857 @@
+"""Scenario files: one TOML file per task, loaded and validated into typed dataclasses.
+
+A scenario names a robot (model and geometry), its motor limits, the singularity margin, optional
+platform bounds, the task (point to point, a waypoint tour or a fixed path), and the planner,
+controller and output settings. Every physical key carries its unit in its name, SI throughout:
+
+==========================  ==========================================================
+suffix                      unit
+==========================  ==========================================================
+``_m``                      metre
+``_m_per_s``                metre per second
+``_m_per_s2``               metre per second squared
+``_m_per_s3``               metre per second cubed
+``_deg`` / ``_rad``         degree / radian (orientation: ``rotvec_deg`` or ``rotvec_rad``)
+``_s``, ``_hz``             second, hertz
+(none)                      dimensionless (margins, weights, counts, unit axis vectors)
+==========================  ==========================================================
+
+A minimal file::
+
+    [scenario]
+    name = "pick-and-place"
+
+    [robot]
+    model = "tsai_tahmasebi"
+    platform_radius_m = 0.1
+    limb_length_m = 0.25
+    branches = [1, 1, 1]
+
+    [limits]
+    velocity_m_per_s = 0.5
+    acceleration_m_per_s2 = 5.0
+
+    [margin]
+    inverse = 0.2
+    forward = 0.05
+
+    [task]
+    kind = "point_to_point"
+    start = { position_m = [0.0, 0.0, 0.20], rotvec_deg = [0, 0, 0] }
+    goal = { position_m = [0.05, 0.03, 0.18], rotvec_deg = [0, 0, 15] }
+
+Every bad file raises :class:`~planner.errors.ScenarioError` with the file, the dotted key and
+what was expected: a missing key, a wrong type, a value out of range or in the wrong unit, an
+unknown key (with the nearest known key as a suggestion), or a start, goal or path pose the robot
+cannot reach or that already breaks its limits.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from screwkin import Pose
+from screwkin.errors import ScrewkinError
+from screwkin.pose import exp_so3, log_so3
+
+from ..errors import InvalidLimitsError, ScenarioError
+from ..limits import (
+    FootDisk,
+    FootPolygon,
+    MotorLimits,
+    PlatformBounds,
+    SingularityMargin,
+    pose_violations,
+)
+from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
+
+__all__ = [
+    "ControllerSettings",
+    "FixedPath",
+    "GoughStewartSpec",
+    "OutputSettings",
+    "PlannerSettings",
+    "PoseSpec",
+    "Scenario",
+    "Task",
+    "TsaiTahmasebiSpec",
+    "load_scenario",
+    "read_branches",
+    "scenarios_dir",
+    "shipped_scenarios",
+]
+
+#: Environment variable that points ``screwplan`` at another folder of scenario files.
+SCENARIOS_ENV = "SCREWPLAN_SCENARIOS"
+
+_OBJECTIVES = ("time", "effort", "margin")
+_SOLVERS = ("osqp", "daqp", "proxqp", "quadprog", "clarabel", "highs", "piqp", "cvxopt")
+
+
+# --------------------------------------------------------------------------------------------
+# where the shipped scenarios live
+
+
+def scenarios_dir() -> Path:
+    """The folder of shipped scenario files.
+
+    ``$SCREWPLAN_SCENARIOS`` if set; otherwise ``<repository>/scenarios`` next to the ``planner``
+    package, which is where an editable install (``pip install -e .``) from the repository finds
+    them.
+
+    Raises
+    ------
+    ScenarioError
+        When the folder does not exist (e.g. a wheel install without the repository): pass
+        scenario files explicitly or set ``$SCREWPLAN_SCENARIOS``.
+    """
+    env = os.environ.get(SCENARIOS_ENV)
+    folder = Path(env) if env else Path(__file__).resolve().parents[2] / "scenarios"
+    if not folder.is_dir():
+        raise ScenarioError(
+            str(folder),
+            "",
+            f"no scenario folder here; pass scenario files explicitly or set ${SCENARIOS_ENV} "
+            "to a folder of .toml scenarios",
+        )
+    return folder
+
+
+def shipped_scenarios() -> list[Path]:
+    """Every ``*.toml`` file in :func:`scenarios_dir`, sorted by name."""
+    return sorted(scenarios_dir().glob("*.toml"))
+
+
+# --------------------------------------------------------------------------------------------
+# typed results
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """A platform pose from a scenario file.
+
+    Attributes
+    ----------
+    position
+        Position of the platform centroid P in the base frame, m, ``(3,)``.
+    rotvec
+        Orientation as a rotation vector (axis times angle), rad, ``(3,)``.
+    """
+
+    position: np.ndarray
+    rotvec: np.ndarray
+
+    def to_pose(self) -> Pose:
+        """The :class:`~screwkin.Pose`."""
+        return Pose.from_rotvec(self.position, self.rotvec)
+
+
+@dataclass(frozen=True)
+class TsaiTahmasebiSpec:
+    """Geometry of a Tsai-Tahmasebi robot, either symmetric or general (SI units).
+
+    Symmetric: ``platform_radius`` and ``limb_length`` (m). General: ``platform_points``
+    ``(3, 3)`` in the platform frame (m), ``revolute_axes`` ``(3, 3)`` (unit, platform frame) and
+    ``limb_lengths`` ``(3,)`` (m). ``branches`` holds the IK branch (+1 or -1) of each limb.
+    """
+
+    branches: tuple[int, int, int]
+    platform_radius: float | None = None
+    limb_length: float | None = None
+    platform_points: np.ndarray | None = None
+    revolute_axes: np.ndarray | None = None
+    limb_lengths: np.ndarray | None = None
+    characteristic_length: float | None = None
+    model: Literal["tsai_tahmasebi"] = "tsai_tahmasebi"
+
+    def build(self) -> Any:
+        """The :class:`~screwkin.manipulators.TsaiTahmasebi` model."""
+        from screwkin.manipulators import TsaiTahmasebi
+
+        if self.platform_points is None:
+            return TsaiTahmasebi.symmetric(
+                platform_radius=self.platform_radius,
+                limb_length=self.limb_length,
+                branches=self.branches,
+            )
+        return TsaiTahmasebi(
+            self.platform_points,
+            self.revolute_axes,
+            self.limb_lengths,
+            self.branches,
+            characteristic_length=self.characteristic_length,
+        )
+
+    @property
+    def size(self) -> float:
+        """A characteristic length of the design, m (platform circumradius)."""
+        if self.platform_radius is not None:
+            return self.platform_radius
+        return float(np.linalg.norm(self.platform_points, axis=1).max())
+
+
+@dataclass(frozen=True)
+class GoughStewartSpec:
+    """Geometry of a Gough-Stewart robot (SI units).
+
+    Symmetric (the 6-6 hexapod of :meth:`~screwkin.manipulators.GoughStewart.symmetric`):
+    ``base_radius``, ``platform_radius`` (m), ``base_half_angle``, ``platform_half_angle``
+    (rad). General: ``base_points`` ``(6, 3)`` in the base frame and ``platform_points``
+    ``(6, 3)`` in the platform frame (m).
+    """
+
+    base_radius: float | None = None
+    platform_radius: float | None = None
+    base_half_angle: float = math.radians(10.0)
+    platform_half_angle: float = math.radians(10.0)
+    base_points: np.ndarray | None = None
+    platform_points: np.ndarray | None = None
+    model: Literal["gough_stewart"] = "gough_stewart"
+
+    def build(self) -> Any:
+        """The :class:`~screwkin.manipulators.GoughStewart` model."""
+        from screwkin.manipulators import GoughStewart
+
+        if self.base_points is None:
+            return GoughStewart.symmetric(
+                base_radius=self.base_radius,
+                platform_radius=self.platform_radius,
+                base_half_angle=self.base_half_angle,
+                platform_half_angle=self.platform_half_angle,
+            )
+        return GoughStewart(self.base_points, self.platform_points)
+
+    @property
+    def size(self) -> float:
+        """A characteristic length of the design, m (platform circumradius)."""
+        if self.platform_points is None:
+            return self.platform_radius
+        return float(np.linalg.norm(self.platform_points, axis=1).max())
+
+
+RobotSpec = TsaiTahmasebiSpec | GoughStewartSpec
+
+
+@dataclass(frozen=True)
+class FixedPath:
+    """A fixed platform path, timed by the time-optimal path parametrisation.
+
+    ``shape = "circle"``: the platform centroid runs on a horizontal circle (``center``,
+    ``radius``, from ``start_angle`` over ``sweep``, rad) at a constant orientation ``rotvec``.
+    ``shape = "polyline"``: geodesic segments between ``vertices`` (positions linear,
+    orientations along ``exp(s log(R_1 R_0^T)) R_0``), parametrised by the length
+    ``|dp| + size * |dtheta|``.
+
+    ``samples`` poses at uniform ``s`` in ``[0, 1]`` are handed to the planner.
+    """
+
+    shape: Literal["circle", "polyline"]
+    samples: int
+    center: np.ndarray | None = None
+    radius: float | None = None
+    rotvec: np.ndarray | None = None
+    start_angle: float = 0.0
+    sweep: float = 2 * math.pi
+    vertices: tuple[PoseSpec, ...] = ()
+
+    def poses(self, size: float = 0.1, samples: int | None = None) -> Pose:
+        """``samples`` poses at uniform ``s`` in ``[0, 1]``, a batched :class:`Pose`.
+
+        ``size`` (m) weighs rotation against translation in a polyline's length.
+        """
+        n = samples or self.samples
+        s = np.linspace(0.0, 1.0, n)
+        if self.shape == "circle":
+            th = self.start_angle + s * self.sweep
+            p = self.center + self.radius * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1)
+            R = np.broadcast_to(exp_so3(self.rotvec), (n, 3, 3))
+            return Pose(p, R.copy())
+        P = np.array([v.position for v in self.vertices])
+        Rs = exp_so3(np.array([v.rotvec for v in self.vertices]))
+        rel = log_so3(Rs[1:] @ np.swapaxes(Rs[:-1], -1, -2))
+        seg = np.linalg.norm(np.diff(P, axis=0), axis=1) + size * np.linalg.norm(rel, axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)]) / seg.sum()
+        k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+        u = (s - cum[k]) / (cum[k + 1] - cum[k])
+        p = P[k] + u[:, None] * (P[k + 1] - P[k])
+        R = exp_so3(u[:, None] * rel[k]) @ Rs[k]
+        return Pose(p, R)
+
+
+@dataclass(frozen=True)
+class Task:
+    """What the platform has to do.
+
+    Attributes
+    ----------
+    kind
+        ``"point_to_point"``, ``"waypoints"`` (through ``waypoints`` in order, timing free) or
+        ``"fixed_path"`` (along ``path``).
+    start, goal
+        End poses (for a fixed path: its first and last pose).
+    waypoints
+        Intermediate poses for ``"waypoints"``.
+    path
+        The fixed path, for ``"fixed_path"``.
+    """
+
+    kind: Literal["point_to_point", "waypoints", "fixed_path"]
+    start: PoseSpec
+    goal: PoseSpec
+    waypoints: tuple[PoseSpec, ...] = ()
+    path: FixedPath | None = None
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Settings of the free-path optimiser (:func:`planner.trajopt.plan.plan_trajectory`).
+
+    ``knots``: knots of the first grid; ``objective``: the main term, ``"time"``, ``"effort"``
+    or ``"margin"`` (weight 1); ``effort_weight`` and ``margin_weight``: extra weights of the
+    effort and margin terms (dimensionless, >= 0); ``duration``: a fixed duration (s), required
+    when the objective has no time term.
+    """
+
+    knots: int = 30
+    objective: str = "time"
+    duration: float | None = None
+    effort_weight: float = 0.0
+    margin_weight: float = 0.0
+
+    def weights(self) -> dict[str, float]:
+        """The objective as the planner's weight mapping."""
+        w = {"time": 0.0, "effort": self.effort_weight, "margin": self.margin_weight}
+        w[self.objective] = w[self.objective] + 1.0
+        return {k: v for k, v in w.items() if v > 0}
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Settings of the resolved-rate controller and its closed-loop simulation.
+
+    ``rate``: control rate (Hz, ``dt = 1 / rate``); ``solver``: a qpsolvers backend name;
+    ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): how fast a margin
+    may approach its bound, ``dm/dt >= -barrier_gain (m - m_min)``; ``motor_lag`` (s, 0 for none);
+    ``noise_position`` (m) and ``noise_orientation`` (rad): standard deviations of the measurement
+    noise; ``settle``: extra time simulated after the trajectory ends (s); ``seed`` of the noise.
+    """
+
+    rate: float = 500.0
+    solver: str = "osqp"
+    position_gain: float = 20.0
+    orientation_gain: float = 20.0
+    barrier_gain: float = 5.0
+    motor_lag: float = 0.0
+    noise_position: float = 0.0
+    noise_orientation: float = 0.0
+    settle: float = 0.2
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    """``sample_rate``: rate of the exported motor setpoints (CSV, NPZ), Hz."""
+
+    sample_rate: float = 200.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    path
+        The file it was loaded from.
+    name, description
+        Short name (default: the file stem) and one-line description.
+    robot
+        The robot geometry (:class:`TsaiTahmasebiSpec` or :class:`GoughStewartSpec`).
+    limits, margin, bounds
+        Motor limits, singularity margin and optional platform bounds, as the planner takes them.
+    task, planner, controller, output
+        The task and the settings.
+    """
+
+    path: Path
+    name: str
+    description: str
+    robot: RobotSpec
+    limits: MotorLimits
+    margin: SingularityMargin
+    bounds: PlatformBounds | None
+    task: Task
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    output: OutputSettings = field(default_factory=OutputSettings)
+
+    def build_model(self) -> Any:
+        """The robot model (built fresh on each call)."""
+        return self.robot.build()
+
+    def quick(self, knots: int = 12) -> Scenario:
+        """A cheaper copy for smoke tests: fewer knots and at most 60 path samples.
+
+        The planner gets ``knots`` knots, but at least 6 per phase of a waypoint tour (fewer
+        cannot hold the limits between knots), and never more than the file asks for.
+        """
+        task = self.task
+        if task.path is not None:
+            task = replace(task, path=replace(task.path, samples=min(task.path.samples, 60)))
+        wanted = max(knots, 6 * (len(task.waypoints) + 1) + 1)
+        planner = replace(self.planner, knots=min(self.planner.knots, wanted))
+        return replace(self, task=task, planner=planner)
+
+
+# --------------------------------------------------------------------------------------------
+# sections
+
+
+def _pose(t: TomlTable) -> PoseSpec:
+    position = t.array("position_m", (3,), unit="m")
+    if np.abs(position).max() > MAX_LENGTH_M:
+        raise t.error("position_m", "lengths are in metres; this looks like millimetres")
+    rotvec = _rotvec(t, required=False)
+    t.finish()
+    return PoseSpec(position, np.zeros(3) if rotvec is None else rotvec)
+
+
+def _rotvec(t: TomlTable, *, required: bool = True) -> np.ndarray | None:
+    has_deg, has_rad = t.has("rotvec_deg"), t.has("rotvec_rad")
+    if has_deg and has_rad:
+        raise t.error("rotvec_rad", "give the orientation once: rotvec_deg or rotvec_rad")
+    if not (has_deg or has_rad):
+        if required:
+            raise t.error("rotvec_deg", "missing required key (or rotvec_rad)")
+        return None
+    if has_deg:
+        r = t.array("rotvec_deg", (3,), unit="deg")
+        if np.linalg.norm(r) > 180.0 + 1e-9:
+            raise t.error("rotvec_deg", f"rotation angle |rotvec| must be <= 180 deg, got {r}")
+        return np.radians(r)
+    r = t.array("rotvec_rad", (3,), unit="rad")
+    if np.linalg.norm(r) > math.pi + 1e-9:
+        raise t.error(
+            "rotvec_rad",
+            f"rotation angle |rotvec| must be <= pi rad, got {np.linalg.norm(r):.4g} "
+            "(degrees? use rotvec_deg)",
+        )
+    return r
+
+
+def _length(t: TomlTable, key: str, default: Any = MISSING) -> Any:
+    return t.number(key, default, low=0.0, low_open=True, high=MAX_LENGTH_M, unit="m")
+
+
+def read_branches(t: TomlTable) -> tuple[int, int, int]:
+    """The IK branch of each limb, ``t.branches``: three entries, each 1 or -1 (default all 1).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``<table>.branches`` for anything else.
+    """
+    b = t.raw("branches", [1, 1, 1])
+    if not (isinstance(b, list) and len(b) == 3 and all(v in (1, -1) for v in b)):
+        got = repr(b) if isinstance(b, list) else type_name(b)
+        raise t.error("branches", f"expected three entries, each +1 or -1, got {got}")
+    if any(isinstance(v, bool) for v in b):
+        raise t.error("branches", "entries must be the integers 1 or -1, not booleans")
+    return (int(b[0]), int(b[1]), int(b[2]))
+
+
+def _robot(t: TomlTable) -> RobotSpec:
+    model = t.string("model", choices=("tsai_tahmasebi", "gough_stewart"))
+    if model == "gough_stewart":
+        return _gough_stewart(t)
+    general = ("platform_points_m", "revolute_axes", "limb_lengths_m")
+    symmetric = ("platform_radius_m", "limb_length_m")
+    given_general = [k for k in general if t.has(k)]
+    given_symmetric = [k for k in symmetric if t.has(k)]
+    branches = read_branches(t)
+    if given_general and given_symmetric:
+        raise t.error(
+            given_general[0],
+            "give either the symmetric design (platform_radius_m, limb_length_m) or the general "
+            "one (platform_points_m, revolute_axes, limb_lengths_m), not both",
+        )
+    if given_general:
+        axes = t.array("revolute_axes", (3, 3))
+        norms = np.linalg.norm(axes, axis=1)
+        if np.any(np.abs(norms - 1) > 1e-6):
+            raise t.error("revolute_axes", f"each axis must be a unit vector, norms {norms}")
+        lengths = t.array("limb_lengths_m", (3,), unit="m")
+        if np.any(lengths <= 0) or np.any(lengths > MAX_LENGTH_M):
+            raise t.error("limb_lengths_m", f"must be in (0, {MAX_LENGTH_M:g}] m, got {lengths}")
+        spec = TsaiTahmasebiSpec(
+            branches=branches,
+            platform_points=_points(t, "platform_points_m", 3),
+            revolute_axes=axes,
+            limb_lengths=lengths,
+            characteristic_length=_length(t, "characteristic_length_m", None),
+        )
+    else:
+        spec = TsaiTahmasebiSpec(
+            branches=branches,
+            platform_radius=_length(t, "platform_radius_m"),
+            limb_length=_length(t, "limb_length_m"),
+        )
+        t.known.update((*general, "characteristic_length_m"))
+        if t.has("characteristic_length_m"):
+            raise t.error(
+                "characteristic_length_m", "only used with the general design (platform_points_m)"
+            )
+    t.finish()
+    return spec
+
+
+def _gough_stewart(t: TomlTable) -> GoughStewartSpec:
+    general = ("base_points_m", "platform_points_m")
+    symmetric = ("base_radius_m", "platform_radius_m", "base_half_angle_deg")
+    symmetric += ("platform_half_angle_deg",)
+    given_general = [k for k in general if t.has(k)]
+    given_symmetric = [k for k in symmetric if t.has(k)]
+    if given_general and given_symmetric:
+        raise t.error(
+            given_general[0],
+            "give either the symmetric design (base_radius_m, platform_radius_m, ...) or the "
+            "joint points (base_points_m, platform_points_m), not both",
+        )
+    if given_general:
+        spec = GoughStewartSpec(
+            base_points=_points(t, "base_points_m", 6),
+            platform_points=_points(t, "platform_points_m", 6),
+        )
+    else:
+        half = dict(low=0.0, low_open=True, high=60.0, high_open=True, unit="deg")
+        spec = GoughStewartSpec(
+            base_radius=_length(t, "base_radius_m"),
+            platform_radius=_length(t, "platform_radius_m"),
+            base_half_angle=math.radians(t.number("base_half_angle_deg", 10.0, **half)),
+            platform_half_angle=math.radians(t.number("platform_half_angle_deg", 10.0, **half)),
+        )
+    t.known.update(("branches", *general))
+    if t.has("branches"):
+        raise t.error("branches", "a Gough-Stewart robot has no IK branches; remove the key")
+    t.finish()
+    return spec
+
+
+def _points(t: TomlTable, key: str, n: int) -> np.ndarray:
+    pts = t.array(key, (n, 3), unit="m")
+    if np.abs(pts).max() > MAX_LENGTH_M:
+        raise t.error(key, "lengths are in metres; this looks like millimetres")
+    return pts
+
+
+def _limits(t: TomlTable) -> MotorLimits:
+    def per_axis(key: str, unit: str, default: Any = MISSING, positive: bool = True) -> Any:
+        v = t.array(key, (6,), default, unit=unit, scalar_ok=True)
+        if v is None or v is default:
+            return v
+        if positive and np.any(np.asarray(v) <= 0):
+            raise t.error(key, f"must be positive{in_unit(unit)}, got {v}")
+        return v
+
+    def per_foot(key: str, unit: str) -> Any:
+        v = t.array(key, (3,), None, unit=unit, scalar_ok=True)
+        if v is not None and np.any(np.asarray(v) <= 0):
+            raise t.error(key, f"must be positive{in_unit(unit)}, got {v}")
+        return v
+
+    kwargs = dict(
+        velocity=per_axis("velocity_m_per_s", "m/s"),
+        acceleration=per_axis("acceleration_m_per_s2", "m/s^2"),
+        lower=per_axis("lower_m", "m", -np.inf, positive=False),
+        upper=per_axis("upper_m", "m", np.inf, positive=False),
+        jerk=per_axis("jerk_m_per_s3", "m/s^3", None),
+        foot_speed=per_foot("foot_speed_m_per_s", "m/s"),
+        foot_acceleration=per_foot("foot_acceleration_m_per_s2", "m/s^2"),
+    )
+    regions = []
+    region_tables = t.tables("foot_regions")
+    for r in region_tables:
+        if r.has("vertices_m"):
+            v = r.raw("vertices_m")
+            if not (isinstance(v, list) and len(v) >= 3):
+                raise r.error("vertices_m", "expected a list of at least 3 [x, y] vertices in m")
+            verts = r.array("vertices_m", (len(v), 2), unit="m")
+            try:
+                regions.append(FootPolygon(verts))
+            except InvalidLimitsError as exc:
+                raise r.error("vertices_m", str(exc)) from None
+        else:
+            r.known.add("vertices_m")
+            center = r.array("center_m", (2,), unit="m")
+            radius = _length(r, "radius_m")
+            regions.append(FootDisk((float(center[0]), float(center[1])), radius))
+        r.finish()
+    if region_tables and len(region_tables) != 3:
+        raise t.error("foot_regions", f"expected one region per foot (3), got {len(regions)}")
+    if regions:
+        kwargs["foot_regions"] = tuple(regions)
+    t.finish()
+    try:
+        return MotorLimits(**kwargs)
+    except InvalidLimitsError as exc:
+        key = {"lower/upper": "lower_m"}.get(exc.name, exc.name)
+        raise t.error(key, str(exc)) from None
+
+
+def _margin(t: TomlTable) -> SingularityMargin:
+    unit_interval = dict(low=0.0, high=1.0, high_open=True)
+    inverse = t.number("inverse", **unit_interval)
+    forward = t.number("forward", **unit_interval)
+    t.finish()
+    return SingularityMargin(inverse=inverse, forward=forward)
+
+
+def _bounds(t: TomlTable) -> PlatformBounds:
+    z_min = t.number("z_min_m", -math.inf, unit="m")
+    z_max = t.number("z_max_m", math.inf, unit="m")
+    if z_min >= z_max:
+        raise t.error("z_max_m", f"must be above z_min_m ({z_min:g} m), got {z_max:g} m")
+    tilt = t.number("tilt_max_deg", 180.0, low=0.0, low_open=True, high=180.0, unit="deg")
+    cone = t.number("spherical_cone_deg", None, low=0.0, low_open=True, high=180.0, unit="deg")
+    t.finish()
+    return PlatformBounds(
+        z_min=z_min,
+        z_max=z_max,
+        tilt_max=math.radians(tilt),
+        spherical_cone=None if cone is None else math.radians(cone),
+    )
+
+
+def _fixed_path(t: TomlTable) -> FixedPath:
+    shape = t.string("shape", choices=("circle", "polyline"))
+    samples = t.integer("samples", 100, low=10)
+    if shape == "circle":
+        center = t.array("center_m", (3,), unit="m")
+        radius = _length(t, "radius_m")
+        rotvec = _rotvec(t, required=False)
+        start = t.number("start_angle_deg", 0.0, unit="deg")
+        sweep = t.number("sweep_deg", 360.0, unit="deg")
+        if sweep == 0:
+            raise t.error("sweep_deg", "must not be zero")
+        t.known.add("vertices")
+        t.finish()
+        return FixedPath(
+            shape="circle",
+            samples=samples,
+            center=center,
+            radius=radius,
+            rotvec=np.zeros(3) if rotvec is None else rotvec,
+            start_angle=math.radians(start),
+            sweep=math.radians(sweep),
+        )
+    vertices = tuple(_pose(v) for v in t.tables("vertices"))
+    if len(vertices) < 2:
+        raise t.error("vertices", f"a polyline needs at least 2 vertex poses, got {len(vertices)}")
+    for i in range(len(vertices) - 1):
+        if _coincide(vertices[i], vertices[i + 1]):
+            raise t.error(f"vertices[{i + 1}]", "repeats the previous vertex")
+    t.known.update(("center_m", "radius_m", "rotvec_deg", "start_angle_deg", "sweep_deg"))
+    t.finish()
+    return FixedPath(shape="polyline", samples=samples, vertices=vertices)
+
+
+def _coincide(a: PoseSpec, b: PoseSpec) -> bool:
+    """True when two poses are the same (positions and rotation matrices equal to ``allclose``)."""
+    return np.allclose(a.position, b.position) and np.allclose(exp_so3(a.rotvec), exp_so3(b.rotvec))
+
+
+def _task(t: TomlTable) -> Task:
+    kind = t.string("kind", choices=("point_to_point", "waypoints", "fixed_path"))
+    if kind == "fixed_path":
+        path = _fixed_path(t.table("path"))
+        for key in ("start", "goal", "waypoints"):
+            if t.has(key):
+                raise t.error(key, "kind 'fixed_path' takes its poses from [task.path]; remove it")
+        t.finish()
+        first = path.poses(samples=path.samples)
+        spec = [PoseSpec(first.position[i], log_so3(first.rotation[i])) for i in (0, -1)]
+        return Task(kind=kind, start=spec[0], goal=spec[1], path=path)
+    start = _pose(t.table("start"))
+    goal = _pose(t.table("goal"))
+    waypoints = tuple(_pose(w) for w in t.tables("waypoints"))
+    if kind == "waypoints" and not waypoints:
+        raise t.error("waypoints", "kind 'waypoints' needs at least one [[task.waypoints]] pose")
+    if kind == "point_to_point" and waypoints:
+        raise t.error("waypoints", "kind 'point_to_point' takes no waypoints; use 'waypoints'")
+    if t.has("path"):
+        raise t.error("path", f"kind {kind!r} takes no fixed path; use kind 'fixed_path'")
+    names = ["start", *(f"waypoints[{i}]" for i in range(len(waypoints))), "goal"]
+    poses = (start, *waypoints, goal)
+    for i in range(1, len(poses)):
+        if _coincide(poses[i - 1], poses[i]):
+            raise t.error(
+                names[i],
+                f"repeats the previous pose (task.{names[i - 1]}): there is nothing to plan "
+                "between them; move or drop it",
+            )
+    t.finish()
+    return Task(kind=kind, start=start, goal=goal, waypoints=waypoints)
+
+
+def _planner(t: TomlTable | None) -> PlannerSettings:
+    if t is None:
+        return PlannerSettings()
+    d = PlannerSettings()
+    s = PlannerSettings(
+        knots=t.integer("knots", d.knots, low=4),
+        objective=t.string("objective", d.objective, choices=_OBJECTIVES),
+        duration=t.number("duration_s", None, low=0.0, low_open=True, unit="s"),
+        effort_weight=t.number("effort_weight", d.effort_weight, low=0.0),
+        margin_weight=t.number("margin_weight", d.margin_weight, low=0.0),
+    )
+    if s.objective != "time" and s.duration is None:
+        raise t.error("duration_s", f"objective {s.objective!r} needs a fixed duration in s")
+    t.finish()
+    return s
+
+
+def _controller(t: TomlTable | None) -> ControllerSettings:
+    if t is None:
+        return ControllerSettings()
+    d = ControllerSettings()
+    positive = dict(low=0.0, low_open=True)
+    nonneg = dict(low=0.0)
+    s = ControllerSettings(
+        rate=t.number("rate_hz", d.rate, high=1e5, unit="Hz", **positive),
+        solver=t.string("solver", d.solver, choices=_SOLVERS),
+        position_gain=t.number("position_gain_per_s", d.position_gain, unit="1/s", **positive),
+        orientation_gain=t.number(
+            "orientation_gain_per_s", d.orientation_gain, unit="1/s", **positive
+        ),
+        barrier_gain=t.number("barrier_gain_per_s", d.barrier_gain, unit="1/s", **positive),
+        motor_lag=t.number("motor_lag_s", d.motor_lag, unit="s", **nonneg),
+        noise_position=t.number("noise_position_m", d.noise_position, unit="m", **nonneg),
+        noise_orientation=t.number(
+            "noise_orientation_rad", d.noise_orientation, unit="rad", **nonneg
+        ),
+        settle=t.number("settle_s", d.settle, unit="s", **nonneg),
+        seed=t.integer("seed", d.seed, low=0),
+    )
+    t.finish()
+    return s
+
+
+def _output(t: TomlTable | None) -> OutputSettings:
+    if t is None:
+        return OutputSettings()
+    s = OutputSettings(
+        sample_rate=t.number(
+            "sample_rate_hz", OutputSettings.sample_rate, low=0, low_open=True, high=1e5, unit="Hz"
+        )
+    )
+    t.finish()
+    return s
+
+
+# --------------------------------------------------------------------------------------------
+# loading
+
+
+def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> Scenario:
+    """Load and validate a scenario file.
+
+    Parameters
+    ----------
+    path
+        The ``.toml`` file.
+    check_poses
+        Build the robot and check that the start, goal, waypoints and path poses are reachable
+        (closed-form inverse kinematics) and hold the travel limits and the singularity margin.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the dotted key (e.g. ``limits.velocity_m_per_s``, ``task.goal``) and
+        what was expected.
+    """
+    path = Path(path)
+    root = TomlTable.from_file(path)
+    meta = root.table("scenario", {})
+    name = meta.string("name", path.stem)
+    description = meta.string("description", "")
+    meta.finish()
+
+    robot = _robot(root.table("robot"))
+    limits = _limits(root.table("limits"))
+    margin = _margin(root.table("margin"))
+    bounds_table = root.table("bounds", None)
+    bounds = None if bounds_table is None else _bounds(bounds_table)
+    task = _task(root.table("task"))
+    if task.kind == "fixed_path" and limits.jerk is not None:
+        raise ScenarioError(
+            str(path),
+            "limits.jerk_m_per_s3",
+            "a fixed_path task is timed to second order (velocity and acceleration), which "
+            "cannot hold a jerk limit; remove the key or use kind 'point_to_point'/'waypoints'",
+        )
+    scenario = Scenario(
+        path=path,
+        name=name,
+        description=description,
+        robot=robot,
+        limits=limits,
+        margin=margin,
+        bounds=bounds,
+        task=task,
+        planner=_planner(root.table("planner", None)),
+        controller=_controller(root.table("controller", None)),
+        output=_output(root.table("output", None)),
+    )
+    root.finish()
+    if check_poses:
+        check_scenario_poses(scenario)
+    return scenario
+
+
+def check_scenario_poses(scenario: Scenario) -> None:
+    """Check that the task's poses are reachable and hold the limits and the margin.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the ``robot`` table when the model cannot be built, or the pose's key
+        (``task.start``, ``task.goal``, ``task.waypoints[i]``, ``task.path``) otherwise.
+    """
+    path = str(scenario.path)
+    try:
+        model = scenario.build_model()
+    except ScrewkinError as exc:
+        raise ScenarioError(path, "robot", f"not a valid design: {exc}") from None
+    task = scenario.task
+    named: list[tuple[str, Pose]] = []
+    if task.path is not None:
+        poses = task.path.poses(scenario.robot.size)
+        named += [
+            (f"task.path (s = {i / (len(poses) - 1):.3f})", poses[i]) for i in range(len(poses))
+        ]
+    else:
+        named.append(("task.start", task.start.to_pose()))
+        named += [(f"task.waypoints[{i}]", w.to_pose()) for i, w in enumerate(task.waypoints)]
+        named.append(("task.goal", task.goal.to_pose()))
+    for key, pose in named:
+        _check_pose(scenario, model, key, pose)
+
+
+def _check_pose(scenario: Scenario, model: Any, key: str, pose: Pose) -> None:
+    path = str(scenario.path)
+    try:
+        broken = pose_violations(model, scenario.limits, scenario.margin, scenario.bounds, pose)
+    except ScrewkinError as exc:
+        raise ScenarioError(path, key, f"the robot cannot reach this pose: {exc}") from None
+    if broken:
+        raise ScenarioError(path, key, "the pose breaks the robot's limits: " + "; ".join(broken))

@@ -1,0 +1,170 @@
+"""``screwplan sweep SWEEP.toml -o DIR``: the command-line front of :mod:`planner.app.sweep_runner`.
+
+Registered by :func:`planner.app.cli.build_parser` through :func:`add_sweep_parser`. Exit codes as
+the rest of ``screwplan``: 0 done (failed designs are recorded in the table, not an error), 1 the
+sweep could not run (Dask missing, scheduler unreachable) or every design failed, 2 bad input (a
+sweep or scenario file, or an argument; the message names the file and the key).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+from ._cli_common import EXIT_FAILED, EXIT_OK, BadInputError, console, err, output_dir, slug
+
+__all__ = ["add_sweep_parser", "run_sweep_command"]
+
+
+def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
+    """Add the ``sweep`` subcommand to ``screwplan``'s subparsers."""
+    p = sub.add_parser(
+        "sweep",
+        help="evaluate a design sweep (on Dask); results table, Pareto front and plots",
+        description="Evaluate every design of a sweep file on a local Dask cluster (default), an "
+        "existing one (--scheduler) or serially; write results.csv (and results.parquet with "
+        "pyarrow), pareto.csv and plots. Rerun the same command to resume an interrupted sweep.",
+    )
+    p.add_argument("sweep", type=Path, metavar="SWEEP", help="the sweep file (.toml)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output folder (default ./screwplan-out/sweep-<name>/); rerun into it to resume",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of an existing Dask scheduler (e.g. tcp://host:8786)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="worker processes of the local cluster (default: this machine's cores)",
+    )
+    p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
+    p.add_argument(
+        "--batch-size", type=int, default=None, metavar="N", help="designs per task (default: file)"
+    )
+    p.add_argument("--restart", action="store_true", help="discard earlier results in DIR")
+    p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    p.set_defaults(func=run_sweep_command)
+    return p
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """Run ``screwplan sweep`` with parsed arguments; return the exit code.
+
+    Raises
+    ------
+    BadInputError, ScenarioError
+        On a bad argument or sweep file; :func:`planner.app.cli.main` reports them with exit code 2.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .sweep import load_sweep
+    from .sweep_runner import run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise BadInputError(f"--workers: expected a positive number of workers, got {args.workers}")
+    if args.batch_size is not None and args.batch_size < 1:
+        raise BadInputError(f"--batch-size: expected a positive integer, got {args.batch_size}")
+    if args.serial and (args.scheduler or args.workers):
+        raise BadInputError("--serial runs without Dask; drop --scheduler/--workers or --serial")
+    spec = load_sweep(args.sweep)
+    out = output_dir(args.output or Path("screwplan-out") / f"sweep-{slug(spec.name, 'sweep')}")
+
+    stdout = console()
+    where = (
+        "serially"
+        if args.serial
+        else f"on {args.scheduler}"
+        if args.scheduler
+        else f"on a local Dask cluster ({args.workers or os.cpu_count()} workers)"
+    )
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} designs"),
+        TextColumn("{task.fields[failed]} failed"),
+        TimeElapsedColumn(),
+        console=console(stderr=True),
+    )
+    with progress:
+        task = progress.add_task(f"sweep {spec.name}", total=None, failed=0)
+
+        def report(done: int, total: int, failed: int) -> None:
+            progress.update(task, completed=done, total=total, failed=failed)
+
+        try:
+            outcome = run_sweep(
+                spec,
+                out,
+                executor="serial" if args.serial else "dask",
+                scheduler=args.scheduler,
+                n_workers=args.workers,
+                batch_size=args.batch_size,
+                progress=report,
+                restart=args.restart,
+            )
+        except KeyboardInterrupt:
+            err(f"the results so far are in {out}; rerun the same command to resume")
+            raise
+
+    rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
+    stdout.print(
+        f"{spec.name}: {outcome.evaluated} designs evaluated {where} in {outcome.elapsed:.1f} s "
+        f"({rate:.1f} designs/s), {outcome.skipped} already done, {outcome.failed} failed"
+    )
+    if not args.no_plots and outcome.table:
+        outcome.files.update(_plots(spec, outcome, out))
+    _print_front(stdout, spec, outcome)
+    stdout.print("wrote " + ", ".join(str(p) for p in outcome.files.values()))
+    ok = [r for r in outcome.table if r["status"] == "ok"]
+    if outcome.table and not ok:
+        err("every design failed; see the error column of " + str(outcome.files["results"]))
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _plots(spec: Any, outcome: Any, out: Path) -> dict[str, Path]:
+    from . import plots
+    from .sweep_plots import parameters_figure, pareto_figure
+
+    return {
+        "pareto_plot": plots.save(
+            pareto_figure(spec, outcome.table, outcome.front), out / "pareto.png"
+        ),
+        "parameters_plot": plots.save(
+            parameters_figure(spec, outcome.table, outcome.front), out / "parameters.png"
+        ),
+    }
+
+
+def _print_front(console: Any, spec: Any, outcome: Any, limit: int = 15) -> None:
+    from rich.table import Table
+
+    if not outcome.front:
+        feasible = sum(1 for r in outcome.table if r["status"] == "ok" and r["feasible"])
+        console.print(f"no Pareto front: {feasible} designs hold every constraint")
+        return
+    rows = [r for r in outcome.table if r["design_id"] in set(outcome.front)]
+    first = spec.pareto[0]
+    rows.sort(key=lambda r: r[first], reverse=spec.senses()[0] == "max")
+    table = Table(title=f"Pareto front: {len(rows)} designs (best {first} first)")
+    table.add_column("design", justify="right")
+    params = [p.name for p in spec.parameters]
+    for name in (*params, *spec.pareto):
+        table.add_column(name, justify="right")
+    for r in rows[:limit]:
+        table.add_row(str(r["design_id"]), *(f"{r[c]:.4g}" for c in (*params, *spec.pareto)))
+    console.print(table)
+    if len(rows) > limit:
+        console.print(f"... and {len(rows) - limit} more in {outcome.files.get('pareto')}")

@@ -1,0 +1,302 @@
+"""Closed-loop simulation of a resolved-rate controller driving a parallel manipulator.
+
+Each tick ``k`` (period ``dt = controller.dt``):
+
+1. the platform pose is measured, optionally with Gaussian noise (``noise`` std, m on the
+   position and rad on a left rotation increment ``exp([n]x) R``); the motor positions are
+   measured exactly (encoders);
+2. the controller returns the command ``u_k`` for the reference at ``t_k`` (a fixed target, or
+   ``trajectory.pose_at(t_k)`` with ``trajectory.twist_at(t_k)`` as feedforward; after the
+   trajectory ends its last pose is held);
+3. the motors follow the command held for one tick, exactly (``q += dt u``) or through a
+   first-order lag ``tau v' = u - v`` integrated exactly for the zero-order hold,
+
+   .. math::  \\alpha = e^{-dt/\\tau},
+              \\quad q_{k+1} = q_k + dt\\,u_k + \\tau(1-\\alpha)(v_k - u_k),
+              \\quad v_{k+1} = u_k + \\alpha (v_k - u_k);
+
+4. the platform follows through ``model.forward_kinematics(q_{k+1}, guess=pose_k)``, which
+   keeps the assembly mode of the previous pose.
+
+The result holds the true trajectories, tracking errors, margins, active-limit counts, tick
+times and every hard-limit or margin violation found (with ``tol = 1e-9``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from screwkin.errors import ScrewkinError
+from screwkin.pose import Pose, exp_so3, log_so3
+
+from ..errors import InvalidStateError
+
+__all__ = ["SimulationResult", "simulate"]
+
+#: Tolerance of the violation checks (m, m/s, m/s^2, margin units).
+VIOLATION_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Outcome of :func:`simulate` over ``N`` ticks (fewer if the run stopped early).
+
+    Attributes
+    ----------
+    times
+        ``(N + 1,)`` s.
+    q
+        True motor positions ``(N + 1, n)``, m.
+    qdot
+        Commands ``(N, n)``, m/s (held over ``[t_k, t_k+1)``).
+    motor_velocity
+        True motor velocities ``(N + 1, n)`` (equal to the commands without lag).
+    positions, rotations
+        True platform poses, ``(N + 1, 3)`` m and ``(N + 1, 3, 3)``.
+    position_error, orientation_error
+        Distance ``|p_ref - p|`` (m) and angle ``|log(R_ref R^T)|`` (rad) to the reference at
+        each time, ``(N + 1,)``.
+    margins
+        True ``[inverse_margins; forward_margin]`` at each pose, ``(N + 1, n_limbs + 1)``.
+    active_counts
+        Number of active hard constraints per tick, ``(N,)``.
+    statuses
+        Ticks per controller status (``"solved"``, ``"relaxed"``, ``"fallback"``).
+    tick_times
+        Wall time of each ``controller.step`` call, ``(N,)`` s.
+    violations
+        Descriptions of every hard limit (travel, velocity, acceleration, foot limits) and
+        margin broken by the true motion, beyond ``1e-9``; empty when all held.
+    failure
+        Why the run stopped early (e.g. forward kinematics failed), else ``None``.
+    """
+
+    times: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    motor_velocity: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    margins: np.ndarray
+    active_counts: np.ndarray
+    statuses: dict[str, int]
+    tick_times: np.ndarray
+    violations: list[str]
+    failure: str | None
+
+    @property
+    def poses(self) -> Pose:
+        """The true platform poses as a batched :class:`~screwkin.pose.Pose`."""
+        return Pose(self.positions, self.rotations)
+
+    @property
+    def completed(self) -> bool:
+        """True when every tick ran."""
+        return self.failure is None
+
+
+def _noise_std(noise: Any) -> tuple[float, float]:
+    if noise is None:
+        return 0.0, 0.0
+    arr = np.broadcast_to(np.asarray(noise, dtype=float), (2,))
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InvalidStateError("noise", f"must be >= 0 (m, rad), got {noise!r}")
+    return float(arr[0]), float(arr[1])
+
+
+def _outcome_reader(controller: Any) -> Callable[[], tuple[str, int]]:
+    """``() -> (status, n_active)`` of the controller's last tick: from the cheap accessors
+    ``last_status`` / ``last_n_active`` when it has them (no report is built), else from
+    ``controller.last``."""
+    if hasattr(controller, "last_status") and hasattr(controller, "last_n_active"):
+        return lambda: (controller.last_status, controller.last_n_active)
+
+    def from_report() -> tuple[str, int]:
+        last = controller.last
+        return last.status, last.n_active
+
+    return from_report
+
+
+def simulate(
+    model: Any,
+    controller: Any,
+    trajectory_or_target: Any,
+    duration: float | None = None,
+    q0: Any = None,
+    pose0: Pose | None = None,
+    motor_lag: float | None = None,
+    noise: Any = None,
+    seed: int = 0,
+) -> SimulationResult:
+    """Run ``controller`` in closed loop on ``model`` (see the module docstring).
+
+    Parameters
+    ----------
+    model
+        The robot (``forward_kinematics``, ``inverse_kinematics``, ``evaluate``).
+    controller
+        A :class:`~planner.control.rrc.ResolvedRateController` (``step``, ``dt``, ``limits``,
+        ``margin``, and ``last_status`` / ``last_n_active`` or ``last``).
+    trajectory_or_target
+        A fixed target :class:`~screwkin.pose.Pose`, or a trajectory (anything with
+        ``duration``, ``pose_at(t)`` and ``twist_at(t)``).
+    duration
+        Simulated time, s; default the trajectory's duration (required for a fixed target).
+    q0, pose0
+        Start motors and pose. With only ``pose0``, ``q0`` is its inverse kinematics; with both,
+        the platform starts at ``forward_kinematics(q0, pose0)``; a trajectory's first pose is
+        the default ``pose0``.
+    motor_lag
+        First-order time constant of the motors, s (``None`` or 0: ideal motors).
+    noise
+        Std of the pose measurement: one number for both, or ``(metres, radians)``.
+    seed
+        Seed of the noise generator.
+
+    Raises
+    ------
+    InvalidStateError
+        On a missing duration or start pose, or a bad ``motor_lag`` / ``noise``.
+    """
+    dt = float(controller.dt)
+    is_target = isinstance(trajectory_or_target, Pose)
+    if not is_target and not all(
+        hasattr(trajectory_or_target, a) for a in ("duration", "pose_at", "twist_at")
+    ):
+        raise InvalidStateError(
+            "trajectory_or_target", "expected a Pose or a trajectory (duration, pose_at, twist_at)"
+        )
+    if duration is None:
+        if is_target:
+            raise InvalidStateError("duration", "a fixed target needs a duration (s)")
+        duration = float(trajectory_or_target.duration)
+    if not (math.isfinite(duration) and duration > 0):
+        raise InvalidStateError("duration", f"must be positive, got {duration!r}")
+    if pose0 is None:
+        if is_target:
+            raise InvalidStateError("pose0", "a fixed target needs a start pose")
+        pose0 = trajectory_or_target.pose_at(0.0)
+    lag = 0.0 if motor_lag is None else float(motor_lag)
+    if not (math.isfinite(lag) and lag >= 0):
+        raise InvalidStateError("motor_lag", f"must be >= 0 s, got {motor_lag!r}")
+    sig_p, sig_r = _noise_std(noise)
+    rng = np.random.default_rng(seed)
+
+    n_ticks = math.ceil(duration / dt - 1e-9)
+    noise_draws = rng.standard_normal((n_ticks, 6)) if (sig_p > 0 or sig_r > 0) else None
+    times = np.arange(n_ticks + 1) * dt
+    # References, sampled once (batched calls are much cheaper than one per tick).
+    if is_target:
+        ref_p = np.broadcast_to(trajectory_or_target.position, (n_ticks + 1, 3))
+        ref_R = np.broadcast_to(trajectory_or_target.rotation, (n_ticks + 1, 3, 3))
+        ref_tw = np.zeros((n_ticks + 1, 6))
+    else:
+        T = float(trajectory_or_target.duration)
+        tt = np.minimum(times, T)
+        ref = trajectory_or_target.pose_at(tt)
+        ref_p, ref_R = np.asarray(ref.position), np.asarray(ref.rotation)
+        ref_tw = np.array(trajectory_or_target.twist_at(tt), dtype=float)
+        ref_tw[times > T] = 0.0
+
+    if q0 is None:
+        q = np.array(model.inverse_kinematics(pose0), dtype=float)
+        pose = pose0
+    else:
+        q = np.array(q0, dtype=float).reshape(-1)
+        pose = model.forward_kinematics(q, pose0)
+    n = q.shape[0]
+    alpha = math.exp(-dt / lag) if lag > 0 else 0.0
+
+    Q = np.empty((n_ticks + 1, n))
+    V = np.empty((n_ticks + 1, n))
+    U = np.empty((n_ticks, n))
+    P = np.empty((n_ticks + 1, 3))
+    R = np.empty((n_ticks + 1, 3, 3))
+    active = np.zeros(n_ticks, dtype=np.int64)
+    tick = np.zeros(n_ticks)
+    statuses: dict[str, int] = {}
+    v = np.zeros(n)
+    Q[0], V[0], P[0], R[0] = q, v, pose.position, pose.rotation
+    outcome = _outcome_reader(controller)
+    failure = None
+    k_done = 0
+    for k in range(n_ticks):
+        meas = pose
+        if sig_p > 0 or sig_r > 0:
+            e = noise_draws[k]
+            meas = Pose(pose.position + sig_p * e[:3], exp_so3(sig_r * e[3:]) @ pose.rotation)
+        target = trajectory_or_target if is_target else Pose(ref_p[k], ref_R[k])
+        t0 = time.perf_counter()
+        u = controller.step(q, meas, target, None if is_target else ref_tw[k])
+        tick[k] = time.perf_counter() - t0
+        status, active[k] = outcome()
+        statuses[status] = statuses.get(status, 0) + 1
+        if lag > 0:
+            q = q + dt * u + lag * (1 - alpha) * (v - u)
+            v = u + alpha * (v - u)
+        else:
+            q = q + dt * u
+            v = u
+        U[k] = u
+        try:
+            pose = model.forward_kinematics(q, pose)
+        except ScrewkinError as exc:
+            failure = f"forward kinematics failed at t = {times[k + 1]:.4f} s: {exc}"
+            Q[k + 1], V[k + 1] = q, v
+            break
+        Q[k + 1], V[k + 1], P[k + 1], R[k + 1] = q, v, pose.position, pose.rotation
+        k_done = k + 1
+    N = k_done
+    Q, V, U, P, R = Q[: N + 1], V[: N + 1], U[:N], P[: N + 1], R[: N + 1]
+    margins = np.empty((N + 1, int(model.n_limbs) + 1))
+    batch = model.evaluate_batch(P, R) if hasattr(model, "evaluate_batch") else None
+    if batch is not None and bool(np.all(batch.reachable)):
+        margins[:, :-1] = batch.inverse_margins
+        margins[:, -1] = batch.forward_margin
+    else:
+        for k in range(N + 1):
+            st = model.evaluate(Pose(P[k], R[k]))
+            margins[k, :-1] = st.inverse_margins
+            margins[k, -1] = st.forward_margin
+    pos_err = np.linalg.norm(ref_p[: N + 1] - P, axis=1)
+    rot_err = np.linalg.norm(log_so3(ref_R[: N + 1] @ np.swapaxes(R, -1, -2)), axis=1)
+
+    limits = controller.limits
+    qddot = np.diff(np.vstack([np.zeros((1, n)), U]), axis=0) / dt if N else None
+    violations = limits.violations(q=Q, qdot=U if N else None, tol=VIOLATION_TOLERANCE)
+    if qddot is not None:
+        # acceleration of the command, judged against a_max with the tolerance in m/s (the
+        # controller's bound is |u_k - u_k-1| <= a dt)
+        violations += [
+            s
+            for s in limits.violations(qddot=qddot, tol=VIOLATION_TOLERANCE / dt)
+            if s.startswith(("qddot", "acceleration"))
+        ]
+    violations += controller.margin.violations(
+        margins[:, :-1], margins[:, -1], tol=VIOLATION_TOLERANCE
+    )
+    return SimulationResult(
+        times=times[: N + 1],
+        q=Q,
+        qdot=U,
+        motor_velocity=V,
+        positions=P,
+        rotations=R,
+        position_error=pos_err,
+        orientation_error=rot_err,
+        margins=margins,
+        active_counts=active[:N],
+        statuses=statuses,
+        tick_times=tick[:N],
+        violations=violations,
+        failure=failure,
+    )

@@ -1,0 +1,455 @@
+"""The trajectory result: sampling of poses, twists, motor setpoints and margins; export.
+
+Two representations share one interface (:class:`Trajectory`):
+
+* :class:`KnotTrajectory` (``Trajectory.from_knots``): knots of pose, twist and optionally twist
+  rate, as the trajectory optimiser produces. Between knots ``k`` and ``k+1`` (duration ``h``)
+  the position is a Hermite polynomial and the orientation is
+  ``R(t) = exp([phi(t)]x) R_k``, ``phi`` a Hermite polynomial in the tangent space at knot
+  ``k`` with ``phi(0) = 0``, ``phi(h) = log(R_{k+1} R_k^T)`` and derivatives that reproduce the
+  knot twists through the left Jacobian (``omega = J_l(phi) phidot``). Without twist rates the
+  segments are cubic (C1); with them they are quintic and match the rates too (C2).
+  Motor coordinates come from the model's inverse kinematics of the interpolated pose, motor
+  velocities from ``qdot = M xdot`` with ``M = Jq^-1 Jx``, and accelerations from
+  ``qddot = M xddot + (DM[xdot]) xdot`` where the directional derivative of ``M`` along the
+  twist is a central difference of ``M`` at the poses moved by ``+-eps`` along the twist
+  (relative accuracy about 1e-9).
+* :class:`PathTrajectory` (``Trajectory.from_path``): a
+:class:`~planner.trajectory.path.SplinePath` and a
+  :class:`~planner.trajectory.path.PathTiming` ``s(t)``, as the time-optimal solver produces. Motor
+  values
+  are exact derivatives of the path spline: ``qdot = q'(s) sdot``,
+  ``qddot = q'(s) sddot + q''(s) sdot^2``.
+
+Times are seconds from the start, in ``[0, duration]``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from screwkin.errors import InvalidInputError
+from screwkin.pose import Pose, exp_so3, log_so3
+
+from ._interp import (
+    hermite_coefficients,
+    left_jacobian,
+    left_jacobian_derivative,
+    polynomial_derivatives,
+)
+from .path import PathTiming, SplinePath, stack_poses
+
+__all__ = ["KnotTrajectory", "PathTrajectory", "Trajectory", "TrajectorySample"]
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """A trajectory evaluated at ``N`` times.
+
+    Attributes
+    ----------
+    times
+        ``(N,)`` s.
+    poses
+        Batched :class:`~screwkin.pose.Pose` ``(N,)``.
+    q, qdot, qddot
+        Motor coordinates and their first two time derivatives, ``(N, n_motors)`` (m, m/s,
+        m/s^2 for the shipped robots).
+    twists
+        Platform twists ``[omega; v_P]``, ``(N, 6)``, rad/s and m/s.
+    inverse_margins
+        ``(N, n_limbs)`` per-limb inverse margins (dimensionless).
+    forward_margin
+        ``(N,)`` forward margin (dimensionless).
+    """
+
+    times: np.ndarray
+    poses: Pose
+    q: np.ndarray
+    qdot: np.ndarray
+    qddot: np.ndarray
+    twists: np.ndarray
+    inverse_margins: np.ndarray
+    forward_margin: np.ndarray
+
+
+class Trajectory(ABC):
+    """A timed motion of the platform with its motor setpoints.
+
+    Subclasses provide the pose/twist and motor evaluation; this class validates times,
+    computes margins and exports. Build one with :meth:`from_knots` or :meth:`from_path`.
+    """
+
+    model: Any
+
+    @property
+    @abstractmethod
+    def duration(self) -> float:
+        """Total time, s."""
+
+    @property
+    @abstractmethod
+    def knot_times(self) -> np.ndarray:
+        """Times of the knots (or of the timing's gridpoints), s."""
+
+    @abstractmethod
+    def _pose_twist(self, t: np.ndarray) -> tuple[Pose, np.ndarray]:
+        """Poses and twists at validated 1-D times."""
+
+    @abstractmethod
+    def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Poses, twists, q, qdot, qddot at validated 1-D times."""
+
+    @classmethod
+    def from_knots(
+        cls,
+        model: Any,
+        times: Any,
+        poses: Pose | Sequence[Pose],
+        twists: Any,
+        twist_rates: Any = None,
+    ) -> KnotTrajectory:
+        """Hermite trajectory on SE(3) through knots (see :class:`KnotTrajectory`)."""
+        return KnotTrajectory(model, times, poses, twists, twist_rates)
+
+    @classmethod
+    def from_path(cls, model: Any, path: SplinePath | Any, timing: PathTiming) -> PathTrajectory:
+        """Trajectory along a fixed path with a timing ``s(t)`` (see :class:`PathTrajectory`).
+
+        ``path`` is a :class:`~planner.trajectory.path.SplinePath` or the poses to build one from.
+        """
+        if not isinstance(path, SplinePath):
+            path = SplinePath(model, path)
+        return PathTrajectory(model, path, timing)
+
+    def _times(self, times: Any) -> tuple[np.ndarray, bool]:
+        t = np.asarray(times, dtype=float)
+        scalar = t.ndim == 0
+        t = np.atleast_1d(t)
+        if t.ndim != 1 or not np.all(np.isfinite(t)):
+            raise InvalidInputError("times", "expected finite times, a number or a 1-D array")
+        T = self.duration
+        tol = 1e-9 * max(T, 1.0)
+        if np.any(t < -tol) or np.any(t > T + tol):
+            raise InvalidInputError(
+                "times",
+                f"must lie in [0, duration = {T:.6g}] s, got [{t.min():.6g}, {t.max():.6g}]; "
+                f"clip them to the trajectory's span",
+            )
+        return np.clip(t, 0.0, T), scalar
+
+    def sample(self, times: Any) -> TrajectorySample:
+        """Evaluate poses, motor setpoints, twists and margins at ``times`` (s)."""
+        t, _ = self._times(times)
+        poses, twists, q, qdot, qddot = self._motors(t)
+        inv = np.asarray(self.model.inverse_margins(poses), dtype=float).reshape(len(t), -1)
+        fwd = np.asarray(self.model.forward_margin(poses), dtype=float).reshape(len(t))
+        return TrajectorySample(t, poses, q, qdot, qddot, twists, inv, fwd)
+
+    def pose_at(self, t: Any) -> Pose:
+        """Platform pose at time ``t`` (a single Pose for a scalar, batched for an array)."""
+        tt, scalar = self._times(t)
+        poses, _ = self._pose_twist(tt)
+        return poses[0] if scalar else poses
+
+    def twist_at(self, t: Any) -> np.ndarray:
+        """Platform twist ``[omega; v_P]`` at ``t``: ``(6,)`` for a scalar, ``(N, 6)`` else."""
+        tt, scalar = self._times(t)
+        _, tw = self._pose_twist(tt)
+        return tw[0] if scalar else tw
+
+    def sample_at_rate(self, rate: float) -> TrajectorySample:
+        """Samples at ``rate`` Hz from 0, plus the final time if it is not on the grid."""
+        if not (np.isfinite(rate) and rate > 0):
+            raise InvalidInputError("rate", f"must be a positive number of Hz, got {rate!r}")
+        T = self.duration
+        n = int(np.floor(T * rate + 1e-9))
+        t = np.arange(n + 1) / rate
+        if T - t[-1] > 1e-9:
+            t = np.append(t, T)
+        return self.sample(np.minimum(t, T))
+
+    def _export_sample(self, rate: float, sample: TrajectorySample | None) -> TrajectorySample:
+        """``sample`` when given (it must be ``sample_at_rate(rate)``), else that sampling."""
+        if sample is None:
+            return self.sample_at_rate(rate)
+        if not isinstance(sample, TrajectorySample):
+            raise InvalidInputError(
+                "sample", f"expected a TrajectorySample, got {type(sample).__name__}"
+            )
+        return sample
+
+    def to_npz(
+        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+    ) -> None:
+        """Write motor setpoints, poses, twists and margins sampled at ``rate`` Hz to ``.npz``.
+
+        Arrays: ``times`` (s), ``q`` (m), ``qdot`` (m/s), ``qddot`` (m/s^2), ``position`` (m),
+        ``rotation`` (N, 3, 3), ``rotvec`` (rad), ``twist`` (rad/s, m/s), ``inverse_margins``,
+        ``forward_margin``, ``rate`` (Hz).
+
+        ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
+        given, not resampled).
+        """
+        smp = self._export_sample(rate, sample)
+        np.savez(
+            path,
+            times=smp.times,
+            q=smp.q,
+            qdot=smp.qdot,
+            qddot=smp.qddot,
+            position=smp.poses.position,
+            rotation=smp.poses.rotation,
+            rotvec=smp.poses.rotvec(),
+            twist=smp.twists,
+            inverse_margins=smp.inverse_margins,
+            forward_margin=smp.forward_margin,
+            rate=np.float64(rate),
+        )
+
+    def to_csv(
+        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+    ) -> None:
+        """Write motor setpoints and poses sampled at ``rate`` Hz to a CSV file.
+
+        One row per sample; the header names each column with its unit: ``t_s``, ``q{j}_m``,
+        ``qdot{j}_m_per_s``, ``qddot{j}_m_per_s2``, ``px_m`` .. ``pz_m``, ``rx_rad`` .. ``rz_rad``
+        (rotation vector), ``wx_rad_per_s`` .. ``vz_m_per_s`` (twist), ``inverse_margin{i}``,
+        ``forward_margin``.
+
+        ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
+        given, not resampled).
+        """
+        smp = self._export_sample(rate, sample)
+        n = smp.q.shape[1]
+        names = ["t_s"]
+        names += [f"q{j}_m" for j in range(n)]
+        names += [f"qdot{j}_m_per_s" for j in range(n)]
+        names += [f"qddot{j}_m_per_s2" for j in range(n)]
+        names += ["px_m", "py_m", "pz_m", "rx_rad", "ry_rad", "rz_rad"]
+        names += ["wx_rad_per_s", "wy_rad_per_s", "wz_rad_per_s"]
+        names += ["vx_m_per_s", "vy_m_per_s", "vz_m_per_s"]
+        names += [f"inverse_margin{i}" for i in range(smp.inverse_margins.shape[1])]
+        names += ["forward_margin"]
+        data = np.column_stack(
+            [
+                smp.times,
+                smp.q,
+                smp.qdot,
+                smp.qddot,
+                smp.poses.position,
+                smp.poses.rotvec(),
+                smp.twists,
+                smp.inverse_margins,
+                smp.forward_margin,
+            ]
+        )
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.12g")
+
+
+def _motor_map(model: Any, poses: Pose) -> np.ndarray:
+    """``M = Jq^-1 Jx`` per pose, ``(N, n_motors, 6)``."""
+    Jx, Jq = model.jacobians(poses)
+    return np.linalg.solve(np.asarray(Jq, dtype=float), np.asarray(Jx, dtype=float))
+
+
+def motor_rates(
+    model: Any, poses: Pose, twists: np.ndarray, twist_rates: np.ndarray, eps: float = 1e-5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Motor velocities and accelerations from platform twists and twist rates.
+
+    .. math:: \\dot q = M \\dot x, \\qquad \\ddot q = M \\ddot x + DM[\\dot x]\\,\\dot x,
+              \\qquad M = J_q^{-1} J_x,
+
+    with ``DM[xdot] = |xdot| (M(g_+) - M(g_-)) / (2 eps)``, ``g_+-`` the poses moved by
+    ``+-eps`` (rad or m) along the unit twist direction (left increments). The truncation error
+    is ``O(eps^2)``.
+    """
+    M = _motor_map(model, poses)
+    qdot = np.einsum("nij,nj->ni", M, twists)
+    speed = np.linalg.norm(twists, axis=-1)
+    moving = speed > 0
+    direction = np.where(moving[:, None], twists / np.where(moving, speed, 1.0)[:, None], 0.0)
+    plus = poses.integrate(direction, eps)
+    minus = poses.integrate(direction, -eps)
+    dM = (_motor_map(model, plus) - _motor_map(model, minus)) / (2 * eps)
+    qddot = np.einsum("nij,nj->ni", M, twist_rates) + speed[:, None] * np.einsum(
+        "nij,nj->ni", dM, twists
+    )
+    return qdot, qddot
+
+
+class KnotTrajectory(Trajectory):
+    """Hermite interpolation on SE(3) through knots of pose, twist (and twist rate).
+
+    Parameters
+    ----------
+    model
+        The robot model.
+    times
+        ``(K,)`` strictly increasing knot times, s, ``K >= 2``; the trajectory starts at
+        ``times[0]`` which is taken as time 0 of :meth:`sample` (times are relative).
+    poses
+        ``K`` knot poses.
+    twists
+        ``(K, 6)`` platform twists ``[omega; v_P]`` at the knots.
+    twist_rates
+        ``(K, 6)`` twist time derivatives at the knots, or ``None`` for cubic segments.
+
+    Raises
+    ------
+    InvalidInputError
+        On wrong shapes, non-finite values or non-increasing times.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        times: Any,
+        poses: Pose | Sequence[Pose],
+        twists: Any,
+        twist_rates: Any = None,
+    ) -> None:
+        t = np.asarray(times, dtype=float)
+        poses = stack_poses(poses)
+        K = len(poses)
+        if t.shape != (K,) or K < 2:
+            raise InvalidInputError(
+                "times", f"expected {K} knot times for {K} poses (at least 2), got {t.shape}"
+            )
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise InvalidInputError("times", "knot times must be finite and strictly increasing")
+        tw = self._knot_array(twists, K, "twists")
+        rates = None if twist_rates is None else self._knot_array(twist_rates, K, "twist_rates")
+        self.model = model
+        self.knot_poses = poses
+        self.knot_twists = tw
+        self.knot_twist_rates = rates
+        self._t = t - t[0]
+        h = np.diff(self._t)
+        self._h = h
+        R = poses.rotation
+        Rk, Rn = R[:-1], R[1:]
+        Phi = log_so3(Rn @ np.swapaxes(Rk, -1, -2))
+        Jinv_end = np.linalg.inv(left_jacobian(Phi))
+        d0 = tw[:-1, :3]
+        d1 = np.einsum("kij,kj->ki", Jinv_end, tw[1:, :3])
+        zeros = np.zeros_like(d0)
+        p = poses.position
+        if rates is None:
+            rot_start, rot_end = [zeros, d0], [Phi, d1]
+            pos_start, pos_end = [p[:-1], tw[:-1, 3:]], [p[1:], tw[1:, 3:]]
+        else:
+            dd0 = rates[:-1, :3]
+            corr = np.einsum("kij,kj->ki", left_jacobian_derivative(Phi, d1), d1)
+            dd1 = np.einsum("kij,kj->ki", Jinv_end, rates[1:, :3] - corr)
+            rot_start, rot_end = [zeros, d0, dd0], [Phi, d1, dd1]
+            pos_start = [p[:-1], tw[:-1, 3:], rates[:-1, 3:]]
+            pos_end = [p[1:], tw[1:, 3:], rates[1:, 3:]]
+        self._rot = hermite_coefficients(rot_start, rot_end, h)
+        self._pos = hermite_coefficients(pos_start, pos_end, h)
+
+    @staticmethod
+    def _knot_array(x: Any, K: int, name: str) -> np.ndarray:
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != (K, 6) or not np.all(np.isfinite(arr)):
+            raise InvalidInputError(name, f"expected finite ({K}, 6) values, got {arr.shape}")
+        return arr
+
+    @property
+    def duration(self) -> float:
+        return float(self._t[-1])
+
+    @property
+    def knot_times(self) -> np.ndarray:
+        return self._t.copy()
+
+    @property
+    def degree(self) -> int:
+        """Polynomial degree of the segments: 3 (no twist rates) or 5."""
+        return self._pos.shape[1] - 1
+
+    def _evaluate(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray]:
+        k = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self._h) - 1)
+        h = self._h[k]
+        u = np.clip((t - self._t[k]) / h, 0.0, 1.0)
+        phi, dphi, ddphi = polynomial_derivatives(self._rot[k], u, h)
+        p, v, a = polynomial_derivatives(self._pos[k], u, h)
+        J = left_jacobian(phi)
+        omega = np.einsum("nij,nj->ni", J, dphi)
+        domega = np.einsum("nij,nj->ni", J, ddphi) + np.einsum(
+            "nij,nj->ni", left_jacobian_derivative(phi, dphi), dphi
+        )
+        poses = Pose(p, exp_so3(phi) @ self.knot_poses.rotation[k])
+        return poses, np.concatenate([omega, v], -1), np.concatenate([domega, a], -1)
+
+    def _pose_twist(self, t: np.ndarray) -> tuple[Pose, np.ndarray]:
+        poses, tw, _ = self._evaluate(t)
+        return poses, tw
+
+    def twist_rate_at(self, t: Any) -> np.ndarray:
+        """Time derivative of the platform twist at ``t``: ``(6,)`` or ``(N, 6)``."""
+        tt, scalar = self._times(t)
+        _, _, rate = self._evaluate(tt)
+        return rate[0] if scalar else rate
+
+    def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        poses, tw, rate = self._evaluate(t)
+        q = np.asarray(self.model.inverse_kinematics(poses), dtype=float).reshape(len(t), -1)
+        qdot, qddot = motor_rates(self.model, poses, tw, rate)
+        return poses, tw, q, qdot, qddot
+
+
+class PathTrajectory(Trajectory):
+    """A fixed path traversed with a timing ``s(t)``.
+
+    Parameters
+    ----------
+    model
+        The robot model (the path's).
+    path
+        The :class:`~planner.trajectory.path.SplinePath`.
+    timing
+        The :class:`~planner.trajectory.path.PathTiming`; its gridpoints are the knots.
+    """
+
+    def __init__(self, model: Any, path: SplinePath, timing: PathTiming) -> None:
+        if not isinstance(timing, PathTiming):
+            raise InvalidInputError("timing", "expected a planner.trajectory.path.PathTiming")
+        if abs(timing.s[0]) > 1e-12 or abs(timing.s[-1] - 1) > 1e-12:
+            raise InvalidInputError("timing", "its gridpoints must run from s = 0 to s = 1")
+        self.model = model
+        self.path = path
+        self.timing = timing
+
+    @property
+    def duration(self) -> float:
+        return self.timing.duration
+
+    @property
+    def knot_times(self) -> np.ndarray:
+        return self.timing.times.copy()
+
+    def path_parameter(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``s(t)``, ``sdot(t)``, ``sddot(t)`` at times ``t`` (s)."""
+        tt, _ = self._times(t)
+        return self.timing.evaluate(tt)
+
+    def _pose_twist(self, t: np.ndarray) -> tuple[Pose, np.ndarray]:
+        s, sdot, _ = self.timing.evaluate(t)
+        poses, xi, _ = self.path.pose_derivatives(s)
+        return poses, xi * sdot[:, None]
+
+    def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        s, sdot, sddot = self.timing.evaluate(t)
+        poses, xi, _ = self.path.pose_derivatives(s)
+        q, dq, ddq = self.path.motor_derivatives(s)
+        qdot = dq * sdot[:, None]
+        qddot = dq * sddot[:, None] + ddq * (sdot**2)[:, None]
+        return poses, xi * sdot[:, None], q, qdot, qddot

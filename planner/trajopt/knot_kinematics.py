@@ -1,0 +1,154 @@
+"""Motor coordinates, rates and margins at one knot of platform state, as CasADi expressions.
+
+At a knot the platform is at pose ``(p, R)`` with twist ``xi = [omega; v_P]`` and twist rate
+``xi_dot``. The quantities the trajectory optimiser constrains there are
+
+.. math::
+
+    q = \\mathrm{IK}(p, R), \\qquad
+    \\dot q = J_q^{-1} J_x\\, \\xi \\quad(\\text{a linear solve, } J_q \\text{ is diagonal for
+    Tsai-Tahmasebi}),
+
+    \\ddot q = \\frac{d}{dt}\\bigl(J_q^{-1} J_x\\bigr)\\xi + J_q^{-1} J_x \\dot\\xi
+             = D_{(\\dot p, \\dot R, \\dot\\xi)}\\, \\dot q ,
+    \\qquad \\dot p = v_P,\\ \\dot R = [\\omega]_\\times R ,
+
+the exact (analytic) time derivative of the motor velocity along the motion, computed as a
+forward-mode directional derivative (``casadi.jtimes``) of the expression of ``qdot`` in
+``(p, vec R, xi)``. No matrix is inverted symbolically: a structurally diagonal ``J_q`` (the
+Tsai-Tahmasebi robot) is divided elementwise, any other one solved.
+
+Besides the model's margins (every per-limb inverse margin and the forward margin) the knot
+function returns, for models that expose their limb geometry (Tsai-Tahmasebi), the argument of the
+inverse kinematics' square root, ``cos^2(phi_i) = 1 - B_iz^2 / (L_i^2 |z x s6_i|^2)`` (the limb
+reaches iff it is non-negative, so the optimiser keeps it above a margin), and the cosine
+``s5_iz`` between each limb and the base normal (the spherical joint's cone).
+
+The outputs' common subexpressions (the limb geometry, which every model method recomputes)
+are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
+outputs are generated once per model as SX Functions of one knot (see
+:mod:`planner.trajopt.transcription`, which maps them over the knots).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import weakref
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from screwkin.pose import Pose, exp_so3
+
+__all__ = ["KnotFunction", "knot_function"]
+
+
+@dataclass(frozen=True)
+class KnotFunction:
+    """A CasADi Function of the knot quantities and the sizes of its outputs.
+
+    ``function(x 18x1, R_ref 3x3) -> (q, qdot, qddot, inverse_margins, forward_margin, reach,
+    limb_cos, R_zz)`` with the knot state ``x = [p; r; xi; xi_dot]`` and the pose
+    ``(p, exp([r]x) R_ref)``; ``reach`` and ``limb_cos`` are empty (0x1) for models without limb
+    geometry; ``R_zz`` is the cosine of the platform's tilt.
+
+    ``stacked(x, R_ref) -> o`` returns the same outputs stacked into one column ``o``
+    (``n_out`` rows, in the order above), ``jacobian(x, R_ref) -> do/dx`` (``n_out x 18``,
+    sparse) and ``hessian(x, R_ref, w) -> triu(d^2 (w . o) / dx^2)`` (``18 x 18``, upper
+    triangle) its derivatives.
+    """
+
+    function: ca.Function
+    n_motors: int
+    n_limbs: int
+    n_reach: int
+    stacked: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+
+    @property
+    def n_out(self) -> int:
+        """Rows of the stacked output ``o``."""
+        return int(self.stacked.size1_out(0))
+
+
+_CACHE: weakref.WeakKeyDictionary[Any, KnotFunction] = weakref.WeakKeyDictionary()
+
+
+def _reach_and_cone(model: Any, pose: Pose) -> tuple[Any, Any]:
+    """IK square-root arguments and limb/base-normal cosines, for models with limb geometry."""
+    needed = ("limb_geometry", "platform_points", "revolute_axes", "limb_lengths")
+    if not all(hasattr(model, name) for name in needed):
+        return ca.SX(0, 1), ca.SX(0, 1)
+    p, R = pose.position, pose.rotation
+    reach = []
+    for i in range(len(model.limb_lengths)):
+        B = p + ca.mtimes(R, ca.DM(model.platform_points[i]))
+        s6 = ca.mtimes(R, ca.DM(model.revolute_axes[i]))
+        horizontal2 = s6[0] ** 2 + s6[1] ** 2
+        L = float(model.limb_lengths[i])
+        reach.append(1 - B[2] ** 2 / (L**2 * horizontal2))
+    geometry = model.limb_geometry(pose)
+    return ca.vertcat(*reach), geometry.s5[:, 2]
+
+
+def knot_function(model: Any) -> KnotFunction:
+    """The (cached, per model) :class:`KnotFunction` of ``model``."""
+    try:
+        return _CACHE[model]
+    except (KeyError, TypeError):
+        pass
+    p = ca.SX.sym("p", 3)
+    R = ca.SX.sym("R", 3, 3)
+    xi = ca.SX.sym("xi", 6)
+    xi_dot = ca.SX.sym("xi_dot", 6)
+    pose = Pose(p, R)
+    q = model.inverse_kinematics(pose)
+    Jx, Jq = model.jacobians(pose)
+    if Jq.sparsity().is_diag():
+        qdot = ca.mtimes(Jx, xi) / ca.diag(Jq)
+    else:
+        qdot = ca.solve(Jq, ca.mtimes(Jx, xi))
+    state = ca.vertcat(p, ca.vec(R), xi)
+    rate = ca.vertcat(xi[3:6], ca.vec(ca.mtimes(ca.skew(xi[0:3]), R)), xi_dot)
+    qddot = ca.jtimes(qdot, state, rate)
+    inverse = model.inverse_margins(pose)
+    forward = model.forward_margin(pose)
+    reach, cone = _reach_and_cone(model, pose)
+    inner = ca.Function(
+        "knot_inner", [p, R, xi, xi_dot], [q, qdot, qddot, inverse, forward, reach, cone]
+    )
+    x = ca.SX.sym("x", 18)
+    R_ref = ca.SX.sym("R_ref", 3, 3)
+    R_x = ca.mtimes(exp_so3(x[3:6]), R_ref)
+    outs = [*inner(x[0:3], R_x, x[6:12], x[12:18]), R_x[2, 2]]
+    sizes = [int(o.shape[0]) for o in outs]
+    raw = ca.vertcat(*outs)
+    # Derivatives of the expression before merging: CSE hides structural zeros from the AD.
+    o = ca.cse(raw)
+    parts = ca.vertsplit(o, [int(v) for v in np.cumsum([0, *sizes])])
+    fn = ca.Function(
+        "knot_kinematics",
+        [x, R_ref],
+        parts,
+        ["x", "R_ref"],
+        ["q", "qdot", "qddot", "inverse_margins", "forward_margin", "reach", "limb_cos", "Rzz"],
+    )
+    w = ca.SX.sym("w", o.shape[0])
+    hess = ca.cse(ca.triu(ca.hessian(ca.dot(w, raw), x)[0]))
+    result = KnotFunction(
+        fn,
+        int(q.shape[0]),
+        int(inverse.shape[0]),
+        int(reach.shape[0]),
+        ca.Function("knot_stacked", [x, R_ref], [o], ["x", "R_ref"], ["o"]),
+        ca.Function(
+            "knot_jacobian", [x, R_ref], [ca.cse(ca.jacobian(raw, x))], ["x", "R_ref"], ["J"]
+        ),
+        ca.Function("knot_hessian", [x, R_ref, w], [hess], ["x", "R_ref", "w"], ["H"]),
+    )
+    with contextlib.suppress(TypeError):
+        _CACHE[model] = result
+    return result

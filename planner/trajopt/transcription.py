@@ -1,0 +1,664 @@
+"""Direct transcription of the free-path problem into one IPOPT NLP (built once, then cached).
+
+Decision variables
+------------------
+Per knot ``k = 0 .. N-1`` (18 numbers): position ``p_k`` (m), exponential coordinates ``r_k``
+(rad) of the orientation about a reference rotation, ``R_k = exp([r_k]x) R_ref`` (``R_ref`` is
+the start orientation, a parameter), twist ``xi_k = [omega_k; v_k]`` (rad/s, m/s) and twist rate
+``a_k = [alpha_k; a_k]`` (rad/s^2, m/s^2). Per phase ``j`` (the stretch between two waypoints) its
+duration ``T_j`` (s). Two margin levels ``mu = (mu_inv, mu_fwd)`` that every knot's margins must
+stay above (fixed at the requested margin unless the objective maximises them).
+
+Dynamics (between knots ``k`` and ``k+1``, ``h_k = T_j f_k``, ``f_k`` the grid fractions)
+------------------------------------------------------------------------------------------
+The twist rate is linear on each interval (piecewise-constant jerk), so the position is the cubic
+through the knot values and
+
+.. math::
+
+    \\xi_{k+1} = \\xi_k + \\tfrac{h}{2}(a_k + a_{k+1}),\\qquad
+    p_{k+1} = p_k + \\tfrac{h}{2}(v_k + v_{k+1}) - \\tfrac{h^2}{12}(a_{k+1} - a_k),
+
+    R_{k+1} = \\exp([\\delta_k]_\\times) R_k,\\quad
+    \\delta_k = \\tfrac{h}{2}(\\omega_k + \\omega_{k+1})
+               - \\tfrac{h^2}{12}(\\alpha_{k+1}-\\alpha_k),
+
+the same quadrature for the rotation with left increments (exact for a fixed rotation axis; the
+error is third order in ``h |omega|`` otherwise). The rotation condition is imposed as the three
+components ``vee(E - E^T)/2 = 0`` of ``E = R_{k+1} (exp([delta]x) R_k)^T``. These knot values
+define exactly the quintic Hermite segments of :class:`~planner.trajectory.result.KnotTrajectory`
+for the
+position (a cubic is its own quintic interpolant); for the orientation they agree to the order
+above.
+
+Constraints at every knot
+-------------------------
+Travel ``lower <= q <= upper``, ``|qdot| <= v``, ``|qddot| <= a`` (see
+:mod:`planner.trajopt.knot_kinematics`), every per-limb inverse margin ``>= mu_inv``, the forward
+margin
+``>= mu_fwd``, the IK square-root argument ``cos^2 phi_i >= reach_margin``; optionally the jerk
+``|qddot_{k+1} - qddot_k| / h_k <= j`` (per interval), per-foot speed and acceleration
+``|(xdot_i, ydot_i)|^2 <= s_i^2``, foot travel regions, platform height (as variable bounds),
+tilt ``R_zz >= cos(tilt_max)`` and the spherical cone ``s5_iz >= cos(cone)``. Limits enter only
+through the bounds ``lbg``/``ubg``/``lbx``/``ubx``; start, goal and waypoints are fixed through
+variable bounds. So one solver instance serves every request with the same structure.
+
+Objective
+---------
+``w_time * sum T_j + w_effort * E - w_margin * (mu_inv + mu_fwd)`` with the effort
+``E = sum_k h_k (|qddot_k / a|^2 + |qddot_{k+1} / a|^2) / 2`` (s; squared motor accelerations
+normalised by their limits, trapezoidal rule), plus ``w_jerk * sum_k |a_{k+1} - a_k|^2 / h_k``,
+which is ``int |d^3 x/dt^3|^2 dt`` of the platform (a small regulariser, see
+:class:`~planner.trajopt.plan.PlanOptions`).
+
+Evaluation and cost
+-------------------
+The per-knot kinematics is one SX Function of one knot (:mod:`planner.trajopt.knot_kinematics`) and
+the
+dynamics one SX Function of one interval; both, with their Jacobians and the Hessians of their
+weighted outputs, are generated once (per model) and mapped over the grid, and IPOPT gets the
+gradient, Jacobian and Hessian of the NLP by the chain rule through them (see
+:class:`Transcription`), so a grid of any size builds in a fraction of a second. When a C
+compiler is found they are compiled once per model and machine (:mod:`planner.trajopt._compiled`).
+Measured (Tsai-Tahmasebi, 50 knots, shared 2-core machine, ``benchmarks/bench_trajopt.py``):
+one knot's exact Hessian is 4.8e4 SX instructions (0.2 ms interpreted, 16 us compiled), an
+IPOPT iteration costs about 8 ms compiled (half of it IPOPT's own linear algebra) and 30 ms
+interpreted. IPOPT runs with the adaptive barrier update (about half the iterations of the
+monotone one here) and MUMPS with the AMD ordering (MUMPS' automatic choice needs twice the
+iterations and eight times the time per factorisation at 200 knots).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from screwkin.pose import exp_so3
+
+from ._compiled import compiled
+from .knot_kinematics import knot_function
+
+__all__ = ["NLP_STATE_SIZE", "GridStructure", "NLPSolution", "Transcription", "transcription"]
+
+#: Decision variables per knot: p (3), r (3), xi (6), xi_dot (6).
+NLP_STATE_SIZE = 18
+
+_P, _R, _XI, _XID = slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 18)
+_SYM = ca.SX.sym
+
+
+@dataclass(frozen=True)
+class GridStructure:
+    """Everything that fixes the NLP's shape (and so the cache key).
+
+    Attributes
+    ----------
+    n_knots
+        Number of knots ``N``.
+    phase_knots
+        Knot indices where the phases begin and end: ``(0, k_1, ..., N - 1)``; the inner ones
+        are the waypoints.
+    jerk, foot_speed, foot_acceleration, tilt, cone
+        Which optional constraint families are present.
+    foot_regions
+        Per foot ``("disk", cx, cy, r)`` or ``("polygon", A..., b...)`` (flattened), or ``()``.
+    hessian
+        ``"exact"`` or ``"limited-memory"``.
+    compiled
+        Compile the block Functions to C when a compiler is available
+        (:mod:`planner.trajopt._compiled`).
+    """
+
+    n_knots: int
+    phase_knots: tuple[int, ...]
+    jerk: bool = False
+    foot_speed: bool = False
+    foot_acceleration: bool = False
+    tilt: bool = False
+    cone: bool = False
+    foot_regions: tuple[tuple, ...] = ()
+    hessian: str = "exact"
+    compiled: bool = False
+
+    @property
+    def n_phases(self) -> int:
+        """Number of phases (waypoints + 1)."""
+        return len(self.phase_knots) - 1
+
+    def interval_phase(self) -> np.ndarray:
+        """Phase index of each interval ``(N - 1,)``."""
+        out = np.zeros(self.n_knots - 1, dtype=int)
+        for j in range(self.n_phases):
+            out[self.phase_knots[j] : self.phase_knots[j + 1]] = j
+        return out
+
+
+@dataclass(frozen=True)
+class NLPSolution:
+    """The raw result of one IPOPT solve (primal, duals, status)."""
+
+    x: np.ndarray
+    g: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    objective: float
+    status: str
+    success: bool
+    iterations: int
+    solve_time: float
+
+
+@dataclass
+class _Rows:
+    """Row bookkeeping of ``g``: per family an ``(occurrences, size)`` index array and knots."""
+
+    count: int = 0
+    families: dict[str, np.ndarray] = field(default_factory=dict)
+    knots: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def add(self, name: str, size: int, knots: np.ndarray) -> None:
+        """Register a block of ``len(knots)`` occurrences of ``size`` rows (column-major)."""
+        n = len(knots)
+        idx = self.count + np.arange(n * size).reshape(n, size)
+        self.count += n * size
+        self.families[name] = idx
+        self.knots[name] = np.asarray(knots, dtype=int)
+
+
+def _rotation_residual() -> ca.Function:
+    """``vee(E - E^T)/2`` of ``E = exp(r1) exp(r0)^T exp(-delta)`` (see the module docstring)."""
+    r0, r1, w0, w1, al0, al1 = (ca.SX.sym(n, 3) for n in ("r0", "r1", "w0", "w1", "al0", "al1"))
+    h = ca.SX.sym("h")
+    delta = h / 2 * (w0 + w1) - h**2 / 12 * (al1 - al0)
+    E = ca.mtimes(ca.mtimes(exp_so3(r1), exp_so3(r0).T), exp_so3(-delta))
+    res = 0.5 * ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
+    return ca.Function("rotation_residual", [r0, r1, w0, w1, al0, al1, h], [res])
+
+
+_ROTATION_RESIDUAL = _rotation_residual()
+
+#: Outputs of one interval: twist (6), position (3) and rotation (3) residuals, jerk term (1).
+_INTERVAL_OUT = 13
+#: Inputs of one interval: ``y = [x_k; x_{k+1}; T_phase]``.
+_INTERVAL_IN = 2 * NLP_STATE_SIZE + 1
+
+
+@dataclass(frozen=True)
+class _Blocks:
+    """Per-knot and per-interval Functions and their derivatives (one knot / interval each).
+
+    ``knot_jac_f`` is ``knot_jac`` restricted to the knot outputs the objective uses.
+    """
+
+    knot: ca.Function
+    knot_jac: ca.Function
+    knot_jac_f: ca.Function
+    knot_hess: ca.Function
+    interval: ca.Function
+    interval_jac: ca.Function
+    interval_hess: ca.Function
+    compiled: bool
+
+
+def _interval_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
+    """``c(y, f)`` of one interval (module docstring), its Jacobian and weighted Hessian.
+
+    ``y = [x_k; x_{k+1}; T]`` with ``T`` the phase duration and ``f`` the interval's grid
+    fraction (``h = T f``); ``c = [twist; position; rotation residuals; |a_{k+1} - a_k|^2 / h]``.
+    """
+    y = ca.SX.sym("y", _INTERVAL_IN)
+    frac = ca.SX.sym("f")
+    x0, x1 = y[0:NLP_STATE_SIZE], y[NLP_STATE_SIZE : 2 * NLP_STATE_SIZE]
+    h = y[2 * NLP_STATE_SIZE] * frac
+    twist = x1[_XI] - x0[_XI] - h / 2 * (x0[_XID] + x1[_XID])
+    position = x1[_P] - x0[_P] - h / 2 * (x0[9:12] + x1[9:12]) + h**2 / 12 * (x1[15:18] - x0[15:18])
+    rotation = _ROTATION_RESIDUAL(x0[_R], x1[_R], x0[6:9], x1[6:9], x0[12:15], x1[12:15], h)
+    jerk2 = ca.sum1((x1[_XID] - x0[_XID]) ** 2) / h
+    c = ca.vertcat(twist, position, rotation, jerk2)
+    nu = ca.SX.sym("nu", _INTERVAL_OUT)
+    hess = ca.cse(ca.triu(ca.hessian(ca.dot(nu, c), y)[0]))
+    return (
+        ca.Function("interval", [y, frac], [c], ["y", "f"], ["c"]),
+        ca.Function("interval_jacobian", [y, frac], [ca.jacobian(c, y)], ["y", "f"], ["J"]),
+        ca.Function("interval_hessian", [y, frac, nu], [hess], ["y", "f", "nu"], ["H"]),
+    )
+
+
+_INTERVAL: tuple[ca.Function, ...] = ()
+_BLOCKS: dict[tuple, tuple[Any, _Blocks]] = {}
+
+
+def _block_functions(kf: Any, f_rows: list[int], compile_: bool) -> _Blocks:
+    """The block Functions of a model's :class:`~planner.trajopt.knot_kinematics.KnotFunction`.
+
+    With ``compile_`` they are compiled to C when possible (:mod:`planner.trajopt._compiled`); the
+    result is cached per knot function.
+    """
+    global _INTERVAL
+    key = (id(kf), tuple(f_rows), compile_)
+    hit = _BLOCKS.get(key)
+    if hit is not None and hit[0] is kf:
+        return hit[1]
+    if not _INTERVAL:
+        _INTERVAL = _interval_functions()
+    fns = [kf.stacked, kf.jacobian, _row_subset(kf.jacobian, f_rows), kf.hessian, *_INTERVAL]
+    done = compiled(fns) if compile_ else None
+    blocks = _Blocks(*(done or fns), compiled=done is not None)
+    _BLOCKS[key] = (kf, blocks)
+    return blocks
+
+
+def _block_diagonal(
+    fn: ca.Function, args: list[Any], n: int, n_cols: int | None = None, square: bool = False
+) -> Any:
+    """``fn.map(n)(*args)``, the blocks ``[B_0, ..., B_{n-1}]``, as a block-diagonal matrix.
+
+    The nonzeros of the horizontal concatenation are, column by column, those of the block
+    diagonal, so this is a reinterpretation of the same nonzeros. With ``n_cols`` the matrix is
+    padded with zero columns to that width (and with ``square`` with zero rows too).
+    """
+    block = fn.sparsity_out(0)
+    rows, cols = block.size1(), block.size2()
+    mapped = fn.map(n)(*args)
+    diag = ca.sparsity_cast(mapped, ca.diagcat(*([block] * n)))
+    if n_cols is None or n_cols == n * cols:
+        return diag
+    pad = n_cols - n * cols
+    if square:
+        return ca.diagcat(diag, ca.MX(pad, pad))
+    return ca.horzcat(diag, ca.MX(n * rows, pad))
+
+
+def _used_rows(sparsity: ca.Sparsity, m: int) -> list[int]:
+    """Rows (modulo ``m``) of the block-stacked column vector ``sparsity`` that are nonzero."""
+    return sorted({int(r) % m for r in sparsity.row()})
+
+
+def _row_subset(fn: ca.Function, rows: list[int]) -> ca.Function:
+    """``fn`` restricted to ``rows`` of its (single) output; SX, so unused work is dropped."""
+    ins = fn.sx_in()
+    return ca.Function(f"{fn.name()}_rows", ins, [fn(*ins)[rows, :]], fn.name_in(), ["J"])
+
+
+def _interval_selection(N: int, n_phases: int, phase: np.ndarray) -> ca.DM:
+    """The 0/1 matrix ``A`` with ``vec(Y) = A z``, ``Y[:, k] = [x_k; x_{k+1}; T_phase(k)]``."""
+    n_z = NLP_STATE_SIZE * N + n_phases + 2
+    r, c = [], []
+    for k in range(N - 1):
+        base = _INTERVAL_IN * k
+        r += list(range(base, base + 2 * NLP_STATE_SIZE))
+        c += list(range(NLP_STATE_SIZE * k, NLP_STATE_SIZE * (k + 2)))
+        r.append(base + 2 * NLP_STATE_SIZE)
+        c.append(NLP_STATE_SIZE * N + int(phase[k]))
+    sp = ca.Sparsity.triplet(_INTERVAL_IN * (N - 1), n_z, r, c)
+    return ca.DM(sp, 1.0)
+
+
+class Transcription:
+    """The NLP of one :class:`GridStructure` for one model, with its IPOPT solver(s).
+
+    Parameters of the NLP: ``R_ref`` (9, column-major), grid fractions ``f`` (``N - 1``,
+    summing to one per phase), weights ``(w_time, w_effort, w_margin, w_jerk)`` and the
+    acceleration scales (``n_motors``) of the effort term.
+
+    Structure of the evaluation (see the module docstring): the knot outputs
+    ``O = [o(x_0), ..., o(x_{N-1})]`` (:mod:`planner.trajopt.knot_kinematics`) and the interval
+    outputs
+    ``Q = [c(x_0, x_1, T), ...]`` (dynamics residuals and the jerk term) are SX Functions of one
+    knot or interval mapped over the grid; the objective and the constraints are a cheap SX
+    "assembly" ``(f, g) = G(z, O, Q, p)`` of them (``z`` the decision variables). IPOPT's
+    derivatives are given explicitly by the chain rule through the blocks:
+
+    .. math::
+
+        \\partial g/\\partial z = G_z + G_O J_O + G_Q J_Q A,\\qquad
+        \\nabla^2 L = \\Lambda_{zz} + \\mathrm{sym}(\\Lambda_{zO} J_O)
+            + J_O^T \\Lambda_{OO} J_O + \\sum_k H_o(x_k, \\omega_k)
+            + A^T \\mathrm{diag}_k H_c(y_k, \\nu_k) A,
+
+    with ``L = lam_f f + lam_g . g`` as a function of ``(z, O, Q)``, ``Lambda_..`` its partial
+    derivatives, ``omega = dL/dO`` and ``nu = dL/dQ`` the weights of the per-knot and
+    per-interval Hessians, ``J_O`` and ``J_Q`` the block-diagonal block Jacobians and ``A`` the
+    selection of each interval's inputs ``y_k = (x_k, x_{k+1}, T_phase)`` from ``z`` (``G`` is
+    linear in ``Q``, so no ``Q``-``Q`` or ``z``-``Q`` terms arise). Every block derivative is
+    built once per model (or once) and reused for every grid, so building an NLP costs a
+    fraction of a second at any size, and each evaluation costs ``N`` times one knot's.
+    """
+
+    def __init__(self, model: Any, structure: GridStructure) -> None:
+        t0 = time.perf_counter()
+        self.model = model
+        self.structure = structure
+        kf = knot_function(model)
+        self.n_motors, self.n_limbs, self.n_reach = kf.n_motors, kf.n_limbs, kf.n_reach
+        N = structure.n_knots
+        n_ph = structure.n_phases
+        nm = self.n_motors
+        m = kf.n_out
+        nq = _INTERVAL_OUT
+        n_z = NLP_STATE_SIZE * N + n_ph + 2
+        n_p = 9 + (N - 1) + 4 + nm
+        phase = structure.interval_phase()
+        onehot = np.zeros((n_ph, N - 1))
+        onehot[phase, np.arange(N - 1)] = 1.0
+
+        # -- the assembly G(z, O, Q, p) in SX ----------------------------------------------------
+        z = _SYM("z", n_z)
+        O = _SYM("O", m, N)
+        Q = _SYM("Q", nq, N - 1)
+        p = _SYM("p", n_p)
+        T = z[NLP_STATE_SIZE * N : NLP_STATE_SIZE * N + n_ph]
+        mu = z[n_z - 2 :]
+        frac = p[9 : 9 + N - 1]
+        weights = p[9 + N - 1 : 9 + N - 1 + 4]
+        a_scale = p[9 + N - 1 + 4 :]
+        h = ca.mtimes(T.T, ca.DM(onehot)) * frac.T  # 1 x (N-1)
+        off = np.cumsum([0, nm, nm, nm, self.n_limbs, 1, self.n_reach, self.n_reach, 1])
+        q, qdot, qddot, inv, fwd, reach, cone, Rzz = (
+            O[int(off[i]) : int(off[i + 1]), :] for i in range(8)
+        )
+        rows = _Rows()
+        g: list[Any] = []
+
+        def put(name: str, block: Any, knots: np.ndarray) -> None:
+            """Append ``block`` (size x len(knots)), column by column."""
+            rows.add(name, int(block.shape[0]), knots)
+            g.append(ca.vec(block))
+
+        k_int = np.arange(N - 1)
+        put("dynamics_twist", Q[0:6, :], k_int)
+        put("dynamics_position", Q[6:9, :], k_int)
+        put("dynamics_rotation", Q[9:12, :], k_int)
+        free = np.array([k for k in range(N) if k not in set(structure.phase_knots)])
+        moving = np.arange(1, N - 1)
+        every = np.arange(N)
+        put("q", q[:, free], free)
+        put("inverse_margin", inv[:, free] - ca.repmat(mu[0], self.n_limbs, len(free)), free)
+        put("forward_margin", fwd[:, free] - mu[1], free)
+        if self.n_reach:
+            put("reach", reach[:, free], free)
+        if structure.tilt:
+            put("tilt", Rzz[:, free], free)
+        if structure.cone:
+            put("cone", cone[:, free], free)
+        for i, region in enumerate(structure.foot_regions):
+            xy = q[2 * i : 2 * i + 2, free]
+            if region[0] == "disk":
+                _, cx, cy, rad = region
+                expr = ((xy[0, :] - cx) ** 2 + (xy[1, :] - cy) ** 2) / rad**2
+            else:
+                n_edges = (len(region) - 1) // 3
+                A = np.reshape(region[1 : 1 + 2 * n_edges], (n_edges, 2))
+                b = np.asarray(region[1 + 2 * n_edges :])
+                expr = ca.mtimes(ca.DM(A), xy) - ca.repmat(ca.DM(b), 1, len(free))
+            put(f"foot_region[{i}]", expr, free)
+        put("qdot", qdot[:, moving], moving)
+        if structure.foot_speed:
+            put("foot_speed", _pair_norms2(qdot[:, moving], nm), moving)
+        put("qddot", qddot, every)
+        if structure.foot_acceleration:
+            put("foot_acceleration", _pair_norms2(qddot, nm), every)
+        if structure.jerk:
+            put("jerk", (qddot[:, 1:] - qddot[:, :-1]) / ca.repmat(h, nm, 1), k_int)
+        put("duration", ca.sum1(T), np.array([-1]))
+
+        scaled2 = ca.sum1((qddot / ca.repmat(a_scale, 1, N)) ** 2)  # 1 x N
+        wk = ca.horzcat(h, 0) + ca.horzcat(0, h)
+        effort = ca.dot(wk, scaled2) / 2
+        jerk2 = ca.sum2(Q[12, :])
+        f = weights[0] * ca.sum1(T) + weights[1] * effort - weights[2] * ca.sum1(mu)
+        f = f + weights[3] * jerk2
+        g_all = ca.vertcat(*g)
+        vO, vQ = ca.vec(O), ca.vec(Q)
+        lam_f = _SYM("lam_f")
+        lam_g = _SYM("lam_g", rows.count)
+        lag = lam_f * f + ca.dot(lam_g, g_all)
+        grad_z = ca.gradient(lag, z)
+        omega = ca.gradient(lag, vO)
+        nu = ca.gradient(lag, vQ)
+        for what, expr in (("Q-Q", ca.jacobian(nu, vQ)), ("z-Q", ca.jacobian(nu, z))):
+            if expr.nnz():
+                raise RuntimeError(f"internal: the NLP assembly is not linear in Q ({what})")
+        if ca.jacobian(nu, vO).nnz():
+            raise RuntimeError("internal: the NLP assembly couples O and Q")
+        ins = [z, vO, vQ, p]
+        names = ["z", "O", "Q", "p"]
+        assemble = ca.Function("assembly", ins, [f, g_all], names, ["f", "g"])
+        assemble_jac = ca.Function(
+            "assembly_jacobians",
+            ins,
+            [
+                ca.gradient(f, z),
+                ca.gradient(f, vO),
+                ca.gradient(f, vQ),
+                ca.jacobian(g_all, z),
+                ca.jacobian(g_all, vO),
+                ca.jacobian(g_all, vQ),
+            ],
+            names,
+            ["f_z", "f_O", "f_Q", "g_z", "g_O", "g_Q"],
+        )
+        # The objective depends on a few of the knot outputs (the motor accelerations): only
+        # their rows of the knot Jacobian are evaluated for its gradient.
+        f_rows = _used_rows(assemble_jac.sparsity_out(1), m)
+        blocks = _block_functions(kf, f_rows, structure.compiled)
+        self.compiled = blocks.compiled
+        L_OO = ca.jacobian(omega, vO)
+        assemble_hess = ca.Function(
+            "assembly_hessian",
+            [*ins, lam_f, lam_g],
+            [
+                ca.reshape(omega, m, N),
+                ca.reshape(nu, nq, N - 1),
+                ca.triu(ca.jacobian(grad_z, z)),
+                ca.jacobian(grad_z, vO),
+                L_OO,
+            ],
+            [*names, "lam_f", "lam_g"],
+            ["omega", "nu", "L_zz", "L_zO", "L_OO"],
+        )
+
+        # -- the mapped blocks and the chain rule in MX --------------------------------------------
+        x_mx = ca.MX.sym("x", n_z)
+        p_mx = ca.MX.sym("p", n_p)
+        lf_mx = ca.MX.sym("lam_f")
+        lg_mx = ca.MX.sym("lam_g", rows.count)
+        X = ca.reshape(x_mx[: NLP_STATE_SIZE * N], NLP_STATE_SIZE, N)
+        T_mx = x_mx[NLP_STATE_SIZE * N : NLP_STATE_SIZE * N + n_ph]
+        R_ref = ca.reshape(p_mx[0:9], 3, 3)
+        frac_mx = p_mx[9 : 9 + N - 1].T
+        Y = ca.vertcat(X[:, :-1], X[:, 1:], ca.mtimes(T_mx.T, ca.DM(onehot)))  # 37 x (N-1)
+        O_mx = blocks.knot.map(N)(X, R_ref)
+        Q_mx = blocks.interval.map(N - 1)(Y, frac_mx)
+        vO_mx, vQ_mx = ca.vec(O_mx), ca.vec(Q_mx)
+        f_mx, g_mx = assemble(x_mx, vO_mx, vQ_mx, p_mx)
+        if blocks.compiled:
+            # The NLP given to nlpsol keeps the interpreted blocks: CasADi differentiates it
+            # once at construction (the multipliers' post-processing), which compiled
+            # Functions do not allow. Each iteration calls the compiled ones below.
+            plain = _block_functions(kf, f_rows, False)
+            f_nlp, g_nlp = assemble(
+                x_mx,
+                ca.vec(plain.knot.map(N)(X, R_ref)),
+                ca.vec(plain.interval.map(N - 1)(Y, frac_mx)),
+                p_mx,
+            )
+        else:
+            f_nlp, g_nlp = f_mx, g_mx
+        select = _interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
+        J_O = _block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
+        J_Q = ca.mtimes(_block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
+        f_z, f_O, f_Q, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
+        jac_g = g_z + ca.mtimes(g_O, J_O) + ca.mtimes(g_Q, J_Q)
+        J_Of = _block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
+        f_Of = ca.vec(ca.reshape(f_O, m, N)[f_rows, :])
+        grad_f = f_z + ca.mtimes(J_Of.T, f_Of) + ca.mtimes(J_Q.T, f_Q)
+        om, nu_mx, L_zz, L_zO, L_OO_mx = assemble_hess(x_mx, vO_mx, vQ_mx, p_mx, lf_mx, lg_mx)
+        H_knots = _block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
+        H_int = _block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
+        S = ca.mtimes(L_zO, J_O)
+        hess = L_zz + H_knots + ca.mtimes(select.T, ca.mtimes(H_int, select))
+        hess = hess + ca.triu(S + S.T)
+        if L_OO.nnz():
+            hess = hess + ca.triu(ca.mtimes(J_O.T, ca.mtimes(L_OO_mx, J_O)))
+        io = ["x", "p"]
+        self._derivatives = {
+            "grad_f": ca.Function("grad_f", [x_mx, p_mx], [f_mx, grad_f], io, ["f", "grad_f_x"]),
+            "jac_g": ca.Function("jac_g", [x_mx, p_mx], [g_mx, jac_g], io, ["g", "jac_g_x"]),
+            "hess_lag": ca.Function(
+                "hess_lag",
+                [x_mx, p_mx, lf_mx, lg_mx],
+                [ca.triu(hess)],
+                [*io, "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            ),
+        }
+        self.x_sym = x_mx
+        self.p_sym = p_mx
+        self.nlp = {"x": x_mx, "p": p_mx, "f": f_nlp, "g": g_nlp}
+        self.rows = rows
+        self.n_x = n_z
+        self.n_g = rows.count
+        self._solvers: dict[tuple, Any] = {}
+        self._solver(False, ())
+        self.build_time = time.perf_counter() - t0
+        self._build_reported = False
+
+    def take_build_time(self) -> float:
+        """The construction time the first time it is asked for, then zero (s)."""
+        if self._build_reported:
+            return 0.0
+        self._build_reported = True
+        return self.build_time
+
+    # -- layout -----------------------------------------------------------------------------------
+
+    @property
+    def n_knots(self) -> int:
+        """Number of knots."""
+        return self.structure.n_knots
+
+    def state_index(self, k: int, part: slice) -> np.ndarray:
+        """Indices into ``x`` of ``part`` (e.g. ``slice(0, 3)``) of knot ``k``."""
+        return np.arange(NLP_STATE_SIZE * k, NLP_STATE_SIZE * (k + 1))[part]
+
+    @property
+    def time_index(self) -> np.ndarray:
+        """Indices of the phase durations in ``x``."""
+        start = NLP_STATE_SIZE * self.n_knots
+        return np.arange(start, start + self.structure.n_phases)
+
+    @property
+    def margin_index(self) -> np.ndarray:
+        """Indices of ``(mu_inv, mu_fwd)`` in ``x``."""
+        return np.arange(self.n_x - 2, self.n_x)
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Knot states ``(N, 18)``, phase durations ``(n_phases,)`` and ``mu (2,)``."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        states = x[: NLP_STATE_SIZE * self.n_knots].reshape(self.n_knots, NLP_STATE_SIZE)
+        return states, x[self.time_index], x[self.margin_index]
+
+    def pack(self, states: np.ndarray, durations: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`unpack`."""
+        return np.concatenate([np.asarray(states).reshape(-1), durations, mu])
+
+    # -- solving ----------------------------------------------------------------------------------
+
+    def _solver(self, warm: bool, ipopt: tuple[tuple[str, Any], ...]) -> Any:
+        key = (warm, ipopt)
+        if key not in self._solvers:
+            opts: dict[str, Any] = {
+                "print_time": False,
+                "ipopt.print_level": 0,
+                "ipopt.sb": "yes",
+                "ipopt.linear_solver": "mumps",
+                "ipopt.mu_strategy": "adaptive",
+                "ipopt.mumps_pivot_order": 0,
+                "ipopt.hessian_approximation": self.structure.hessian,
+                "ipopt.tol": 1e-8,
+                "ipopt.acceptable_tol": 1e-5,
+                "ipopt.constr_viol_tol": 1e-9,
+                "ipopt.max_iter": 500,
+            }
+            if warm:
+                opts.update(
+                    {
+                        "ipopt.warm_start_init_point": "yes",
+                        "ipopt.warm_start_bound_push": 1e-6,
+                        "ipopt.warm_start_slack_bound_push": 1e-6,
+                        "ipopt.warm_start_mult_bound_push": 1e-6,
+                        "ipopt.mu_init": 1e-5,
+                    }
+                )
+            # The parameter sensitivities are not used.
+            opts["calc_lam_p"] = False
+            opts["grad_f"] = self._derivatives["grad_f"]
+            opts["jac_g"] = self._derivatives["jac_g"]
+            if self.structure.hessian == "exact":
+                opts["hess_lag"] = self._derivatives["hess_lag"]
+            opts.update({f"ipopt.{k}": v for k, v in ipopt})
+            self._solvers[key] = ca.nlpsol("trajopt", "ipopt", self.nlp, opts)
+        return self._solvers[key]
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        p: np.ndarray,
+        bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        ipopt: tuple[tuple[str, Any], ...] = (),
+    ) -> NLPSolution:
+        """Run IPOPT (warm-started when both multiplier guesses are given).
+
+        ``ipopt`` holds extra IPOPT options (name, value); one solver is kept per set.
+        """
+        lbx, ubx, lbg, ubg = bounds
+        warm = lam_x0 is not None and lam_g0 is not None
+        solver = self._solver(warm, ipopt)
+        args: dict[str, Any] = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        if warm:
+            args.update({"lam_x0": lam_x0, "lam_g0": lam_g0})
+        t0 = time.perf_counter()
+        res = solver(**args)
+        elapsed = time.perf_counter() - t0
+        stats = solver.stats()
+        return NLPSolution(
+            x=np.asarray(res["x"]).reshape(-1),
+            g=np.asarray(res["g"]).reshape(-1),
+            lam_x=np.asarray(res["lam_x"]).reshape(-1),
+            lam_g=np.asarray(res["lam_g"]).reshape(-1),
+            objective=float(res["f"]),
+            status=str(stats.get("return_status", "unknown")),
+            success=bool(stats.get("success", False)),
+            iterations=int(stats.get("iter_count", -1)),
+            solve_time=elapsed,
+        )
+
+
+def _pair_norms2(v: Any, n: int) -> Any:
+    """Squared norms of consecutive row pairs ``(v_0, v_1), (v_2, v_3), ...`` (per column)."""
+    return ca.vertcat(*[v[2 * i, :] ** 2 + v[2 * i + 1, :] ** 2 for i in range(n // 2)])
+
+
+#: Most NLPs kept; the oldest is dropped beyond this.
+CACHE_SIZE = 32
+
+_CACHE: dict[tuple[int, GridStructure], Transcription] = {}
+
+
+def transcription(model: Any, structure: GridStructure) -> Transcription:
+    """The cached :class:`Transcription` of ``(model, structure)`` (built on first use)."""
+    key = (id(model), structure)
+    entry = _CACHE.get(key)
+    if entry is None or entry.model is not model:
+        entry = Transcription(model, structure)
+        _CACHE[key] = entry
+        while len(_CACHE) > CACHE_SIZE:
+            del _CACHE[next(iter(_CACHE))]
+    return entry

@@ -1,0 +1,171 @@
+"""Compiled (numba) fast path of the Gough-Stewart model.
+
+Scalar-loop versions of the same formulas as the reference implementation in
+:mod:`screwkin.manipulators.gough_stewart.model`, for the one-pose calls of a control loop:
+``evaluate`` and ``forward_kinematics``. Tests check them against the reference path. The dense
+linear algebra and the SO(3) increment are the shared kernels of :mod:`screwkin._numba_kernels`.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..._numba_kernels import cofactors_by_minors, det, exp_left, lu, lu_solve
+
+__all__ = ["COINCIDENCE_TOL", "fast_fk", "fast_gradient", "fast_state"]
+
+#: Distance (relative to the geometry's scale, or metres for a leg length) below which two joint
+#: centres count as coincident. Defined here because the compiled kernels read it as a constant.
+COINCIDENCE_TOL = 1e-9
+
+
+@njit(cache=True, error_model="numpy")
+def _leg(p, R, A, B, i):  # pragma: no cover - compiled
+    """Leg ``i`` at ``(p, R)``: ``b = R B_i`` (3), ``d = p + b - A_i`` (3) and ``|d|``."""
+    b0 = R[0, 0] * B[i, 0] + R[0, 1] * B[i, 1] + R[0, 2] * B[i, 2]
+    b1 = R[1, 0] * B[i, 0] + R[1, 1] * B[i, 1] + R[1, 2] * B[i, 2]
+    b2 = R[2, 0] * B[i, 0] + R[2, 1] * B[i, 1] + R[2, 2] * B[i, 2]
+    d0, d1, d2 = p[0] + b0 - A[i, 0], p[1] + b1 - A[i, 1], p[2] + b2 - A[i, 2]
+    return b0, b1, b2, d0, d1, d2, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@njit(cache=True, error_model="numpy")
+def fast_state(p, R, A, B, L):  # pragma: no cover - compiled
+    """q (6,), Jx (6, 6), M (6, 6) (moments over L), det M, row norms of M, margin.
+
+    At a leg ``i`` of length at most ``COINCIDENCE_TOL`` it stops and returns the margin
+    ``-1 - i``; ``q`` then holds the lengths of legs ``0..i`` and zeros after.
+    """
+    q = np.zeros(6)
+    Jx = np.empty((6, 6))
+    M = np.empty((6, 6))
+    norms = np.empty(6)
+    prod = 1.0
+    for i in range(6):
+        b0, b1, b2, d0, d1, d2, li = _leg(p, R, A, B, i)
+        q[i] = li
+        if li <= COINCIDENCE_TOL:
+            return q, Jx, M, 0.0, norms, -1.0 - i
+        s0, s1, s2 = d0 / li, d1 / li, d2 / li
+        m0, m1, m2 = b1 * s2 - b2 * s1, b2 * s0 - b0 * s2, b0 * s1 - b1 * s0
+        Jx[i, 0], Jx[i, 1], Jx[i, 2], Jx[i, 3], Jx[i, 4], Jx[i, 5] = m0, m1, m2, s0, s1, s2
+        M[i, 0], M[i, 1], M[i, 2] = m0 / L, m1 / L, m2 / L
+        M[i, 3], M[i, 4], M[i, 5] = s0, s1, s2
+        norms[i] = math.sqrt(1.0 + (m0 * m0 + m1 * m1 + m2 * m2) / (L * L))
+        prod *= norms[i]
+    det_m = det(M, 6, np.empty((6, 6)), np.empty(6, dtype=np.int64))
+    return q, Jx, M, det_m, norms, abs(det_m) / prod
+
+
+@njit(cache=True, error_model="numpy")
+def fast_gradient(p, R, B, Jx, q, M, det_m, norms, fwd, L):  # pragma: no cover - compiled
+    """Gradient of the forward margin w.r.t. the twist [omega; v_P] (see ``evaluate``)."""
+    C = np.empty((6, 6))  # cofactors of M: adj(M) = C^T
+    cofactors_by_minors(M, 6, C, np.empty((6, 6)), np.empty((5, 5)), np.empty(6, dtype=np.int64))
+    prod = 1.0
+    for i in range(6):
+        prod *= norms[i]
+    sign = 1.0 if det_m >= 0 else -1.0
+    grad = np.zeros(6)
+    b = np.empty(3)
+    bd = np.empty(3)
+    dd = np.empty(3)
+    sd = np.empty(3)
+    md = np.empty(3)
+    for k in range(6):
+        ddet = 0.0
+        dlog = 0.0
+        for i in range(6):
+            for c in range(3):
+                b[c] = R[c, 0] * B[i, 0] + R[c, 1] * B[i, 1] + R[c, 2] * B[i, 2]
+            s = Jx[i, 3:]
+            bd[:] = 0.0
+            dd[:] = 0.0
+            if k < 3:  # omega = e_k: bdot = e_k x b
+                bd[(k + 1) % 3] = -b[(k + 2) % 3]
+                bd[(k + 2) % 3] = b[(k + 1) % 3]
+                dd[:] = bd
+            else:
+                dd[k - 3] = 1.0
+            sdd = s[0] * dd[0] + s[1] * dd[1] + s[2] * dd[2]
+            for c in range(3):
+                sd[c] = (dd[c] - s[c] * sdd) / q[i]
+            md[0] = bd[1] * s[2] - bd[2] * s[1] + b[1] * sd[2] - b[2] * sd[1]
+            md[1] = bd[2] * s[0] - bd[0] * s[2] + b[2] * sd[0] - b[0] * sd[2]
+            md[2] = bd[0] * s[1] - bd[1] * s[0] + b[0] * sd[1] - b[1] * sd[0]
+            dn = 0.0
+            for c in range(3):
+                ddet += C[i, c] * md[c] / L + C[i, c + 3] * sd[c]
+                dn += M[i, c] * md[c] / L + M[i, c + 3] * sd[c]
+            dlog += dn / (norms[i] * norms[i])
+        grad[k] = sign * ddet / prod - fwd * dlog
+    return grad
+
+
+@njit(cache=True, error_model="numpy")
+def _fast_residual(target, p, R, A, B, L, r, J):  # pragma: no cover - compiled
+    """Fill r = l(p, R) - target and the scaled Jacobian J; return False at a zero leg."""
+    for i in range(6):
+        b0, b1, b2, d0, d1, d2, li = _leg(p, R, A, B, i)
+        r[i] = li - target[i]
+        if li <= COINCIDENCE_TOL:
+            return False
+        s0, s1, s2 = d0 / li, d1 / li, d2 / li
+        J[i, 0] = (b1 * s2 - b2 * s1) / L
+        J[i, 1] = (b2 * s0 - b0 * s2) / L
+        J[i, 2] = (b0 * s1 - b1 * s0) / L
+        J[i, 3], J[i, 4], J[i, 5] = s0, s1, s2
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - compiled
+    """Levenberg-Marquardt of ``forward_kinematics``: (p, R, err, iterations, status).
+
+    status 0 converged, 1 too many iterations, 2 stalled (no decreasing step), 3 zero leg.
+    """
+    r = np.empty(6)
+    J = np.empty((6, 6))
+    r_new = np.empty(6)
+    J_new = np.empty((6, 6))
+    perm = np.empty(6, dtype=np.int64)
+    x = np.empty(6)
+    if not _fast_residual(target, p, R, A, B, L, r, J):
+        return p, R, np.abs(r).max(), 0, 3
+    mu = 1e-12
+    for it in range(max_iterations):
+        err = np.abs(r).max()
+        if err <= tol:
+            return p, R, err, it, 0
+        H = np.zeros((6, 6))
+        g = np.zeros(6)
+        for a in range(6):
+            for i in range(6):
+                g[a] += J[i, a] * r[i]
+                for c in range(6):
+                    H[a, c] += J[i, a] * J[i, c]
+        cost = np.sum(r * r)
+        while True:
+            Hd = H.copy()
+            for a in range(6):
+                Hd[a, a] += mu
+            _, ratio = lu(Hd, 6, perm)
+            if ratio > 0.0:  # no zero pivot (else no step: rejected like a non-decreasing one)
+                lu_solve(Hd, 6, perm, g, x)
+                step = -x
+                R_new = np.empty((3, 3))
+                exp_left(step[:3] / L, R, R_new)
+                p_new = p + step[3:]
+                ok = _fast_residual(target, p_new, R_new, A, B, L, r_new, J_new)
+                if ok and np.sum(r_new * r_new) < cost:
+                    mu = max(mu * 0.1, 1e-15)
+                    break
+            mu *= 10.0
+            if mu > 1e6:
+                return p, R, err, it + 1, 2
+        p, R = p_new, R_new
+        r[:] = r_new
+        J[:, :] = J_new
+    err = np.abs(r).max()
+    return p, R, err, max_iterations, 0 if err <= tol else 1

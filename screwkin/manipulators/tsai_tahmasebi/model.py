@@ -1,0 +1,858 @@
+"""The Tsai-Tahmasebi six-dof parallel manipulator (section 4 of the reference paper).
+
+Three inextensible limbs ``A_i B_i`` of length ``L_i``. Each foot ``A_i`` is a spherical joint
+carried by a planar two-dof motor on the base plane ``z = 0``; each top ``B_i`` is a revolute
+joint on the platform, with axis ``e_i`` in the platform plane. The limb is perpendicular to its
+revolute axis. Motor coordinates are ``q = [A_1x, A_1y, A_2x, A_2y, A_3x, A_3y]``.
+
+Geometry (platform frame ``(u, v, w)`` at the reference point ``P``, the platform frame origin)
+----------------------------------------------------------------------------------------------
+``b_i`` (rows of ``platform_points``) in the ``u-v`` plane, unit ``e_i`` in the ``u-v`` plane,
+``L_i``, branches ``sigma_i in {+1, -1}`` and the design constants
+``kappa_i = sign((z x e_i) . b_i)`` (``+1`` when the product is zero, i.e. a radial axis).
+
+Inverse kinematics at the pose ``(p, R)``
+-----------------------------------------
+.. math::
+
+    B_i = p + R b_i,\\quad s_{6,i} = R e_i,\\quad
+    \\hat u_i = \\kappa_i \\frac{z \\times s_{6,i}}{|z \\times s_{6,i}|},\\quad
+    \\hat w_i = s_{6,i} \\times \\hat u_i ,
+
+    A_i = B_i + L_i(\\sigma_i \\cos\\varphi_i\\, \\hat u_i + \\sin\\varphi_i\\, \\hat w_i),\\quad
+    \\sin\\varphi_i = -\\frac{B_{iz}}{L_i \\hat w_{iz}},\\quad
+    \\cos\\varphi_i = +\\sqrt{1 - \\sin^2\\varphi_i} .
+
+The foot lies on the circle of radius ``L_i`` about ``B_i`` in the plane perpendicular to
+``s6_i``; it is reachable iff ``|B_iz| <= L_i |w_iz|`` (with ``|w_iz| = |z x s6_i|``). Branch
+``+1`` puts the foot outwards (for the level symmetric platform ``(A_i - B_i) . o_i > 0``, with
+``o_i`` the outward direction of ``B_i``). With ``d_i = B_i - A_i``, ``s5_i = d_i / L_i`` and
+``n_i = s5_i x s6_i`` (unit), one has ``n_iz = sigma_i cos(phi_i) w_iz``.
+
+Margins (dimensionless, in ``[0, 1]``)
+--------------------------------------
+* Inverse, per limb: ``m_inv,i = |n_iz|``, the cosine between the normal of the limb plane
+  ``H_i`` and the base normal. ``J_q`` is singular iff some ``m_inv,i = 0``.
+* Forward: the rows ``[(A_i - P) x s / Lc, s]`` for ``s in {s5_i, s6_i}`` (two orthonormal lines
+  of limb ``i``'s reciprocal pencil, moments divided by the characteristic length ``Lc``) stacked
+  into ``M``; ``m_fwd = |det M| / prod_i sqrt(det(M_i M_i^T))``
+  (:func:`screwkin.singularity.pencil_margin`). Independent of the lines chosen in each pencil,
+  of a rotation of the base about ``z`` and of a shift in ``x-y``.
+
+Jacobians (eqs. 9-13)
+---------------------
+Rows ``[((A_i - P) x s_r)^T, s_r^T]`` of ``J_x`` with the paper's reciprocal lines through
+``A_i``, ``s_r1 = (y x n)/|y x n| = [n_z, 0, -n_x] / sqrt(1 - n_y^2)`` (reciprocal to every joint
+but the ``x`` motor) and ``s_r2 = (n x x)/|n x x| = [0, n_z, -n_y] / sqrt(1 - n_x^2)``, and
+``J_q = diag(s_r1 . x, s_r2 . y)`` per limb. The norms are evaluated as
+``|y x n| = sqrt(n_x^2 + n_z^2)`` and ``|n x x| = sqrt(n_y^2 + n_z^2)`` (equal for a unit ``n``,
+accurate near zero). When ``|y x n| <= PENCIL_EPS`` (``n`` along ``y``, so ``H_i`` is the
+``x-z`` plane and every line of the pencil is perpendicular to ``y``) ``s_r1 = x`` is used, which
+lies in ``H_i``, is reciprocal to every joint but the ``x`` motor and gives ``J_q`` entry 1;
+likewise ``s_r2 = y`` when ``n`` is along ``x``. Both cases are inverse singularities
+(``n_z = 0``); the other entry of that ``J_q`` block is then 0. Note that for any vertical
+``H_i`` (``n_z = 0``) the paper's two lines both become the vertical line through ``A_i``:
+``J_x`` then has two parallel rows although the limb still constrains the platform in two
+independent ways (see ``docs/singularities.md``).
+
+Every kinematic method takes numeric poses (single or batched over a leading axis) or CasADi
+poses (``SX``/``MX``) from one implementation through :mod:`screwkin.backend`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ... import backend as bk
+from ...errors import (
+    DegenerateGeometryError,
+    ForwardKinematicsError,
+    InvalidInputError,
+    UnreachablePoseError,
+)
+from ...limb import Limb
+from ...pose import Pose, hat, log_so3
+from ...singularity import NULLITY_TOLERANCE, pencil_normaliser
+from ...singularity import report as singularity_report
+from .._checks import check_pose, single_numeric
+from ..base import BatchKinematics, KinematicState, SingularityReport
+from ..loop_closure import LoopClosure
+from . import _compiled
+from ._compiled import PENCIL_EPS, REACH_ROUNDING, VERTICAL_AXIS_EPS, branch_gap_tolerance
+
+__all__ = ["COS_PHI_FLOOR", "PENCIL_EPS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
+
+# PENCIL_EPS (the 0/0 fallback of the reciprocal lines), VERTICAL_AXIS_EPS (a vertical
+# revolute axis) and REACH_ROUNDING (reach overshoot clamped as rounding) are defined once, in
+# the compiled kernel module, so that this reference and the fast path agree.
+
+#: In the margin *gradient* Function only, ``cos(phi) = x / sqrt(max(x, floor^2))`` with
+#: ``x = 1 - sin^2(phi)``: equal to ``sqrt(x)`` for ``cos(phi) >= floor``, and with derivative
+#: ``1 / floor`` instead of infinity (then NaN) at the reach limit, where the true gradient of
+#: the margins is unbounded.
+COS_PHI_FLOOR = 1e-12
+
+#: ``|s5 x x|`` below which ``limbs`` replaces ``s3 = x`` by ``s3 = y`` (spherical triple).
+SPHERICAL_SWITCH = 1e-2
+
+_GEOMETRY_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class LimbGeometry:
+    """Per-limb quantities at one pose, shared by IK, Jacobians and margins.
+
+    Numeric fields are stacked with the limb on the second-to-last axis: ``(..., 3, 3)`` for
+    vectors (rows are limbs), ``(..., 3)`` for scalars. Symbolic fields are CasADi matrices
+    with one row per limb (``3 x 3`` and ``3 x 1``).
+
+    Attributes
+    ----------
+    A
+        Foot points ``A_i`` in the base frame, metres.
+    B
+        Revolute joint centres ``B_i = p + R b_i``, metres.
+    s5
+        Unit limb directions ``(B_i - A_i) / L_i``.
+    s6
+        Unit revolute axes ``R e_i``.
+    n
+        Unit normals ``s5_i x s6_i`` of the limb planes ``H_i``.
+    cos_phi
+        ``cos(phi_i) >= 0`` of the inverse kinematics.
+    P
+        Reference point ``P`` (the pose position), ``(..., 3)`` or ``3 x 1``.
+    """
+
+    A: Any
+    B: Any
+    s5: Any
+    s6: Any
+    n: Any
+    cos_phi: Any
+    P: Any
+
+    def limb(self, i: int) -> tuple[Any, Any, Any, Any, Any]:
+        """``(A_i, B_i, s5_i, s6_i, n_i)`` as ``(..., 3)`` arrays or ``3 x 1`` columns."""
+        if bk.is_symbolic(self.A):
+            return tuple(f[i, :].T for f in (self.A, self.B, self.s5, self.s6, self.n))
+        return tuple(f[..., i, :] for f in (self.A, self.B, self.s5, self.s6, self.n))
+
+
+@dataclass(frozen=True)
+class MarginFunctions:
+    """CasADi Functions of the margins, for planners.
+
+    Attributes
+    ----------
+    margins
+        ``(p 3x1, R 3x3) -> m 4x1``: ``[m_inv,1, m_inv,2, m_inv,3, m_fwd]``.
+    gradients
+        ``(p, R) -> G 4x6``: ``dm/dt = G @ [omega; v_P]`` along left increments.
+    """
+
+    margins: ca.Function
+    gradients: ca.Function
+
+
+def _positive_length(value: Any, name: str) -> float:
+    """``value`` as a positive finite length in metres, else :class:`InvalidInputError`."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, f"expected a length in metres, got {value!r}") from exc
+    if not np.isfinite(x) or x <= 0:
+        raise InvalidInputError(name, f"must be positive and finite, got {x}")
+    return x
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only float64 copy of ``a``."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+class TsaiTahmasebi:
+    """The Tsai-Tahmasebi manipulator: three R-S limbs driven by planar motors at the feet.
+
+    Parameters
+    ----------
+    platform_points
+        ``b_i``, the revolute joint centres in the platform frame, metres, ``(3, 3)`` rows; in the
+        ``u-v`` plane (third component 0) and not collinear.
+    revolute_axes
+        ``e_i``, the revolute axis directions in the platform frame, ``(3, 3)`` rows; non-zero, in
+        the ``u-v`` plane; normalised here.
+    limb_lengths
+        ``L_i``, metres, ``(3,)``; positive and finite.
+    branches
+        ``sigma_i in {+1, -1}``: ``+1`` puts foot ``i`` on the side of ``kappa_i (z x s6_i)``
+        (outwards for the symmetric design), ``-1`` on the other side.
+    characteristic_length
+        ``Lc`` in metres, dividing the moment columns of the forward margin; default the
+        circumradius of ``B_1 B_2 B_3``.
+
+    Raises
+    ------
+    InvalidInputError
+        On wrong shapes, NaN, non-positive lengths, points or axes out of the platform plane,
+        zero axes, or branches other than +-1.
+    DegenerateGeometryError
+        If the three platform points are collinear.
+    """
+
+    n_motors = 6
+    n_limbs = 3
+
+    def __init__(
+        self,
+        platform_points: Any,
+        revolute_axes: Any,
+        limb_lengths: Any,
+        branches: Sequence[int] = (1, 1, 1),
+        characteristic_length: float | None = None,
+    ) -> None:
+        b = bk.as_matrix(platform_points, (3, 3), "platform_points")
+        e = bk.as_matrix(revolute_axes, (3, 3), "revolute_axes")
+        if bk.is_symbolic(b, e) or b.ndim != 2 or e.ndim != 2:
+            raise InvalidInputError("platform_points", "expected numeric (3, 3) arrays")
+        L = bk.as_vector(limb_lengths, 3, "limb_lengths")
+        if bk.is_symbolic(L) or L.ndim != 1:
+            raise InvalidInputError("limb_lengths", f"expected 3 numbers, got {limb_lengths!r}")
+        if np.any(L <= 0):
+            raise InvalidInputError("limb_lengths", f"must be positive, got {L}")
+        size = float(np.max(np.linalg.norm(b, axis=-1)))
+        if size == 0 or np.any(np.abs(b[:, 2]) > _GEOMETRY_TOL * size):
+            raise InvalidInputError(
+                "platform_points",
+                f"must lie in the platform's u-v plane (third components {b[:, 2]} must be 0)",
+            )
+        area2 = np.linalg.norm(np.cross(b[1] - b[0], b[2] - b[0]))
+        if area2 <= _GEOMETRY_TOL * size**2:
+            raise DegenerateGeometryError(
+                "platform_points are collinear: the three revolute joints must span a triangle"
+            )
+        e_norm = np.linalg.norm(e, axis=-1)
+        if np.any(e_norm <= _GEOMETRY_TOL):
+            raise InvalidInputError("revolute_axes", f"has a zero axis (norms {e_norm})")
+        e = e / e_norm[:, None]
+        if np.any(np.abs(e[:, 2]) > _GEOMETRY_TOL):
+            raise InvalidInputError(
+                "revolute_axes",
+                f"must lie in the platform's u-v plane (third components {e[:, 2]} must be 0)",
+            )
+        try:
+            sigma = np.asarray(branches, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                "branches", f"expected three of +1/-1, got {branches!r}"
+            ) from exc
+        if sigma.shape != (3,) or not np.all(np.isin(sigma, (1.0, -1.0))):
+            raise InvalidInputError("branches", f"expected three of +1/-1, got {branches!r}")
+        sides = np.linalg.norm(b - np.roll(b, -1, axis=0), axis=-1)
+        circumradius = float(np.prod(sides) / (2 * area2))
+        if characteristic_length is None:
+            Lc = circumradius
+        else:
+            Lc = float(characteristic_length)
+            if not np.isfinite(Lc) or Lc <= 0:
+                raise InvalidInputError(
+                    "characteristic_length", f"must be positive and finite, got {Lc}"
+                )
+        z_cross_e = np.stack([-e[:, 1], e[:, 0], np.zeros(3)], axis=-1)
+        kappa = np.sign(np.einsum("ij,ij->i", z_cross_e, b))
+        kappa = np.where(kappa == 0, 1.0, kappa)
+        # Read-only copies: the reference path, LoopClosure and the packed vector of the compiled
+        # path all read these, so none of them may change after construction.
+        b, e, L, sigma, kappa = (_frozen(a) for a in (b, e, L, sigma, kappa))
+        self.platform_points = b
+        self.revolute_axes = e
+        self.limb_lengths = L
+        self.branches = tuple(int(s) for s in sigma)
+        self.sigma = sigma
+        self.kappa = kappa
+        self.characteristic_length = Lc
+        self._explicit_lc = characteristic_length
+        self._loop = LoopClosure(b, e, L, Lc)
+        self._fast_geometry = _compiled.pack_geometry(b, e, L, sigma, kappa, Lc)
+        self._margin_functions: MarginFunctions | None = None
+
+    # -- construction ----------------------------------------------------------------------------
+
+    @classmethod
+    def symmetric(
+        cls,
+        platform_radius: float = 0.1,
+        limb_length: float = 0.25,
+        branches: Sequence[int] = (1, 1, 1),
+        axis_angle: float = 0.0,
+    ) -> TsaiTahmasebi:
+        """The equilateral design with equal limbs.
+
+        ``b_i`` lie at 90, 210, 330 deg from ``u`` at ``platform_radius`` (m). The revolute axes
+        are ``e_i = cos(a) t_i + sin(a) o_i`` with ``t_i = (-sin th_i, cos th_i, 0)`` tangential
+        (counter-clockwise), ``o_i = b_i / |b_i|`` outward and ``a = axis_angle`` (rad); the
+        default ``a = 0`` is the tangential design of the paper.
+        """
+        r = _positive_length(platform_radius, "platform_radius")
+        length = _positive_length(limb_length, "limb_length")
+        try:
+            a = float(axis_angle)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("axis_angle", f"expected radians, got {axis_angle!r}") from exc
+        if not np.isfinite(a):
+            raise InvalidInputError("axis_angle", f"must be finite, got {a}")
+        th = np.deg2rad([90.0, 210.0, 330.0])
+        o = np.stack([np.cos(th), np.sin(th), np.zeros(3)], axis=-1)
+        t = np.stack([-np.sin(th), np.cos(th), np.zeros(3)], axis=-1)
+        e = t if a == 0.0 else np.cos(a) * t + np.sin(a) * o
+        return cls(r * o, e, np.full(3, length), branches)
+
+    def with_branches(self, branches: Sequence[int]) -> TsaiTahmasebi:
+        """The same design with other IK branches (same characteristic length)."""
+        return TsaiTahmasebi(
+            self.platform_points,
+            self.revolute_axes,
+            self.limb_lengths,
+            branches,
+            self._explicit_lc,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"TsaiTahmasebi(limb_lengths={self.limb_lengths.tolist()}, branches={self.branches}, "
+            f"characteristic_length={self.characteristic_length:.4g})"
+        )
+
+    # -- inverse kinematics -----------------------------------------------------------------------
+
+    def limb_geometry(self, pose: Pose, *, _gradient_safe: bool = False) -> LimbGeometry:
+        """Foot points and the per-limb quantities of the inverse kinematics (module docstring).
+
+        Raises
+        ------
+        UnreachablePoseError
+            Numeric poses only: naming the first limb that cannot reach (and the batch index),
+            with the miss ``|B_iz| - L_i |w_iz|`` in metres.
+        """
+        pose = check_pose(pose)
+        p, R = pose.position, pose.rotation
+        symbolic = pose.is_symbolic
+        A, B, s5, s6, n, cphi = [], [], [], [], [], []
+        for i in range(3):
+            L, sigma, kappa = self.limb_lengths[i], self.sigma[i], self.kappa[i]
+            Bi = p + bk.matvec(R, self.platform_points[i])
+            s6i = bk.matvec(R, self.revolute_axes[i])
+            cx, cy = -bk.component(s6i, 1), bk.component(s6i, 0)
+            cn = bk.sqrt(cx * cx + cy * cy)
+            Bz = bk.component(Bi, 2)
+            if not symbolic:
+                self._check_reach(i, Bz, cn, pose.batch_shape)
+                cn_safe = np.where(cn > VERTICAL_AXIS_EPS, cn, 1.0)
+            else:
+                cn_safe = cn
+            u = bk.vector(kappa * cx / cn_safe, kappa * cy / cn_safe, 0.0 * cx)
+            w = bk.cross(s6i, u)
+            sphi = -Bz / (L * bk.component(w, 2))
+            if not symbolic:
+                sphi = np.clip(sphi, -1.0, 1.0)
+            if _gradient_safe:
+                x = 1 - sphi * sphi
+                cos_phi = x / bk.sqrt(bk.fmax(x, COS_PHI_FLOOR**2))
+            else:
+                cos_phi = bk.sqrt(1 - sphi * sphi)
+            Ai = Bi + bk.scale(L * sigma * cos_phi, u) + bk.scale(L * sphi, w)
+            s5i = (Bi - Ai) / L
+            A.append(Ai)
+            B.append(Bi)
+            s5.append(s5i)
+            s6.append(s6i)
+            n.append(bk.cross(s5i, s6i))
+            cphi.append(cos_phi)
+        rows = bk.stack_rows
+        return LimbGeometry(rows(A), rows(B), rows(s5), rows(s6), rows(n), bk.vector(*cphi), p)
+
+    def _check_reach(self, i: int, Bz: np.ndarray, cn: np.ndarray, batch: tuple) -> None:
+        L = self.limb_lengths[i]
+        vertical = cn <= VERTICAL_AXIS_EPS
+        miss = np.abs(Bz) - L * cn
+        bad = vertical | (miss > REACH_ROUNDING * L)
+        if not np.any(bad):
+            return
+        where = np.unravel_index(int(np.argmax(bad)), batch) if batch else ()
+        at = f" (pose {where[0] if len(where) == 1 else where} of the batch)" if batch else ""
+        m = float(miss[where]) if batch else float(miss)
+        if bool(vertical[where] if batch else vertical):
+            reason = (
+                f"its revolute axis is vertical{at}, so the limb plane is undefined; tilt the "
+                f"platform away from having axis {i} along z"
+            )
+        else:
+            reach = float((L * cn)[where] if batch else L * cn)
+            bz = float(Bz[where] if batch else Bz)
+            reason = (
+                f"B_{i} is {abs(bz):.4g} m from the motor plane but the limb reaches at most "
+                f"{reach:.4g} m in its plane{at}: it misses by {m:.4g} m; lower the platform or "
+                f"tilt it so the revolute axis is more horizontal"
+            )
+        raise UnreachablePoseError(i, reason, m)
+
+    def inverse_kinematics(self, pose: Pose) -> Any:
+        """Motor coordinates ``q = [A_1x, A_1y, A_2x, A_2y, A_3x, A_3y]``, metres.
+
+        Returns ``(..., 6)`` for numeric poses, a ``6 x 1`` expression for CasADi poses.
+
+        Raises
+        ------
+        UnreachablePoseError
+            If a limb cannot reach (numeric poses), naming the limb and the miss in metres.
+        InvalidInputError
+            If ``pose`` is not a :class:`~screwkin.pose.Pose`.
+        """
+        g = self.limb_geometry(pose)
+        if bk.is_symbolic(g.A):
+            return ca.vertcat(*[g.A[i, k] for i in range(3) for k in range(2)])
+        return g.A[..., :2].reshape((*g.A.shape[:-2], 6))
+
+    # -- Jacobians --------------------------------------------------------------------------------
+
+    def jacobians(self, pose: Pose, geometry: LimbGeometry | None = None) -> tuple[Any, Any]:
+        """Closed-form ``(J_x, J_q)`` of eqs. (9)-(13), ``J_x xdot = J_q qdot``.
+
+        ``J_x`` is ``(..., 6, 6)`` acting on ``xdot = [omega; v_P]``; ``J_q`` is ``(..., 6, 6)``
+        diagonal. See the module docstring for the lines used and the 0/0 fallbacks.
+        ``geometry`` may be passed to reuse :meth:`limb_geometry`.
+        """
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        rows, entries = [], []
+        for i in range(3):
+            A, _, _, _, n = g.limb(i)
+            nx, ny, nz = (bk.component(n, k) for k in range(3))
+            a = A - g.P
+            d1 = bk.sqrt(nx * nx + nz * nz)
+            d2 = bk.sqrt(ny * ny + nz * nz)
+            ok1, ok2 = d1 > PENCIL_EPS, d2 > PENCIL_EPS
+            d1s, d2s = bk.where(ok1, d1, 1.0), bk.where(ok2, d2, 1.0)
+            j1 = bk.where(ok1, nz / d1s, 1.0)
+            j2 = bk.where(ok2, nz / d2s, 1.0)
+            zero = 0.0 * nx
+            sr1 = bk.vector(j1, zero, bk.where(ok1, -nx / d1s, 0.0))
+            sr2 = bk.vector(zero, j2, bk.where(ok2, -ny / d2s, 0.0))
+            rows += [bk.concat(bk.cross(a, sr1), sr1), bk.concat(bk.cross(a, sr2), sr2)]
+            entries += [j1, j2]
+        return bk.stack_rows(rows), bk.diag(entries)
+
+    # -- general assembly --------------------------------------------------------------------------
+
+    def joint_screws(self, pose: Pose, geometry: LimbGeometry | None = None) -> list[list[Any]]:
+        """The six unit joint screws of each limb (list above eq. 8), about ``P``.
+
+        ``S1 = [0; x]``, ``S2 = [0; y]`` (the motors, prismatic), ``S3, S4, S5`` the spherical
+        joint at ``A_i`` as three revolutes with ``s3 = x``, ``s5 = s5_i`` (the limb axis) and
+        ``s4 = (s5 x s3) / |s5 x s3|`` (the paper forgets to normalise), ``S6`` the revolute at
+        ``B_i``; revolute screws are ``[s; (a - P) x s]`` with ``a`` a point on the axis. When the
+        limb is nearly along ``x`` (``|s5 x x| < SPHERICAL_SWITCH``) the triple would be close to
+        coplanar, so ``s3 = y`` is used instead (any non-coplanar triple through ``A_i`` spans
+        the same three-system).
+        """
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        limbs = []
+        for i in range(3):
+            A, B, s5, s6, _ = g.limb(i)
+            zero = 0.0 * bk.component(s5, 0)
+            one = zero + 1.0
+            x = bk.vector(one, zero, zero)
+            y = bk.vector(zero, one, zero)
+            s5x = bk.cross(s5, x)
+            use_x = bk.norm(s5x) >= SPHERICAL_SWITCH
+            s3 = bk.vector(
+                *(bk.where(use_x, bk.component(x, k), bk.component(y, k)) for k in (0, 1, 2))
+            )
+            s4 = bk.cross(s5, s3)
+            s4 = bk.scale(1.0 / bk.norm(s4), s4)
+            a, b = A - g.P, B - g.P
+            zeros = bk.scale(zero, x)
+            limbs.append(
+                [
+                    bk.concat(zeros, x),
+                    bk.concat(zeros, y),
+                    bk.concat(s3, bk.cross(a, s3)),
+                    bk.concat(s4, bk.cross(a, s4)),
+                    bk.concat(s5, bk.cross(b, s5)),
+                    bk.concat(s6, bk.cross(b, s6)),
+                ]
+            )
+        return limbs
+
+    def limbs(self, pose: Pose) -> list[Limb]:
+        """One :class:`~screwkin.limb.Limb` per leg: the six screws of :meth:`joint_screws`,
+        actuated joints ``(0, 1)`` (the two motor axes), reference point ``P`` so that
+        ``parallel_jacobians(m.limbs(pose))`` acts on ``xdot = [omega; v_P]``. One pose."""
+        pose = check_pose(pose)
+        if pose.batch_shape != ():
+            raise InvalidInputError("pose", "limbs() takes one pose, not a batch")
+        return [Limb(s, (0, 1)) for s in self.joint_screws(pose)]
+
+    # -- margins ----------------------------------------------------------------------------------
+
+    def inverse_margins(self, pose: Pose, geometry: LimbGeometry | None = None) -> Any:
+        """Per-limb inverse margins ``|n_iz|``, ``(..., 3)`` or ``3 x 1``; each in ``[0, 1]``."""
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        if bk.is_symbolic(g.n):
+            return bk.fabs(g.n[:, 2])
+        return np.abs(g.n[..., 2])
+
+    def forward_rows(self, pose: Pose, geometry: LimbGeometry | None = None) -> list[tuple]:
+        """The rows ``[(A_i - P) x s / Lc, s]``, ``s in (s5_i, s6_i)``, one pair per limb."""
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        blocks = []
+        for i in range(3):
+            A, _, s5, s6, _ = g.limb(i)
+            a = (A - g.P) / self.characteristic_length
+            blocks.append((bk.concat(bk.cross(a, s5), s5), bk.concat(bk.cross(a, s6), s6)))
+        return blocks
+
+    def forward_margin(self, pose: Pose, geometry: LimbGeometry | None = None) -> Any:
+        r"""Forward margin ``|det M| / prod_i sqrt(det G_i)`` in ``[0, 1]``; ``(...)`` or scalar.
+
+        Equal to :func:`~screwkin.singularity.pencil_margin` of :meth:`forward_rows`, but the
+        6x6 determinant is reduced to a 4x4 one. ``det M`` does not change when the moments are
+        taken about ``A_1`` instead of ``P`` (a unimodular change of columns); then limb 1's rows
+        are ``[0; s5_1]`` and ``[0; s6_1]``. Writing the direction columns in the right-handed
+        orthonormal frame ``(s5_1, s6_1, n_1)`` (a rotation) and expanding along those two rows
+        leaves
+
+        .. math:: \det M = \det N, \qquad N = \begin{bmatrix}
+                  ((A_j - A_1) \times s)^T / L_c & s \cdot n_1 \end{bmatrix}_{
+                  s \in \{s_{5,j},\, s_{6,j}\},\ j = 2, 3} \quad (4 \times 4),
+
+        about 80 operations instead of some 2000 for CasADi's symbolic 6x6 determinant, which
+        keeps the trajectory optimiser's Hessians small. The Gram determinants ``G_i`` keep the
+        moments about ``P``, as the definition says.
+        """
+        g = self.limb_geometry(pose) if geometry is None else geometry
+        A1, _, _, _, n1 = g.limb(0)
+        rows = []
+        for j in (1, 2):
+            A, _, s5, s6, _ = g.limb(j)
+            a = (A - A1) / self.characteristic_length
+            for s in (s5, s6):
+                rows.append(bk.concat(bk.cross(a, s), bk.vector(bk.dot(s, n1))))
+        normaliser = pencil_normaliser(self.forward_rows(pose, g))
+        return bk.fabs(bk.det(bk.stack_rows(rows))) / normaliser
+
+    def margin_functions(self) -> MarginFunctions:
+        """Cached CasADi Functions of ``[m_inv,1..3, m_fwd]`` and their twist gradients (4x6).
+
+        The gradient is ``d m(exp(t[omega]x) R, p + t v) / dt`` at ``t = 0``, built by
+        differentiating the margins at ``(p + v, (I + [omega]x) R)`` at ``(omega, v) = 0`` (the
+        first-order term of the left increment). At an inverse singularity on the reach limit
+        (``cos(phi_i) = 0``) the true gradient is unbounded; the gradient Function then returns
+        large finite values (see :data:`COS_PHI_FLOOR`), never NaN.
+        """
+        if self._margin_functions is None:
+            p = ca.SX.sym("p", 3)
+            R = ca.SX.sym("R", 3, 3)
+            xi = ca.SX.sym("xi", 6)
+            moved = Pose(p + xi[3:6], R + ca.mtimes(hat(xi[0:3]), R))
+            g = self.limb_geometry(moved)
+            m = ca.vertcat(self.inverse_margins(moved, g), self.forward_margin(moved, g))
+            m0 = ca.substitute(m, xi, ca.DM.zeros(6))
+            gs = self.limb_geometry(moved, _gradient_safe=True)
+            ms = ca.vertcat(self.inverse_margins(moved, gs), self.forward_margin(moved, gs))
+            G = ca.substitute(ca.jacobian(ms, xi), xi, ca.DM.zeros(6))
+            self._margin_functions = MarginFunctions(
+                ca.Function("tt_margins", [p, R], [m0], ["p", "R"], ["m"]),
+                ca.Function("tt_margin_gradients", [p, R], [G], ["p", "R"], ["G"]),
+            )
+        return self._margin_functions
+
+    def margin_gradients(self, pose: Pose) -> np.ndarray:
+        """``G`` with ``dm/dt = G @ [omega; v_P]`` for ``m = [m_inv,1..3, m_fwd]``: ``(..., 4, 6)``.
+
+        Raises
+        ------
+        UnreachablePoseError
+            If the pose is unreachable (so the margins are undefined there).
+        """
+        pose = check_pose(pose)
+        if pose.is_symbolic:
+            raise InvalidInputError("pose", "margin_gradients is numeric; use margin_functions()")
+        self.limb_geometry(pose)
+        fn = self.margin_functions().gradients
+        if pose.batch_shape == ():
+            return np.asarray(fn(pose.position, pose.rotation))
+        p = pose.position.reshape(-1, 3)
+        R = pose.rotation.reshape(-1, 3, 3)
+        out = fn.map(p.shape[0])(p.T, np.concatenate(list(R), axis=1))
+        G = np.asarray(out).reshape(4, p.shape[0], 6).transpose(1, 0, 2)
+        return G.reshape((*pose.batch_shape, 4, 6))
+
+    # -- singularity ------------------------------------------------------------------------------
+
+    def loop_closure_jacobians(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """Basis-free ``(Phi_x, Phi_q)`` of the closure equations at the IK of ``pose``.
+
+        ``Phi_x`` acts on ``[Lc omega; v_P]``; see :mod:`.loop_closure`. Numeric only.
+        """
+        pose = check_pose(pose)
+        if pose.is_symbolic:
+            raise InvalidInputError(
+                "pose", "loop_closure_jacobians is numeric; pass a Pose of float arrays"
+            )
+        return self._closure_jacobians(pose, self.limb_geometry(pose))
+
+    def _closure_jacobians(
+        self, pose: Pose, geometry: LimbGeometry
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(Phi_x, Phi_q)`` at the feet ``(A_ix, A_iy, 0)`` of an already built geometry."""
+        A = geometry.A
+        q = A[..., :2].reshape((*A.shape[:-2], 6))
+        return self._loop.jacobians(pose.position, pose.rotation, self._loop.feet(q))
+
+    def singularity(self, pose: Pose, tolerance: float = NULLITY_TOLERANCE) -> SingularityReport:
+        """Margins, kind and nullities at one numeric pose.
+
+        ``kind`` is ``"inverse"`` when ``inverse_margin <= tolerance``, ``"forward"`` when
+        ``forward_margin <= tolerance``, ``"combined"`` when both, else ``"regular"``. The
+        nullities come from the singular values (threshold ``tolerance``) of the row-normalised
+        loop-closure Jacobians ``Phi_q`` (motor velocities that leave the platform still) and
+        ``Phi_x`` (platform twists allowed with the motors locked); no screw basis is involved.
+        """
+        pose = single_numeric(pose, "singularity()")
+        g = self.limb_geometry(pose)
+        m_inv = self.inverse_margins(pose, g)
+        m_fwd = float(self.forward_margin(pose, g))
+        Phi_x, Phi_q = self._closure_jacobians(pose, g)
+        return singularity_report(m_inv, m_fwd, Phi_x, Phi_q, tolerance)
+
+    # -- one call for the planner -----------------------------------------------------------------
+
+    def evaluate(self, pose: Pose, gradients: bool = False, *, fast: bool = True) -> KinematicState:
+        """IK, Jacobians and margins (and optionally margin gradients) at one numeric pose.
+
+        ``fast=True`` (default) runs the compiled kernel of :mod:`._compiled` (same values to
+        ~1e-15, analytic gradients); ``fast=False`` this reference implementation.
+        """
+        if fast and (state := _compiled.state(self, pose, gradients)) is not None:
+            return state
+        pose = single_numeric(pose, "evaluate()")
+        g = self.limb_geometry(pose)
+        Jx, Jq = self.jacobians(pose, g)
+        return KinematicState(
+            q=g.A[:, :2].reshape(6),
+            Jx=Jx,
+            Jq=Jq,
+            inverse_margins=self.inverse_margins(pose, g),
+            forward_margin=float(self.forward_margin(pose, g)),
+            margin_gradients=self.margin_gradients(pose) if gradients else None,
+        )
+
+    def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
+        """:meth:`evaluate` packed into one fresh float64 array, for real-time callers.
+
+        ``[q (6); J_x (36); J_q (36); inverse_margins (3); forward_margin (1);
+        margin_gradients (24)]``, matrices row-major, the gradients zeros unless requested
+        (the layout :class:`planner.control.rrc.ResolvedRateController` reads). Same values and
+        errors
+        as :meth:`evaluate`, without building a :class:`KinematicState` (~3 us less a call).
+        """
+        out = _compiled.state_vector(self, pose, gradients)
+        if out is not None:
+            return out
+        s = self.evaluate(pose, gradients, fast=False)
+        G = s.margin_gradients if gradients else np.zeros((4, 6))
+        parts = [s.q, s.Jx, s.Jq, s.inverse_margins, [s.forward_margin], G]
+        return np.concatenate([np.ravel(np.asarray(a, dtype=float)) for a in parts])
+
+    def evaluate_batch(self, positions: Any, rotations: Any) -> BatchKinematics:
+        """IK and both margins of ``N`` poses (compiled, one core): singularity/workspace maps.
+
+        ``positions`` ``(N, 3)``, ``rotations`` ``(N, 3, 3)`` or one ``(3, 3)`` for all. Never
+        raises for unreachable poses: they get ``reachable = False`` and ``q``, margins 0.
+        """
+        return _compiled.batch(self, positions, rotations)
+
+    # -- forward kinematics -----------------------------------------------------------------------
+
+    def _check_q(self, q: Any) -> np.ndarray:
+        q = bk.as_vector(q, 6, "q")
+        if bk.is_symbolic(q):
+            raise InvalidInputError("q", "forward kinematics is numeric; pass a float array")
+        return q
+
+    def forward_kinematics(
+        self,
+        q: Any,
+        guess: Pose,
+        *,
+        tolerance: float = 1e-12,
+        max_iterations: int = 50,
+        fast: bool = True,
+    ) -> Pose:
+        """The assembly with motor coordinates ``q`` reached by damped Newton from ``guess``.
+
+        Solves the loop-closure equations (:class:`.loop_closure.LoopClosure`) for the pose,
+        with left-increment twist updates, so the solution is the one in the basin of the guess
+        (its assembly mode). ``q`` is ``(6,)`` with a single guess, or ``(N, 6)`` with a batch of
+        ``N`` guesses. With ``fast=True`` (default) a single solve runs the same iteration compiled
+        (:func:`._compiled.solve_forward`); failures and batches take this reference path.
+
+        Raises
+        ------
+        ForwardKinematicsError
+            If Newton does not reach ``tolerance`` (metres) in ``max_iterations``, if the feet
+            are too far apart for any assembly, or if the assembly found needs other IK
+            branches than this model's (``with_branches`` gives the matching model).
+        InvalidInputError
+            On a malformed ``q`` or guess.
+        """
+        if fast:  # compiled single-pose path; anything it does not settle falls through
+            sol = _compiled.solve_forward(self, q, guess, tolerance, max_iterations)
+            if sol is not None:
+                return sol
+        q = self._check_q(q)
+        guess = check_pose(guess)
+        if guess.is_symbolic or guess.batch_shape != q.shape[:-1] or q.ndim > 2:
+            raise InvalidInputError(
+                "guess",
+                f"expected a numeric Pose with batch shape {q.shape[:-1]} to match q "
+                f"(q may be (6,) or (N, 6))",
+            )
+        self._loop.check_assembly_possible(q)
+        single = q.ndim == 1
+        qb = q.reshape(-1, 6)
+        res = self._loop.solve(
+            qb,
+            guess.position.reshape(-1, 3),
+            guess.rotation.reshape(-1, 3, 3),
+            tolerance=tolerance,
+            max_iterations=max_iterations,
+        )
+        if not np.all(res.converged):
+            k = int(np.argmin(res.converged))
+            at = "" if single else f" for problem {k} of the batch"
+            raise ForwardKinematicsError(
+                f"forward kinematics did not converge{at}; the motor positions may admit no "
+                f"assembly, or the guess is too far from one: try forward_kinematics_all(q)",
+                residual=float(res.residual[k]),
+                iterations=int(res.iterations[k]),
+            )
+        sol = Pose(res.position, res.rotation)
+        self._check_branches(qb, sol, res)
+        return sol[0] if single else sol
+
+    def _check_branches(self, q: np.ndarray, sol: Pose, res: Any) -> None:
+        try:
+            q_back = self.inverse_kinematics(sol)
+        except UnreachablePoseError as exc:  # an assembly is always reachable; rounding only
+            raise ForwardKinematicsError(
+                f"the assembly found is at the edge of the workspace ({exc.reason})",
+                residual=float(res.residual.max()),
+                iterations=int(res.iterations.max()),
+            ) from exc
+        gap = np.abs(q_back - q).max(axis=-1)
+        if np.any(gap > branch_gap_tolerance(self.characteristic_length, np.max(res.residual))):
+            k = int(np.argmax(gap))
+            branches = self._branches_of(sol[k], q[k])
+            raise ForwardKinematicsError(
+                f"the assembly reached from the guess has IK branches {branches}, not this "
+                f"model's {self.branches}; use model.with_branches({branches}) or a guess in "
+                f"this model's assembly mode",
+                residual=float(res.residual[k]),
+                iterations=int(res.iterations[k]),
+            )
+
+    def _branches_of(self, pose: Pose, q: np.ndarray) -> tuple[int, ...]:
+        """Branches ``sign((A_i - B_i) . u_hat_i)`` of the feet ``q`` at ``pose``."""
+        A = self._loop.feet(q)
+        branches = []
+        for i in range(3):
+            B = pose.apply(self.platform_points[i])
+            s6 = pose.rotation @ self.revolute_axes[i]
+            u = self.kappa[i] * np.array([-s6[1], s6[0], 0.0])
+            branches.append(1 if float(np.dot(A[i] - B, u)) >= 0 else -1)
+        return tuple(branches)
+
+    def forward_kinematics_all(
+        self,
+        q: Any,
+        n_starts: int = 64,
+        seed: int = 0,
+        *,
+        any_branch: bool = False,
+        tolerance: float = 1e-12,
+        max_iterations: int = 200,
+    ) -> list[Pose]:
+        """All distinct assemblies found by damped Newton from ``n_starts`` random poses.
+
+        Starts are uniformly random rotations and positions in a box around the feet's centroid
+        (``+-max L_i`` in x, y and z). Converged solutions are deduplicated
+        (``|dp| / Lc + |log(R_1^T R_2)| < 1e-6``) and sorted by decreasing height. By default
+        only assemblies whose IK under this model's branches returns ``q`` are kept
+        (``any_branch=True`` keeps every solution of the closure equations).
+
+        Raises
+        ------
+        ForwardKinematicsError
+            If the feet are too far apart for any assembly.
+        """
+        q = self._check_q(q)
+        if q.ndim != 1:
+            raise InvalidInputError("q", f"expected shape (6,), got {q.shape}")
+        if int(n_starts) < 1:
+            raise InvalidInputError("n_starts", f"must be at least 1, got {n_starts}")
+        self._loop.check_assembly_possible(q)
+        rng = np.random.default_rng(seed)
+        n = int(n_starts)
+        quat = rng.normal(size=(n, 4))
+        quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+        R0 = _quat_to_matrix(quat)
+        centre = np.append(q.reshape(3, 2).mean(axis=0), 0.0)
+        span = float(self.limb_lengths.max())
+        p0 = centre + rng.uniform(-span, span, size=(n, 3))
+        res = self._loop.solve(
+            np.broadcast_to(q, (n, 6)), p0, R0, tolerance=tolerance, max_iterations=max_iterations
+        )
+        found: list[Pose] = []
+        for k in np.flatnonzero(res.converged):
+            p, R = res.position[k], _orthonormalise(res.rotation[k])
+            if any(
+                np.linalg.norm(p - f.position) / self.characteristic_length
+                + np.linalg.norm(log_so3(f.rotation.T @ R))
+                < 1e-6
+                for f in found
+            ):
+                continue
+            candidate = Pose(p, R)
+            if not any_branch:
+                try:
+                    if np.abs(self.inverse_kinematics(candidate) - q).max() > 1e-8:
+                        continue
+                except UnreachablePoseError:
+                    continue
+            found.append(candidate)
+        return sorted(found, key=lambda f: -f.position[2])
+
+
+def _quat_to_matrix(qt: np.ndarray) -> np.ndarray:
+    w, x, y, z = qt[..., 0], qt[..., 1], qt[..., 2], qt[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def _orthonormalise(R: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
