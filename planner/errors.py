@@ -29,17 +29,63 @@ class InvalidLimitsError(PlannerError, ValueError):
         super().__init__(f"{name}: {message}")
 
 
+class InvalidArgumentError(PlannerError, ValueError):
+    """An argument of a planner function or constructor has the wrong type, shape or value.
+
+    Parameters
+    ----------
+    name
+        The offending argument (e.g. ``"knots"`` or ``"options.check_rate"``).
+    message
+        What was wrong and what is expected.
+    """
+
+    def __init__(self, name: str, message: str) -> None:
+        self.name = name
+        super().__init__(f"{name}: {message}")
+
+
+class UnsupportedLimitError(PlannerError, ValueError):
+    """A limit that the robot model or the formulation cannot hold.
+
+    Raised at construction (``plan_trajectory``, ``time_optimal_along_path``,
+    ``ResolvedRateController``, scenario loading), never silently ignored or applied to other
+    quantities.
+
+    Parameters
+    ----------
+    limit
+        The limit's family name (e.g. ``"foot_speed"``).
+    model
+        The model's name (``""`` when not known where raised).
+    formulation
+        ``"plan"``, ``"topp"`` or ``"control"``.
+    reason
+        Why, and what to do.
+    """
+
+    def __init__(self, limit: str, model: str, formulation: str, reason: str) -> None:
+        self.limit = limit
+        self.model = model
+        self.formulation = formulation
+        super().__init__(f"{limit}: {reason}")
+
+
 class LimitViolationError(PlannerError):
     """A given state (e.g. the start pose) already breaks a limit or the singularity margin.
 
     Parameters
     ----------
+    what
+        Which state (``"start"``, ``"goal"``, ``"path at s = 0.4"``).
     violations
-        Human-readable descriptions of each broken limit, with values and bounds.
+        Each broken limit: :class:`~planner.limits.Violation` records or plain descriptions,
+        with values and bounds. ``violations`` keeps their texts, ``records`` the records.
     """
 
-    def __init__(self, what: str, violations: Sequence[str]) -> None:
-        self.violations = list(violations)
+    def __init__(self, what: str, violations: Sequence[object]) -> None:
+        self.records = [v for v in violations if not isinstance(v, str)]
+        self.violations = [str(v) for v in violations]
         detail = "; ".join(self.violations)
         super().__init__(f"{what} breaks its limits: {detail}")
 

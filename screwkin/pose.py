@@ -31,7 +31,7 @@ ROTATION_TOLERANCE = 1e-8
 _SMALL_ANGLE = 1e-4
 
 #: The compiled kernels' module; :class:`Pose` uses its rotation check only once it is loaded.
-_KERNELS = "screwkin._numba_kernels"
+_KERNELS = "screwkin._compiled"
 
 
 def hat(w: Any) -> Any:
@@ -130,7 +130,7 @@ def _python_rotation_ok(p: np.ndarray, R: np.ndarray, tol: float) -> bool:
     ``orthonormality_error(R) <= tol``.
 
     The same arithmetic, in the same order, as the compiled
-    :func:`screwkin._numba_kernels.rotation_error` (so both accept exactly the same matrices):
+    :func:`screwkin._compiled.rotation_error` (so both accept exactly the same matrices):
     the entries ``(R^T R)_ij = R_0i R_0j + R_1i R_1j + R_2i R_2j`` and ``det R`` expanded along
     the first row. A NaN or infinite entry of ``R`` makes a diagonal entry of ``R^T R`` NaN or
     infinite, so its comparison fails.
@@ -157,7 +157,7 @@ _compiled_check: Any = None
 def _rotation_check() -> Any:
     """The single-pose test of :class:`Pose`, ``(p, R, tol) -> bool``.
 
-    :func:`screwkin._numba_kernels.pose_ok` (compiled, ~0.25 us) once a compiled fast path has
+    :func:`screwkin._compiled.pose_ok` (compiled, ~0.25 us) once a compiled fast path has
     imported that module, else its plain-Python twin :func:`_python_rotation_ok` (~0.9 us). Both
     accept exactly the same poses; this keeps ``import screwkin`` and the first ``Pose`` free of
     numba (a 0.2 s import and a 0.1-0.4 s kernel load) for scripts that never use a compiled

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from screwkin import _numba_kernels as nk
+from screwkin import _compiled as nk
 from screwkin.pose import exp_so3, orthonormality_error
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)

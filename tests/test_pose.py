@@ -196,7 +196,7 @@ def test_import_and_first_pose_do_not_load_numba() -> None:
         "R = np.eye(3); R[0, 0] = 1.01\n"
         "try:\n    Pose(np.zeros(3), R)\nexcept screwkin.errors.InvalidInputError:\n    pass\n"
         "else:\n    raise SystemExit('accepted a non-rotation')\n"
-        "print(sorted(m for m in sys.modules if m == 'numba' or m.endswith('_numba_kernels')))"
+        "print(sorted(m for m in sys.modules if m == 'numba' or m.endswith('_compiled')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
@@ -208,7 +208,7 @@ def test_python_and_compiled_checks_accept_exactly_the_same_poses(
 ) -> None:
     """The plain-Python twin computes the compiled kernel's error bit for bit: it accepts at a
     tolerance equal to that error and rejects just below it."""
-    from screwkin import _numba_kernels as nk
+    from screwkin import _compiled as nk
 
     rng = np.random.default_rng(seed)
     R = exp_so3(rng.normal(size=3)) + 10**log_eps * rng.normal(size=(3, 3))
@@ -224,7 +224,7 @@ def test_python_and_compiled_checks_accept_exactly_the_same_poses(
 @pytest.mark.parametrize("entry", [np.nan, np.inf, -np.inf, 1e200])
 @pytest.mark.parametrize("where", [(0, 0), (1, 2), (2, 1)])
 def test_python_and_compiled_checks_reject_non_finite(entry: float, where) -> None:
-    from screwkin import _numba_kernels as nk
+    from screwkin import _compiled as nk
 
     R = np.eye(3)
     R[where] = entry

@@ -219,7 +219,7 @@ BROKEN = [
         "upper_m = 0.45",
         "upper_m = 0.2",
         "task.start",
-        "exceeds",
+        "outside",
     ),
     (
         "waypoints for point to point",
@@ -440,7 +440,7 @@ def test_pose_violations_against_the_limb_angles_from_the_joint_points() -> None
     """The cone check, against the limb angle computed from the foot A_i = (q_2i, q_2i+1, 0)
     and the joint B_i = p + R b_i: it holds just above the largest angle and fails just below."""
     from planner import PlatformBounds
-    from planner.limits import pose_violations
+    from planner.limits import LimitSet
     from screwkin import Pose
 
     model = TsaiTahmasebiSpec(branches=(1, 1, 1), platform_radius=0.1, limb_length=0.25).build()
@@ -456,14 +456,12 @@ def test_pose_violations_against_the_limb_angles_from_the_joint_points() -> None
         B = pose.position + model.platform_points @ pose.rotation.T
         d = B - A
         worst = float(np.arccos(d[:, 2] / np.linalg.norm(d, axis=1)).max())
-        assert (
-            pose_violations(model, limits, None, PlatformBounds(spherical_cone=worst + 1e-6), pose)
-            == []
-        )
-        broken = pose_violations(
-            model, limits, None, PlatformBounds(spherical_cone=worst - 1e-6), pose
-        )
-        assert len(broken) == 1 and "spherical joint" in broken[0]
+        holds = LimitSet.build(model, limits, None, PlatformBounds(spherical_cone=worst + 1e-6))
+        assert holds.pose_violations(pose) == []
+        fails = LimitSet.build(model, limits, None, PlatformBounds(spherical_cone=worst - 1e-6))
+        broken = fails.pose_violations(pose)
+        assert len(broken) == 1 and "spherical joint" in str(broken[0])
+        assert broken[0].label.startswith("cone[")
 
 
 def test_a_missing_optional_table_reads_as_an_empty_table(tmp_path: Path) -> None:

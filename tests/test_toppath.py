@@ -37,6 +37,7 @@ toppra.setup_logging("WARNING")
 
 def toppra_duration(path: SplinePath, limits: MotorLimits, grid: np.ndarray) -> float:
     """Duration of toppra's rest-to-rest TOPP-RA solution on the same motor spline."""
+    limits = limits.bind(path.n_motors)
     spline = toppra.SplineInterpolator(path.s, path.q_knots)
     vel = toppra.constraint.JointVelocityConstraint(
         np.stack([-limits.velocity, limits.velocity], 1)
@@ -389,7 +390,7 @@ def test_travel_limits_are_checked_on_the_path():
 
 def test_other_bad_inputs():
     poses = toy_path()
-    with pytest.raises(InvalidLimitsError, match="2 axes"):
+    with pytest.raises(InvalidLimitsError, match="2 motor axes"):
         time_optimal_along_path(ToyLegs(), poses, MotorLimits(0.1, 1.0, n_axes=2))
     with pytest.raises(InvalidLimitsError, match="MotorLimits"):
         time_optimal_along_path(ToyLegs(), poses, {"velocity": 1})

@@ -167,13 +167,13 @@ def test_docstrings_have_no_escape_characters() -> None:
     ``\\t`` or ``\\f`` in LaTeX turns into a backspace, tab or form feed."""
     import inspect
 
-    import screwkin._numba_kernels
+    import screwkin._compiled
     import screwkin.pose
     import screwkin.workspace
     from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt_fast
     from screwkin.manipulators.tsai_tahmasebi import model as tsai_tahmasebi
 
-    modules = (tsai_tahmasebi, _tt_fast, screwkin.pose, screwkin.workspace, screwkin._numba_kernels)
+    modules = (tsai_tahmasebi, _tt_fast, screwkin.pose, screwkin.workspace, screwkin._compiled)
     docs = {}
     for mod in modules:
         docs[mod.__name__] = mod.__doc__

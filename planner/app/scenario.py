@@ -52,7 +52,7 @@ import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -60,15 +60,15 @@ from screwkin import Pose
 from screwkin.errors import ScrewkinError
 from screwkin.pose import exp_so3, log_so3
 
-from ..errors import InvalidLimitsError, ScenarioError
+from ..errors import InvalidLimitsError, PlannerError, ScenarioError
 from ..limits import (
     FootDisk,
     FootPolygon,
     MotorLimits,
     PlatformBounds,
     SingularityMargin,
-    pose_violations,
 )
+from ..limits.limit_set import LimitSet
 from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
 
 __all__ = [
@@ -170,6 +170,9 @@ class TsaiTahmasebiSpec:
     characteristic_length: float | None = None
     model: Literal["tsai_tahmasebi"] = "tsai_tahmasebi"
 
+    #: Motor axes of the robot.
+    n_motors: ClassVar[int] = 6
+
     def build(self) -> Any:
         """The :class:`~screwkin.manipulators.TsaiTahmasebi` model."""
         from screwkin.manipulators import TsaiTahmasebi
@@ -213,6 +216,9 @@ class GoughStewartSpec:
     base_points: np.ndarray | None = None
     platform_points: np.ndarray | None = None
     model: Literal["gough_stewart"] = "gough_stewart"
+
+    #: Motor axes of the robot.
+    n_motors: ClassVar[int] = 6
 
     def build(self) -> Any:
         """The :class:`~screwkin.manipulators.GoughStewart` model."""
@@ -787,7 +793,7 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     meta.finish()
 
     robot = _robot(root.table("robot"))
-    limits = _limits(root.table("limits"))
+    limits = _bind(path, _limits(root.table("limits")), robot.n_motors)
     margin = _margin(root.table("margin"))
     bounds_table = root.table("bounds", None)
     bounds = None if bounds_table is None else _bounds(bounds_table)
@@ -816,6 +822,14 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     if check_poses:
         check_scenario_poses(scenario)
     return scenario
+
+
+def _bind(path: Path, limits: MotorLimits, n_motors: int) -> MotorLimits:
+    """The limits for the robot's motors (a list of the wrong length names ``limits``)."""
+    try:
+        return limits.bind(n_motors)
+    except InvalidLimitsError as exc:
+        raise ScenarioError(str(path), "limits", str(exc)) from None
 
 
 def check_scenario_poses(scenario: Scenario) -> None:
@@ -850,8 +864,13 @@ def check_scenario_poses(scenario: Scenario) -> None:
 def _check_pose(scenario: Scenario, model: Any, key: str, pose: Pose) -> None:
     path = str(scenario.path)
     try:
-        broken = pose_violations(model, scenario.limits, scenario.margin, scenario.bounds, pose)
+        limits = LimitSet.build(model, scenario.limits, scenario.margin, scenario.bounds)
+        broken = limits.pose_violations(pose)
     except ScrewkinError as exc:
         raise ScenarioError(path, key, f"the robot cannot reach this pose: {exc}") from None
+    except PlannerError as exc:
+        raise ScenarioError(path, "limits", str(exc)) from None
     if broken:
-        raise ScenarioError(path, key, "the pose breaks the robot's limits: " + "; ".join(broken))
+        raise ScenarioError(
+            path, key, "the pose breaks the robot's limits: " + "; ".join(map(str, broken))
+        )

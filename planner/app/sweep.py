@@ -434,9 +434,7 @@ def design_limits(limits: MotorLimits, travel: float) -> MotorLimits:
     """``limits`` with the travel ``-travel <= q_j <= travel`` (unchanged for infinite travel)."""
     if not math.isfinite(travel):
         return limits
-    return replace(
-        limits, lower=np.full(limits.n_axes, -travel), upper=np.full(limits.n_axes, travel)
-    )
+    return replace(limits, lower=-travel, upper=travel)
 
 
 # --------------------------------------------------------------------------------------------

@@ -416,10 +416,7 @@ class ResolvedRateController:
             raise InvalidLimitsError(
                 "model", "expected a ParallelManipulator (n_motors, n_limbs, evaluate)"
             )
-        if limits.n_axes != n:
-            raise InvalidLimitsError(
-                "limits", f"has {limits.n_axes} axes but the model has {n} motors"
-            )
+        limits = limits.bind(model)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise InvalidLimitsError("dt", f"must be a positive number of seconds, got {dt!r}")
         lag_ok = isinstance(motor_lag, (int, float)) and math.isfinite(motor_lag)

@@ -28,6 +28,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InvalidStateError
+from ..limits import LimitSet
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -101,6 +103,45 @@ class SimulationResult:
     def completed(self) -> bool:
         """True when every tick ran."""
         return self.failure is None
+
+
+def _violations(
+    model: Any,
+    controller: Any,
+    Q: np.ndarray,
+    U: np.ndarray,
+    P: np.ndarray,
+    R: np.ndarray,
+    margins: np.ndarray,
+    dt: float,
+) -> list[str]:
+    """The hard limits the closed-loop run broke, one line per label, worst excess first.
+
+    Positions, commands and margins are judged at the ticks; the acceleration is that of the
+    command, ``(u_k - u_{k-1}) / dt`` from rest (the controller's bound is ``|u_k - u_{k-1}|
+    <= a dt``). Relative excesses within :data:`VIOLATION_TOLERANCE` (scaled to each limit's
+    normalisation) count as held.
+    """
+    limits = LimitSet.build(model, controller.limits, controller.margin)
+    n = Q.shape[1]
+    qdot = np.vstack([U, U[-1:]]) if len(U) else np.zeros_like(Q)
+    qddot = np.diff(np.vstack([np.zeros((1, n)), qdot]), axis=0) / dt
+    sample = SimpleNamespace(
+        times=np.arange(len(Q)) * dt,
+        poses=Pose(P, R),
+        q=Q,
+        qdot=qdot,
+        qddot=qddot,
+        inverse_margins=margins[:, :-1],
+        forward_margin=margins[:, -1],
+    )
+    out = []
+    for lab, excess in limits.excess(sample).items():
+        worst = float(np.max(excess, initial=-np.inf))
+        if worst > VIOLATION_TOLERANCE:
+            k = int(np.argmax(excess))
+            out.append((worst, f"{lab} exceeded by {100 * worst:.3g}% at t = {k * dt:.4g} s"))
+    return [text for _, text in sorted(out, reverse=True)]
 
 
 def _noise_std(noise: Any) -> tuple[float, float]:
@@ -270,20 +311,7 @@ def simulate(
     pos_err = np.linalg.norm(ref_p[: N + 1] - P, axis=1)
     rot_err = np.linalg.norm(log_so3(ref_R[: N + 1] @ np.swapaxes(R, -1, -2)), axis=1)
 
-    limits = controller.limits
-    qddot = np.diff(np.vstack([np.zeros((1, n)), U]), axis=0) / dt if N else None
-    violations = limits.violations(q=Q, qdot=U if N else None, tol=VIOLATION_TOLERANCE)
-    if qddot is not None:
-        # acceleration of the command, judged against a_max with the tolerance in m/s (the
-        # controller's bound is |u_k - u_k-1| <= a dt)
-        violations += [
-            s
-            for s in limits.violations(qddot=qddot, tol=VIOLATION_TOLERANCE / dt)
-            if s.startswith(("qddot", "acceleration"))
-        ]
-    violations += controller.margin.violations(
-        margins[:, :-1], margins[:, -1], tol=VIOLATION_TOLERANCE
-    )
+    violations = _violations(model, controller, Q, U, P, R, margins, dt)
     return SimulationResult(
         times=times[: N + 1],
         q=Q,

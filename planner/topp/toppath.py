@@ -473,8 +473,19 @@ def check_path(
         bad = np.flatnonzero(low)
         k = int(bad[np.argmin(s[bad])])
         raise LimitViolationError(
-            _where(s[k], path), [*margin.violations(inv[k], fwd[k], tol=0.0), _FIX]
+            _where(s[k], path), [*_margin_messages(margin, inv[k], fwd[k]), _FIX]
         )
+
+
+def _margin_messages(margin: SingularityMargin, inv: np.ndarray, fwd: float) -> list[str]:
+    out = (
+        [f"inverse margin {inv.min():.4g} below {margin.inverse:.4g}"]
+        if inv.min() < margin.inverse
+        else []
+    )
+    if fwd < margin.forward:
+        out.append(f"forward margin {fwd:.4g} below {margin.forward:.4g}")
+    return out
 
 
 _FIX = "the timing cannot fix a fixed path: change the path, the limits or the margin"
@@ -578,11 +589,8 @@ def time_optimal_along_path(
             "tolerance",
             f"expected a positive number (e.g. 0.01 for 1 %) or None, got {tolerance!r}",
         )
+    limits = limits.bind(model)
     path = SplinePath(model, poses)
-    if path.n_motors != limits.n_axes:
-        raise InvalidLimitsError(
-            "limits", f"given for {limits.n_axes} axes but the model has {path.n_motors} motors"
-        )
     if np.ptp(path.q_knots, axis=0).max() <= 1e-12 * max(1.0, np.abs(path.q_knots).max()):
         raise InvalidInputError("poses", "the path does not move the motors; nothing to time")
     grid = _grid(gridpoints, path.s)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..limits import FootDisk, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 
 __all__ = ["LimitCheck", "check_trajectory"]
 
@@ -33,8 +33,8 @@ class LimitCheck:
         Per sample the largest relative excess over any limit (``<= 0`` where all hold with
         no slack; compare with ``tolerance``), ``(n_samples,)``.
     families
-        Per limit family (``"qddot[2]"``, ``"inverse_margin[0]"``, ...) its largest relative
-        excess over the samples.
+        Per limit component (its label, :func:`planner.limits.label`: ``"acceleration[2]"``,
+        ``"inverse_margin[0]"``, ...) its largest relative excess over the samples.
     tolerance
         The relative tolerance used.
     excess
@@ -103,60 +103,7 @@ def check_trajectory(
         return done
     smp = trajectory.sample_at_rate(rate) if sample is None else sample
     t = smp.times
-    cols: dict[str, np.ndarray] = {}
-
-    def ratio(name: str, value: np.ndarray, bound: np.ndarray) -> None:
-        for j in range(value.shape[1]):
-            cols[f"{name}[{j}]"] = np.abs(value[:, j]) / bound[j] - 1
-
-    ratio("qdot", smp.qdot, limits.velocity)
-    ratio("qddot", smp.qddot, limits.acceleration)
-    if limits.jerk is not None and len(t) > 2:
-        ratio("jerk", np.gradient(smp.qddot, t, axis=0), limits.jerk)
-    span = limits.upper - limits.lower
-    scale = np.where(np.isfinite(span), span, 1e-3)
-    for j in range(smp.q.shape[1]):
-        over = np.maximum(smp.q[:, j] - limits.upper[j], limits.lower[j] - smp.q[:, j])
-        if np.isfinite(over).any():
-            cols[f"q[{j}]"] = np.where(np.isfinite(over), over, -1.0) / scale[j]
-    n_feet = smp.q.shape[1] // 2
-    for name, value, bound in (
-        ("foot_speed", smp.qdot, limits.foot_speed),
-        ("foot_acceleration", smp.qddot, limits.foot_acceleration),
-    ):
-        if bound is not None:
-            norms = np.linalg.norm(value.reshape(len(t), n_feet, 2), axis=-1)
-            for i in range(n_feet):
-                cols[f"{name}[{i}]"] = norms[:, i] / bound[i] - 1
-    if limits.foot_regions is not None:
-        xy = smp.q.reshape(len(t), n_feet, 2)
-        for i, region in enumerate(limits.foot_regions):
-            if isinstance(region, FootDisk):
-                d = np.linalg.norm(xy[:, i] - np.asarray(region.center), axis=-1)
-                cols[f"foot_region[{i}]"] = d / region.radius - 1
-            else:
-                excess = (xy[:, i] @ region.A.T - region.b).max(axis=-1)
-                cols[f"foot_region[{i}]"] = excess / 1e-3
-    if margin is not None:
-        for i in range(smp.inverse_margins.shape[1]):
-            if margin.inverse > 0:
-                cols[f"inverse_margin[{i}]"] = 1 - smp.inverse_margins[:, i] / margin.inverse
-        if margin.forward > 0:
-            cols["forward_margin"] = 1 - smp.forward_margin / margin.forward
-    if bounds is not None:
-        z = smp.poses.position[:, 2]
-        if np.isfinite(bounds.z_max):
-            cols["z_max"] = (z - bounds.z_max) / 1e-3
-        if np.isfinite(bounds.z_min):
-            cols["z_min"] = (bounds.z_min - z) / 1e-3
-        if bounds.tilt_max < np.pi:
-            tilt = np.arccos(np.clip(smp.poses.rotation[:, 2, 2], -1, 1))
-            cols["tilt"] = tilt / bounds.tilt_max - 1
-        if bounds.spherical_cone is not None and hasattr(trajectory.model, "limb_geometry"):
-            s5z = np.asarray(trajectory.model.limb_geometry(smp.poses).s5)[..., 2]
-            cone = np.arccos(np.clip(s5z, -1, 1))
-            for i in range(cone.shape[1]):
-                cols[f"cone[{i}]"] = cone[:, i] / bounds.spherical_cone - 1
+    cols = LimitSet.build(trajectory.model, limits, margin, bounds).excess(smp)
     stacked = np.stack(list(cols.values()), axis=1) if cols else np.zeros((len(t), 0))
     worst = stacked.max(axis=1) if cols else np.full(len(t), -np.inf)
     families = {k: float(v.max()) for k, v in cols.items()}

@@ -39,7 +39,7 @@ from screwkin.errors import InvalidInputError, ScrewkinError
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InfeasibleProblemError, LimitViolationError
-from ..limits import FootDisk, MotorLimits, PlatformBounds, SingularityMargin, pose_violations
+from ..limits import FootDisk, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..trajectory.result import KnotTrajectory
 from ..trajectory.verification import LimitCheck, check_trajectory
 from ._compiled import compiler
@@ -229,6 +229,11 @@ class TrajectoryProblem:
     bounds: PlatformBounds | None
     weights: tuple[float, float, float]
     duration: float | None
+
+    @property
+    def limit_set(self) -> LimitSet:
+        """The problem's limits as a :class:`~planner.limits.LimitSet`."""
+        return LimitSet.build(self.model, self.limits, self.margin, self.bounds)
 
     @property
     def n_phases(self) -> int:
@@ -421,10 +426,7 @@ def _state_problem(
     )
     if not isinstance(limits, MotorLimits):
         raise InvalidInputError("limits", "expected a planner.MotorLimits")
-    if limits.n_axes != model.n_motors:
-        raise InvalidInputError(
-            "limits", f"has {limits.n_axes} axes but the model has {model.n_motors} motors"
-        )
+    limits = limits.bind(model)
     margin = SingularityMargin() if margin is None else margin
     if not isinstance(margin, SingularityMargin):
         raise InvalidInputError("margin", "expected a planner.SingularityMargin")
@@ -458,12 +460,12 @@ def _describe(k: int, n: int) -> str:
 
 def _check_fixed_poses(problem: TrajectoryProblem, options: PlanOptions) -> None:
     """Raise :class:`LimitViolationError` if a given pose already breaks a limit
-    (:func:`planner.limits.pose_violations`)."""
-    model, n = problem.model, len(problem.poses)
+    (:meth:`planner.limits.LimitSet.pose_violations`)."""
+    n = len(problem.poses)
     for k, pose in enumerate(problem.poses):
         what = _describe(k, n)
         try:
-            bad = pose_violations(model, problem.limits, problem.margin, problem.bounds, pose)
+            bad = problem.limit_set.pose_violations(pose)
         except ScrewkinError as exc:
             raise LimitViolationError(what, [f"unreachable: {exc}"]) from exc
         if bad:
@@ -796,8 +798,20 @@ def _trajectory(tr, problem, fractions, sol) -> KnotTrajectory:
 
 _TIGHTENED = ("q", "qdot", "qddot", "jerk", "foot_speed", "foot_acceleration")
 
+#: NLP row family of each checker label stem.
+_NLP_FAMILY = {
+    "travel": "q",
+    "velocity": "qdot",
+    "acceleration": "qddot",
+    "jerk": "jerk",
+    "foot_speed": "foot_speed",
+    "foot_acceleration": "foot_acceleration",
+    "inverse_margin": "inverse_margin",
+    "forward_margin": "forward_margin",
+}
+
 #: Rate-limit families and the power of the time scale ``k`` that divides them.
-_RATE_ORDER = {"qdot": 1, "foot_speed": 1, "qddot": 2, "foot_acceleration": 2, "jerk": 3}
+_RATE_ORDER = {"velocity": 1, "foot_speed": 1, "acceleration": 2, "foot_acceleration": 2, "jerk": 3}
 
 
 def _stretch_to_rate_limits(
@@ -843,8 +857,9 @@ def _tighten(backoff: dict[str, np.ndarray], check: LimitCheck, traj, tr) -> boo
     for label, excess in check.excess.items():
         if excess.max() <= tol:
             continue
-        name, _, comp = label.partition("[")
+        stem, _, comp = label.partition("[")
         j = int(comp[:-1]) if comp else 0
+        name = _NLP_FAMILY.get(stem, stem)
         if name not in (*_TIGHTENED, "inverse_margin", "forward_margin"):
             return False
         if name not in tr.rows.families:

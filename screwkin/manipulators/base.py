@@ -1,9 +1,30 @@
-"""The protocol every robot model follows, and the typed results it returns.
+"""The protocol every robot model follows, its optional capabilities, and its typed results.
 
 A model maps platform poses to motor coordinates (inverse kinematics) and back (forward
 kinematics, from a guess that fixes the assembly mode), gives the reciprocal-screw Jacobians
-``J_x xdot = J_q qdot`` (eq. 7) and measures the distance to both kinds of singularity. The
-planner and the controller rely on nothing else.
+``J_x xdot = J_q qdot`` (eq. 7) and measures the distance to both kinds of singularity: that is
+:class:`ParallelManipulator`, the one required protocol. The planner and the controller rely on
+nothing else, except where a limit or a fast path needs more; each such need is a small optional
+*capability* protocol, checked with ``isinstance`` (they are runtime-checkable):
+
+==========================  ======================================================================
+capability                  what it adds
+==========================  ======================================================================
+:class:`BatchEvaluation`    IK and margins of many poses in one call (maps, sweeps, checks)
+:class:`PackedState`        one flat ``[q; J_x; J_q; margins; gradients]`` vector per pose (the
+                            controller's tick)
+:class:`PlanarFeet`         motors in ``(x, y)`` pairs, one pair per foot on the base plane (foot
+                            speed, acceleration and travel-region limits)
+:class:`LimbReach`          the inverse kinematics' reach arguments, ``>= 0`` iff a limb reaches
+                            (kept above a margin by the planner)
+:class:`SphericalJointCones`  the cosine between each limb and the base normal at its spherical
+                            joint (the spherical-joint cone limit)
+:class:`LowerMobility`      fewer than six dof: constraint residuals ``c(pose) = 0`` and
+                            constraint wrenches ``J_c xdot = 0`` (the motion manifold)
+==========================  ======================================================================
+
+A limit names the capabilities it needs (:attr:`planner.limits.Limit.requires`); a model without
+them is refused by name.
 """
 
 from __future__ import annotations
@@ -17,11 +38,17 @@ from ..pose import Pose
 from ..singularity import SingularityKind, SingularityReport
 
 __all__ = [
+    "BatchEvaluation",
     "BatchKinematics",
     "KinematicState",
+    "LimbReach",
+    "LowerMobility",
+    "PackedState",
     "ParallelManipulator",
+    "PlanarFeet",
     "SingularityKind",
     "SingularityReport",
+    "SphericalJointCones",
 ]
 
 
@@ -115,4 +142,82 @@ class ParallelManipulator(Protocol):
 
     def evaluate(self, pose: Pose, gradients: bool = False) -> KinematicState:
         """Fast numeric path: IK, Jacobians and margins (and margin gradients) at one pose."""
+        ...
+
+
+@runtime_checkable
+class BatchEvaluation(Protocol):
+    """Inverse kinematics and margins of many numeric poses in one call."""
+
+    def evaluate_batch(self, positions: Any, rotations: Any) -> BatchKinematics:
+        """``positions (N, 3)``, ``rotations (N, 3, 3)`` -> :class:`BatchKinematics`."""
+        ...
+
+
+@runtime_checkable
+class PackedState(Protocol):
+    """The controller's packed kinematic state at one pose (no allocation of result objects)."""
+
+    def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
+        """``[q; J_x; J_q; inverse_margins; forward_margin; G]``, matrices row-major."""
+        ...
+
+
+@runtime_checkable
+class PlanarFeet(Protocol):
+    """Motors in ``(x, y)`` pairs: foot ``i`` is driven by axes ``2 i`` and ``2 i + 1``, m.
+
+    Attributes
+    ----------
+    n_feet
+        Number of feet (``n_motors == 2 * n_feet``).
+    """
+
+    n_feet: int
+
+
+@runtime_checkable
+class LimbReach(Protocol):
+    """Reach arguments of the closed-form inverse kinematics."""
+
+    def reach_arguments(self, pose: Pose) -> Any:
+        """Per limb the argument of the IK's square root, ``(..., n_limbs)`` or ``n_limbs x 1``.
+
+        Dimensionless; non-negative exactly where the limb reaches the pose.
+        """
+        ...
+
+
+@runtime_checkable
+class SphericalJointCones(Protocol):
+    """The angle each limb makes with the base normal at its spherical joint."""
+
+    def limb_base_cosines(self, pose: Pose) -> Any:
+        """``cos`` of that angle per limb, ``(..., n_limbs)`` or ``n_limbs x 1``."""
+        ...
+
+
+@runtime_checkable
+class LowerMobility(Protocol):
+    """A robot with fewer than six degrees of freedom.
+
+    Feasible poses satisfy ``constraint_residuals(pose) = 0``; a feasible twist
+    ``xdot = [omega; v_P]`` is reciprocal to every constraint wrench ``w = [f; m_P]`` (a wrench
+    the limbs exert with every motor free): ``f . v_P + m_P . omega = 0``
+    (:func:`screwkin.screw.reciprocal_product`).
+
+    Attributes
+    ----------
+    n_dof
+        Degrees of freedom (``6 - number of constraint wrenches``).
+    """
+
+    n_dof: int
+
+    def constraint_residuals(self, pose: Pose) -> Any:
+        """Residuals ``c(pose)``, zero on the motion manifold, ``(..., 6 - n_dof)``."""
+        ...
+
+    def constraint_wrenches(self, pose: Pose) -> Any:
+        """Constraint wrenches ``(..., 6 - n_dof, 6)``, moments about P."""
         ...

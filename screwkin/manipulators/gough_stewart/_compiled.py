@@ -3,7 +3,7 @@
 Scalar-loop versions of the same formulas as the reference implementation in
 :mod:`screwkin.manipulators.gough_stewart.model`, for the one-pose calls of a control loop:
 ``evaluate`` and ``forward_kinematics``. Tests check them against the reference path. The dense
-linear algebra and the SO(3) increment are the shared kernels of :mod:`screwkin._numba_kernels`.
+linear algebra and the SO(3) increment are the shared kernels of :mod:`screwkin._compiled`.
 """
 
 import math
@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..._numba_kernels import cofactors_by_minors, det, exp_left, lu, lu_solve
+from ..._compiled import cofactors_by_minors, det, exp_left, lu, lu_solve
 
 __all__ = ["COINCIDENCE_TOL", "fast_fk", "fast_gradient", "fast_state"]
 

@@ -123,6 +123,8 @@ class ThreeRPS:
 
     n_motors: int = 3
     n_limbs: int = 3
+    #: Degrees of freedom (:class:`~screwkin.manipulators.base.LowerMobility`).
+    n_dof: int = 3
 
     def __init__(
         self,

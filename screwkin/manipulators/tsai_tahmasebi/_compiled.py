@@ -4,7 +4,7 @@ This module is private: :class:`~screwkin.manipulators.tsai_tahmasebi.model.Tsai
 from ``evaluate``, ``evaluate_batch`` and ``forward_kinematics``. It implements the same
 mathematics as the reference (numpy/CasADi) model, written as scalar loops so that numba compiles
 it to straight-line code; the tests check the two agree to ``1e-12``. The dense LU, the cofactors
-and the SO(3) increment are the shared kernels of :mod:`screwkin._numba_kernels`.
+and the SO(3) increment are the shared kernels of :mod:`screwkin._compiled`.
 
 Geometry is passed as one packed float64 vector (see :func:`pack_geometry`), so a call unboxes
 few arguments. Per limb ``i`` (platform frame: ``b_i`` attachment point, ``e_i`` unit revolute
@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..._numba_kernels import cofactors, det, exp_left, lu, lu_solve, rotation_error
+from ..._compiled import cofactors, det, exp_left, lu, lu_solve, rotation_error
 from ...errors import InvalidInputError, UnreachablePoseError
 from ...pose import ROTATION_TOLERANCE, Pose
 from ..base import BatchKinematics, KinematicState
@@ -506,7 +506,7 @@ def evaluate_many(P, R, g, rotation_tol, q, inverse, forward, reachable):
     g
         Packed geometry.
     rotation_tol
-        Tolerance on :func:`~screwkin._numba_kernels.rotation_error` (as
+        Tolerance on :func:`~screwkin._compiled.rotation_error` (as
         :data:`screwkin.pose.ROTATION_TOLERANCE`).
     q, inverse, forward, reachable
         Outputs ``(N, 6)``, ``(N, 3)``, ``(N,)``, ``(N,)`` bool; for an unreachable pose ``q``

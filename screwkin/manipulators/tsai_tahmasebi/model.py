@@ -209,6 +209,8 @@ class TsaiTahmasebi:
 
     n_motors = 6
     n_limbs = 3
+    #: Feet on the base plane, driven by the axis pairs ``(2 i, 2 i + 1)`` (:class:`PlanarFeet`).
+    n_feet = 3
 
     def __init__(
         self,
@@ -419,6 +421,37 @@ class TsaiTahmasebi:
         if bk.is_symbolic(g.A):
             return ca.vertcat(*[g.A[i, k] for i in range(3) for k in range(2)])
         return g.A[..., :2].reshape((*g.A.shape[:-2], 6))
+
+    def reach_arguments(self, pose: Pose) -> Any:
+        """Per limb ``cos^2(phi_i) = 1 - B_iz^2 / (L_i^2 |z x s6_i|^2)``, the IK's square root.
+
+        Non-negative exactly where limb ``i`` reaches the pose (:class:`LimbReach`);
+        ``(..., 3)`` numeric (``-inf`` where the revolute axis is vertical, never NaN) or a
+        ``3 x 1`` expression. Never raises for an unreachable pose.
+        """
+        pose = check_pose(pose)
+        p, R = pose.position, pose.rotation
+        out = []
+        for i in range(3):
+            Bz = bk.component(p + bk.matvec(R, self.platform_points[i]), 2)
+            s6 = bk.matvec(R, self.revolute_axes[i])
+            h2 = bk.component(s6, 0) ** 2 + bk.component(s6, 1) ** 2
+            L2 = float(self.limb_lengths[i]) ** 2
+            if pose.is_symbolic:
+                out.append(1 - Bz**2 / (L2 * h2))
+            else:
+                ratio = np.divide(Bz**2, L2 * h2, out=np.full(np.shape(h2), np.inf), where=h2 > 0)
+                out.append(1 - ratio)
+        return ca.vertcat(*out) if pose.is_symbolic else np.stack(out, axis=-1)
+
+    def limb_base_cosines(self, pose: Pose) -> Any:
+        """Per limb ``s5_iz``, the cosine between limb ``i`` and the base normal at ``A_i``.
+
+        The spherical joint's cone angle is its arccosine (:class:`SphericalJointCones`);
+        ``(..., 3)`` or ``3 x 1``. Raises :class:`UnreachablePoseError` like the IK.
+        """
+        s5 = self.limb_geometry(pose).s5
+        return s5[:, 2] if bk.is_symbolic(s5) else s5[..., 2]
 
     # -- Jacobians --------------------------------------------------------------------------------
 

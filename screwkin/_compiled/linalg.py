@@ -1,12 +1,4 @@
-"""Small compiled (numba) kernels shared by the fast paths: dense LU, cofactors, SO(3).
-
-Private to screwkin. The callers are the scalar-loop fast paths of the robot models
-(:mod:`screwkin.manipulators.tsai_tahmasebi._compiled`,
-:mod:`screwkin.manipulators.gough_stewart._compiled`) and, once this
-module is loaded, the single-pose check of :class:`screwkin.pose.Pose` (:func:`pose_ok`; before
-that ``Pose`` uses its plain-Python twin, so ``import screwkin`` does not import numba). Every
-kernel works on caller-owned buffers where that saves an allocation in a hot loop, and none of
-them divides by zero.
+"""Dense LU, determinants and cofactors of small matrices, on caller-owned buffers (numba).
 
 Numba's on-disk cache (``cache=True``) keys a compiled function on its own source file only:
 after editing a kernel here, delete the ``__pycache__/*.nbi``/``*.nbc`` files of the modules that
@@ -15,21 +7,10 @@ call it (or touch those modules), or they keep running the copy they were compil
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-__all__ = [
-    "cofactors",
-    "cofactors_by_minors",
-    "det",
-    "exp_left",
-    "lu",
-    "lu_solve",
-    "pose_ok",
-    "rotation_error",
-]
+__all__ = ["cofactors", "cofactors_by_minors", "det", "lu", "lu_solve"]
 
 
 @njit(cache=True)
@@ -162,66 +143,3 @@ def cofactors(M, C, work, sub, perm):  # pragma: no cover - compiled
         return d
     cofactors_by_minors(M, 6, C, work, sub, perm)
     return det(M, 6, work, perm)
-
-
-@njit(cache=True)
-def exp_left(w, R, out):  # pragma: no cover - compiled
-    """``out = exp([w]x) R``: a left increment of the rotation ``R`` by the rotation vector
-    ``w`` (rad), with ``exp([w]x) = I + a [w]x + b [w]x^2``, ``a = sin t / t``,
-    ``b = (1 - cos t) / t^2``, ``t = |w|`` (Taylor series below ``t = 1e-4``).
-
-    ``out`` must not alias ``R``.
-    """
-    t2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    if t2 < 1e-8:
-        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
-        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    x, y, z = w[0], w[1], w[2]
-    E00 = 1.0 - b * (y * y + z * z)
-    E11 = 1.0 - b * (x * x + z * z)
-    E22 = 1.0 - b * (x * x + y * y)
-    E01 = -a * z + b * x * y
-    E10 = a * z + b * x * y
-    E02 = a * y + b * x * z
-    E20 = -a * y + b * x * z
-    E12 = -a * x + b * y * z
-    E21 = a * x + b * y * z
-    for c in range(3):
-        r0, r1, r2 = R[0, c], R[1, c], R[2, c]
-        out[0, c] = E00 * r0 + E01 * r1 + E02 * r2
-        out[1, c] = E10 * r0 + E11 * r1 + E12 * r2
-        out[2, c] = E20 * r0 + E21 * r1 + E22 * r2
-
-
-@njit(cache=True)
-def rotation_error(R):  # pragma: no cover - compiled
-    """``max(|R^T R - I|_max, |det R - 1|)`` of one 3x3 (``inf`` if an entry is not finite);
-    the compiled twin of :func:`screwkin.pose.orthonormality_error`."""
-    e = 0.0
-    for i in range(3):
-        for j in range(3):
-            if not math.isfinite(R[i, j]):
-                return math.inf
-            s = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
-            e = max(e, abs(s - 1.0) if i == j else abs(s))
-    d = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    return max(e, abs(d - 1.0))
-
-
-@njit(cache=True)
-def pose_ok(p, R, tol):  # pragma: no cover - compiled
-    """True when the position ``p`` (3,) is finite and ``rotation_error(R) <= tol``: the compiled
-    single-pose check of :class:`screwkin.pose.Pose` (twin of
-    ``screwkin.pose._python_rotation_ok``, which accepts exactly the same poses)."""
-    for i in range(3):
-        if not math.isfinite(p[i]):
-            return False
-    return rotation_error(R) <= tol

@@ -1,0 +1,204 @@
+"""Bounds on the platform and the passive joints: height, tilt, spherical-joint cone, speed.
+
+Height, tilt and cone are path limits: they restrict where the platform goes, not how fast, so
+a time stretch does not change them; the platform speed is a rate limit. The height is that of
+the platform's reference point ``P`` (m), the tilt the angle between the platform normal
+``w = R e_z`` and the base ``z`` axis (rad), the cone the angle between a limb and the base
+normal at its spherical joint (rad; robots with
+:class:`~screwkin.manipulators.base.SphericalJointCones`), the speed that of ``P`` (m/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from screwkin.manipulators.base import SphericalJointCones
+
+from ..errors import InvalidLimitsError
+from .base import Limit, Violation, label
+
+__all__ = ["HEIGHT_SCALE", "Height", "PlatformBounds", "PlatformSpeed", "SphericalCone", "Tilt"]
+
+#: Length (m) that a relative excess of 1 stands for on the platform height.
+HEIGHT_SCALE = 1e-3
+
+
+@dataclass(frozen=True)
+class PlatformBounds:
+    """Optional bounds on the platform pose and the passive joints.
+
+    Parameters
+    ----------
+    z_min, z_max
+        Height range of the platform's reference point, m.
+    tilt_max
+        Largest angle between the platform normal ``w`` and the base ``z`` axis, rad.
+    spherical_cone
+        Largest angle between a limb and the base normal at its spherical joint, rad (the
+        joint's cone), or ``None``.
+    speed_max
+        Largest speed ``|v_P|`` of the platform's reference point, m/s, or ``None``.
+    """
+
+    z_min: float = -np.inf
+    z_max: float = np.inf
+    tilt_max: float = np.pi
+    spherical_cone: float | None = None
+    speed_max: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("z_min", "z_max", "tilt_max"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.floating, np.integer)) or np.isnan(v):
+                raise InvalidLimitsError(name, f"expected a number, got {v!r}")
+        if not self.z_min < self.z_max:
+            raise InvalidLimitsError(
+                "z_min/z_max", f"need z_min < z_max, got {self.z_min}, {self.z_max}"
+            )
+        if not 0 < self.tilt_max <= np.pi:
+            raise InvalidLimitsError("tilt_max", f"must be in (0, pi], got {self.tilt_max}")
+        if self.spherical_cone is not None and not 0 < self.spherical_cone <= np.pi:
+            raise InvalidLimitsError(
+                "spherical_cone", f"must be in (0, pi], got {self.spherical_cone}"
+            )
+        if self.speed_max is not None and not (np.isfinite(self.speed_max) and self.speed_max > 0):
+            raise InvalidLimitsError("speed_max", f"must be positive m/s, got {self.speed_max}")
+
+    def limits(self) -> list[Limit]:
+        """The :class:`Limit` objects of these bounds (the unbounded ones impose nothing)."""
+        out: list[Limit] = []
+        if np.isfinite(self.z_min) or np.isfinite(self.z_max):
+            out.append(Height(float(self.z_min), float(self.z_max)))
+        if self.tilt_max < np.pi:
+            out.append(Tilt(float(self.tilt_max)))
+        if self.spherical_cone is not None:
+            out.append(SphericalCone(float(self.spherical_cone)))
+        if self.speed_max is not None:
+            out.append(PlatformSpeed(float(self.speed_max)))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class Height(Limit):
+    """``z_min <= p_z <= z_max`` (m); labels ``height_min`` and ``height_max``.
+
+    Relative excess: the overshoot in units of :data:`HEIGHT_SCALE`.
+    """
+
+    z_min: float
+    z_max: float
+    name: ClassVar[str] = "height"
+
+    def labels(self, model: Any) -> tuple[str, ...]:
+        return tuple(
+            n for n, v in (("height_min", self.z_min), ("height_max", self.z_max)) if np.isfinite(v)
+        )
+
+    def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        z = sample.poses.position[:, 2]
+        out = {}
+        if np.isfinite(self.z_max):
+            out["height_max"] = (z - self.z_max) / HEIGHT_SCALE
+        if np.isfinite(self.z_min):
+            out["height_min"] = (self.z_min - z) / HEIGHT_SCALE
+        return out
+
+    def pose_violations(self, model: Any, pose: Any, q: np.ndarray) -> list[Violation]:
+        z = float(pose.position[2])
+        if self.z_min - 1e-12 <= z <= self.z_max + 1e-12:
+            return []
+        side = "height_max" if z > self.z_max else "height_min"
+        over = z - self.z_max if z > self.z_max else self.z_min - z
+        return [
+            Violation(
+                side,
+                over / HEIGHT_SCALE,
+                f"height {z:.4g} m outside bounds [{self.z_min:.4g}, {self.z_max:.4g}] m",
+            )
+        ]
+
+
+def tilt_of(rotation: np.ndarray) -> np.ndarray:
+    """Angle between the platform normal ``R e_z`` and the base ``z`` axis, rad."""
+    return np.arccos(np.clip(np.asarray(rotation)[..., 2, 2], -1.0, 1.0))
+
+
+@dataclass(frozen=True, eq=False)
+class Tilt(Limit):
+    """``acos(R_zz) <= tilt_max`` (rad)."""
+
+    tilt_max: float
+    name: ClassVar[str] = "tilt"
+
+    def labels(self, model: Any) -> tuple[str, ...]:
+        return (self.name,)
+
+    def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        return {self.name: tilt_of(sample.poses.rotation) / self.tilt_max - 1}
+
+    def pose_violations(self, model: Any, pose: Any, q: np.ndarray) -> list[Violation]:
+        tilt = float(tilt_of(pose.rotation))
+        if tilt <= self.tilt_max + 1e-12:
+            return []
+        return [
+            Violation(
+                self.name,
+                tilt / self.tilt_max - 1,
+                f"tilt {np.degrees(tilt):.3g} deg above {np.degrees(self.tilt_max):.3g} deg",
+            )
+        ]
+
+
+@dataclass(frozen=True, eq=False)
+class SphericalCone(Limit):
+    """Every limb within ``cone`` (rad) of the base normal at its spherical joint."""
+
+    cone: float
+    name: ClassVar[str] = "cone"
+    requires: ClassVar[tuple[type, ...]] = (SphericalJointCones,)
+
+    def labels(self, model: Any) -> tuple[str, ...]:
+        return tuple(label(self.name, i) for i in range(model.n_limbs))
+
+    def _angles(self, model: Any, poses: Any) -> np.ndarray:
+        c = np.asarray(model.limb_base_cosines(poses), dtype=float)
+        return np.arccos(np.clip(c, -1.0, 1.0))
+
+    def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        a = self._angles(model, sample.poses)
+        return {label(self.name, i): a[:, i] / self.cone - 1 for i in range(a.shape[1])}
+
+    def pose_violations(self, model: Any, pose: Any, q: np.ndarray) -> list[Violation]:
+        a = self._angles(model, pose).reshape(-1)
+        return [
+            Violation(
+                label(self.name, i),
+                float(v / self.cone - 1),
+                f"limb {i} at {np.degrees(v):.3g} deg from the base normal at its spherical "
+                f"joint, outside the cone of {np.degrees(self.cone):.3g} deg",
+            )
+            for i, v in enumerate(a)
+            if v > self.cone + 1e-12
+        ]
+
+
+@dataclass(frozen=True, eq=False)
+class PlatformSpeed(Limit):
+    """``|v_P| <= speed_max`` (m/s): the speed of the platform's reference point ``P``.
+
+    A rate limit of order 1 on the platform twist ``[omega; v_P]``; any model.
+    """
+
+    speed_max: float
+    name: ClassVar[str] = "platform_speed"
+    rate_order: ClassVar[int | None] = 1
+
+    def labels(self, model: Any) -> tuple[str, ...]:
+        return (self.name,)
+
+    def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        speed = np.linalg.norm(np.asarray(sample.twists)[:, 3:6], axis=1)
+        return {self.name: speed / self.speed_max - 1}
