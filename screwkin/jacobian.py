@@ -122,6 +122,7 @@ def assemble(limbs: Sequence[Limb], constraints: bool = True) -> ParallelJacobia
     for Jx_i, _ in rows:
         slices.append(slice(i, i + Jx_i.shape[0]))
         i += Jx_i.shape[0]
+    Jx: Any
     if symbolic:
         Jx = ca.vertcat(*[ca.SX(r[0]) if isinstance(r[0], np.ndarray) else r[0] for r in rows])
     else:
@@ -139,11 +140,11 @@ def constraint_matrix(limbs: Sequence[Limb], swap: bool = True) -> Any:
     themselves. ``(c, 6)``; ``(0, 6)`` when every limb has six independent joints.
     """
     limbs = _check_limbs(limbs)
-    W = [lb.constraint_wrenches() for lb in limbs]
+    blocks = [lb.constraint_wrenches() for lb in limbs]
     if any(lb.is_symbolic for lb in limbs):
-        W = ca.vertcat(*[ca.SX(w) if isinstance(w, np.ndarray) else w for w in W])
-        return swap_halves(W) if swap and W.shape[0] else W
-    W = np.vstack(W).reshape(-1, 6)
+        Ws = ca.vertcat(*[ca.SX(w) if isinstance(w, np.ndarray) else w for w in blocks])
+        return swap_halves(Ws) if swap and Ws.shape[0] else Ws
+    W = np.vstack(blocks).reshape(-1, 6)
     return swap_halves(W) if swap else W
 
 

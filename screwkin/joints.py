@@ -287,10 +287,10 @@ def chain_reciprocal(*joints: Joint, tol: float | None = None) -> ScrewSystem:
     """
     S = chain_screws(*joints)
     L = characteristic_length(S)
-    result = None
-    for j in joints:
-        R = ScrewSystem(j.screws(), tol, length=L).reciprocal()
-        result = R if result is None else result.intersection(R)
+    systems = [ScrewSystem(j.screws(), tol, length=L).reciprocal() for j in joints]
+    result = systems[0]
+    for R in systems[1:]:
+        result = result.intersection(R)
     return result
 
 

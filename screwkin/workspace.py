@@ -264,9 +264,9 @@ def _thresholds(margin: Any) -> tuple[float, float]:
             ) from exc
         pair = (inverse, forward)
     try:
-        values = tuple(float(v) for v in pair)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError("margin", f"thresholds must be numbers, got {pair!r}") from exc
+        values = (float(pair[0]), float(pair[1]))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise InvalidInputError("margin", f"thresholds must be two numbers, got {pair!r}") from exc
     if not all(np.isfinite(v) and 0 <= v <= 1 for v in values):
         raise InvalidInputError("margin", f"thresholds must lie in [0, 1], got {values}")
     return values
@@ -319,7 +319,7 @@ def _bounds(
     if parsed is None:
         return None
     try:
-        return tuple(np.broadcast_to(a, (n_motors,)) for a in parsed)
+        return np.broadcast_to(parsed[0], (n_motors,)), np.broadcast_to(parsed[1], (n_motors,))
     except ValueError as exc:
         raise InvalidInputError(
             "motor_bounds",
@@ -347,7 +347,7 @@ def _evaluate(
     n_motors = getattr(model, "n_motors", None)
     # With the model's motor count, the bounds are checked in full before any pose is evaluated;
     # a model without one has them sized from its first batch's q.
-    bounds = _bounds(parsed, n_motors) if isinstance(n_motors, int | np.integer) else None
+    bounds = _bounds(parsed, int(n_motors)) if isinstance(n_motors, int | np.integer) else None
     R = np.eye(3) if rotation is None else Pose(np.zeros(3), rotation).rotation
     grids = np.meshgrid(*axes, indexing="ij")
     shape = grids[0].shape
