@@ -74,6 +74,7 @@ def toppra_duration(algo, grid):
 
 def run_case(name, model, poses, limits, margin, gridpoints=GRIDPOINTS):
     grid = np.linspace(0, 1, gridpoints)
+    limits = limits.bind(model)
     path = SplinePath(model, poses)
     algo = toppra_solver(path, limits, grid)
     t_ref = toppra_duration(algo, grid)
