@@ -24,11 +24,11 @@ from planner import (
     SingularityMargin,
     time_optimal_along_path,
 )
-from planner.topp import toppath
+from planner.errors import InvalidArgumentError, UnsupportedLimitError
+from planner.topp import solve
 from planner.topp._core import backward_pass
-from planner.topp.toppath import discretisation_bound, stage_rows
+from planner.topp.toppath import discretisation_bound, stage_constraints
 from planner.trajectory.path import SplinePath
-from screwkin.errors import InvalidInputError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 
@@ -209,7 +209,7 @@ def assert_feasible_on_toppra_grid(traj, limits, grid):
     on_grid = np.isin(traj.timing.s, grid)
     assert on_grid.sum() == len(grid)
     np.testing.assert_allclose(x, np.interp(traj.timing.s, grid, x[on_grid]), atol=1e-12)
-    rows = stage_rows(traj.path, limits, grid, interior_checks=0)
+    rows = stage_constraints(traj.path, limits, grid, interior_checks=0)
     xg = x[on_grid]
     u = np.diff(xg) / (2 * np.diff(grid))
     assert np.all(rows.A * u[:, None] + rows.B * xg[:-1, None] <= 1 + 1e-9)
@@ -229,10 +229,11 @@ def test_adaptive_checks_certify_the_limits_between_gridpoints():
     assert len(traj.timing.s) > 60 and np.all(np.isin(grid, traj.timing.s))
     # The exact maxima of the spline derivatives give at least the sampled formula's bound.
     v_tol, a_tol = discretisation_tolerances(traj, limits)
-    assert np.all(v_tol <= bound.velocity + 1e-12) and np.all(a_tol <= bound.acceleration + 1e-12)
+    v_bound, a_bound = bound.factor("velocity"), bound.factor("acceleration")
+    assert np.all(v_tol <= v_bound + 1e-12) and np.all(a_tol <= a_bound + 1e-12)
     qdot, qddot = dense_motor_rates(traj)
-    assert np.all(np.abs(qdot).max(0) <= limits.velocity * bound.velocity)
-    assert np.all(np.abs(qddot).max(0) <= limits.acceleration * bound.acceleration)
+    assert np.all(np.abs(qdot).max(0) <= limits.velocity * v_bound)
+    assert np.all(np.abs(qddot).max(0) <= limits.acceleration * a_bound)
     # The added checks add no freedom: sdot^2 stays linear on every given interval, so the
     # timing is a feasible point of TOPP-RA's problem on the given grid ...
     assert_feasible_on_toppra_grid(traj, limits, grid)
@@ -250,13 +251,13 @@ def test_bound_dominates_the_excess_on_coarse_grids(gridpoints, feet):
     bound = discretisation_bound(traj.path, limits, traj.timing)
     qdot, qddot = dense_motor_rates(traj)
     ratios = [np.abs(qdot).max(0) / limits.velocity, np.abs(qddot).max(0) / limits.acceleration]
-    factors = [bound.velocity, bound.acceleration]
+    factors = [bound.factor("velocity"), bound.factor("acceleration")]
     if feet:
         ratios.append(np.linalg.norm(qdot.reshape(-1, 3, 2), axis=-1).max(0) / 0.3)
         ratios.append(np.linalg.norm(qddot.reshape(-1, 3, 2), axis=-1).max(0) / 2.5)
-        factors += [bound.foot_speed, bound.foot_acceleration]
+        factors += [bound.factor("foot_speed"), bound.factor("foot_acceleration")]
     else:
-        assert bound.foot_speed is None and bound.foot_acceleration is None
+        assert bound.factor("foot_speed") is None and bound.factor("foot_acceleration") is None
     for r, f in zip(ratios, factors, strict=True):
         assert np.all(r <= f)
     # The coarse grid does exceed a limit between check points, so the check can fail.
@@ -282,9 +283,9 @@ def test_tolerance_holds_every_limit_everywhere(tolerance):
 def test_bad_tolerance():
     poses, limits = toy_path(), MotorLimits(0.2, 1.5)
     for bad in (0.0, -0.01, float("nan"), float("inf"), "1%", True):
-        with pytest.raises(InvalidInputError, match="tolerance"):
+        with pytest.raises(InvalidArgumentError, match="tolerance"):
             time_optimal_along_path(ToyLegs(), poses, limits, tolerance=bad)
-    with pytest.raises(InvalidInputError, match=r"tolerance.*gridpoints|check intervals"):
+    with pytest.raises(InvalidArgumentError, match=r"tolerance.*gridpoints|check intervals"):
         time_optimal_along_path(ToyLegs(), poses, limits, tolerance=1e-12)
 
 
@@ -348,7 +349,7 @@ def test_foot_speed_and_acceleration_limits():
 
 
 def test_too_few_poses():
-    with pytest.raises(InvalidInputError, match="at least 2 poses"):
+    with pytest.raises(InvalidArgumentError, match="at least 2 poses"):
         time_optimal_along_path(ToyLegs(), toy_path()[:1], MotorLimits(0.1, 1.0))
 
 
@@ -384,8 +385,10 @@ def test_travel_limits_are_checked_on_the_path():
     q = ToyLegs().inverse_kinematics(poses)
     upper = q.max(axis=0) + 1.0
     upper[3] = q[:, 3].max() - 1e-3
-    with pytest.raises(LimitViolationError, match=r"q\[3\] = .* outside travel"):
+    with pytest.raises(LimitViolationError, match=r"travel\[3\]: q = .* outside") as info:
         time_optimal_along_path(ToyLegs(), poses, MotorLimits(0.1, 1.0, upper=upper))
+    assert [v.label for v in info.value.records] == ["travel[3]"]
+    assert "s = " in str(info.value)
 
 
 def test_other_bad_inputs():
@@ -394,11 +397,11 @@ def test_other_bad_inputs():
         time_optimal_along_path(ToyLegs(), poses, MotorLimits(0.1, 1.0, n_axes=2))
     with pytest.raises(InvalidLimitsError, match="MotorLimits"):
         time_optimal_along_path(ToyLegs(), poses, {"velocity": 1})
-    with pytest.raises(InvalidInputError, match="gridpoints"):
+    with pytest.raises(InvalidArgumentError, match="gridpoints"):
         time_optimal_along_path(
             ToyLegs(), poses, MotorLimits(0.1, 1.0), gridpoints=[0, 0.7, 0.5, 1]
         )
-    with pytest.raises(InvalidInputError, match="does not move"):
+    with pytest.raises(InvalidArgumentError, match="does not move"):
         still = Pose(
             np.broadcast_to(poses.position[0], (5, 3)), np.broadcast_to(np.eye(3), (5, 3, 3))
         )
@@ -410,15 +413,15 @@ def test_an_empty_controllable_set_raises(monkeypatch):
     stage to check that the backward pass finds the gap and the error names it."""
     path = SplinePath(ToyLegs(), toy_path())
     grid = np.linspace(0, 1, 20)
-    rows = stage_rows(path, MotorLimits(0.2, 1.5), grid)
+    rows = stage_constraints(path, MotorLimits(0.2, 1.5), grid)
     rows.A[7, :2] = 0.0
     rows.B[7, :2] = [1.0, -1.0]
     rows.C[7, :2] = [-1.0, 0.0]  # x <= -1 and x >= 0
     _, bad = backward_pass(rows.A, rows.B, rows.C, np.diff(grid), rows.x_cap, 0.0)
     assert bad == 7
-    monkeypatch.setattr(toppath, "stage_rows", lambda *args: rows)
+    monkeypatch.setattr(solve, "stage_constraints", lambda *args: rows)
     with pytest.raises(InfeasibleProblemError, match=r"stage 7 \(s = 0\.3684\)"):
-        toppath.solve_timing(path, MotorLimits(0.2, 1.5), grid)
+        solve.solve_timing(path, MotorLimits(0.2, 1.5), grid)
 
 
 def test_gough_stewart_default_grid_holds_limits():
@@ -450,7 +453,7 @@ def test_foot_travel_region_is_checked_on_the_path():
         FootDisk(tuple(q[0, 2]), 1.0),
     )
     limits = MotorLimits(0.3, 2.0, foot_regions=regions)
-    with pytest.raises(LimitViolationError, match="foot 1 leaves its travel region"):
+    with pytest.raises(LimitViolationError, match=r"foot_region\[1\]: foot 1 .* leaves its travel"):
         time_optimal_along_path(TT, poses, limits)
 
 
@@ -458,7 +461,7 @@ def test_a_jerk_limit_is_refused_not_ignored():
     """The timing is second order: a jerk limit cannot be held, so it is an error."""
     poses = toy_path()
     limits = MotorLimits(0.1, 1.0, jerk=10.0)
-    with pytest.raises(InvalidLimitsError, match=r"second order.*plan_trajectory") as info:
+    with pytest.raises(UnsupportedLimitError, match=r"second order.*plan_trajectory") as info:
         time_optimal_along_path(ToyLegs(), poses, limits)
-    assert info.value.name == "jerk"
+    assert info.value.limit == "jerk" and info.value.formulation == "topp"
     assert time_optimal_along_path(ToyLegs(), poses, MotorLimits(0.1, 1.0)).duration > 0

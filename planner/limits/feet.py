@@ -18,6 +18,7 @@ from screwkin.manipulators.base import PlanarFeet
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .topp_rows import StageContext, StageRows, acceleration_rows, speed_rows
 
 __all__ = [
     "FootAcceleration",
@@ -150,6 +151,10 @@ class FootSpeed(_FootNorm):
         n = self._norms(sample.qdot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
 
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """``|q_i'|^2 x <= foot_speed_i^2`` for the foot vectors ``q_i'`` (exact)."""
+        return speed_rows(self.name, ctx.pairs(ctx.dq), self.bound)
+
 
 @dataclass(frozen=True, eq=False)
 class FootAcceleration(_FootNorm):
@@ -161,6 +166,11 @@ class FootAcceleration(_FootNorm):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         n = self._norms(sample.qddot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """The disk ``|q_i' u + q_i'' x| <= foot_acceleration_i`` replaced by its inscribed
+        polygon (:func:`inscribed_polygon` with ``ctx.polygon_sides``): conservative."""
+        return acceleration_rows(self.name, ctx, ctx.pairs(ctx.dq), ctx.pairs(ctx.ddq), self.bound)
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,3 +204,7 @@ class FootRegions(Limit):
                     )
                 )
         return out
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: the regions are path limits, checked along the path."""
+        return StageRows.along_path()

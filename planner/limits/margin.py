@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .topp_rows import StageContext, StageRows
 
 __all__ = ["ForwardMargin", "InverseMargin", "SingularityMargin"]
 
@@ -80,6 +81,10 @@ class InverseMargin(Limit):
             if v < self.bound - 1e-9
         ]
 
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: a margin is a path limit, checked along the path."""
+        return StageRows.along_path()
+
 
 @dataclass(frozen=True, eq=False)
 class ForwardMargin(Limit):
@@ -103,3 +108,7 @@ class ForwardMargin(Limit):
                 self.name, 1 - v / self.bound, f"forward margin {v:.4g} below {self.bound:.4g}"
             )
         ]
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: a margin is a path limit, checked along the path."""
+        return StageRows.along_path()

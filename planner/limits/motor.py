@@ -18,6 +18,7 @@ from ..errors import InvalidLimitsError
 from ._validate import length_of, per_axis, positive
 from .base import Limit, Violation, label, model_name
 from .feet import FootAcceleration, FootDisk, FootPolygon, FootRegions, FootSpeed
+from .topp_rows import StageContext, StageRows, acceleration_rows, speed_rows
 
 __all__ = ["Acceleration", "Jerk", "MotorLimits", "Travel", "Velocity"]
 
@@ -219,6 +220,10 @@ class Velocity(_AxisBound):
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qdot
 
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """``(q_j' / velocity_j)^2 x <= 1`` at every check point (exact)."""
+        return speed_rows(self.name, ctx.dq[..., None], self.bound)
+
 
 @dataclass(frozen=True, eq=False)
 class Acceleration(_AxisBound):
@@ -229,6 +234,10 @@ class Acceleration(_AxisBound):
 
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qddot
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """``|q_j' u + q_j'' x| <= acceleration_j`` at every check point (exact)."""
+        return acceleration_rows(self.name, ctx, ctx.dq[..., None], ctx.ddq[..., None], self.bound)
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,3 +302,7 @@ class Travel(Limit):
                     )
                 )
         return out
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: travel is a path limit, checked along the path."""
+        return StageRows.along_path()

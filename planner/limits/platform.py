@@ -19,6 +19,7 @@ from screwkin.manipulators.base import SphericalJointCones
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .topp_rows import StageContext, StageRows, speed_rows
 
 __all__ = ["HEIGHT_SCALE", "Height", "PlatformBounds", "PlatformSpeed", "SphericalCone", "Tilt"]
 
@@ -120,6 +121,10 @@ class Height(Limit):
             )
         ]
 
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: the height is a path limit, checked along the path."""
+        return StageRows.along_path()
+
 
 def tilt_of(rotation: np.ndarray) -> np.ndarray:
     """Angle between the platform normal ``R e_z`` and the base ``z`` axis, rad."""
@@ -150,6 +155,10 @@ class Tilt(Limit):
                 f"tilt {np.degrees(tilt):.3g} deg above {np.degrees(self.tilt_max):.3g} deg",
             )
         ]
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: the tilt is a path limit, checked along the path."""
+        return StageRows.along_path()
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +193,10 @@ class SphericalCone(Limit):
             if v > self.cone + 1e-12
         ]
 
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """None: the cone is a path limit, checked along the path."""
+        return StageRows.along_path()
+
 
 @dataclass(frozen=True, eq=False)
 class PlatformSpeed(Limit):
@@ -202,3 +215,13 @@ class PlatformSpeed(Limit):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         speed = np.linalg.norm(np.asarray(sample.twists)[:, 3:6], axis=1)
         return {self.name: speed / self.speed_max - 1}
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """``|p'(s)|^2 x <= speed_max^2`` (exact): ``v_P = p'(s) sdot`` on the path."""
+        return speed_rows(
+            self.name,
+            ctx.xi[..., None, 3:6],
+            np.array([self.speed_max]),
+            source="position",
+            groups=np.arange(3)[None, :],
+        )

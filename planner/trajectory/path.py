@@ -106,6 +106,11 @@ class SplinePath:
         """Number of motor axes."""
         return self.q_knots.shape[1]
 
+    @property
+    def position_spline(self) -> CubicSpline:
+        """The platform position ``p(s)``, a cubic spline ``(3,)`` per ``s``, m."""
+        return self._p
+
     def motor_derivatives(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``q(s)``, ``q'(s)``, ``q''(s)``, each ``(len(s), n_motors)``."""
         s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
