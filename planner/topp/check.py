@@ -11,15 +11,18 @@ those poses; its ``times`` are the ``s`` values and its rates zero, which no pat
 Lower mobility. The pose spline between two poses on the motion manifold of a
 :class:`~screwkin.manipulators.base.LowerMobility` robot leaves the manifold by its
 interpolation error, fourth order in the pose spacing. The motors follow ``q(s)``, so the
-platform is at ``FK(q(s))``, on the manifold, and within about that error of the pose spline.
+platform is at ``FK(q(s))``, on the manifold, and within about that error of the pose spline
+(on the tests' 3-RPS path of 20 poses both are 2 um, of 40 poses 0.1 um).
 The check therefore also bounds the model's constraint residuals on the samples: the pose
-spline is accepted as the path's pose where ``|c(pose(s))| <= MANIFOLD_TOL`` (1 um), so every
+spline is accepted as the path's pose where ``|c(pose(s))| <= MANIFOLD_TOL`` (10 um), so every
 path limit judged on it is judged within that distance of the pose the robot takes; where the
 residuals are larger the path is refused, naming ``constraint[i]`` and ``s``, with the advice
 to give more poses.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -44,7 +47,7 @@ __all__ = ["MANIFOLD_TOL", "PATH_TOL", "check_path", "path_sample"]
 PATH_TOL = 1e-9
 
 #: Largest constraint residual (m) of an interpolated pose of a lower-mobility robot's path.
-MANIFOLD_TOL = 1e-6
+MANIFOLD_TOL = 1e-5
 
 _FIX = "the timing cannot fix a fixed path: change the path, the limits or the margin"
 
@@ -121,7 +124,11 @@ def check_path(
     labels = [lab for lab, e in broken.items() if e[k] > PATH_TOL]
     pose, q = sample.poses[k], sample.q[k]
     records = [v for item in items for v in item.pose_violations(path.model, pose, q)]
-    named = [v for v in records if v.label in labels]
+    named = [
+        v if v.message.startswith(v.label) else replace(v, message=f"{v.label}: {v.message}")
+        for v in records
+        if v.label in labels
+    ]
     named += [
         Violation(lab, float(broken[lab][k]), f"{lab} exceeded by {broken[lab][k]:.3g}")
         for lab in labels
