@@ -359,7 +359,7 @@ def test_a_task_out_of_travel_scores_inf_with_a_note_and_breaks_the_constraint(t
     result = evaluate_design(spec, design)
     assert result.status == "ok" and not result.feasible
     assert result.scores["duration"] == math.inf and result.scores["peak"] == math.inf
-    assert any("outside travel" in n for n in result.notes)
+    assert any("travel[" in n and "outside" in n for n in result.notes)
     assert any(v.startswith("duration = inf above 5") for v in result.violations)
     assert all(not math.isnan(v) for v in result.scores.values())
     ok = evaluate_design(spec, sample_designs(spec)[2])
