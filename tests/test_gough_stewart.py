@@ -318,16 +318,16 @@ def test_loop_closure_derivatives_match_finite_differences(seed: int) -> None:
 
 
 @given(seeds)
-def test_evaluate_matches_the_separate_calls_and_finite_differences(seed: int) -> None:
+def test_evaluate_structure_and_gradient_against_finite_differences(seed: int) -> None:
+    """Parity of ``evaluate`` with the separate calls and with automatic differentiation is the
+    shared harness (tests/test_model_parity.py); here the exact structure and an independent
+    central difference of the reference forward margin."""
     rng = np.random.default_rng(seed)
     g = random_robot(rng)
     pose = random_pose(rng)
     s = g.evaluate(pose, gradients=True)
-    Jx, Jq = g.jacobians(pose)
-    assert np.abs(s.q - g.inverse_kinematics(pose)).max() < 1e-14
-    assert np.abs(s.Jx - Jx).max() < 1e-14
+    _, Jq = g.jacobians(pose)
     assert np.array_equal(s.Jq, Jq)
-    assert abs(s.forward_margin - g.forward_margin(pose)) < 1e-14
     assert s.margin_gradients.shape == (7, 6)
     assert np.array_equal(s.margin_gradients[:6], np.zeros((6, 6)))
     twist = rng.normal(size=6)
@@ -337,17 +337,6 @@ def test_evaluate_matches_the_separate_calls_and_finite_differences(seed: int) -
     )
     assert abs(s.margin_gradients[6] @ twist - fd) < 1e-7
     assert g.evaluate(pose).margin_gradients is None
-
-
-def test_margin_gradient_matches_automatic_differentiation(g: GoughStewart) -> None:
-    p, R, xi = ca.SX.sym("p", 3), ca.SX.sym("R", 3, 3), ca.SX.sym("xi", 6)
-    m = g.forward_margin(Pose(p + xi[3:], ca.mtimes(exp_so3(xi[:3]), R)))
-    grad = ca.Function("grad", [p, R, xi], [ca.jacobian(m, xi)])
-    rng = np.random.default_rng(4)
-    for _ in range(5):
-        pose = random_pose(rng)
-        ad = np.asarray(grad(pose.position, pose.rotation, np.zeros(6)).full()).ravel()
-        assert np.abs(g.evaluate(pose, gradients=True).margin_gradients[6] - ad).max() < 1e-11
 
 
 def test_margin_gradient_is_finite_at_a_singularity(g: GoughStewart) -> None:
@@ -457,15 +446,21 @@ def test_fast_state_fills_q_deterministically_at_a_zero_leg(g: GoughStewart) -> 
         assert np.all(q[3:] == 0.0)
 
 
-def test_coincidence_threshold_is_defined_once() -> None:
+def test_leg_model_tolerances_are_defined_once() -> None:
+    """COINCIDENCE_TOL and SINGULARITY_TOL have one home, _checks, which every user imports."""
     from screwkin.manipulators import _checks
     from screwkin.manipulators.gough_stewart import _compiled as _gs_fast
+    from screwkin.manipulators.gough_stewart import geometry as gs_geometry
     from screwkin.manipulators.gough_stewart import model as gough_stewart
+    from screwkin.manipulators.three_rps import geometry as rps_geometry
     from screwkin.manipulators.three_rps import model as three_rps
 
-    assert gough_stewart.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
-    assert three_rps.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
-    assert _checks.COINCIDENCE_TOL is _gs_fast.COINCIDENCE_TOL
+    for module in (_gs_fast, gs_geometry, rps_geometry):
+        assert module.COINCIDENCE_TOL is _checks.COINCIDENCE_TOL
+    for module in (gough_stewart, three_rps):
+        assert module.SINGULARITY_TOL is _checks.SINGULARITY_TOL
+    assert "COINCIDENCE_TOL" not in vars(gough_stewart)
+    assert three_rps.CONSTRAINT_TOL is rps_geometry.CONSTRAINT_TOL
 
 
 @given(seeds)

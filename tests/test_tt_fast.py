@@ -1,10 +1,11 @@
-"""The compiled fast path of the Tsai-Tahmasebi model against the reference implementation.
+"""The compiled fast path of the Tsai-Tahmasebi model: special poses, errors, gradients.
 
-Every quantity of ``evaluate``, ``evaluate_batch`` and the fast ``forward_kinematics`` is compared
-with the reference (numpy / CasADi) methods of the same model (``fast=False`` or the separate
-methods ``inverse_kinematics``, ``jacobians``, ``inverse_margins``, ``forward_margin``,
-``margin_gradients``), and the analytic margin gradients also with central finite differences
-along left-increment twists. No timings here (see ``benchmarks/bench_tsai_tahmasebi.py``).
+The comparison on random poses of ``evaluate``, ``evaluate_batch``, the fast
+``forward_kinematics`` and ``state_vector`` with the reference (numpy / CasADi) methods is the
+shared parity harness, ``tests/test_model_parity.py``; this module checks the same agreement
+(through the harness's :class:`Twin` check) at near-singular and unreachable poses, the analytic
+margin gradients against central finite differences along left-increment twists, the error
+paths and the argument handling. No timings here (see ``benchmarks/bench_tsai_tahmasebi.py``).
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from test_model_parity import TT_MODELS, TT_TWIN, tt_pose
 
 from screwkin.errors import ForwardKinematicsError, InvalidInputError, UnreachablePoseError
-from screwkin.manipulators.base import BatchKinematics, KinematicState
 from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt_fast
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import (
@@ -27,28 +28,10 @@ from screwkin.pose import (
 )
 
 TOL = 1e-12
-
-
-def _general(branches: tuple[int, int, int]) -> TsaiTahmasebi:
-    """An asymmetric design: scalene triangle, skewed axes, unequal limbs."""
-    b = np.array([[0.02, 0.11, 0.0], [-0.09, -0.04, 0.0], [0.08, -0.06, 0.0]])
-    e = np.array([[-1.0, 0.3, 0.0], [0.2, -1.0, 0.0], [0.7, 0.8, 0.0]])
-    return TsaiTahmasebi(b, e, [0.24, 0.27, 0.22], branches)
-
-
-MODELS = [
-    TsaiTahmasebi.symmetric(0.1, 0.25, (1, 1, 1)),
-    TsaiTahmasebi.symmetric(0.1, 0.25, (-1, 1, -1)),
-    TsaiTahmasebi.symmetric(0.1, 0.25, (-1, -1, -1)),
-    _general((1, 1, 1)),
-    _general((1, -1, 1)),
-]
+MODELS = TT_MODELS
+_pose = tt_pose
 
 vec3 = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
-
-
-def _pose(offset: np.ndarray, rotvec: np.ndarray, height: float = 0.17) -> Pose:
-    return Pose(np.array([0.0, 0.0, height]) + 0.06 * offset, exp_so3(0.4 * rotvec))
 
 
 def _margins(model: TsaiTahmasebi, pose: Pose) -> np.ndarray:
@@ -70,33 +53,10 @@ def _central_differences(model: TsaiTahmasebi, pose: Pose, h: float = 1e-6) -> n
 
 
 def _assert_matches_reference(model: TsaiTahmasebi, pose: Pose, grad_tol: float = 1e-9) -> None:
-    s = model.evaluate(pose, gradients=True)
-    assert isinstance(s, KinematicState)
-    Jx, Jq = model.jacobians(pose)
-    np.testing.assert_allclose(s.q, model.inverse_kinematics(pose), rtol=0, atol=TOL)
-    np.testing.assert_allclose(s.Jx, Jx, rtol=0, atol=TOL)
-    np.testing.assert_allclose(s.Jq, Jq, rtol=0, atol=TOL)
-    np.testing.assert_allclose(s.inverse_margins, model.inverse_margins(pose), rtol=0, atol=TOL)
-    assert abs(s.forward_margin - float(model.forward_margin(pose))) <= TOL
-    G = model.margin_gradients(pose)
-    scale = max(1.0, float(np.abs(G).max()))
-    np.testing.assert_allclose(s.margin_gradients, G, rtol=0, atol=grad_tol * scale)
-    ref = model.evaluate(pose, gradients=True, fast=False)
-    np.testing.assert_allclose(s.Jx, ref.Jx, rtol=0, atol=TOL)
+    TT_TWIN.check(model, pose, grad_tol)
 
 
 # -- evaluate: values ------------------------------------------------------------------------
-
-
-@given(st.sampled_from(range(len(MODELS))), vec3, vec3)
-def test_evaluate_matches_reference_on_random_poses(k: int, offset, rotvec) -> None:
-    model = MODELS[k]
-    pose = _pose(offset, rotvec)
-    try:
-        model.inverse_kinematics(pose)
-    except UnreachablePoseError:
-        assume(False)
-    _assert_matches_reference(model, pose)
 
 
 @given(st.sampled_from(range(len(MODELS))), vec3, vec3)
@@ -195,34 +155,6 @@ def test_gradients_match_finite_differences(k: int, offset, rotvec) -> None:
 # -- batch ------------------------------------------------------------------------------------
 
 
-@given(st.sampled_from(range(len(MODELS))), st.integers(0, 2**31 - 1))
-def test_batch_matches_single_poses(k: int, seed: int) -> None:
-    model = MODELS[k]
-    rng = np.random.default_rng(seed)
-    P = np.array([0.0, 0.0, 0.2]) + rng.uniform(-0.08, 0.08, size=(16, 3))
-    R = exp_so3(rng.uniform(-0.6, 0.6, size=(16, 3)))
-    out = model.evaluate_batch(P, R)
-    assert isinstance(out, BatchKinematics)
-    for arr in (out.q, out.inverse_margins, out.forward_margin):
-        assert np.isfinite(arr).all()
-    for i in range(16):
-        pose = Pose(P[i], R[i])
-        try:
-            q = model.inverse_kinematics(pose)
-        except UnreachablePoseError:
-            assert not out.reachable[i]
-            assert (out.q[i] == 0).all() and (out.inverse_margins[i] == 0).all()
-            assert out.forward_margin[i] == 0
-            continue
-        assert out.reachable[i]
-        np.testing.assert_allclose(out.q[i], q, rtol=0, atol=TOL)
-        np.testing.assert_allclose(
-            out.inverse_margins[i], model.inverse_margins(pose), rtol=0, atol=TOL
-        )
-        assert abs(out.forward_margin[i] - float(model.forward_margin(pose))) <= TOL
-    assert out.inverse_margin == pytest.approx(out.inverse_margins.min(axis=1))
-
-
 def test_batch_with_one_shared_rotation_and_bad_input() -> None:
     model = MODELS[0]
     P = np.array([[0.0, 0.0, 0.2], [0.1, 0.0, 0.19], [0.0, 0.0, 0.3]])
@@ -251,31 +183,6 @@ def test_batch_with_one_shared_rotation_and_bad_input() -> None:
 
 
 # -- forward kinematics ----------------------------------------------------------------------
-
-
-@given(st.sampled_from(range(len(MODELS))), vec3, vec3, vec3, vec3)
-def test_fast_forward_kinematics_matches_reference(k: int, offset, rotvec, dp, dw) -> None:
-    model = MODELS[k]
-    pose = _pose(offset, rotvec)
-    try:
-        q = model.inverse_kinematics(pose)
-    except UnreachablePoseError:
-        assume(False)
-    guess = Pose(pose.position + 0.01 * dp, exp_so3(0.05 * dw) @ pose.rotation)
-    try:
-        ref = model.forward_kinematics(q, guess, fast=False)
-    except ForwardKinematicsError as err:
-        with pytest.raises(ForwardKinematicsError) as fast_err:
-            model.forward_kinematics(q, guess)
-        assert str(fast_err.value) == str(err)
-        return
-    fast = _tt_fast.solve_forward(model, q, guess, 1e-12, 50)
-    assert fast is not None
-    np.testing.assert_allclose(fast.position, ref.position, rtol=0, atol=TOL)
-    np.testing.assert_allclose(fast.rotation, ref.rotation, rtol=0, atol=TOL)
-    sol = model.forward_kinematics(q, guess)
-    np.testing.assert_allclose(sol.position, ref.position, rtol=0, atol=TOL)
-    np.testing.assert_allclose(model.inverse_kinematics(sol), q, rtol=0, atol=1e-10)
 
 
 def test_forward_kinematics_errors_are_the_reference_errors() -> None:
@@ -351,12 +258,17 @@ def test_fast_paths_do_not_write_onto_the_model() -> None:
 
 
 def test_thresholds_are_defined_once_for_both_paths() -> None:
+    """The reference and the compiled twin import their shared thresholds from geometry."""
+    from screwkin.manipulators.tsai_tahmasebi import geometry
     from screwkin.manipulators.tsai_tahmasebi import model as tsai_tahmasebi
 
     for name in ("PENCIL_EPS", "REACH_ROUNDING", "VERTICAL_AXIS_EPS", "branch_gap_tolerance"):
-        assert getattr(tsai_tahmasebi, name) is getattr(_tt_fast, name)
+        assert getattr(tsai_tahmasebi, name) is getattr(geometry, name)
+        assert getattr(_tt_fast, name) is getattr(geometry, name)
+    for name in ("NZ_FLOOR", "REASON_MISS", "REASON_VERTICAL_AXIS"):
+        assert getattr(_tt_fast, name) is getattr(geometry, name)
     Lc, res = 0.1, 1e-13
-    assert _tt_fast.branch_gap_tolerance(Lc, res) == 1e-8 * Lc + 1e3 * res
+    assert geometry.branch_gap_tolerance(Lc, res) == 1e-8 * Lc + 1e3 * res
 
 
 # -- the compiled single-pose check in Pose --------------------------------------------------

@@ -1,7 +1,9 @@
-"""Argument checks shared by the leg models (Gough-Stewart, 3-RPS); private to screwkin.
+"""Argument checks and tolerances shared by the robot models; private to screwkin.
 
 Each check returns the validated value or raises :class:`~screwkin.errors.InvalidInputError`
-naming the argument, what was wrong and what to pass instead.
+naming the argument, what was wrong and what to pass instead. The tolerances shared by more than
+one model (the leg models Gough-Stewart and 3-RPS, and their compiled twins) are defined here,
+once; a tolerance of one model lives in that model's ``geometry`` module.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import numpy as np
 from ..backend import is_symbolic
 from ..errors import InvalidInputError, UnreachablePoseError
 from ..pose import Pose
-from .gough_stewart._compiled import COINCIDENCE_TOL
 
 __all__ = [
+    "COINCIDENCE_TOL",
+    "SINGULARITY_TOL",
     "characteristic_length_of",
     "check_leg_lengths",
     "check_pose",
@@ -26,6 +29,15 @@ __all__ = [
     "single_numeric",
     "unit_margins",
 ]
+
+#: Distance (relative to the geometry's scale, or metres for a leg length) below which two joint
+#: centres count as coincident (leg models and their compiled kernels, which read it as a
+#: compile-time constant).
+COINCIDENCE_TOL = 1e-9
+
+#: Default tolerance on the margins and on normalised singular values in ``singularity`` (leg
+#: models).
+SINGULARITY_TOL = 1e-6
 
 
 def check_pose(pose: Any) -> Pose:

@@ -12,12 +12,9 @@ import numpy as np
 from numba import njit
 
 from ..._compiled import cofactors_by_minors, det, exp_left, lu, lu_solve
+from .._checks import COINCIDENCE_TOL
 
-__all__ = ["COINCIDENCE_TOL", "fast_fk", "fast_gradient", "fast_state"]
-
-#: Distance (relative to the geometry's scale, or metres for a leg length) below which two joint
-#: centres count as coincident. Defined here because the compiled kernels read it as a constant.
-COINCIDENCE_TOL = 1e-9
+__all__ = ["fast_fk", "fast_gradient", "fast_state"]
 
 
 @njit(cache=True, error_model="numpy")

@@ -44,51 +44,25 @@ import casadi as ca
 import numpy as np
 
 from ...backend import concat, cross, is_symbolic, matvec, norm, stack_rows
-from ...errors import (
-    DegenerateGeometryError,
-    ForwardKinematicsError,
-    InvalidInputError,
-)
+from ...errors import ForwardKinematicsError, InvalidInputError
 from ...pose import Pose, exp_so3
 from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
 from .._checks import (
+    SINGULARITY_TOL,
     characteristic_length_of,
     check_leg_lengths,
     check_pose,
     finite_array,
     positive_lengths,
-    real_number,
     single_numeric,
     unit_margins,
 )
 from ..base import KinematicState, SingularityReport
-from ._compiled import COINCIDENCE_TOL, fast_fk, fast_gradient, fast_state
+from ._compiled import fast_fk, fast_gradient, fast_state
+from .geometry import joint_points, symmetric_joints
 
 __all__ = ["GoughStewart"]
-
-#: Default tolerance on the margins and on normalised singular values in ``singularity``.
-SINGULARITY_TOL = 1e-6
-
-
-def _points(x: Any, name: str) -> np.ndarray:
-    arr = finite_array(x, (6, 3), name, "a 6 x 3 array of numbers")
-    scale = max(1.0, float(np.abs(arr).max()))
-    gaps = np.linalg.norm(arr[:, None, :] - arr[None, :, :], axis=-1)
-    gaps[np.diag_indices(6)] = np.inf
-    if gaps.min() <= COINCIDENCE_TOL * scale:
-        i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
-        raise DegenerateGeometryError(
-            f"{name}: points {i} and {j} coincide; every leg needs its own joint centre"
-        )
-    sv = np.linalg.svd(arr - arr.mean(axis=0), compute_uv=False)
-    if sv[1] <= COINCIDENCE_TOL * sv[0]:
-        raise DegenerateGeometryError(
-            f"{name}: the six points are collinear, so the platform could always turn about "
-            "their line; spread them out in a plane or in space"
-        )
-    arr.setflags(write=False)
-    return arr
 
 
 def _each(fn: Any, *legs: Any) -> Any:
@@ -152,8 +126,8 @@ class GoughStewart:
         characteristic_length: float | None = None,
         home: Pose | None = None,
     ) -> None:
-        self.base_points = _points(base_points, "base_points")
-        self.platform_points = _points(platform_points, "platform_points")
+        self.base_points = joint_points(base_points, "base_points")
+        self.platform_points = joint_points(platform_points, "platform_points")
         self.characteristic_length = characteristic_length_of(
             characteristic_length, self.platform_points
         )
@@ -187,22 +161,10 @@ class GoughStewart:
         height
             Height of P above the base at the home pose, metres (> 0).
         """
-        positive_lengths(base_radius=base_radius, platform_radius=platform_radius, height=height)
-        for name, value in (
-            ("base_half_angle", base_half_angle),
-            ("platform_half_angle", platform_half_angle),
-        ):
-            angle = real_number(value, name, "an angle in radians (a number)")
-            if not (math.isfinite(angle) and 0 < angle < math.pi / 3):
-                raise InvalidInputError(
-                    name, f"must be in (0, pi/3) radians so the joints stay distinct, got {value!r}"
-                )
-        k = np.repeat(np.arange(3), 2) * (2 * math.pi / 3)
-        sign = np.tile([-1.0, 1.0], 3)
-        theta_b = k + sign * base_half_angle
-        theta_p = k + sign * (math.pi / 3 - platform_half_angle)
-        base = base_radius * np.stack([np.cos(theta_b), np.sin(theta_b), np.zeros(6)], axis=1)
-        plat = platform_radius * np.stack([np.cos(theta_p), np.sin(theta_p), np.zeros(6)], axis=1)
+        positive_lengths(height=height)
+        base, plat = symmetric_joints(
+            base_radius, platform_radius, base_half_angle, platform_half_angle
+        )
         return cls(base, plat, home=Pose(np.array([0.0, 0.0, height]), np.eye(3)))
 
     # ------------------------------------------------------------------ geometry

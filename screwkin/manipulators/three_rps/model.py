@@ -43,7 +43,6 @@ import numpy as np
 
 from ...backend import concat, cross, dot, is_symbolic, matvec, norm, stack_rows
 from ...errors import (
-    DegenerateGeometryError,
     ForwardKinematicsError,
     InvalidInputError,
     UnreachablePoseError,
@@ -52,6 +51,7 @@ from ...pose import Pose, exp_so3
 from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
 from .._checks import (
+    SINGULARITY_TOL,
     characteristic_length_of,
     check_leg_lengths,
     check_pose,
@@ -61,41 +61,9 @@ from .._checks import (
     unit_margins,
 )
 from ..base import KinematicState, SingularityReport
-from ..gough_stewart._compiled import COINCIDENCE_TOL
-from ..gough_stewart.model import SINGULARITY_TOL
+from .geometry import CONSTRAINT_TOL, euler_zyx, joint_triangle, unit_axes
 
 __all__ = ["ThreeRPS"]
-
-#: Largest ``|c_i|`` (metres) for which a numeric pose counts as feasible.
-CONSTRAINT_TOL = 1e-9
-
-
-def _triangle(arr: np.ndarray, name: str) -> np.ndarray:
-    scale = max(1.0, float(np.abs(arr).max()))
-    e1, e2 = arr[1] - arr[0], arr[2] - arr[0]
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        if np.linalg.norm(arr[i] - arr[j]) <= COINCIDENCE_TOL * scale:
-            raise DegenerateGeometryError(f"{name}: points {i} and {j} coincide")
-    if np.linalg.norm(np.cross(e1, e2)) <= COINCIDENCE_TOL * scale * scale:
-        raise DegenerateGeometryError(f"{name}: the three points are collinear; spread them out")
-    arr.setflags(write=False)
-    return arr
-
-
-def euler_zyx(gamma: float, beta: float, alpha: float) -> np.ndarray:
-    """``R_z(gamma) R_y(beta) R_x(alpha)`` (radians)."""
-    cg, sg, cb, sb, ca_, sa = (
-        math.cos(gamma),
-        math.sin(gamma),
-        math.cos(beta),
-        math.sin(beta),
-        math.cos(alpha),
-        math.sin(alpha),
-    )
-    Rz = np.array([[cg, -sg, 0.0], [sg, cg, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, ca_, -sa], [0.0, sa, ca_]])
-    return Rz @ Ry @ Rx
 
 
 class ThreeRPS:
@@ -135,21 +103,9 @@ class ThreeRPS:
         characteristic_length: float | None = None,
         home: Pose | None = None,
     ) -> None:
-        self.base_points = _triangle(
-            finite_array(base_points, (3, 3), "base_points"), "base_points"
-        )
-        self.platform_points = _triangle(
-            finite_array(platform_points, (3, 3), "platform_points"), "platform_points"
-        )
-        axes = finite_array(base_axes, (3, 3), "base_axes")
-        n = np.linalg.norm(axes, axis=1)
-        if np.any(n < 1e-12):
-            raise DegenerateGeometryError(
-                f"base_axes: axis {int(np.argmin(n))} is zero; give a direction for every revolute"
-            )
-        axes = axes / n[:, None]
-        axes.setflags(write=False)
-        self.base_axes = axes
+        self.base_points = joint_triangle(base_points, "base_points")
+        self.platform_points = joint_triangle(platform_points, "platform_points")
+        self.base_axes = unit_axes(base_axes, "base_axes")
         self.characteristic_length = characteristic_length_of(
             characteristic_length, self.platform_points
         )

@@ -53,18 +53,20 @@ from ..._compiled import cofactors, det, exp_left, lu, lu_solve, rotation_error
 from ...errors import InvalidInputError, UnreachablePoseError
 from ...pose import ROTATION_TOLERANCE, Pose
 from ..base import BatchKinematics, KinematicState
+from .geometry import (
+    NZ_FLOOR,
+    PENCIL_EPS,
+    REACH_ROUNDING,
+    REASON_MISS,
+    REASON_VERTICAL_AXIS,
+    VERTICAL_AXIS_EPS,
+    branch_gap_tolerance,
+)
 
 __all__ = [
     "GEOMETRY_SIZE",
-    "NZ_FLOOR",
-    "PENCIL_EPS",
-    "REACH_ROUNDING",
-    "REASON_MISS",
-    "REASON_VERTICAL_AXIS",
     "STATE_SIZE",
-    "VERTICAL_AXIS_EPS",
     "batch",
-    "branch_gap_tolerance",
     "evaluate_many",
     "evaluate_pose",
     "forward_kinematics",
@@ -84,28 +86,6 @@ _B, _E, _L, _S, _K, _LC = 0, 9, 18, 21, 24, 27
 STATE_SIZE = 106
 _Q, _JX, _JQ, _MI, _MF, _G = 0, 6, 42, 78, 81, 82
 
-# The thresholds below are shared with the reference model (tsai_tahmasebi.py imports them), so
-# that both paths take the same branches; they live here because numba needs module constants.
-
-#: ``|z x s_6|`` at or below this means the revolute axis is vertical: the limb plane (and the
-#: foot circle) is undefined.
-VERTICAL_AXIS_EPS = 1e-12
-
-#: Reach overshoot (relative to ``L``) treated as rounding and clamped to the boundary.
-REACH_ROUNDING = 1e-12
-
-#: Floor on ``|n_z|`` in the gradient's 2x2 solve, so that gradients are finite (huge) exactly at
-#: an inverse singularity.
-NZ_FLOOR = 1e-12
-
-#: Below this ``|y x n|`` (resp. ``|n x x|``) the paper's ``s_r1`` (``s_r2``) of eqs. (10)-(11) is
-#: 0/0 and the fallback line ``x`` (``y``) is used.
-PENCIL_EPS = 1e-9
-
-#: Reason codes of an unreachable limb.
-REASON_MISS = 1
-REASON_VERTICAL_AXIS = 2
-
 # Per-limb work row layout (W has shape (3, _NW)).
 _WB, _WS6, _WU, _WW, _WA, _WS5, _WN = 0, 3, 6, 9, 12, 15, 18
 _WC, _WSN, _WH = 21, 22, 23
@@ -114,13 +94,6 @@ _NW = 24
 # Columns of the per-limb Gram buffer (shape (3, 4)) filled by _gram_dets: the entries of
 # G_i = M_i M_i^T and its determinant.
 _G11, _G22, _G12, _GDET = 0, 1, 2, 3
-
-
-def branch_gap_tolerance(characteristic_length: float, residual: Any) -> Any:
-    """Largest ``max |IK(pose) - q|`` (metres) for which a forward-kinematics solution with
-    loop-closure residual ``residual`` (metres) counts as being on the model's IK branches:
-    ``1e-8 Lc + 1e3 residual`` (used by the fast and the reference forward kinematics)."""
-    return 1e-8 * characteristic_length + 1e3 * residual
 
 
 def pack_geometry(

@@ -83,24 +83,17 @@ from .._checks import check_pose, single_numeric
 from ..base import BatchKinematics, KinematicState, SingularityReport
 from ..loop_closure import LoopClosure
 from . import _compiled
-from ._compiled import PENCIL_EPS, REACH_ROUNDING, VERTICAL_AXIS_EPS, branch_gap_tolerance
+from .geometry import (
+    COS_PHI_FLOOR,
+    GEOMETRY_TOL,
+    PENCIL_EPS,
+    REACH_ROUNDING,
+    SPHERICAL_SWITCH,
+    VERTICAL_AXIS_EPS,
+    branch_gap_tolerance,
+)
 
-__all__ = ["COS_PHI_FLOOR", "PENCIL_EPS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
-
-# PENCIL_EPS (the 0/0 fallback of the reciprocal lines), VERTICAL_AXIS_EPS (a vertical
-# revolute axis) and REACH_ROUNDING (reach overshoot clamped as rounding) are defined once, in
-# the compiled kernel module, so that this reference and the fast path agree.
-
-#: In the margin *gradient* Function only, ``cos(phi) = x / sqrt(max(x, floor^2))`` with
-#: ``x = 1 - sin^2(phi)``: equal to ``sqrt(x)`` for ``cos(phi) >= floor``, and with derivative
-#: ``1 / floor`` instead of infinity (then NaN) at the reach limit, where the true gradient of
-#: the margins is unbounded.
-COS_PHI_FLOOR = 1e-12
-
-#: ``|s5 x x|`` below which ``limbs`` replaces ``s3 = x`` by ``s3 = y`` (spherical triple).
-SPHERICAL_SWITCH = 1e-2
-
-_GEOMETRY_TOL = 1e-9
+__all__ = ["LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
 
 
 @dataclass(frozen=True)
@@ -230,21 +223,21 @@ class TsaiTahmasebi:
         if np.any(L <= 0):
             raise InvalidInputError("limb_lengths", f"must be positive, got {L}")
         size = float(np.max(np.linalg.norm(b, axis=-1)))
-        if size == 0 or np.any(np.abs(b[:, 2]) > _GEOMETRY_TOL * size):
+        if size == 0 or np.any(np.abs(b[:, 2]) > GEOMETRY_TOL * size):
             raise InvalidInputError(
                 "platform_points",
                 f"must lie in the platform's u-v plane (third components {b[:, 2]} must be 0)",
             )
         area2 = np.linalg.norm(np.cross(b[1] - b[0], b[2] - b[0]))
-        if area2 <= _GEOMETRY_TOL * size**2:
+        if area2 <= GEOMETRY_TOL * size**2:
             raise DegenerateGeometryError(
                 "platform_points are collinear: the three revolute joints must span a triangle"
             )
         e_norm = np.linalg.norm(e, axis=-1)
-        if np.any(e_norm <= _GEOMETRY_TOL):
+        if np.any(e_norm <= GEOMETRY_TOL):
             raise InvalidInputError("revolute_axes", f"has a zero axis (norms {e_norm})")
         e = e / e_norm[:, None]
-        if np.any(np.abs(e[:, 2]) > _GEOMETRY_TOL):
+        if np.any(np.abs(e[:, 2]) > GEOMETRY_TOL):
             raise InvalidInputError(
                 "revolute_axes",
                 f"must lie in the platform's u-v plane (third components {e[:, 2]} must be 0)",
