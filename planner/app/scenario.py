@@ -40,6 +40,30 @@ A minimal file::
     start = { position_m = [0.0, 0.0, 0.20], rotvec_deg = [0, 0, 0] }
     goal = { position_m = [0.05, 0.03, 0.18], rotvec_deg = [0, 0, 15] }
 
+The ``[robot]`` table is read by the robot registry (:mod:`planner.app.robots`): ``model`` is
+one of its names (``tsai_tahmasebi``, ``gough_stewart``, ``three_rps``), the other keys are that
+robot's geometry. Per-axis limits are a number or one value per motor (six, or three for a
+3-RPS robot). Task poses are full poses, ``{ position_m = [...], rotvec_deg = [...] }``, except
+for a 3-RPS robot (three dof), whose poses are given by their task coordinates,
+``{ z_m = 0.25, tilt_deg = [alpha, beta] }`` (height of P, tilts about x and y), completed by
+its constraints into a full pose (a full pose is accepted only on its motion manifold); a 3-RPS
+robot takes no fixed path.
+
+Limit keys
+----------
+``[limits]``: ``velocity_m_per_s``, ``acceleration_m_per_s2`` (required), ``lower_m``,
+``upper_m``, ``jerk_m_per_s3``; for robots whose motors drive planar feet (Tsai-Tahmasebi)
+also ``foot_speed_m_per_s``, ``foot_acceleration_m_per_s2`` and ``[[limits.foot_regions]]``
+(``center_m`` and ``radius_m``, or ``vertices_m``). ``[margin]``: ``inverse``, ``forward``.
+``[bounds]`` (optional): ``z_min_m``, ``z_max_m``, ``tilt_max_deg``, ``spherical_cone_deg``
+(robots with spherical-joint cones), ``platform_speed_max_m_per_s`` (the speed ``|v_P|`` of the
+platform's reference point, :class:`~planner.limits.PlatformBounds` ``speed_max``).
+
+A limit the robot cannot hold at all (foot limits on a robot without planar feet, a cone on a
+robot without spherical-joint cones) is refused at load, naming its key, with the limit's own
+reason (:meth:`planner.limits.Limit.unsupported`); whether the planner, the fixed-path timing
+and the controller lower a limit is checked when they are constructed.
+
 Every bad file raises :class:`~planner.errors.ScenarioError` with the file, the dotted key and
 what was expected: a missing key, a wrong type, a value out of range or in the wrong unit, an
 unknown key (with the nearest known key as a suggestion), or a start, goal or path pose the robot
@@ -52,12 +76,13 @@ import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from screwkin import Pose
 from screwkin.errors import ScrewkinError
+from screwkin.manipulators.base import ParallelManipulator, PlanarFeet
 from screwkin.pose import exp_so3, log_so3
 
 from ..errors import InvalidLimitsError, PlannerError, ScenarioError
@@ -68,19 +93,37 @@ from ..limits import (
     PlatformBounds,
     SingularityMargin,
 )
+from ..limits.base import Formulation, Limit
+from ..limits.feet import FootAcceleration, FootRegions, FootSpeed
 from ..limits.limit_set import LimitSet
-from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
+from .robots import (
+    GoughStewartSpec,
+    PoseSpec,
+    RobotEntry,
+    RobotSpec,
+    ThreeRPSSpec,
+    TsaiTahmasebiSpec,
+    read_branches,
+    read_full_pose,
+    read_robot,
+    read_rotvec,
+)
+from .toml_table import MISSING, TomlTable, in_unit
 
 __all__ = [
+    "LIMIT_KEYS",
     "ControllerSettings",
     "FixedPath",
     "GoughStewartSpec",
     "OutputSettings",
     "PlannerSettings",
     "PoseSpec",
+    "RobotSpec",
     "Scenario",
     "Task",
+    "ThreeRPSSpec",
     "TsaiTahmasebiSpec",
+    "check_scenario_poses",
     "load_scenario",
     "read_branches",
     "scenarios_dir",
@@ -91,6 +134,7 @@ __all__ = [
 SCENARIOS_ENV = "SCREWPLAN_SCENARIOS"
 
 _OBJECTIVES = ("time", "effort", "margin")
+_TASK_KINDS = ("point_to_point", "waypoints", "fixed_path")
 _SOLVERS = ("osqp", "daqp", "proxqp", "quadprog", "clarabel", "highs", "piqp", "cvxopt")
 
 
@@ -130,118 +174,6 @@ def shipped_scenarios() -> list[Path]:
 
 # --------------------------------------------------------------------------------------------
 # typed results
-
-
-@dataclass(frozen=True)
-class PoseSpec:
-    """A platform pose from a scenario file.
-
-    Attributes
-    ----------
-    position
-        Position of the platform centroid P in the base frame, m, ``(3,)``.
-    rotvec
-        Orientation as a rotation vector (axis times angle), rad, ``(3,)``.
-    """
-
-    position: np.ndarray
-    rotvec: np.ndarray
-
-    def to_pose(self) -> Pose:
-        """The :class:`~screwkin.Pose`."""
-        return Pose.from_rotvec(self.position, self.rotvec)
-
-
-@dataclass(frozen=True)
-class TsaiTahmasebiSpec:
-    """Geometry of a Tsai-Tahmasebi robot, either symmetric or general (SI units).
-
-    Symmetric: ``platform_radius`` and ``limb_length`` (m). General: ``platform_points``
-    ``(3, 3)`` in the platform frame (m), ``revolute_axes`` ``(3, 3)`` (unit, platform frame) and
-    ``limb_lengths`` ``(3,)`` (m). ``branches`` holds the IK branch (+1 or -1) of each limb.
-    """
-
-    branches: tuple[int, int, int]
-    platform_radius: float | None = None
-    limb_length: float | None = None
-    platform_points: np.ndarray | None = None
-    revolute_axes: np.ndarray | None = None
-    limb_lengths: np.ndarray | None = None
-    characteristic_length: float | None = None
-    model: Literal["tsai_tahmasebi"] = "tsai_tahmasebi"
-
-    #: Motor axes of the robot.
-    n_motors: ClassVar[int] = 6
-
-    def build(self) -> Any:
-        """The :class:`~screwkin.manipulators.TsaiTahmasebi` model."""
-        from screwkin.manipulators import TsaiTahmasebi
-
-        if self.platform_points is None:
-            return TsaiTahmasebi.symmetric(
-                platform_radius=self.platform_radius,
-                limb_length=self.limb_length,
-                branches=self.branches,
-            )
-        return TsaiTahmasebi(
-            self.platform_points,
-            self.revolute_axes,
-            self.limb_lengths,
-            self.branches,
-            characteristic_length=self.characteristic_length,
-        )
-
-    @property
-    def size(self) -> float:
-        """A characteristic length of the design, m (platform circumradius)."""
-        if self.platform_radius is not None:
-            return self.platform_radius
-        return float(np.linalg.norm(self.platform_points, axis=1).max())
-
-
-@dataclass(frozen=True)
-class GoughStewartSpec:
-    """Geometry of a Gough-Stewart robot (SI units).
-
-    Symmetric (the 6-6 hexapod of :meth:`~screwkin.manipulators.GoughStewart.symmetric`):
-    ``base_radius``, ``platform_radius`` (m), ``base_half_angle``, ``platform_half_angle``
-    (rad). General: ``base_points`` ``(6, 3)`` in the base frame and ``platform_points``
-    ``(6, 3)`` in the platform frame (m).
-    """
-
-    base_radius: float | None = None
-    platform_radius: float | None = None
-    base_half_angle: float = math.radians(10.0)
-    platform_half_angle: float = math.radians(10.0)
-    base_points: np.ndarray | None = None
-    platform_points: np.ndarray | None = None
-    model: Literal["gough_stewart"] = "gough_stewart"
-
-    #: Motor axes of the robot.
-    n_motors: ClassVar[int] = 6
-
-    def build(self) -> Any:
-        """The :class:`~screwkin.manipulators.GoughStewart` model."""
-        from screwkin.manipulators import GoughStewart
-
-        if self.base_points is None:
-            return GoughStewart.symmetric(
-                base_radius=self.base_radius,
-                platform_radius=self.platform_radius,
-                base_half_angle=self.base_half_angle,
-                platform_half_angle=self.platform_half_angle,
-            )
-        return GoughStewart(self.base_points, self.platform_points)
-
-    @property
-    def size(self) -> float:
-        """A characteristic length of the design, m (platform circumradius)."""
-        if self.platform_points is None:
-            return self.platform_radius
-        return float(np.linalg.norm(self.platform_points, axis=1).max())
-
-
-RobotSpec = TsaiTahmasebiSpec | GoughStewartSpec
 
 
 @dataclass(frozen=True)
@@ -378,7 +310,8 @@ class Scenario:
     name, description
         Short name (default: the file stem) and one-line description.
     robot
-        The robot geometry (:class:`TsaiTahmasebiSpec` or :class:`GoughStewartSpec`).
+        The robot's spec from the registry (:mod:`planner.app.robots`): its geometry,
+        ``n_motors`` and ``build()``.
     limits, margin, bounds
         Motor limits, singularity margin and optional platform bounds, as the planner takes them.
     task, planner, controller, output
@@ -397,7 +330,7 @@ class Scenario:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
 
-    def build_model(self) -> Any:
+    def build_model(self) -> ParallelManipulator:
         """The robot model (built fresh on each call)."""
         return self.robot.build()
 
@@ -419,146 +352,54 @@ class Scenario:
 # sections
 
 
-def _pose(t: TomlTable) -> PoseSpec:
-    position = t.array("position_m", (3,), unit="m")
-    if np.abs(position).max() > MAX_LENGTH_M:
-        raise t.error("position_m", "lengths are in metres; this looks like millimetres")
-    rotvec = _rotvec(t, required=False)
-    t.finish()
-    return PoseSpec(position, np.zeros(3) if rotvec is None else rotvec)
+#: The scenario key of each limit family (the label stem), for messages naming the key.
+LIMIT_KEYS = {
+    "travel": "limits.lower_m",
+    "velocity": "limits.velocity_m_per_s",
+    "acceleration": "limits.acceleration_m_per_s2",
+    "jerk": "limits.jerk_m_per_s3",
+    "foot_speed": "limits.foot_speed_m_per_s",
+    "foot_acceleration": "limits.foot_acceleration_m_per_s2",
+    "foot_region": "limits.foot_regions",
+    "inverse_margin": "margin.inverse",
+    "forward_margin": "margin.forward",
+    "height": "bounds.z_min_m",
+    "tilt": "bounds.tilt_max_deg",
+    "cone": "bounds.spherical_cone_deg",
+    "platform_speed": "bounds.platform_speed_max_m_per_s",
+}
+
+#: The formulation a task kind is planned in (the controller then tracks it).
+_FORMULATION: dict[str, Formulation] = {
+    "point_to_point": "plan",
+    "waypoints": "plan",
+    "fixed_path": "topp",
+}
 
 
-def _rotvec(t: TomlTable, *, required: bool = True) -> np.ndarray | None:
-    has_deg, has_rad = t.has("rotvec_deg"), t.has("rotvec_rad")
-    if has_deg and has_rad:
-        raise t.error("rotvec_rad", "give the orientation once: rotvec_deg or rotvec_rad")
-    if not (has_deg or has_rad):
-        if required:
-            raise t.error("rotvec_deg", "missing required key (or rotvec_rad)")
+def _capability_gap(item: Limit, model: ParallelManipulator, kind: str) -> str | None:
+    """Why ``model`` cannot hold ``item`` at all (a missing capability), or ``None``.
+
+    The reason is the limit's own (:meth:`Limit.unsupported`); whether the planner, the timing
+    and the controller lower a limit the model can hold is checked by them at construction.
+    """
+    if all(isinstance(model, p) for p in item.requires):
         return None
-    if has_deg:
-        r = t.array("rotvec_deg", (3,), unit="deg")
-        if np.linalg.norm(r) > 180.0 + 1e-9:
-            raise t.error("rotvec_deg", f"rotation angle |rotvec| must be <= 180 deg, got {r}")
-        return np.radians(r)
-    r = t.array("rotvec_rad", (3,), unit="rad")
-    if np.linalg.norm(r) > math.pi + 1e-9:
-        raise t.error(
-            "rotvec_rad",
-            f"rotation angle |rotvec| must be <= pi rad, got {np.linalg.norm(r):.4g} "
-            "(degrees? use rotvec_deg)",
-        )
-    return r
+    return item.unsupported(model, _FORMULATION[kind])
 
 
 def _length(t: TomlTable, key: str, default: Any = MISSING) -> Any:
-    return t.number(key, default, low=0.0, low_open=True, high=MAX_LENGTH_M, unit="m")
+    return t.length(key, default)
 
 
-def read_branches(t: TomlTable) -> tuple[int, int, int]:
-    """The IK branch of each limb, ``t.branches``: three entries, each 1 or -1 (default all 1).
+def _limits(t: TomlTable, model: ParallelManipulator, kind: str) -> MotorLimits:
+    """The ``[limits]`` table for ``model``: per-axis arrays of ``model.n_motors`` entries,
+    per-foot ones of ``model.n_feet`` (only for robots with planar feet)."""
+    n_motors = int(model.n_motors)
+    n_feet = int(model.n_feet) if isinstance(model, PlanarFeet) else None
 
-    Raises
-    ------
-    ScenarioError
-        Naming ``<table>.branches`` for anything else.
-    """
-    b = t.raw("branches", [1, 1, 1])
-    if not (isinstance(b, list) and len(b) == 3 and all(v in (1, -1) for v in b)):
-        got = repr(b) if isinstance(b, list) else type_name(b)
-        raise t.error("branches", f"expected three entries, each +1 or -1, got {got}")
-    if any(isinstance(v, bool) for v in b):
-        raise t.error("branches", "entries must be the integers 1 or -1, not booleans")
-    return (int(b[0]), int(b[1]), int(b[2]))
-
-
-def _robot(t: TomlTable) -> RobotSpec:
-    model = t.string("model", choices=("tsai_tahmasebi", "gough_stewart"))
-    if model == "gough_stewart":
-        return _gough_stewart(t)
-    general = ("platform_points_m", "revolute_axes", "limb_lengths_m")
-    symmetric = ("platform_radius_m", "limb_length_m")
-    given_general = [k for k in general if t.has(k)]
-    given_symmetric = [k for k in symmetric if t.has(k)]
-    branches = read_branches(t)
-    if given_general and given_symmetric:
-        raise t.error(
-            given_general[0],
-            "give either the symmetric design (platform_radius_m, limb_length_m) or the general "
-            "one (platform_points_m, revolute_axes, limb_lengths_m), not both",
-        )
-    if given_general:
-        axes = t.array("revolute_axes", (3, 3))
-        norms = np.linalg.norm(axes, axis=1)
-        if np.any(np.abs(norms - 1) > 1e-6):
-            raise t.error("revolute_axes", f"each axis must be a unit vector, norms {norms}")
-        lengths = t.array("limb_lengths_m", (3,), unit="m")
-        if np.any(lengths <= 0) or np.any(lengths > MAX_LENGTH_M):
-            raise t.error("limb_lengths_m", f"must be in (0, {MAX_LENGTH_M:g}] m, got {lengths}")
-        spec = TsaiTahmasebiSpec(
-            branches=branches,
-            platform_points=_points(t, "platform_points_m", 3),
-            revolute_axes=axes,
-            limb_lengths=lengths,
-            characteristic_length=_length(t, "characteristic_length_m", None),
-        )
-    else:
-        spec = TsaiTahmasebiSpec(
-            branches=branches,
-            platform_radius=_length(t, "platform_radius_m"),
-            limb_length=_length(t, "limb_length_m"),
-        )
-        t.known.update((*general, "characteristic_length_m"))
-        if t.has("characteristic_length_m"):
-            raise t.error(
-                "characteristic_length_m", "only used with the general design (platform_points_m)"
-            )
-    t.finish()
-    return spec
-
-
-def _gough_stewart(t: TomlTable) -> GoughStewartSpec:
-    general = ("base_points_m", "platform_points_m")
-    symmetric = ("base_radius_m", "platform_radius_m", "base_half_angle_deg")
-    symmetric += ("platform_half_angle_deg",)
-    given_general = [k for k in general if t.has(k)]
-    given_symmetric = [k for k in symmetric if t.has(k)]
-    if given_general and given_symmetric:
-        raise t.error(
-            given_general[0],
-            "give either the symmetric design (base_radius_m, platform_radius_m, ...) or the "
-            "joint points (base_points_m, platform_points_m), not both",
-        )
-    if given_general:
-        spec = GoughStewartSpec(
-            base_points=_points(t, "base_points_m", 6),
-            platform_points=_points(t, "platform_points_m", 6),
-        )
-    else:
-        half = dict(low=0.0, low_open=True, high=60.0, high_open=True, unit="deg")
-        spec = GoughStewartSpec(
-            base_radius=_length(t, "base_radius_m"),
-            platform_radius=_length(t, "platform_radius_m"),
-            base_half_angle=math.radians(t.number("base_half_angle_deg", 10.0, **half)),
-            platform_half_angle=math.radians(t.number("platform_half_angle_deg", 10.0, **half)),
-        )
-    t.known.update(("branches", *general))
-    if t.has("branches"):
-        raise t.error("branches", "a Gough-Stewart robot has no IK branches; remove the key")
-    t.finish()
-    return spec
-
-
-def _points(t: TomlTable, key: str, n: int) -> np.ndarray:
-    pts = t.array(key, (n, 3), unit="m")
-    if np.abs(pts).max() > MAX_LENGTH_M:
-        raise t.error(key, "lengths are in metres; this looks like millimetres")
-    return pts
-
-
-def _limits(t: TomlTable) -> MotorLimits:
     def per_axis(key: str, unit: str, default: Any = MISSING, positive: bool = True) -> Any:
-        v = t.array(key, (6,), default, unit=unit, scalar_ok=True)
+        v = t.array(key, (n_motors,), default, unit=unit, scalar_ok=True)
         if v is None or v is default:
             return v
         if positive and np.any(np.asarray(v) <= 0):
@@ -566,7 +407,7 @@ def _limits(t: TomlTable) -> MotorLimits:
         return v
 
     def per_foot(key: str, unit: str) -> Any:
-        v = t.array(key, (3,), None, unit=unit, scalar_ok=True)
+        v = t.array(key, (n_feet or 3,), None, unit=unit, scalar_ok=True)
         if v is not None and np.any(np.asarray(v) <= 0):
             raise t.error(key, f"must be positive{in_unit(unit)}, got {v}")
         return v
@@ -598,13 +439,27 @@ def _limits(t: TomlTable) -> MotorLimits:
             radius = _length(r, "radius_m")
             regions.append(FootDisk((float(center[0]), float(center[1])), radius))
         r.finish()
-    if region_tables and len(region_tables) != 3:
-        raise t.error("foot_regions", f"expected one region per foot (3), got {len(regions)}")
+    feet: list[tuple[str, Limit]] = []
+    if kwargs["foot_speed"] is not None:
+        feet.append(("foot_speed_m_per_s", FootSpeed(np.atleast_1d(kwargs["foot_speed"]))))
+    if kwargs["foot_acceleration"] is not None:
+        bound = np.atleast_1d(kwargs["foot_acceleration"])
+        feet.append(("foot_acceleration_m_per_s2", FootAcceleration(bound)))
+    if regions:
+        feet.append(("foot_regions", FootRegions(tuple(regions))))
+    for key, item in feet:
+        reason = _capability_gap(item, model, kind)
+        if reason is not None:
+            raise t.error(key, reason)
+    if region_tables and len(region_tables) != n_feet:
+        raise t.error(
+            "foot_regions", f"expected one region per foot ({n_feet}), got {len(regions)}"
+        )
     if regions:
         kwargs["foot_regions"] = tuple(regions)
     t.finish()
     try:
-        return MotorLimits(**kwargs)
+        return MotorLimits(**kwargs, n_axes=n_motors)
     except InvalidLimitsError as exc:
         key = {"lower/upper": "lower_m"}.get(exc.name, exc.name)
         raise t.error(key, str(exc)) from None
@@ -625,12 +480,16 @@ def _bounds(t: TomlTable) -> PlatformBounds:
         raise t.error("z_max_m", f"must be above z_min_m ({z_min:g} m), got {z_max:g} m")
     tilt = t.number("tilt_max_deg", 180.0, low=0.0, low_open=True, high=180.0, unit="deg")
     cone = t.number("spherical_cone_deg", None, low=0.0, low_open=True, high=180.0, unit="deg")
+    speed = t.number(
+        "platform_speed_max_m_per_s", None, low=0.0, low_open=True, high=1e3, unit="m/s"
+    )
     t.finish()
     return PlatformBounds(
         z_min=z_min,
         z_max=z_max,
         tilt_max=math.radians(tilt),
         spherical_cone=None if cone is None else math.radians(cone),
+        speed_max=speed,
     )
 
 
@@ -640,7 +499,7 @@ def _fixed_path(t: TomlTable) -> FixedPath:
     if shape == "circle":
         center = t.array("center_m", (3,), unit="m")
         radius = _length(t, "radius_m")
-        rotvec = _rotvec(t, required=False)
+        rotvec = read_rotvec(t, required=False)
         start = t.number("start_angle_deg", 0.0, unit="deg")
         sweep = t.number("sweep_deg", 360.0, unit="deg")
         if sweep == 0:
@@ -656,7 +515,7 @@ def _fixed_path(t: TomlTable) -> FixedPath:
             start_angle=math.radians(start),
             sweep=math.radians(sweep),
         )
-    vertices = tuple(_pose(v) for v in t.tables("vertices"))
+    vertices = tuple(read_full_pose(None, v) for v in t.tables("vertices"))
     if len(vertices) < 2:
         raise t.error("vertices", f"a polyline needs at least 2 vertex poses, got {len(vertices)}")
     for i in range(len(vertices) - 1):
@@ -672,8 +531,15 @@ def _coincide(a: PoseSpec, b: PoseSpec) -> bool:
     return np.allclose(a.position, b.position) and np.allclose(exp_so3(a.rotvec), exp_so3(b.rotvec))
 
 
-def _task(t: TomlTable) -> Task:
-    kind = t.string("kind", choices=("point_to_point", "waypoints", "fixed_path"))
+def _task(t: TomlTable, entry: RobotEntry, robot: RobotSpec) -> Task:
+    kind = t.string("kind", choices=_TASK_KINDS)
+    if kind == "fixed_path" and not entry.fixed_paths:
+        raise t.error(
+            "kind",
+            f"a {entry.name} robot cannot follow a fixed path given in pose space (its poses "
+            "leave the robot's motion manifold between vertices); use 'point_to_point' or "
+            "'waypoints'",
+        )
     if kind == "fixed_path":
         path = _fixed_path(t.table("path"))
         for key in ("start", "goal", "waypoints"):
@@ -683,9 +549,9 @@ def _task(t: TomlTable) -> Task:
         first = path.poses(samples=path.samples)
         spec = [PoseSpec(first.position[i], log_so3(first.rotation[i])) for i in (0, -1)]
         return Task(kind=kind, start=spec[0], goal=spec[1], path=path)
-    start = _pose(t.table("start"))
-    goal = _pose(t.table("goal"))
-    waypoints = tuple(_pose(w) for w in t.tables("waypoints"))
+    start = entry.read_pose(robot, t.table("start"))
+    goal = entry.read_pose(robot, t.table("goal"))
+    waypoints = tuple(entry.read_pose(robot, w) for w in t.tables("waypoints"))
     if kind == "waypoints" and not waypoints:
         raise t.error("waypoints", "kind 'waypoints' needs at least one [[task.waypoints]] pose")
     if kind == "point_to_point" and waypoints:
@@ -792,12 +658,16 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     description = meta.string("description", "")
     meta.finish()
 
-    robot = _robot(root.table("robot"))
-    limits = _bind(path, _limits(root.table("limits")), robot.n_motors)
+    entry, robot = read_robot(root.table("robot"))
+    model = _build(path, robot)
+    task_table = root.table("task")
+    kind = task_table.string("kind", choices=_TASK_KINDS)
+    limits = _limits(root.table("limits"), model, kind)
     margin = _margin(root.table("margin"))
     bounds_table = root.table("bounds", None)
     bounds = None if bounds_table is None else _bounds(bounds_table)
-    task = _task(root.table("task"))
+    _check_capabilities(path, model, kind, limits, margin, bounds)
+    task = _task(task_table, entry, robot)
     if task.kind == "fixed_path" and limits.jerk is not None:
         raise ScenarioError(
             str(path),
@@ -824,12 +694,31 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     return scenario
 
 
-def _bind(path: Path, limits: MotorLimits, n_motors: int) -> MotorLimits:
-    """The limits for the robot's motors (a list of the wrong length names ``limits``)."""
+def _build(path: Path, robot: RobotSpec) -> ParallelManipulator:
+    """The robot's model; an invalid design names the ``robot`` table."""
     try:
-        return limits.bind(n_motors)
-    except InvalidLimitsError as exc:
+        return robot.build()
+    except ScrewkinError as exc:
+        raise ScenarioError(str(path), "robot", f"not a valid design: {exc}") from None
+
+
+def _check_capabilities(
+    path: Path,
+    model: ParallelManipulator,
+    kind: str,
+    limits: MotorLimits,
+    margin: SingularityMargin,
+    bounds: PlatformBounds | None,
+) -> None:
+    """Refuse, naming its key, every limit the model cannot hold (a missing capability)."""
+    try:
+        items = LimitSet.build(model, limits, margin, bounds)
+    except PlannerError as exc:
         raise ScenarioError(str(path), "limits", str(exc)) from None
+    for item in items:
+        reason = _capability_gap(item, model, kind)
+        if reason is not None:
+            raise ScenarioError(str(path), LIMIT_KEYS.get(item.name, "limits"), reason)
 
 
 def check_scenario_poses(scenario: Scenario) -> None:

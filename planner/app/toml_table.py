@@ -148,6 +148,26 @@ class TomlTable:
             raise self.error(key, f"must be in {interval}{in_unit(unit)}, got {x:g}{hint}")
         return x
 
+    def length(self, key: str, default: Any = MISSING) -> Any:
+        """A positive length in metres, at most :data:`MAX_LENGTH_M` (a larger one is taken as
+        millimetres written as metres)."""
+        return self.number(key, default, low=0.0, low_open=True, high=MAX_LENGTH_M, unit="m")
+
+    def points(self, key: str, n: int) -> np.ndarray:
+        """``n`` points ``(n, 3)`` in metres, each coordinate within :data:`MAX_LENGTH_M`."""
+        pts = self.array(key, (n, 3), unit="m")
+        if np.abs(pts).max() > MAX_LENGTH_M:
+            raise self.error(key, "lengths are in metres; this looks like millimetres")
+        return pts
+
+    def unit_vectors(self, key: str, n: int) -> np.ndarray:
+        """``n`` unit vectors ``(n, 3)`` (dimensionless; norms within ``1e-6`` of 1)."""
+        v = self.array(key, (n, 3))
+        norms = np.linalg.norm(v, axis=1)
+        if np.any(np.abs(norms - 1) > 1e-6):
+            raise self.error(key, f"each axis must be a unit vector, norms {norms}")
+        return v
+
     def integer(self, key: str, default: Any = MISSING, *, low: int | None = None) -> Any:
         x = self.raw(key, default, hint="an integer")
         if key not in self.data:
