@@ -184,7 +184,11 @@ def test_general_designs_build_the_same_models_as_the_symmetric_ones() -> None:
     ("keys", "key", "words"),
     [
         ({"base_radius_m": 0.2, "base_points_m": [[0, 0, 0]] * 3}, "robot.base_points_m", "both"),
-        ({"base_radius_m": 0.2, "platform_radius_m": 0.1, "branches": [1, 1, 1]}, "branches", "no IK branches"),
+        (
+            {"base_radius_m": 0.2, "platform_radius_m": 0.1, "branches": [1, 1, 1]},
+            "robot.branches",
+            "no IK branches",
+        ),
         ({"base_radius_m": 200, "platform_radius_m": 0.1}, "robot.base_radius_m", "metres"),
         (
             {
