@@ -11,8 +11,11 @@ import pytest
 
 from planner import MotorLimits, ScenarioError, SingularityMargin
 from planner.app.scenario import (
+    LIMIT_KEYS,
     GoughStewartSpec,
+    ThreeRPSSpec,
     TsaiTahmasebiSpec,
+    check_scenario_poses,
     load_scenario,
     scenarios_dir,
     shipped_scenarios,
@@ -64,6 +67,7 @@ def test_the_shipped_set_covers_the_required_kinds() -> None:
     kinds = {s.task.kind for s in loaded}
     assert kinds == {"point_to_point", "waypoints", "fixed_path"}
     assert any(isinstance(s.robot, GoughStewartSpec) for s in loaded)
+    assert any(isinstance(s.robot, ThreeRPSSpec) for s in loaded)
     assert len({s.name for s in loaded}) == len(loaded)
 
 
@@ -477,3 +481,133 @@ def test_a_missing_optional_table_reads_as_an_empty_table(tmp_path: Path) -> Non
     with pytest.raises(ScenarioError, match="missing required key") as info:
         missing.number("y")
     assert info.value.key == "absent.y"
+
+
+# ---------------------------------------------------------------- limits against the model
+
+GOUGH_STEWART = """\
+[robot]
+model = "gough_stewart"
+base_radius_m = 0.25
+platform_radius_m = 0.15
+
+[limits]
+velocity_m_per_s = 0.25
+acceleration_m_per_s2 = 3.0
+
+[margin]
+inverse = 0.0
+forward = 0.02
+
+[task]
+kind = "point_to_point"
+start = { position_m = [0.0, 0.0, 0.25] }
+goal = { position_m = [0.02, 0.0, 0.28] }
+"""
+
+THREE_RPS = """\
+[robot]
+model = "three_rps"
+base_radius_m = 0.20
+platform_radius_m = 0.10
+
+[limits]
+velocity_m_per_s = 0.2
+acceleration_m_per_s2 = 2.0
+
+[margin]
+inverse = 0.0
+forward = 0.3
+
+[task]
+kind = "point_to_point"
+start = { z_m = 0.22 }
+goal = { z_m = 0.28, tilt_deg = [10.0, -8.0] }
+"""
+
+_FEET = {
+    "foot_speed": "foot_speed_m_per_s = 0.3\n",
+    "foot_acceleration": "foot_acceleration_m_per_s2 = [3.0, 3.0, 3.0]\n",
+    "foot_region": "".join(
+        f"[[limits.foot_regions]]\ncenter_m = [{x}, {y}]\nradius_m = 0.1\n"
+        for x, y in ((0.0, 0.27), (-0.234, -0.135), (0.234, -0.135))
+    ),
+}
+
+
+@pytest.mark.parametrize("robot", ["gough_stewart", "three_rps"])
+@pytest.mark.parametrize("limit", sorted(_FEET))
+def test_foot_limits_on_a_robot_without_planar_feet_name_the_key(
+    tmp_path: Path, robot: str, limit: str
+) -> None:
+    """Foot limits need PlanarFeet: refused by their key with the limit's reason, never applied
+    to pairs of leg lengths."""
+    text = GOUGH_STEWART if robot == "gough_stewart" else THREE_RPS
+    text = text.replace("\n[margin]", "\n" + _FEET[limit] + "\n[margin]")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text), check_poses=False)
+    assert info.value.key == LIMIT_KEYS[limit]
+    assert f"{limit} needs a robot with PlanarFeet" in str(info.value)
+    model = {"gough_stewart": "GoughStewart", "three_rps": "ThreeRPS"}[robot]
+    assert model in str(info.value)
+
+
+@pytest.mark.parametrize("robot", ["gough_stewart", "three_rps"])
+def test_a_cone_on_a_robot_without_spherical_joint_cones_names_the_key(
+    tmp_path: Path, robot: str
+) -> None:
+    text = GOUGH_STEWART if robot == "gough_stewart" else THREE_RPS
+    text = text.replace("[task]", "[bounds]\nspherical_cone_deg = 40\n\n[task]")
+    with pytest.raises(ScenarioError, match="cone needs a robot with SphericalJointCones") as info:
+        load_scenario(write(tmp_path, text))
+    assert info.value.key == "bounds.spherical_cone_deg"
+
+
+def test_the_same_limits_load_on_the_robot_that_holds_them(tmp_path: Path) -> None:
+    """The foot limits and the cone of the tests above are the Tsai-Tahmasebi robot's own."""
+    text = GOOD.replace("[margin]", _FEET["foot_speed"] + "[margin]")
+    text = text.replace("[planner]", "[bounds]\nspherical_cone_deg = 60\n[planner]")
+    s = load_scenario(write(tmp_path, text))
+    np.testing.assert_allclose(s.limits.foot_speed, [0.3, 0.3, 0.3])
+    assert s.bounds.spherical_cone == pytest.approx(math.radians(60))
+
+
+def test_the_platform_speed_key(tmp_path: Path) -> None:
+    from planner.limits import LimitSet
+    from planner.limits.platform import PlatformSpeed
+
+    text = GOOD.replace("[planner]", "[bounds]\nplatform_speed_max_m_per_s = 0.3\n[planner]")
+    s = load_scenario(write(tmp_path, text))
+    assert s.bounds.speed_max == 0.3
+    item = LimitSet.build(s.build_model(), s.limits, s.margin, s.bounds).get(PlatformSpeed)
+    assert item is not None and item.speed_max == 0.3 and item.labels(None) == ("platform_speed",)
+    for bad, words in (("0.0", "(0, 1000]"), ("-1", "(0, 1000]"), ('"fast"', "number")):
+        broken = text.replace("= 0.3\n[planner]", f"= {bad}\n[planner]")
+        with pytest.raises(ScenarioError, match=re.escape(words)) as info:
+            load_scenario(write(tmp_path, broken, "bad.toml"))
+        assert info.value.key == "bounds.platform_speed_max_m_per_s"
+    rps = load_scenario(
+        write(tmp_path, THREE_RPS + "\n[bounds]\nplatform_speed_max_m_per_s = 0.3\n", "r.toml")
+    )
+    assert rps.bounds.speed_max == 0.3
+
+
+def test_the_shipped_three_rps_scenario_is_feasible_at_its_ends() -> None:
+    """``three_rps_tilt.toml``: the poses are the completions of the task coordinates, lie on the
+    motion manifold and hold the travel, the margin and the bounds (checked independently)."""
+    s = load_scenario(scenarios_dir() / "three_rps_tilt.toml")
+    check_scenario_poses(s)
+    model = s.build_model()
+    assert s.limits.n_axes == model.n_motors == 3
+    for spec, (z, alpha, beta) in ((s.task.start, (0.22, 0, 0)), (s.task.goal, (0.28, 10, -8))):
+        pose = spec.to_pose()
+        expected = model.complete_pose(z, math.radians(alpha), math.radians(beta))
+        np.testing.assert_allclose(pose.position, expected.position, atol=1e-14)
+        np.testing.assert_allclose(pose.rotation, expected.rotation, atol=1e-14)
+        assert np.abs(model.constraint_residuals(pose)).max() < 1e-12
+        d = pose.position + model.platform_points @ pose.rotation.T - model.base_points
+        q = np.linalg.norm(d, axis=1)
+        assert np.all(q > s.limits.lower) and np.all(q < s.limits.upper)
+        assert model.forward_margin(pose) > s.margin.forward
+        assert s.bounds.z_min < pose.position[2] < s.bounds.z_max
+        assert math.acos(pose.rotation[2, 2]) < s.bounds.tilt_max

@@ -93,7 +93,7 @@ from ..limits import (
     PlatformBounds,
     SingularityMargin,
 )
-from ..limits.base import Formulation, Limit
+from ..limits.base import Limit
 from ..limits.feet import FootAcceleration, FootRegions, FootSpeed
 from ..limits.limit_set import LimitSet
 from .robots import (
@@ -369,30 +369,24 @@ LIMIT_KEYS = {
     "platform_speed": "bounds.platform_speed_max_m_per_s",
 }
 
-#: The formulation a task kind is planned in (the controller then tracks it).
-_FORMULATION: dict[str, Formulation] = {
-    "point_to_point": "plan",
-    "waypoints": "plan",
-    "fixed_path": "topp",
-}
 
+def _capability_gap(item: Limit, model: ParallelManipulator) -> str | None:
+    """Why ``model`` cannot hold ``item`` in any formulation (a missing capability), or ``None``.
 
-def _capability_gap(item: Limit, model: ParallelManipulator, kind: str) -> str | None:
-    """Why ``model`` cannot hold ``item`` at all (a missing capability), or ``None``.
-
-    The reason is the limit's own (:meth:`Limit.unsupported`); whether the planner, the timing
+    The reason is the limit's own (:meth:`Limit.unsupported`, whose capability check comes
+    before, and does not depend on, the formulation); whether the planner, the fixed-path timing
     and the controller lower a limit the model can hold is checked by them at construction.
     """
     if all(isinstance(model, p) for p in item.requires):
         return None
-    return item.unsupported(model, _FORMULATION[kind])
+    return item.unsupported(model, "plan")
 
 
 def _length(t: TomlTable, key: str, default: Any = MISSING) -> Any:
     return t.length(key, default)
 
 
-def _limits(t: TomlTable, model: ParallelManipulator, kind: str) -> MotorLimits:
+def _limits(t: TomlTable, model: ParallelManipulator) -> MotorLimits:
     """The ``[limits]`` table for ``model``: per-axis arrays of ``model.n_motors`` entries,
     per-foot ones of ``model.n_feet`` (only for robots with planar feet)."""
     n_motors = int(model.n_motors)
@@ -448,7 +442,7 @@ def _limits(t: TomlTable, model: ParallelManipulator, kind: str) -> MotorLimits:
     if regions:
         feet.append(("foot_regions", FootRegions(tuple(regions))))
     for key, item in feet:
-        reason = _capability_gap(item, model, kind)
+        reason = _capability_gap(item, model)
         if reason is not None:
             raise t.error(key, reason)
     if region_tables and len(region_tables) != n_feet:
@@ -638,8 +632,9 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     path
         The ``.toml`` file.
     check_poses
-        Build the robot and check that the start, goal, waypoints and path poses are reachable
-        (closed-form inverse kinematics) and hold the travel limits and the singularity margin.
+        Check that the start, goal, waypoints and path poses are reachable (closed-form inverse
+        kinematics) and hold the travel limits and the singularity margin. The robot's model is
+        built in any case: every limit is checked against its capabilities.
 
     Returns
     -------
@@ -660,14 +655,12 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
 
     entry, robot = read_robot(root.table("robot"))
     model = _build(path, robot)
-    task_table = root.table("task")
-    kind = task_table.string("kind", choices=_TASK_KINDS)
-    limits = _limits(root.table("limits"), model, kind)
+    limits = _limits(root.table("limits"), model)
     margin = _margin(root.table("margin"))
     bounds_table = root.table("bounds", None)
     bounds = None if bounds_table is None else _bounds(bounds_table)
-    _check_capabilities(path, model, kind, limits, margin, bounds)
-    task = _task(task_table, entry, robot)
+    _check_capabilities(path, model, limits, margin, bounds)
+    task = _task(root.table("task"), entry, robot)
     if task.kind == "fixed_path" and limits.jerk is not None:
         raise ScenarioError(
             str(path),
@@ -705,7 +698,6 @@ def _build(path: Path, robot: RobotSpec) -> ParallelManipulator:
 def _check_capabilities(
     path: Path,
     model: ParallelManipulator,
-    kind: str,
     limits: MotorLimits,
     margin: SingularityMargin,
     bounds: PlatformBounds | None,
@@ -716,7 +708,7 @@ def _check_capabilities(
     except PlannerError as exc:
         raise ScenarioError(str(path), "limits", str(exc)) from None
     for item in items:
-        reason = _capability_gap(item, model, kind)
+        reason = _capability_gap(item, model)
         if reason is not None:
             raise ScenarioError(str(path), LIMIT_KEYS.get(item.name, "limits"), reason)
 

@@ -93,7 +93,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -102,7 +102,8 @@ from screwkin.pose import exp_so3
 
 from ..errors import InfeasibleProblemError, LimitViolationError, PlannerError, ScenarioError
 from ..limits import MotorLimits, SingularityMargin
-from .scenario import FixedPath, Scenario, load_scenario, read_branches, scenarios_dir
+from .robots import TsaiTahmasebiSpec, read_branches
+from .scenario import FixedPath, Scenario, load_scenario, scenarios_dir
 from .toml_table import TomlTable
 
 __all__ = [
@@ -420,14 +421,12 @@ def build_model(values: Mapping[str, float], branches: Sequence[int] = (1, 1, 1)
     screwkin.errors.ScrewkinError
         On an invalid geometry (non-positive lengths, ...), from the model's constructor.
     """
-    from screwkin.manipulators import TsaiTahmasebi
-
-    return TsaiTahmasebi.symmetric(
+    return TsaiTahmasebiSpec(
+        branches=cast("tuple[int, int, int]", tuple(branches)),
         platform_radius=float(values["platform_radius_m"]),
         limb_length=float(values["limb_length_m"]),
-        branches=tuple(branches),
         axis_angle=math.radians(float(values["revolute_axis_angle_deg"])),
-    )
+    ).build()
 
 
 def design_limits(limits: MotorLimits, travel: float) -> MotorLimits:
