@@ -155,8 +155,10 @@ class RobotSpec(Protocol):
         polyline's length).
     """
 
-    model: str
     n_motors: ClassVar[int]
+
+    @property
+    def model(self) -> str: ...
 
     @property
     def size(self) -> float: ...

@@ -120,8 +120,10 @@ class ParallelManipulator(Protocol):
         """Motor coordinates ``(..., n_motors)`` (or an ``n_motors x 1`` CasADi expression)."""
         ...
 
-    def forward_kinematics(self, q: Any, guess: Pose) -> Pose:
-        """The assembly with motor coordinates ``q`` nearest to (in the mode of) ``guess``."""
+    def forward_kinematics(self, q: Any, guess: Pose, /) -> Pose:
+        """The assembly with motor coordinates ``q`` nearest to (in the mode of) ``guess``.
+
+        Positional: a model may name them as it likes (leg ``lengths``, ``feet``)."""
         ...
 
     def jacobians(self, pose: Pose) -> tuple[Any, Any]:
