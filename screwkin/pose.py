@@ -245,6 +245,84 @@ class Pose:
         return cls(position, exp_so3(as_vector(rotvec, 3, "rotvec")))
 
     @classmethod
+    def from_quaternion(cls, position: Any, quaternion: Any) -> Pose:
+        """Pose from a position and a unit quaternion in scalar-last order ``[x, y, z, w]``.
+
+        The order of ROS (``geometry_msgs/Quaternion``) and of
+        :meth:`scipy.spatial.transform.Rotation.from_quat`. With ``q = [v; w]``, ``|q| = 1``,
+
+        .. math:: R = (w^2 - v^T v) I + 2 v v^T + 2 w [v]_\\times .
+
+        ``q`` and ``-q`` give the same rotation. The quaternion is normalised first, so a
+        quaternion rounded to a few digits is accepted; ``(4,)`` or a batch ``(N, 4)``, or a
+        CasADi ``4 x 1`` expression (taken as unit).
+
+        Raises
+        ------
+        InvalidInputError
+            On a wrong shape, NaN or infinity, or a norm below ``1e-6``.
+        """
+        if is_symbolic(quaternion):
+            q = as_vector(quaternion, 4, "quaternion")
+            v, w = q[0:3], q[3]
+            R = (w * w - ca.dot(v, v)) * ca.DM.eye(3) + 2 * ca.mtimes(v, v.T) + 2 * w * ca.skew(v)
+            return cls(position, R)
+        q = as_vector(quaternion, 4, "quaternion")
+        norm = np.linalg.norm(q, axis=-1, keepdims=True)
+        if np.any(norm < 1e-6):
+            raise InvalidInputError(
+                "quaternion", "has (nearly) zero norm; give a unit quaternion [x, y, z, w]"
+            )
+        q = q / norm
+        v, w = q[..., :3], q[..., 3]
+        R = (
+            (w * w - np.einsum("...i,...i->...", v, v))[..., None, None] * np.eye(3)
+            + 2 * v[..., :, None] * v[..., None, :]
+            + 2 * w[..., None, None] * hat(v)
+        )
+        return cls(position, R)
+
+    def as_quaternion(self) -> np.ndarray:
+        """The orientation as a unit quaternion ``[x, y, z, w]`` (scalar last), with ``w >= 0``.
+
+        ``(4,)`` for a single pose, ``(N, 4)`` for a batch (numeric poses only). Computed by
+        Shepperd's method: the largest of ``4 w^2 = 1 + tr R`` and ``4 x_i^2 = 1 + 2 R_ii - tr R``
+        gives that component by a square root and the others from the off-diagonal sums and
+        differences, so the result is accurate to rounding at every angle.
+
+        Raises
+        ------
+        InvalidInputError
+            For a symbolic pose.
+        """
+        if self.is_symbolic:
+            raise InvalidInputError("pose", "as_quaternion needs a numeric pose")
+        R = np.asarray(self.rotation, dtype=float)
+        tr = np.trace(R, axis1=-2, axis2=-1)
+        d = np.einsum("...ii->...i", R)
+        cand = np.concatenate([(1 + 2 * d - tr[..., None]), (1 + tr)[..., None]], axis=-1)
+        k = np.argmax(cand, axis=-1)
+        s = 2 * np.sqrt(np.maximum(np.take_along_axis(cand, k[..., None], -1)[..., 0], 0.0))
+        a = R[..., 2, 1] - R[..., 1, 2]
+        b = R[..., 0, 2] - R[..., 2, 0]
+        c = R[..., 1, 0] - R[..., 0, 1]
+        xy = R[..., 0, 1] + R[..., 1, 0]
+        xz = R[..., 0, 2] + R[..., 2, 0]
+        yz = R[..., 1, 2] + R[..., 2, 1]
+        by_k = np.stack(
+            [
+                np.stack([s * s / 4, xy, xz, a], -1),  # x largest
+                np.stack([xy, s * s / 4, yz, b], -1),  # y largest
+                np.stack([xz, yz, s * s / 4, c], -1),  # z largest
+                np.stack([a, b, c, s * s / 4], -1),  # w largest
+            ],
+            -2,
+        )
+        q = np.take_along_axis(by_k, k[..., None, None], -2)[..., 0, :] / s[..., None]
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        return np.where(q[..., 3:4] < 0, -q, q)
+
+    @classmethod
     def identity(cls) -> Pose:
         """The pose that puts the platform frame on the base frame."""
         return cls(np.zeros(3), np.eye(3))

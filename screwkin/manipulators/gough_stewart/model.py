@@ -143,6 +143,8 @@ class GoughStewart:
 
     n_motors: int = 6
     n_limbs: int = 6
+    #: Names of the motor axes (the leg lengths), in the order of ``q``.
+    motor_names: tuple[str, ...] = tuple(f"leg{i}" for i in range(1, 7))
 
     def __init__(
         self,

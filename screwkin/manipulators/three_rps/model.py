@@ -123,6 +123,8 @@ class ThreeRPS:
 
     n_motors: int = 3
     n_limbs: int = 3
+    #: Names of the motor axes (the leg lengths), in the order of ``q``.
+    motor_names: tuple[str, ...] = ("leg1", "leg2", "leg3")
     #: Degrees of freedom (:class:`~screwkin.manipulators.base.LowerMobility`).
     n_dof: int = 3
 

@@ -209,6 +209,8 @@ class TsaiTahmasebi:
 
     n_motors = 6
     n_limbs = 3
+    #: Names of the motor axes, in the order of ``q`` (the x and y motor of each foot).
+    motor_names: tuple[str, ...] = tuple(f"foot{i}_{c}" for i in (1, 2, 3) for c in "xy")
     #: Feet on the base plane, driven by the axis pairs ``(2 i, 2 i + 1)`` (:class:`PlanarFeet`).
     n_feet = 3
 
