@@ -237,8 +237,14 @@ def test_csv_and_npz_export(tmp_path):
     traj.to_npz(tmp_path / "t.npz", rate)
     with open(tmp_path / "t.csv") as f:
         header = next(csv.reader(f))
-    assert header[:2] == ["t_s", "q0_m"] and "qdot5_m_per_s" in header
-    assert "qddot0_m_per_s2" in header and header[-1] == "forward_margin"
+    assert header[:2] == ["t_s", "motor1_m"] and "motor6_velocity_m_per_s" in header
+    assert "motor1_acceleration_m_per_s2" in header and header[-1] == "forward_margin"
+    assert header[header.index("pz_m") + 1 : header.index("pz_m") + 5] == [
+        "quat_x",
+        "quat_y",
+        "quat_z",
+        "quat_w",
+    ]
     data = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     npz = np.load(tmp_path / "t.npz")
     n = int(np.floor(traj.duration * rate)) + 1

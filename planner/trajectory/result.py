@@ -185,72 +185,82 @@ class Trajectory(ABC):
             )
         return sample
 
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The motor names of the model (``model.motor_names``; ``motor1 ..`` without them)."""
+        from .export import joint_names
+
+        return joint_names(self.model)
+
     def to_npz(
-        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+        self,
+        path: str | Path,
+        rate: float,
+        *,
+        sample: TrajectorySample | None = None,
+        robot: str | None = None,
+        scenario: str | None = None,
     ) -> None:
         """Write motor setpoints, poses, twists and margins sampled at ``rate`` Hz to ``.npz``.
 
         Arrays: ``times`` (s), ``q`` (m), ``qdot`` (m/s), ``qddot`` (m/s^2), ``position`` (m),
-        ``rotation`` (N, 3, 3), ``rotvec`` (rad), ``twist`` (rad/s, m/s), ``inverse_margins``,
-        ``forward_margin``, ``rate`` (Hz).
+        ``rotation`` (N, 3, 3), ``quaternion`` (N, 4; x, y, z, w), ``rotvec`` (rad), ``twist``
+        (rad/s, m/s), ``inverse_margins``, ``forward_margin``, ``rate`` (Hz), ``joint_names``
+        and ``metadata`` (a JSON string: units, joint names, ``robot``, ``scenario``, rate);
+        see :mod:`planner.trajectory.export`. :meth:`from_npz` reads it back.
 
         ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
         given, not resampled).
         """
+        from .export import write_npz
+
         smp = self._export_sample(rate, sample)
-        np.savez(
-            path,
-            times=smp.times,
-            q=smp.q,
-            qdot=smp.qdot,
-            qddot=smp.qddot,
-            position=smp.poses.position,
-            rotation=smp.poses.rotation,
-            rotvec=smp.poses.rotvec(),
-            twist=smp.twists,
-            inverse_margins=smp.inverse_margins,
-            forward_margin=smp.forward_margin,
-            rate=np.float64(rate),
-        )
+        write_npz(smp, path, self.joint_names, rate, robot=robot, scenario=scenario)
 
     def to_csv(
         self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
     ) -> None:
         """Write motor setpoints and poses sampled at ``rate`` Hz to a CSV file.
 
-        One row per sample; the header names each column with its unit: ``t_s``, ``q{j}_m``,
-        ``qdot{j}_m_per_s``, ``qddot{j}_m_per_s2``, ``px_m`` .. ``pz_m``, ``rx_rad`` .. ``rz_rad``
-        (rotation vector), ``wx_rad_per_s`` .. ``vz_m_per_s`` (twist), ``inverse_margin{i}``,
-        ``forward_margin``.
+        One row per sample; the header names each column with its unit: ``t_s``, per motor
+        ``{name}_m``, ``{name}_velocity_m_per_s``, ``{name}_acceleration_m_per_s2`` (names from
+        the model, e.g. ``foot1_x``), ``px_m`` .. ``pz_m``, ``quat_x`` .. ``quat_w`` (unit
+        quaternion, scalar last), ``rx_rad`` .. ``rz_rad`` (rotation vector), ``wx_rad_per_s``
+        .. ``vz_m_per_s`` (twist), ``inverse_margin{i}``, ``forward_margin``. Numbers in their
+        shortest round-trip form; :meth:`from_csv` reads the file back.
 
         ``sample``: ``self.sample_at_rate(rate)`` when the caller already has it (written as
         given, not resampled).
         """
-        smp = self._export_sample(rate, sample)
-        n = smp.q.shape[1]
-        names = ["t_s"]
-        names += [f"q{j}_m" for j in range(n)]
-        names += [f"qdot{j}_m_per_s" for j in range(n)]
-        names += [f"qddot{j}_m_per_s2" for j in range(n)]
-        names += ["px_m", "py_m", "pz_m", "rx_rad", "ry_rad", "rz_rad"]
-        names += ["wx_rad_per_s", "wy_rad_per_s", "wz_rad_per_s"]
-        names += ["vx_m_per_s", "vy_m_per_s", "vz_m_per_s"]
-        names += [f"inverse_margin{i}" for i in range(smp.inverse_margins.shape[1])]
-        names += ["forward_margin"]
-        data = np.column_stack(
-            [
-                smp.times,
-                smp.q,
-                smp.qdot,
-                smp.qddot,
-                smp.poses.position,
-                smp.poses.rotvec(),
-                smp.twists,
-                smp.inverse_margins,
-                smp.forward_margin,
-            ]
-        )
-        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.12g")
+        from .export import write_csv
+
+        write_csv(self._export_sample(rate, sample), path, self.joint_names)
+
+    def to_joint_trajectory(
+        self, path: str | Path, rate: float, *, sample: TrajectorySample | None = None
+    ) -> None:
+        """Write a ``trajectory_msgs/JointTrajectory``-shaped YAML (``.yaml``) or JSON
+        (``.json``) file of the motor setpoints at ``rate`` Hz
+        (:func:`planner.trajectory.export.joint_trajectory`)."""
+        from .export import write_joint_trajectory
+
+        write_joint_trajectory(self._export_sample(rate, sample), path, self.joint_names)
+
+    @staticmethod
+    def from_csv(path: str | Path, model: Any = None) -> Trajectory:
+        """Read a CSV written by :meth:`to_csv` back as a
+        :class:`~planner.trajectory.export.SampledTrajectory`."""
+        from .export import load_csv
+
+        return load_csv(path, model)
+
+    @staticmethod
+    def from_npz(path: str | Path, model: Any = None) -> Trajectory:
+        """Read an NPZ written by :meth:`to_npz` back as a
+        :class:`~planner.trajectory.export.SampledTrajectory`."""
+        from .export import load_npz
+
+        return load_npz(path, model)
 
 
 def _motor_map(model: Any, poses: Pose) -> np.ndarray:
