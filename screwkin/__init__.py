@@ -1,5 +1,6 @@
 """screwkin: screw algebra, screw systems and reciprocal-screw Jacobians of parallel robots."""
 
+from .codegen import export_c
 from .errors import ScrewkinError
 from .jacobian import motor_rates, parallel_jacobians, platform_twist
 from .limb import Limb
@@ -13,6 +14,7 @@ __all__ = [
     "Pose",
     "ScrewSystem",
     "ScrewkinError",
+    "export_c",
     "is_reciprocal",
     "line",
     "motor_rates",

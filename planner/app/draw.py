@@ -171,7 +171,10 @@ def _region_outline(region: FootDisk | FootPolygon) -> np.ndarray:
     if isinstance(region, FootDisk):
         a = np.linspace(0, 2 * np.pi, 73)
         return np.stack(
-            [region.center[0] + region.radius * np.cos(a), region.center[1] + region.radius * np.sin(a)],
+            [
+                region.center[0] + region.radius * np.cos(a),
+                region.center[1] + region.radius * np.sin(a),
+            ],
             axis=1,
         )
     v = np.asarray(region.vertices, dtype=float)
@@ -193,7 +196,11 @@ def _travel_boxes(limits: MotorLimits | None, n_feet: int) -> list[np.ndarray | 
 
 def _limb_style(value: float, bound: float | None) -> dict[str, Any]:
     below = bound is not None and value < bound
-    return {"color": margin_colour(value), "lw": 4.0 if below else 3.0, "ls": "--" if below else "-"}
+    return {
+        "color": margin_colour(value),
+        "lw": 4.0 if below else 3.0,
+        "ls": "--" if below else "-",
+    }
 
 
 def draw_robot(
