@@ -4,11 +4,18 @@
 
     screwplan bench [SCENARIO ...] [-o DIR]   plan, time and track scenarios (all shipped ones by
                                               default); summary table, Markdown/JSON report, plots
-    screwplan plan SCENARIO [-o DIR]          the trajectory as CSV and NPZ, with plots
-    screwplan track SCENARIO [-o DIR]         plan, then the closed-loop simulation, with plots
+    screwplan plan SCENARIO [-o DIR]          the setpoints (CSV, NPZ, JointTrajectory YAML/JSON)
+                                              with plots; --animate adds animation.gif
+    screwplan track SCENARIO [-o DIR]         plan, then the closed-loop simulation: setpoints,
+                                              the per-tick log tracking.npz, plots (--animate)
     screwplan analyze SCENARIO [-o DIR]       singularity and workspace maps of the robot
+    screwplan export-c SCENARIO [-o DIR]      C code of the robot's IK, Jacobians and margins
     screwplan list                            the shipped scenarios
     screwplan sweep SWEEP [-o DIR]            a design sweep on Dask (planner.app.sweep_cli)
+    screwplan --version
+
+SCENARIO is a scenario file or the name of a shipped one: its file stem (``pick_and_place``, as
+``screwplan list`` prints it) or its ``[scenario] name`` (``pick-and-place``).
 
 Exit codes: 0 done; 1 planning or tracking failed (the reason is printed); 2 bad input (a
 scenario file or an argument; the message names the file and the key), never with a traceback.
@@ -37,6 +44,18 @@ __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 DEFAULT_OUT = Path("screwplan-out")
 
 
+def version() -> str:
+    """The installed version of the ``screwplan`` distribution (``unknown`` when not
+    installed)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("screwplan")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``screwplan``."""
     parser = argparse.ArgumentParser(
@@ -46,8 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
             "(reciprocal-screw kinematics, CasADi/IPOPT trajectory optimisation, QP "
             "resolved-rate control)."
         ),
-        epilog="Exit codes: 0 done, 1 planning or tracking failed, 2 bad input.",
+        epilog="SCENARIO: a scenario file or a shipped scenario's name (see `screwplan list`). "
+        "Exit codes: 0 done, 1 planning or tracking failed, 2 bad input.",
     )
+    parser.add_argument("--version", action="version", version=f"screwplan {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     def common(p: argparse.ArgumentParser, out_help: str) -> None:
@@ -59,6 +80,18 @@ def build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
 
+    def animate(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--animate",
+            nargs="?",
+            type=int,
+            const=48,
+            default=None,
+            metavar="FRAMES",
+            help="also write a GIF animation of the motion, FRAMES frames (default 48), and an "
+            "MP4 when ffmpeg is present",
+        )
+
     p = sub.add_parser(
         "bench",
         help="plan, time and track scenarios; summary table, report and plots",
@@ -66,23 +99,40 @@ def build_parser() -> argparse.ArgumentParser:
         "and the closed-loop controller; print a summary table and write report.md, "
         "report.json and plots to the output folder.",
     )
-    p.add_argument("scenarios", nargs="*", type=Path, metavar="SCENARIO", help="scenario files")
+    p.add_argument(
+        "scenarios", nargs="*", type=Path, metavar="SCENARIO", help="scenario files or names"
+    )
     common(p, f"output folder (default ./{DEFAULT_OUT}/)")
     p.add_argument("--no-track", action="store_true", help="skip the closed-loop simulation")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("plan", help="plan one scenario; CSV/NPZ setpoints and plots")
+    p = sub.add_parser("plan", help="plan one scenario; setpoint files and plots")
     p.add_argument("scenario", type=Path, metavar="SCENARIO")
     common(p, f"output folder (default ./{DEFAULT_OUT}/<name>/)")
     p.add_argument(
-        "--rate", type=float, default=None, metavar="HZ", help="setpoint rate of the CSV/NPZ"
+        "--rate", type=float, default=None, metavar="HZ", help="rate of the setpoint files"
     )
+    animate(p)
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("track", help="plan one scenario, then simulate the closed loop")
     p.add_argument("scenario", type=Path, metavar="SCENARIO")
     common(p, f"output folder (default ./{DEFAULT_OUT}/<name>/)")
+    animate(p)
     p.set_defaults(func=_cmd_track)
+
+    p = sub.add_parser(
+        "export-c",
+        help="C code of the scenario robot's kinematics (CasADi code generation)",
+        description="Write <model>.c, <model>.h and an example main.c with the inverse "
+        "kinematics, Jacobians, margins and margin gradients of the scenario's robot.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO")
+    p.add_argument(
+        "-o", "--output", type=Path, default=None, metavar="DIR",
+        help=f"output folder (default ./{DEFAULT_OUT}/<name>/c/)",
+    )  # fmt: skip
+    p.set_defaults(func=_cmd_export_c)
 
     p = sub.add_parser("analyze", help="singularity and workspace maps of a scenario's robot")
     p.add_argument("scenario", type=Path, metavar="SCENARIO")
@@ -132,69 +182,45 @@ def _output_dir(args: argparse.Namespace, default: Path) -> Path:
     return output_dir(args.output if args.output is not None else default)
 
 
+def scenario_path(arg: Path) -> Path:
+    """The scenario file ``arg`` names: the file itself when it exists or looks like a path (a
+    folder separator or a ``.toml`` suffix); otherwise a shipped scenario whose file stem or
+    ``[scenario] name`` is ``arg`` (``-`` and ``_`` alike).
+
+    Raises
+    ------
+    BadInputError
+        For a name that is no shipped scenario (listing the names).
+    """
+    text = str(arg)
+    if arg.exists() or arg.suffix == ".toml" or "/" in text or "\\" in text:
+        return arg
+    from .scenario import load_scenario, shipped_scenarios
+
+    key = text.replace("-", "_").lower()
+    shipped = shipped_scenarios()
+    for path in shipped:
+        if path.stem.replace("-", "_").lower() == key:
+            return path
+    for path in shipped:
+        name = load_scenario(path, check_poses=False).name
+        if name.replace("-", "_").lower() == key:
+            return path
+    names = ", ".join(p.stem for p in shipped)
+    raise BadInputError(f"{text}: no such scenario file or shipped scenario (shipped: {names})")
+
+
+def _frames(n: int) -> int:
+    if not 2 <= n <= 2000:
+        raise BadInputError(f"--animate: expected 2 to 2000 frames, got {n}")
+    return n
+
+
 def _load(path: Path, quick: bool = False) -> Any:
     from .scenario import load_scenario
 
-    scenario = load_scenario(path)
+    scenario = load_scenario(scenario_path(path))
     return scenario.quick() if quick else scenario
-
-
-def _plan_plots(out: Path, scenario: Any, plan: Any, prefix: str = "") -> list[Path]:
-    from . import plots
-
-    smp = plan.sample
-    lim = scenario.limits
-    title = f"{scenario.name}: duration {plan.trajectory.duration:.3f} s"
-    files = [
-        plots.save(
-            plots.motor_profiles(
-                smp.times,
-                smp.q,
-                smp.qdot,
-                smp.qddot,
-                velocity_limit=lim.velocity,
-                acceleration_limit=lim.acceleration,
-                lower=lim.lower,
-                upper=lim.upper,
-                title=title,
-            ),
-            out / f"{prefix}motors.png",
-        ),
-        plots.save(
-            plots.margins(
-                smp.times,
-                smp.inverse_margins,
-                smp.forward_margin,
-                inverse_bound=scenario.margin.inverse,
-                forward_bound=scenario.margin.forward,
-                title=f"{scenario.name}: singularity margins",
-            ),
-            out / f"{prefix}margins.png",
-        ),
-    ]
-    waypoints = np.array([w.position for w in scenario.task.waypoints]).reshape(-1, 3)
-    files.append(
-        plots.save(
-            plots.platform_path(
-                smp.poses.position, waypoints=waypoints, title=f"{scenario.name}: platform path"
-            ),
-            out / f"{prefix}path.png",
-        )
-    )
-    return files
-
-
-def _track_plots(out: Path, scenario: Any, track: Any, prefix: str = "") -> list[Path]:
-    from . import plots
-
-    fig = plots.tracking(
-        track.times,
-        track.position_error,
-        track.orientation_error,
-        track.tick_times,
-        title=f"{scenario.name}: closed-loop tracking",
-    )
-    return [plots.save(fig, out / f"{prefix}tracking.png")]
 
 
 # --------------------------------------------------------------------------------------------
@@ -213,6 +239,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
+    from . import outputs
     from .pipeline import CHECK_RATE, plan_scenario, result_of
 
     scenario = _load(args.scenario, args.quick)
@@ -224,14 +251,17 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     with console.status(f"planning {scenario.name}"):
         plan = plan_scenario(scenario)
     smp = plan.sample if rate == CHECK_RATE else plan.trajectory.sample_at_rate(rate)
-    plan.trajectory.to_csv(out / "trajectory.csv", rate, sample=smp)
-    plan.trajectory.to_npz(out / "trajectory.npz", rate, sample=smp)
-    files = [out / "trajectory.csv", out / "trajectory.npz"]
+    files = outputs.write_setpoints(out, scenario, plan.trajectory, rate, smp)
     if not args.no_plots:
-        files += _plan_plots(out, scenario, plan)
+        files += outputs.plan_plots(out, scenario, plan)
+    if args.animate is not None:
+        with console.status(f"animating {scenario.name}"):
+            files += outputs.plan_animation(out, scenario, plan, _frames(args.animate))
     result = result_of(scenario, plan)
     result.files = [f.name for f in files]
-    dump_json(result.to_dict(), out / "plan.json")
+    doc = result.to_dict()
+    doc["trajectory"] = outputs.trajectory_metadata(scenario, plan.trajectory, rate)
+    dump_json(doc, out / "plan.json")
     _print_summary(console, [result], f"screwplan plan: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and plan.json to {out}")
     if plan.violations:
@@ -241,7 +271,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
+    from ..trajectory.export import joint_names
+    from . import outputs
     from .pipeline import plan_scenario, result_of, track_scenario
+    from .tracklog import write_tracking_npz
 
     scenario = _load(args.scenario, args.quick)
     out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
@@ -250,26 +283,52 @@ def _cmd_track(args: argparse.Namespace) -> int:
         plan = plan_scenario(scenario)
     with console.status(f"tracking {scenario.name} in closed loop"):
         track = track_scenario(scenario, plan)
-    np.savez(
-        out / "tracking.npz",
-        times=track.times,
-        q=track.q,
-        position_error=track.position_error,
-        orientation_error=track.orientation_error,
-        tick_times=track.tick_times,
+    rate = scenario.output.sample_rate
+    smp = plan.trajectory.sample_at_rate(rate)
+    files = outputs.write_setpoints(out, scenario, plan.trajectory, rate, smp)
+    files.append(
+        write_tracking_npz(
+            out / "tracking.npz",
+            track.raw,
+            track.log,
+            joint_names(plan.trajectory.model),
+            robot=scenario.robot.model,
+            scenario=scenario.name,
+        )
     )
-    files = [out / "tracking.npz"]
     if not args.no_plots:
-        files += _plan_plots(out, scenario, plan)
-        files += _track_plots(out, scenario, track)
+        files += outputs.plan_plots(out, scenario, plan)
+        files += outputs.track_plots(out, scenario, track)
+    if args.animate is not None:
+        with console.status(f"animating {scenario.name}"):
+            files += outputs.track_animation(out, scenario, plan, track, _frames(args.animate))
     result = result_of(scenario, plan, track)
     result.files = [f.name for f in files]
-    dump_json(result.to_dict(), out / "track.json")
+    doc = result.to_dict()
+    doc["trajectory"] = outputs.trajectory_metadata(scenario, plan.trajectory, rate)
+    doc["controller_statuses"] = dict(track.raw.statuses)
+    dump_json(doc, out / "track.json")
     _print_summary(console, [result], f"screwplan track: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and track.json to {out}")
     if track.violations:
         err("the closed loop broke hard limits: " + "; ".join(track.violations[:10]))
         return EXIT_FAILED
+    return EXIT_OK
+
+
+def _cmd_export_c(args: argparse.Namespace) -> int:
+    from screwkin.codegen import export_c
+
+    scenario = _load(args.scenario)
+    out = _output_dir(args, DEFAULT_OUT / slug(scenario.name) / "c")
+    console = _console()
+    with console.status(f"generating C for {scenario.name}"):
+        exp = export_c(scenario.build_model(), out)
+    console.print(
+        f"wrote {exp.source.name}, {exp.header.name} and {exp.main.name} to {out} "
+        f"(functions {', '.join(exp.functions)}); build the example with "
+        f"`cc -O2 -o kin main.c {exp.source.name} -lm`"
+    )
     return EXIT_OK
 
 
@@ -370,6 +429,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from . import outputs
     from .pipeline import is_failure, plan_scenario, result_of, track_scenario
     from .report import write_json, write_markdown
     from .scenario import shipped_scenarios
@@ -401,12 +461,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 progress.update(task, description=f"{scenario.name}: planning")
                 plan = plan_scenario(scenario)
                 if not args.no_plots:
-                    files += _plan_plots(sub, scenario, plan)
+                    files += outputs.plan_plots(sub, scenario, plan)
                 if track:
                     progress.update(task, description=f"{scenario.name}: tracking")
                     tr = track_scenario(scenario, plan)
                     if not args.no_plots:
-                        files += _track_plots(sub, scenario, tr)
+                        files += outputs.track_plots(sub, scenario, tr)
             except Exception as exc:  # recorded; one broken scenario must not lose the run
                 if not is_failure(exc):
                     progress.console.print(

@@ -87,8 +87,10 @@ class PlanOutcome:
 @dataclass
 class TrackOutcome:
     """The closed-loop run: ``times`` (s), position and orientation errors (m, rad), tick times
-    (s), true motor positions, hard-limit violations of the true motion, and the simulator's
-    own :class:`~planner.control.simulate.SimulationResult` (``raw``)."""
+    (s), true motor positions, hard-limit violations of the true motion, the simulator's own
+    :class:`~planner.control.simulate.SimulationResult` (``raw``) and the per-tick
+    :class:`~planner.app.tracklog.TickLog` (``log``: measured and target poses, commands, QP
+    statuses, active rows)."""
 
     times: np.ndarray
     position_error: np.ndarray
@@ -97,6 +99,7 @@ class TrackOutcome:
     q: np.ndarray
     violations: list[str] = field(default_factory=list)
     raw: Any = None
+    log: Any = None
 
 
 @dataclass
@@ -223,10 +226,11 @@ def controller_for(scenario: Scenario, model: Any) -> Any:
 def track_scenario(scenario: Scenario, plan: PlanOutcome, model: Any = None) -> TrackOutcome:
     """Track the planned trajectory with the QP resolved-rate controller in closed loop."""
     from ..control.simulate import simulate
+    from .tracklog import TickRecorder
 
     model = scenario.build_model() if model is None else model
     c = scenario.controller
-    controller = controller_for(scenario, model)
+    controller = TickRecorder(controller_for(scenario, model))
     result = simulate(
         model,
         controller,
@@ -238,11 +242,12 @@ def track_scenario(scenario: Scenario, plan: PlanOutcome, model: Any = None) -> 
     )
     if result.failure is not None:
         raise TrackingError(result.failure)
-    return _track_outcome(result)
+    return _track_outcome(result, controller.log)
 
 
-def _track_outcome(result: Any) -> TrackOutcome:
+def _track_outcome(result: Any, log: Any = None) -> TrackOutcome:
     return TrackOutcome(
+        log=log,
         violations=list(result.violations),
         times=np.asarray(result.times, dtype=float),
         position_error=np.asarray(result.position_error, dtype=float),
@@ -425,8 +430,8 @@ def result_of(
         lim = scenario.limits
         r.duration_s = float(plan.trajectory.duration)
         r.solve_time_s = float(plan.solve_time)
-        r.peak_speed, r.speed_limit, r.speed_ratio = _peak(smp.qdot, lim.velocity)
-        r.peak_acceleration, r.acceleration_limit, r.acceleration_ratio = _peak(
+        r.peak_speed_m_per_s, r.speed_limit_m_per_s, r.speed_ratio = _peak(smp.qdot, lim.velocity)
+        r.peak_acceleration_m_per_s2, r.acceleration_limit_m_per_s2, r.acceleration_ratio = _peak(
             smp.qddot, lim.acceleration
         )
         r.min_inverse_margin = float(np.min(smp.inverse_margins))

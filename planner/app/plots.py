@@ -81,13 +81,11 @@ def motor_profiles(
     lower, upper
         Travel limits (drawn where finite).
     labels
-        One name per motor axis (default ``x1, y1, x2, ...``).
+        One name per motor axis, the model's ``motor_names`` (default ``q1, q2, ...``).
     """
     times, q, qdot, qddot = (np.asarray(a, dtype=float) for a in (times, q, qdot, qddot))
     n = q.shape[1]
-    if labels is None:
-        labels = [f"{'xy'[j % 2]}{j // 2 + 1}" for j in range(n)] if n == 6 else None
-    labels = labels or [f"q{j + 1}" for j in range(n)]
+    labels = list(labels) if labels is not None else [f"q{j + 1}" for j in range(n)]
     fig, axes = figure(3, 1, size=(8.0, 7.5), sharex=True)
     rows = (
         (q, f"position ({unit})", lower, upper),

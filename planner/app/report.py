@@ -4,6 +4,13 @@ One :class:`ScenarioResult` per scenario holds the figures ``screwplan bench`` r
 trajectory's duration and solve time, its peak motor speed and acceleration against the limits
 (checked on a fine resampling through the inverse kinematics), the smallest singularity margins
 against their bounds, and the closed-loop tracking error and controller tick time.
+
+JSON keys (``report.json``, ``plan.json``, ``track.json``, ``analysis.json``) follow one rule:
+a key whose value has a unit ends with that unit, in the spelling of the scenario files --
+``_m``, ``_m2``, ``_m_per_s``, ``_m_per_s2``, ``_rad``, ``_s``, ``_us`` (microseconds),
+``_hz`` -- and a key without a suffix holds a dimensionless number (a margin, a ratio, a
+fraction, a count), a string, a flag or a list of those. Motor figures are in metres for every
+shipped robot (prismatic motors).
 """
 
 from __future__ import annotations
@@ -44,11 +51,11 @@ class ScenarioResult:
         Trajectory duration, s.
     solve_time_s
         Wall time of the planner call, s.
-    peak_speed, speed_limit, speed_ratio
+    peak_speed_m_per_s, speed_limit_m_per_s, speed_ratio
         The largest ``|qdot_j| / qdot_max_j`` over the trajectory (``speed_ratio``) and the speed
-        and limit on that axis (m/s for the shipped robots).
-    peak_acceleration, acceleration_limit, acceleration_ratio
-        Same for ``|qddot_j|`` (m/s^2).
+        and limit on that axis.
+    peak_acceleration_m_per_s2, acceleration_limit_m_per_s2, acceleration_ratio
+        Same for ``|qddot_j|``.
     min_inverse_margin, inverse_margin_bound, min_forward_margin, forward_margin_bound
         Smallest margins along the trajectory and their bounds (dimensionless).
     violations
@@ -71,11 +78,11 @@ class ScenarioResult:
     reason: str = ""
     duration_s: float | None = None
     solve_time_s: float | None = None
-    peak_speed: float | None = None
-    speed_limit: float | None = None
+    peak_speed_m_per_s: float | None = None
+    speed_limit_m_per_s: float | None = None
     speed_ratio: float | None = None
-    peak_acceleration: float | None = None
-    acceleration_limit: float | None = None
+    peak_acceleration_m_per_s2: float | None = None
+    acceleration_limit_m_per_s2: float | None = None
     acceleration_ratio: float | None = None
     min_inverse_margin: float | None = None
     inverse_margin_bound: float | None = None
@@ -136,14 +143,14 @@ def _fmt(x: float | None, spec: str = ".3g", scale: float = 1.0, unit: str = "")
 def _against(value: float | None, limit: float | None, ratio: float | None) -> str:
     if value is None or limit is None or ratio is None:
         return "-"
-    return f"{value:.3g}/{limit:.3g} ({100 * ratio:.0f}%)"
+    return f"{value:.3g}/{limit:.3g}\n{100 * ratio:.0f}%"
 
 
 def _margins(r: ScenarioResult) -> str:
     if r.min_inverse_margin is None or r.min_forward_margin is None:
         return "-"
     return (
-        f"{r.min_inverse_margin:.3f}≥{_fmt(r.inverse_margin_bound, '.2f')}, "
+        f"{r.min_inverse_margin:.3f}≥{_fmt(r.inverse_margin_bound, '.2f')}\n"
         f"{r.min_forward_margin:.3f}≥{_fmt(r.forward_margin_bound, '.2f')}"
     )
 
@@ -151,25 +158,27 @@ def _margins(r: ScenarioResult) -> str:
 def _tracking(r: ScenarioResult) -> str:
     if r.tracking_error_max_m is None:
         return "-"
-    return f"{r.tracking_error_max_m * 1e3:.3g} / {_fmt(r.tracking_error_rms_m, '.2g', 1e3)}"
+    return f"{r.tracking_error_max_m * 1e3:.3g}\n{_fmt(r.tracking_error_rms_m, '.2g', 1e3)}"
 
 
 def _tick(r: ScenarioResult) -> str:
     if r.tick_median_us is None:
         return "-"
-    return f"{r.tick_median_us:.0f} / {_fmt(r.tick_p99_us, '.0f')}"
+    return f"{r.tick_median_us:.0f}\n{_fmt(r.tick_p99_us, '.0f')}"
 
 
+#: ``(header, key)`` of the summary columns. Two-figure cells hold one figure a line so the
+#: table fits 80 columns; the Markdown report joins the lines with `` / ``.
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("scenario", "name"),
     ("status", "status"),
-    ("duration s", "duration"),
-    ("solve s", "solve"),
-    ("peak speed / limit (m/s)", "speed"),
-    ("peak accel / limit (m/s²)", "accel"),
-    ("min margins inv, fwd", "margins"),
-    ("track err max / rms (mm)", "tracking"),
-    ("tick med / p99 (µs)", "tick"),
+    ("time\ns", "duration"),
+    ("solve\ns", "solve"),
+    ("speed m/s\npeak/limit", "speed"),
+    ("accel m/s²\npeak/limit", "accel"),
+    ("margins\ninv, fwd", "margins"),
+    ("error\nmm", "tracking"),
+    ("tick\nµs", "tick"),
 )
 
 
@@ -179,8 +188,10 @@ def _row(r: ScenarioResult) -> dict[str, str]:
         "status": r.status,
         "duration": _fmt(r.duration_s, ".3f"),
         "solve": _fmt(r.solve_time_s, ".3f"),
-        "speed": _against(r.peak_speed, r.speed_limit, r.speed_ratio),
-        "accel": _against(r.peak_acceleration, r.acceleration_limit, r.acceleration_ratio),
+        "speed": _against(r.peak_speed_m_per_s, r.speed_limit_m_per_s, r.speed_ratio),
+        "accel": _against(
+            r.peak_acceleration_m_per_s2, r.acceleration_limit_m_per_s2, r.acceleration_ratio
+        ),
         "margins": _margins(r),
         "tracking": _tracking(r),
         "tick": _tick(r),
@@ -188,15 +199,19 @@ def _row(r: ScenarioResult) -> dict[str, str]:
 
 
 def summary_table(results: list[ScenarioResult], title: str = "screwplan bench") -> Any:
-    """The summary as a :class:`rich.table.Table` (one row per scenario)."""
+    """The summary as a :class:`rich.table.Table` (one row per scenario), readable on an
+    80-column terminal: no vertical rules or padding, one figure a line in two-figure cells
+    (value over limit or ratio; maximum over RMS tracking error; median over 99th-percentile
+    tick time), and the scenario name folded when it must be."""
+    from rich import box
     from rich.table import Table
 
-    table = Table(title=title, header_style="bold")
+    table = Table(title=title, header_style="bold", box=box.SIMPLE_HEAD, padding=0)
     for header, key in COLUMNS:
         if key == "name":
-            table.add_column(header, justify="left", no_wrap=True, min_width=12)
+            table.add_column(header, justify="left", overflow="fold", min_width=12)
         else:
-            table.add_column(header, justify="left" if key == "status" else "right")
+            table.add_column(header, justify="left" if key == "status" else "right", no_wrap=True)
     for r in results:
         row = _row(r)
         style = None if r.ok else "red"
@@ -244,13 +259,14 @@ def write_markdown(
     )
     for k, v in (extra or {}).items():
         lines.append(f"{k}: {v}.")
-    lines += ["", "| " + " | ".join(h for h, _ in COLUMNS) + " |"]
+    lines += ["", "| " + " | ".join(h.replace("\n", " ") for h, _ in COLUMNS) + " |"]
     lines.append(
         "|" + "|".join("---" if k in ("name", "status") else "--:" for _, k in COLUMNS) + "|"
     )
     for r in results:
         row = _row(r)
-        lines.append("| " + " | ".join(row[k].replace("|", "/") for _, k in COLUMNS) + " |")
+        cells = (row[k].replace("|", "/").replace("\n", " / ") for _, k in COLUMNS)
+        lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "Peak speed and acceleration are the largest `|qdot_j| / limit_j` and `|qddot_j| / "
