@@ -16,9 +16,42 @@ from planner import InfeasibleProblemError
 from planner.app import pipeline as pipeline_module
 from planner.app.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
 from planner.app.scenario import scenarios_dir
+from planner.trajectory import Trajectory
 
 # The fastest shipped scenario (a fixed path: TOPP timing, no IPOPT) drives the command tests.
 FAST = scenarios_dir() / "machining_circle.toml"
+
+SETPOINT_FILES = (
+    "trajectory.csv",
+    "trajectory.npz",
+    "joint_trajectory.yaml",
+    "joint_trajectory.json",
+)
+
+#: Unit suffixes of the JSON keys (planner.app.report) and the dimensionless keys in use.
+UNIT_SUFFIXES = ("_m", "_m2", "_m_per_s", "_m_per_s2", "_rad", "_s", "_us", "_hz")
+DIMENSIONLESS = {
+    "speed_ratio",
+    "acceleration_ratio",
+    "min_inverse_margin",
+    "inverse_margin_bound",
+    "min_forward_margin",
+    "forward_margin_bound",
+    "reachable_fraction",
+    "free_fraction",
+}
+
+
+def _unit_rule(doc: dict) -> None:
+    """Every numeric JSON value's key ends with a unit suffix or is a known dimensionless key."""
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            if key not in ("units", "controller_statuses"):  # unit strings; status counts
+                _unit_rule(value)
+            continue
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            assert key.endswith(UNIT_SUFFIXES) or key in DIMENSIONLESS, key
+
 
 BROKEN = """\
 [robot]
@@ -110,11 +143,21 @@ def test_output_that_is_a_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFix
 def test_plan_writes_setpoints_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "plan"
     assert main(["plan", str(FAST), "-o", str(out), "--rate", "100"]) == EXIT_OK
-    for name in ("trajectory.csv", "trajectory.npz", "motors.png", "margins.png", "path.png"):
+    for name in (*SETPOINT_FILES, "motors.png", "margins.png", "path.png", "robot.png"):
         assert (out / name).stat().st_size > 0, name
     doc = json.loads((out / "plan.json").read_text())
     assert doc["status"] == "ok" and doc["duration_s"] > 0
     assert doc["speed_ratio"] <= 1 + 1e-3 and doc["acceleration_ratio"] <= 1 + 1e-3
+    assert doc["peak_speed_m_per_s"] <= doc["speed_limit_m_per_s"] * (1 + 1e-3)
+    names = ["foot1_x", "foot1_y", "foot2_x", "foot2_y", "foot3_x", "foot3_y"]
+    assert doc["trajectory"]["joint_names"] == names
+    assert doc["trajectory"]["robot"] == "tsai_tahmasebi" and doc["trajectory"]["rate_hz"] == 100
+    _unit_rule(doc)
+    loaded = Trajectory.from_npz(out / "trajectory.npz")
+    assert loaded.metadata["scenario"] == doc["name"] and loaded.joint_names == tuple(names)
+    jt = json.loads((out / "joint_trajectory.json").read_text())
+    assert jt["joint_names"] == names
+    np.testing.assert_array_equal([p["positions"] for p in jt["points"]], loaded.samples.q)
     with (out / "trajectory.csv").open() as f:
         rows = list(csv.reader(f))
     header, body = rows[0], np.array(rows[1:], dtype=float)
@@ -130,14 +173,41 @@ def test_plan_writes_setpoints_and_plots(tmp_path: Path) -> None:
 def test_track_writes_the_closed_loop_run(tmp_path: Path) -> None:
     out = tmp_path / "track"
     assert main(["track", str(FAST), "-o", str(out), "--quick"]) == EXIT_OK
-    for name in ("tracking.npz", "tracking.png", "motors.png", "track.json"):
+    for name in (*SETPOINT_FILES, "tracking.npz", "tracking.png", "motors.png", "track.json"):
         assert (out / name).stat().st_size > 0, name
     doc = json.loads((out / "track.json").read_text())
     assert doc["tracking_error_max_m"] is not None and doc["tracking_error_max_m"] < 0.01
     assert doc["tick_median_us"] > 0
-    with np.load(out / "tracking.npz") as data:
-        assert data["q"].shape[1] == 6
+    _unit_rule(doc)
+    with np.load(out / "tracking.npz", allow_pickle=False) as data:
+        n_ticks = len(data["tick_times"])
+        assert data["q"].shape == (n_ticks + 1, 6)
         assert np.all(np.isfinite(data["position_error"]))
+        for key, shape in (
+            ("commands", (n_ticks, 6)),
+            ("measured_position", (n_ticks, 3)),
+            ("measured_quaternion", (n_ticks, 4)),
+            ("target_position", (n_ticks, 3)),
+            ("target_quaternion", (n_ticks, 4)),
+            ("status", (n_ticks,)),
+            ("solver_status", (n_ticks,)),
+            ("n_active", (n_ticks,)),
+            ("active_rows", (n_ticks,)),
+            ("inverse_margins", (n_ticks + 1, 3)),
+        ):
+            assert data[key].shape == shape, key
+        # the commands drive the true motors (no lag in this scenario): q_{k+1} = q_k + dt u_k
+        dt = float(np.diff(data["times"])[0])
+        np.testing.assert_allclose(np.diff(data["q"], axis=0), dt * data["commands"], atol=1e-12)
+        # the log's statuses are the simulator's counts; active rows are counted by n_active
+        counts = dict(zip(*np.unique(data["status"], return_counts=True), strict=True))
+        assert {k: int(v) for k, v in counts.items()} == doc["controller_statuses"]
+        n_named = [len(r.split(",")) if r else 0 for r in data["active_rows"].tolist()]
+        assert np.all(np.array(n_named) <= data["n_active"])
+        assert data["n_active"].sum() > 0  # the tracking run does touch its limits
+        # the measured pose is the true pose at the tick (no noise in this scenario)
+        np.testing.assert_allclose(data["measured_position"], data["position"][:-1], atol=1e-15)
+        assert json.loads(str(data["metadata"]))["joint_names"][0] == "foot1_x"
 
 
 def test_analyze_writes_maps(tmp_path: Path) -> None:
@@ -175,17 +245,18 @@ def test_planning_failure_exits_1_with_the_reason(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     def refuse(scenario, model=None):
-        raise InfeasibleProblemError("Infeasible_Problem_Detected", ["qddot[2]"])
+        raise InfeasibleProblemError("Infeasible_Problem_Detected", ["acceleration[2]"])
 
     monkeypatch.setattr(pipeline_module, "plan_scenario", refuse)
     assert main(["plan", str(FAST), "-o", str(tmp_path / "p")]) == EXIT_FAILED
     err = capsys.readouterr().err
-    assert "Infeasible_Problem_Detected" in err and "qddot[2]" in err and "Traceback" not in err
+    assert "Infeasible_Problem_Detected" in err and "acceleration[2]" in err
+    assert "Traceback" not in err
     # bench records the failure, still writes its report, and exits 1
     out = tmp_path / "b"
     assert main(["bench", str(FAST), "-o", str(out), "--no-plots"]) == EXIT_FAILED
     (result,) = json.loads((out / "report.json").read_text())["scenarios"]
-    assert result["status"] == "failed" and "qddot[2]" in result["reason"]
+    assert result["status"] == "failed" and "acceleration[2]" in result["reason"]
     assert "## Failures" in (out / "report.md").read_text()
 
 
@@ -263,3 +334,89 @@ def test_json_reports_clean_nested_non_finite_and_numpy_values(tmp_path: Path) -
     nested = {"a": [(np.float64(np.inf), 2.5)], "b": {"c": np.zeros(2)}}
     assert jsonable(nested) == {"a": [[None, 2.5]], "b": {"c": [0.0, 0.0]}}
     assert json.loads(dump_json(nested, tmp_path / "x.json").read_text()) == jsonable(nested)
+
+
+# --------------------------------------------------------------------------- polish
+
+
+def test_scenario_names_are_accepted(tmp_path: Path) -> None:
+    """The file stem that `screwplan list` prints, and the [scenario] name, both work."""
+    from planner.app.cli import scenario_path
+
+    assert scenario_path(Path("machining_circle")) == FAST
+    assert scenario_path(Path("machining-circle")) == FAST
+    assert scenario_path(FAST) == FAST
+    out = tmp_path / "by-name"
+    assert main(["plan", "machining_circle", "-o", str(out), "--quick", "--no-plots"]) == EXIT_OK
+    assert json.loads((out / "plan.json").read_text())["file"] == str(FAST)
+
+
+def test_unknown_scenario_name_lists_the_shipped_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "no_such_scenario"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "no_such_scenario" in err and "pick_and_place" in err
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    assert main(["--version"]) == EXIT_OK
+    assert capsys.readouterr().out.strip() == f"screwplan {version('screwplan')}"
+
+
+def test_export_c_writes_the_c_files(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    assert main(["export-c", "pick_and_place", "-o", str(out)]) == EXIT_OK
+    for name in ("tsai_tahmasebi.c", "tsai_tahmasebi.h", "main.c"):
+        assert (out / name).stat().st_size > 0, name
+    assert "tsai_tahmasebi_margin_gradients" in (out / "tsai_tahmasebi.h").read_text()
+
+
+def test_summary_table_reads_at_80_columns() -> None:
+    """Rendered 80 columns wide, no cell is cut (no ellipsis) and every figure is there."""
+    from rich.console import Console
+
+    from planner.app.report import ScenarioResult, summary_table
+
+    r = ScenarioResult(
+        name="bend-around-singularity",
+        file="x.toml",
+        robot="tsai_tahmasebi",
+        task="waypoints",
+        duration_s=1.234,
+        solve_time_s=12.345,
+        peak_speed_m_per_s=0.5999,
+        speed_limit_m_per_s=0.6,
+        speed_ratio=0.9998,
+        peak_acceleration_m_per_s2=5.99,
+        acceleration_limit_m_per_s2=6.0,
+        acceleration_ratio=0.998,
+        min_inverse_margin=0.213,
+        inverse_margin_bound=0.2,
+        min_forward_margin=0.0512,
+        forward_margin_bound=0.05,
+        tracking_error_max_m=0.000912,
+        tracking_error_rms_m=0.00031,
+        tick_median_us=123.0,
+        tick_p99_us=1310.0,
+    )
+    failed = ScenarioResult(name="pick-and-place", file="y", robot="t", task="p", status="failed")
+    console = Console(width=80, record=True, color_system=None)
+    console.print(summary_table([r, failed]))
+    text = console.export_text()
+    assert max(len(line) for line in text.splitlines()) <= 80
+    assert "…" not in text
+    for figure in ("1.234", "12.345", "0.6/0.6", "5.99/6", "100%", "0.213≥0.20", "0.051≥0.05"):
+        assert figure in text, figure
+    for figure in ("0.912", "0.31", "123", "1310", "failed", "bend-around-si"):
+        assert figure in text, figure
+
+
+def test_plan_animate_writes_a_gif(tmp_path: Path) -> None:
+    from PIL import Image
+
+    out = tmp_path / "anim"
+    assert main(["plan", str(FAST), "-o", str(out), "--quick", "--animate", "3"]) == EXIT_OK
+    with Image.open(out / "animation.gif") as gif:
+        assert gif.n_frames == 3
+    assert "animation.gif" in json.loads((out / "plan.json").read_text())["files"]
