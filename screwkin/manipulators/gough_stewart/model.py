@@ -44,14 +44,17 @@ import casadi as ca
 import numpy as np
 
 from ...backend import concat, cross, is_symbolic, matvec, norm, stack_rows
+from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import (
     DegenerateGeometryError,
     ForwardKinematicsError,
     InvalidInputError,
 )
+from ...jacobian import MAX_CONDITION
 from ...pose import Pose, exp_so3
 from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
+from ...statics import resolve_wrench
 from .._checks import (
     characteristic_length_of,
     check_leg_lengths,
@@ -542,3 +545,56 @@ class GoughStewart:
             )
         found.sort(key=lambda pr: -pr[0][2])
         return [Pose(p, R) for p, R in found]
+
+    # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
+
+    def motor_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Motor forces whose action on the platform is ``wrench``: ``tau = J_q^T J_F^-T Delta w``.
+
+        ``wrench = [f; m_P]`` (N; N m about P; base frame), ``(6,)``, ``(..., 6)`` or CasADi
+        ``6 x 1``; ``tau`` is dual to ``qdot``: ``tau . qdot = f . v_P + m_P . omega``.
+        Returns ``(..., 6)`` leg forces, N, positive in compression (pushing ``B_i`` away from
+        ``A_i``), numeric (single or batched pose) or a CasADi ``6 x 1``
+        (:func:`screwkin.statics.resolve_wrench`).
+
+        Raises
+        ------
+        SingularConfigurationError
+            If ``J_x`` is singular or its scaled condition number exceeds
+            ``max_condition`` (a forward singularity: the forces are unbounded).
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).motor
+
+    def limb_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Limb forces ``rho = [J_F^-T Delta w]_rho`` along the rows of ``J_x``, N.
+
+        The leg lines ``[s_i; b_i x s_i]``: with ``J_q = I`` these equal the motor forces
+        (positive in compression). ``(..., 6)`` or a CasADi ``6 x 1``; errors as
+        :meth:`motor_forces`.
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).limb
+
+    def inverse_dynamics(
+        self,
+        pose: Pose,
+        twist: Any,
+        twist_rate: Any,
+        inertia: PlatformInertia,
+        gravity: Any = GRAVITY,
+        external: Any = None,
+        carriage_mass: Any = None,
+        max_condition: float = MAX_CONDITION,
+    ) -> Any:
+        """Motor forces for a platform motion: Newton-Euler about P, massless limbs.
+
+        ``twist = [omega; v_P]``, ``twist_rate = [alpha; a_P]`` (its time derivative, ``a_P``
+        the acceleration of P), ``inertia`` the platform's :class:`~screwkin.PlatformInertia`,
+        ``gravity`` m/s^2 (base frame), ``external`` an optional wrench on the platform
+        ``[f_e; m_e]`` (moment about P), ``carriage_mass`` optional point masses (kg, one or one
+        per motor axis) moving with the motor coordinates, adding ``m_j qddot_j``.
+        Returns ``(..., 6)`` leg forces, N (positive in compression), or a CasADi ``6 x 1``
+        (:func:`screwkin.dynamics.motion_forces`); errors as :meth:`motor_forces`.
+        """
+        return motion_forces(
+            self, pose, twist, twist_rate, inertia, gravity, external, carriage_mass, max_condition
+        ).motor

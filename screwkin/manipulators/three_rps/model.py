@@ -42,15 +42,18 @@ import casadi as ca
 import numpy as np
 
 from ...backend import concat, cross, dot, is_symbolic, matvec, norm, stack_rows
+from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import (
     DegenerateGeometryError,
     ForwardKinematicsError,
     InvalidInputError,
     UnreachablePoseError,
 )
+from ...jacobian import MAX_CONDITION
 from ...pose import Pose, exp_so3
 from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
+from ...statics import resolve_wrench
 from .._checks import (
     characteristic_length_of,
     check_leg_lengths,
@@ -489,3 +492,69 @@ class ThreeRPS:
             forward_margin=float(self.forward_margin(pose)),
             margin_gradients=G,
         )
+
+    # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
+
+    def motor_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Motor forces whose action on the platform is ``wrench``: ``tau = J_q^T J_F^-T Delta w``.
+
+        ``wrench = [f; m_P]`` (N; N m about P; base frame), ``(6,)``, ``(..., 6)`` or CasADi
+        ``6 x 1``; ``tau`` is dual to ``qdot`` on feasible twists (reciprocal to every constraint
+        wrench): ``tau . qdot = f . v_P + m_P . omega``. The constraint wrenches take the rest
+        (:meth:`constraint_reactions`). Returns ``(..., 3)`` leg forces, N, positive in
+        compression (numeric, single or batched pose), or a CasADi ``3 x 1``
+        (:func:`screwkin.statics.resolve_wrench`).
+
+        Raises
+        ------
+        SingularConfigurationError
+            If ``[J_x; W_c Delta]`` is singular or its scaled condition number exceeds
+            ``max_condition`` (a forward singularity: the forces are unbounded).
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).motor
+
+    def limb_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Limb forces ``rho = [J_F^-T Delta w]_rho`` along the rows of ``J_x``, N.
+
+        The leg lines ``[s_i; b_i x s_i]``; equal to the motor forces (``J_q = I``).
+        ``(..., 3)`` or a CasADi ``3 x 1``; errors as :meth:`motor_forces`.
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).limb
+
+    def constraint_reactions(
+        self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION
+    ) -> Any:
+        """Intensities ``lambda`` (N) of the constraint wrenches when the limbs exert ``wrench``.
+
+        ``wrench = Delta J_x^T rho + W_c^T lambda`` with ``W_c`` = :meth:`constraint_wrenches`
+        (lines through ``B_i`` along ``t_i``): the force along ``t_i`` that leg ``i`` passes
+        from its spherical joint to its revolute joint, which resists it with no motor force.
+        ``(..., 3)`` or a CasADi ``3 x 1``; errors as :meth:`motor_forces`.
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).constraint
+
+    def inverse_dynamics(
+        self,
+        pose: Pose,
+        twist: Any,
+        twist_rate: Any,
+        inertia: PlatformInertia,
+        gravity: Any = GRAVITY,
+        external: Any = None,
+        carriage_mass: Any = None,
+        max_condition: float = MAX_CONDITION,
+    ) -> Any:
+        """Motor forces for a platform motion: Newton-Euler about P, massless limbs.
+
+        ``twist = [omega; v_P]``, ``twist_rate = [alpha; a_P]`` (its time derivative, ``a_P``
+        the acceleration of P), ``inertia`` the platform's :class:`~screwkin.PlatformInertia`,
+        ``gravity`` m/s^2 (base frame), ``external`` an optional wrench on the platform
+        ``[f_e; m_e]`` (moment about P), ``carriage_mass`` optional point masses (kg, one or one
+        per motor axis) moving with the motor coordinates, adding ``m_j qddot_j``. The twist and
+        its rate must be feasible (tangent to the motion manifold to second order).
+        Returns ``(..., 3)`` leg forces, N, or a CasADi ``3 x 1``
+        (:func:`screwkin.dynamics.motion_forces`); errors as :meth:`motor_forces`.
+        """
+        return motion_forces(
+            self, pose, twist, twist_rate, inertia, gravity, external, carriage_mass, max_condition
+        ).motor

@@ -69,16 +69,19 @@ import casadi as ca
 import numpy as np
 
 from ... import backend as bk
+from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import (
     DegenerateGeometryError,
     ForwardKinematicsError,
     InvalidInputError,
     UnreachablePoseError,
 )
+from ...jacobian import MAX_CONDITION
 from ...limb import Limb
 from ...pose import Pose, hat, log_so3
 from ...singularity import NULLITY_TOLERANCE, pencil_normaliser
 from ...singularity import report as singularity_report
+from ...statics import resolve_wrench
 from .._checks import check_pose, single_numeric
 from ..base import BatchKinematics, KinematicState, SingularityReport
 from ..loop_closure import LoopClosure
@@ -872,6 +875,62 @@ class TsaiTahmasebi:
                     continue
             found.append(candidate)
         return sorted(found, key=lambda f: -f.position[2])
+
+    # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
+
+    def motor_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Motor forces whose action on the platform is ``wrench``: ``tau = J_q^T J_F^-T Delta w``.
+
+        ``wrench = [f; m_P]`` (N; N m about P; base frame), ``(6,)``, ``(..., 6)`` or CasADi
+        ``6 x 1``; ``tau`` is dual to ``qdot``: ``tau . qdot = f . v_P + m_P . omega``.
+        Returns ``(..., 6)`` N, the planar motors' ``x`` and ``y`` forces on the feet (numeric,
+        single or batched pose), or a CasADi ``6 x 1`` (:func:`screwkin.statics.resolve_wrench`).
+        With a limb's force ``f_i`` on the platform (a line through ``A_i``), ``tau`` of foot
+        ``i`` is ``(f_ix, f_iy)``; the base plane carries ``f_iz``.
+
+        Raises
+        ------
+        SingularConfigurationError
+            If ``J_x`` is singular or its scaled condition number exceeds
+            ``max_condition`` (a forward singularity: the forces are unbounded).
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).motor
+
+    def limb_forces(self, pose: Pose, wrench: Any, max_condition: float = MAX_CONDITION) -> Any:
+        """Limb forces ``rho = [J_F^-T Delta w]_rho`` along the rows of ``J_x``, N.
+
+        Row ``2 i + k`` is the paper's line ``s_r(k+1),i`` through ``A_i`` (eqs. 10-11), so limb
+        ``i`` puts the force ``rho_2i s_r1,i + rho_2i+1 s_r2,i`` on the platform along a line
+        through ``A_i``. At limb ``i``'s inverse singularity (``n_z,i = 0``) the two lines
+        coincide and ``J_x`` is singular. ``(..., 6)`` or a CasADi ``6 x 1``; errors as
+        :meth:`motor_forces`.
+        """
+        return resolve_wrench(self, pose, wrench, max_condition).limb
+
+    def inverse_dynamics(
+        self,
+        pose: Pose,
+        twist: Any,
+        twist_rate: Any,
+        inertia: PlatformInertia,
+        gravity: Any = GRAVITY,
+        external: Any = None,
+        carriage_mass: Any = None,
+        max_condition: float = MAX_CONDITION,
+    ) -> Any:
+        """Motor forces for a platform motion: Newton-Euler about P, massless limbs.
+
+        ``twist = [omega; v_P]``, ``twist_rate = [alpha; a_P]`` (its time derivative, ``a_P``
+        the acceleration of P), ``inertia`` the platform's :class:`~screwkin.PlatformInertia`,
+        ``gravity`` m/s^2 (base frame), ``external`` an optional wrench on the platform
+        ``[f_e; m_e]`` (moment about P), ``carriage_mass`` optional point masses (kg, one or one
+        per motor axis) moving with the motor coordinates, adding ``m_j qddot_j``.
+        Returns ``(..., 6)`` N (the planar motors' forces) or a CasADi ``6 x 1``
+        (:func:`screwkin.dynamics.motion_forces`); errors as :meth:`motor_forces`.
+        """
+        return motion_forces(
+            self, pose, twist, twist_rate, inertia, gravity, external, carriage_mass, max_condition
+        ).motor
 
 
 def _quat_to_matrix(qt: np.ndarray) -> np.ndarray:
