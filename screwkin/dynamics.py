@@ -48,8 +48,8 @@ import numpy as np
 from . import backend as bk
 from .errors import InvalidInputError
 from .jacobian import MAX_CONDITION
-from .pose import Pose
-from .statics import WrenchResolution, resolve_wrench
+from .pose import Pose, hat
+from .statics import WrenchResolution, force_maps, resolve_wrench
 
 if TYPE_CHECKING:
     from .manipulators.base import ParallelManipulator
@@ -58,10 +58,12 @@ __all__ = [
     "GRAVITY",
     "PathForceCoefficients",
     "PlatformInertia",
+    "acceleration_force_map",
     "motion_forces",
     "motor_accelerations",
     "path_force_coefficients",
     "platform_wrench",
+    "spatial_inertia",
 ]
 
 #: Default gravity, m/s^2, base frame (``z`` up).
@@ -174,6 +176,13 @@ def _array(x: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     return arr
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis, broadcast (several times faster than ``np.cross``)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _check_inertia_type(inertia: Any) -> PlatformInertia:
     if not isinstance(inertia, PlatformInertia):
         raise InvalidInputError(
@@ -221,17 +230,78 @@ def platform_wrench(
     r = bk.matvec(R, inertia.com_offset)
     if bk.is_symbolic(R, xi, rate, g):
         Ib = ca.mtimes(ca.mtimes(R, ca.DM(inertia.inertia_about_P)), R.T)
+        cross = bk.cross
     else:
         Ib = np.einsum("...ij,jk,...lk->...il", R, inertia.inertia_about_P, R)
-    ac = a + bk.cross(al, r) + bk.cross(w, bk.cross(w, r))
+        cross = _cross
+    ac = a + cross(al, r) + cross(w, cross(w, r))
     f = m * ac - m * g
-    mom = (
-        bk.matvec(Ib, al) + bk.cross(w, bk.matvec(Ib, w)) + m * bk.cross(r, a) - m * bk.cross(r, g)
-    )
+    mom = bk.matvec(Ib, al) + cross(w, bk.matvec(Ib, w)) + m * cross(r, a - g)
     wrench = bk.concat(f, mom)
     if external is not None:
         wrench = wrench - bk.as_vector(external, 6, "external")
     return wrench
+
+
+def spatial_inertia(pose: Pose, inertia: PlatformInertia) -> Any:
+    """The platform's ``6 x 6`` inertia about ``P`` in the base frame, acting on twist rates.
+
+    The part of :func:`platform_wrench` that is linear in ``[alpha; a_P]``:
+
+    .. math:: \\begin{bmatrix} f \\\\ m_P \\end{bmatrix} = \\begin{bmatrix}
+              -m [r]_\\times & m I_3 \\\\ R I_P R^T & m [r]_\\times \\end{bmatrix}
+              \\begin{bmatrix} \\alpha \\\\ a_P \\end{bmatrix}, \\qquad r = R c .
+
+    ``(..., 6, 6)`` for numeric poses, a CasADi ``6 x 6`` for symbolic ones.
+    """
+    inertia = _check_inertia_type(inertia)
+    if not isinstance(pose, Pose):
+        raise InvalidInputError("pose", f"expected a screwkin.Pose, got {type(pose).__name__}")
+    R, m = pose.rotation, inertia.mass
+    r = bk.matvec(R, inertia.com_offset)
+    if pose.is_symbolic:
+        Ib = ca.mtimes(ca.mtimes(R, ca.DM(inertia.inertia_about_P)), R.T)
+        H = ca.skew(r)
+        return ca.vertcat(ca.horzcat(-m * H, m * ca.DM.eye(3)), ca.horzcat(Ib, m * H))
+    Ib = np.einsum("...ij,jk,...lk->...il", R, inertia.inertia_about_P, R)
+    H = hat(r)
+    top = np.concatenate([-m * H, np.broadcast_to(m * np.eye(3), H.shape)], axis=-1)
+    return np.concatenate([top, np.concatenate([Ib, m * H], axis=-1)], axis=-2)
+
+
+def acceleration_force_map(
+    model: ParallelManipulator,
+    pose: Pose,
+    inertia: PlatformInertia,
+    carriage_mass: Any = None,
+    max_condition: float = MAX_CONDITION,
+) -> Any:
+    """``K`` with ``tau(xi, xi_dot) = tau(xi, 0) + K xi_dot``: the motor forces per twist rate.
+
+    The inverse dynamics is affine in the twist rate; its slope is
+
+    .. math:: K = J_q^T [J_F^{-T} \\Delta]_\\rho\\, M_P + \\mathrm{diag}(m_j) J_q^{-1} J_x ,
+
+    ``M_P`` the :func:`spatial_inertia` and ``J_q^{-1} J_x`` the part of ``qddot`` linear in the
+    twist rate. ``(..., n_motors, 6)`` numeric, or CasADi. For the resolved-rate controller, with
+    the twist rate ``(u - u_prev) / dt`` the force rows are ``tau(u_prev, 0) + K (u - u_prev) /
+    dt``, linear in the command ``u`` (the velocity products taken at ``u_prev``). Errors as
+    :func:`motion_forces`.
+    """
+    M = spatial_inertia(pose, inertia)
+    T = force_maps(model, pose, max_condition).motor
+    masses = _carriages(model, carriage_mass)
+    if bk.is_symbolic(T, M):
+        K = ca.mtimes(T, M)
+        if masses is not None and np.any(masses):
+            Jx, Jq = model.jacobians(pose)
+            K = K + ca.mtimes(ca.diag(ca.DM(masses)), ca.solve(Jq, Jx))
+        return K
+    K = np.einsum("...ij,...jk->...ik", T, M)
+    if masses is not None and np.any(masses):
+        Jx, Jq = model.jacobians(pose)
+        K = K + masses[:, None] * np.linalg.solve(np.asarray(Jq), np.asarray(Jx))
+    return K
 
 
 # -- motor accelerations --------------------------------------------------------------------------

@@ -140,9 +140,14 @@ def _full_jacobian(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any, in
     """``(J_F, J_q, n, c)``: ``J_F = [J_x; W_c Delta]`` (``J_x`` alone for a six-dof robot)."""
     from .manipulators.base import LowerMobility
 
-    Jx, Jq = model.jacobians(pose)
+    lower = isinstance(model, LowerMobility)
+    if not lower and isinstance(pose, Pose) and not pose.is_symbolic and pose.batch_shape == ():
+        state = model.evaluate(pose)  # the models' fast path: same Jacobians, same errors
+        Jx, Jq = state.Jx, state.Jq
+    else:
+        Jx, Jq = model.jacobians(pose)
     n = int(Jx.shape[-2])
-    if isinstance(model, LowerMobility):
+    if lower:
         W = model.constraint_wrenches(pose)
         c = int(W.shape[-2])
         if bk.is_symbolic(Jx, W):

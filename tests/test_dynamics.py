@@ -13,10 +13,12 @@ from hypothesis import strategies as st
 
 from screwkin import GRAVITY, PlatformInertia, Pose
 from screwkin.dynamics import (
+    acceleration_force_map,
     motion_forces,
     motor_accelerations,
     path_force_coefficients,
     platform_wrench,
+    spatial_inertia,
 )
 from screwkin.errors import InvalidInputError
 from screwkin.jacobian import motor_rates
@@ -296,6 +298,34 @@ def test_path_force_coefficients_reassemble_the_inverse_dynamics(seed):
         pose, xs * sdot, xs * sddot + xs2 * sdot**2, inertia, external=ext, carriage_mass=0.8
     )
     np.testing.assert_allclose(k.a * sddot + k.b * sdot**2 + k.c, direct, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("model", "make"), [(TT, tt_pose), (GS, gs_pose), (RPS, rps_pose)], ids=["tt", "gs", "rps"]
+)
+def test_acceleration_force_map_is_the_slope_in_the_twist_rate(model, make):
+    """``tau(xi, xi_dot) - tau(xi, 0) = K xi_dot`` (the controller's linear rows), and the
+    spatial inertia is the part of the Newton-Euler wrench linear in the twist rate."""
+    rng = np.random.default_rng(21)
+    inertia = random_inertia(rng)
+    masses = rng.uniform(0.0, 2.0, model.n_motors)
+    poses = [make(rng) for _ in range(3)]
+    batch = Pose(np.stack([p.position for p in poses]), np.stack([p.rotation for p in poses]))
+    K_batch = acceleration_force_map(model, batch, inertia, carriage_mass=masses)
+    for k, pose in enumerate(poses):
+        xi, rate = rng.normal(size=6), rng.normal(size=6)
+        K = acceleration_force_map(model, pose, inertia, carriage_mass=masses)
+        full = model.inverse_dynamics(pose, xi, rate, inertia, carriage_mass=masses)
+        rest = model.inverse_dynamics(pose, xi, np.zeros(6), inertia, carriage_mass=masses)
+        np.testing.assert_allclose(full - rest, K @ rate, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(K_batch[k], K, rtol=1e-12, atol=1e-12)
+        M = spatial_inertia(pose, inertia)
+        zero_g = platform_wrench(pose, np.zeros(6), rate, inertia, gravity=(0, 0, 0))
+        np.testing.assert_allclose(M @ rate, zero_g, rtol=1e-12, atol=1e-12)
+    p, R = ca.SX.sym("p", 3), ca.SX.sym("R", 3, 3)
+    fn = ca.Function("K", [p, R], [acceleration_force_map(model, Pose(p, R), inertia, masses)])
+    sym = np.asarray(fn(poses[0].position, poses[0].rotation))
+    np.testing.assert_allclose(sym, K_batch[0], rtol=0, atol=1e-12 * np.abs(K_batch[0]).max())
 
 
 def test_bad_arguments_are_named():
