@@ -95,7 +95,7 @@ def _check_inertia(J: np.ndarray, name: str, what: str) -> None:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlatformInertia:
     """Mass properties of the platform and its payload (one rigid body).
 
@@ -419,7 +419,7 @@ def motion_forces(
     return WrenchResolution(res.motor + extra, res.limb, res.constraint)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PathForceCoefficients:
     """Motor forces along a path ``s``: ``tau = sddot * a + sdot^2 * b + c``.
 

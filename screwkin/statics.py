@@ -75,7 +75,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ForceMaps:
     """Linear maps from a platform wrench ``w = [f; m_P]`` to the forces that produce it.
 
@@ -97,7 +97,7 @@ class ForceMaps:
     constraint: Any | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class WrenchResolution:
     """The forces that put one wrench on the platform (:func:`resolve_wrench`).
 
