@@ -50,6 +50,15 @@ def is_symbolic(*xs: Any) -> bool:
     return any(isinstance(x, Symbolic) for x in xs)
 
 
+def _refuse_complex(x: Any, name: str) -> None:
+    """Raise :class:`InvalidInputError` for complex input (a float conversion would silently drop
+    the imaginary part)."""
+    if np.iscomplexobj(x):
+        raise InvalidInputError(
+            name, "complex values are not accepted; pass real numbers (take .real explicitly)"
+        )
+
+
 def as_vector(x: Any, n: int, name: str) -> Any:
     """Validate a vector argument of length ``n``.
 
@@ -69,6 +78,7 @@ def as_vector(x: Any, n: int, name: str) -> Any:
         raise InvalidInputError(name, f"expected a {n}-vector, got a CasADi {x.shape} expression")
     if isinstance(x, ca.DM):
         x = x.full().reshape(-1)
+    _refuse_complex(x, name)
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -88,6 +98,7 @@ def as_matrix(x: Any, shape: tuple[int, int], name: str) -> Any:
         raise InvalidInputError(name, f"expected a {shape} matrix, got a CasADi {x.shape} one")
     if isinstance(x, ca.DM):
         x = x.full()
+    _refuse_complex(x, name)
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:

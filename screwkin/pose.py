@@ -193,6 +193,15 @@ def _is_valid_single(p: Any, R: Any) -> bool:
     )
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` as a read-only array the pose owns: a writeable array is copied first (so neither
+    the caller's array nor the pose's can change the other), a read-only one is kept."""
+    if a.flags.writeable:
+        a = a.copy()
+        a.flags.writeable = False
+    return a
+
+
 @dataclass(frozen=True, eq=False)
 class Pose:
     """Pose of the platform frame (u, v, w) in the base frame (x, y, z).
@@ -207,7 +216,9 @@ class Pose:
         or ``(N, 3, 3)``; or a CasADi ``3 x 3`` expression.
 
     Numeric rotations must be orthonormal with determinant +1 to within ``1e-8``; symbolic ones
-    are taken as given.
+    are taken as given. Numeric arrays are validated once and then held read-only (a writeable
+    input is copied), so ``pose.position[2] = nan`` raises ``ValueError`` instead of bypassing
+    the checks.
 
     Raises
     ------
@@ -220,7 +231,10 @@ class Pose:
 
     def __post_init__(self) -> None:
         if _is_valid_single(self.position, self.rotation):
-            return  # fast path (real-time loops): same acceptance as the checks below
+            # fast path (real-time loops): same acceptance as the checks below
+            object.__setattr__(self, "position", _frozen(self.position))
+            object.__setattr__(self, "rotation", _frozen(self.rotation))
+            return
         p = as_vector(self.position, 3, "position")
         R = as_matrix(self.rotation, (3, 3), "rotation")
         if not is_symbolic(p, R):
@@ -236,6 +250,7 @@ class Pose:
                     f"not a rotation matrix (orthonormality/determinant error {np.max(err):.2e} > "
                     f"{ROTATION_TOLERANCE:g}); build it with Pose.from_rotvec or orthonormalise it",
                 )
+            p, R = _frozen(p), _frozen(R)
         object.__setattr__(self, "position", p)
         object.__setattr__(self, "rotation", R)
 

@@ -370,7 +370,8 @@ def test_fast_rotation_check_agrees_with_orthonormality_error(log_eps: float, se
     expected = float(orthonormality_error(R)) <= ROTATION_TOLERANCE
     assert _single_rotation_ok(p, R, ROTATION_TOLERANCE) == expected
     if expected:
-        assert Pose(p, R).rotation is R
+        held = Pose(p, R).rotation
+        assert np.array_equal(held, R) and not held.flags.writeable
     else:
         with pytest.raises(InvalidInputError, match="not a rotation"):
             Pose(p, R)

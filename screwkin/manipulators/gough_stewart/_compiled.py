@@ -120,52 +120,138 @@ def _fast_residual(target, p, R, A, B, L, r, J):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - compiled
-    """Levenberg-Marquardt of ``forward_kinematics``: (p, R, err, iterations, status).
+def _dogleg(xn, newton_ok, g, gg, jgjg, delta, step):  # pragma: no cover - compiled
+    """Powell's dogleg step of length at most ``delta`` into ``step``; returns its length.
 
-    status 0 converged, 1 too many iterations, 2 stalled (no decreasing step), 3 zero leg.
+    The Newton step ``xn`` when it is valid and inside the trust region; else the steepest-descent
+    step to the boundary when the Cauchy point ``-(g.g / |J g|^2) g`` lies outside it; else the
+    point where the segment from the Cauchy point to ``xn`` crosses the boundary (the Cauchy point
+    itself when there is no Newton step).
+    """
+    nn = math.sqrt(np.sum(xn * xn)) if newton_ok else math.inf
+    if nn <= delta:
+        step[:] = xn
+        return nn
+    gn = math.sqrt(gg)
+    tau = gg / jgjg if jgjg > 0.0 else math.inf
+    if tau * gn >= delta:
+        for a in range(6):
+            step[a] = -delta * g[a] / gn
+        return delta
+    for a in range(6):
+        step[a] = -tau * g[a]
+    if not newton_ok:
+        return tau * gn
+    # |c + t (xn - c)| = delta for t in [0, 1]: a t^2 + 2 b t + (|c|^2 - delta^2) = 0
+    a2 = 0.0
+    b2 = 0.0
+    c2 = 0.0
+    for a in range(6):
+        d = xn[a] - step[a]
+        a2 += d * d
+        b2 += step[a] * d
+        c2 += step[a] * step[a]
+    t = (-b2 + math.sqrt(max(b2 * b2 - a2 * (c2 - delta * delta), 0.0))) / a2
+    for a in range(6):
+        step[a] += t * (xn[a] - step[a])
+    return delta
+
+
+@njit(cache=True, error_model="numpy")
+def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - compiled
+    """Trust-region Newton (Powell dogleg) of ``forward_kinematics``: (p, R, err, iterations,
+    status).
+
+    The unknown is the scaled twist ``x = [L dw; dv]`` (``R <- exp([dw]x) R``, ``p <- p + dv``);
+    the model of the residual is ``r + J x``. Each iteration takes the dogleg step inside the
+    trust radius ``delta`` (starting at ``L``), and keeps it when the actual decrease of
+    ``|r|^2`` is a positive fraction of the predicted one, ``rho = ared / pred > 1e-4``; ``delta``
+    doubles after a very good step (``rho > 0.75``) and shrinks to a quarter of the step after a
+    poor or rejected one. Near a regular assembly the full Newton step ``x = -J^-1 r`` (one LU of
+    the square ``J``, not of ``J^T J``, so an ill-conditioned ``J`` is not squared) is inside the
+    region and accepted, so the convergence is quadratic; far away the steps are cut to the region
+    and bent towards steepest descent, so the iteration does not diverge.
+
+    status 0 converged, 1 too many iterations, 2 stalled (the trust region shrank to nothing: no
+    assembly near the guess, a singular one, or a tolerance below the rounding level), 3 zero leg.
     """
     r = np.empty(6)
     J = np.empty((6, 6))
     r_new = np.empty(6)
     J_new = np.empty((6, 6))
+    W = np.empty((6, 6))
     perm = np.empty(6, dtype=np.int64)
-    x = np.empty(6)
+    xn = np.empty(6)
+    neg_r = np.empty(6)
+    g = np.empty(6)
+    Jg = np.empty(6)
+    step = np.empty(6)
+    R_new = np.empty((3, 3))
+    p_new = np.empty(3)
     if not _fast_residual(target, p, R, A, B, L, r, J):
         return p, R, np.abs(r).max(), 0, 3
-    mu = 1e-12
+    scale = L
+    for a in range(6):
+        scale = max(scale, target[a])
+    delta = L
+    delta_max = 4.0 * scale
+    delta_min = 1e-15 * scale
+    cost = np.sum(r * r)
     for it in range(max_iterations):
         err = np.abs(r).max()
         if err <= tol:
             return p, R, err, it, 0
-        H = np.zeros((6, 6))
-        g = np.zeros(6)
         for a in range(6):
+            s = 0.0
             for i in range(6):
-                g[a] += J[i, a] * r[i]
-                for c in range(6):
-                    H[a, c] += J[i, a] * J[i, c]
-        cost = np.sum(r * r)
-        while True:
-            Hd = H.copy()
+                s += J[i, a] * r[i]
+            g[a] = s
+        for i in range(6):
+            s = 0.0
             for a in range(6):
-                Hd[a, a] += mu
-            _, ratio = lu(Hd, 6, perm)
-            if ratio > 0.0:  # no zero pivot (else no step: rejected like a non-decreasing one)
-                lu_solve(Hd, 6, perm, g, x)
-                step = -x
-                R_new = np.empty((3, 3))
-                exp_left(step[:3] / L, R, R_new)
-                p_new = p + step[3:]
-                ok = _fast_residual(target, p_new, R_new, A, B, L, r_new, J_new)
-                if ok and np.sum(r_new * r_new) < cost:
-                    mu = max(mu * 0.1, 1e-15)
+                s += J[i, a] * g[a]
+            Jg[i] = s
+        gg = np.sum(g * g)
+        jgjg = np.sum(Jg * Jg)
+        if gg == 0.0:
+            return p, R, err, it, 2
+        W[:, :] = J
+        _, ratio = lu(W, 6, perm)
+        newton_ok = ratio > 0.0
+        if newton_ok:
+            for i in range(6):
+                neg_r[i] = -r[i]
+            lu_solve(W, 6, perm, neg_r, xn)
+            newton_ok = np.all(np.isfinite(xn))
+        while True:
+            length = _dogleg(xn, newton_ok, g, gg, jgjg, delta, step)
+            pred = 0.0
+            for i in range(6):
+                s = r[i]
+                for a in range(6):
+                    s += J[i, a] * step[a]
+                pred += s * s
+            pred = cost - pred
+            exp_left(step[:3] / L, R, R_new)
+            for c in range(3):
+                p_new[c] = p[c] + step[3 + c]
+            ok = _fast_residual(target, p_new, R_new, A, B, L, r_new, J_new)
+            cost_new = np.sum(r_new * r_new)
+            if ok and math.isfinite(cost_new) and pred > 0.0 and cost_new < cost:
+                rho = (cost - cost_new) / pred
+                if rho > 1e-4:
+                    if rho > 0.75:
+                        delta = min(max(delta, 2.0 * length), delta_max)
+                    elif rho < 0.25:
+                        delta = 0.25 * length
                     break
-            mu *= 10.0
-            if mu > 1e6:
+            delta = 0.25 * length
+            if delta < delta_min:
                 return p, R, err, it + 1, 2
-        p, R = p_new, R_new
-        r[:] = r_new
-        J[:, :] = J_new
+        p, p_new = p_new, p
+        R, R_new = R_new, R
+        r, r_new = r_new, r
+        J, J_new = J_new, J
+        cost = cost_new
     err = np.abs(r).max()
     return p, R, err, max_iterations, 0 if err <= tol else 1

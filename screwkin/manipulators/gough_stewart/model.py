@@ -103,6 +103,40 @@ def _divide(v: Any, s: Any) -> Any:
     return v / s if is_symbolic(v, s) else v / s[..., None]
 
 
+#: Most isolated assemblies a 6-6 Gough-Stewart platform can have (complex count of the general
+#: case: Raghavan 1993, Ronga-Vust 1995, Lazard); :meth:`GoughStewart.forward_kinematics_all`
+#: stops once it has found this many.
+MAX_ASSEMBLIES = 40
+#: Largest ``n_starts`` of :meth:`GoughStewart.forward_kinematics_all` (bounds its run time).
+MAX_STARTS = 1_000_000
+#: Largest ``max_iterations`` of the forward kinematics.
+MAX_ITERATIONS = 100_000
+#: Relative rounding level of a leg-length residual (a few ulps of the longest leg).
+_ROUNDING = 64 * np.finfo(float).eps
+
+
+def _check_solver_settings(tolerance: Any, max_iterations: Any) -> None:
+    """Refuse a tolerance that is not a positive finite number and an iteration count outside
+    ``[1, MAX_ITERATIONS]`` (with :class:`InvalidInputError` naming the argument)."""
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)):
+        raise InvalidInputError(
+            "tolerance", f"expected a positive number in metres, got {tolerance!r}"
+        )
+    if not (math.isfinite(float(tolerance)) and float(tolerance) > 0):
+        raise InvalidInputError(
+            "tolerance",
+            f"must be a positive finite residual in metres (e.g. 1e-12), got {tolerance!r}",
+        )
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)):
+        raise InvalidInputError(
+            "max_iterations", f"expected a positive integer, got {max_iterations!r}"
+        )
+    if not 1 <= int(max_iterations) <= MAX_ITERATIONS:
+        raise InvalidInputError(
+            "max_iterations", f"must be in [1, {MAX_ITERATIONS}], got {max_iterations!r}"
+        )
+
+
 def _validated_lengths(lengths: Any) -> np.ndarray:
     arr = finite_array(lengths, (6,), "lengths", "6 leg lengths in metres")
     if np.any(arr <= 0):
@@ -426,12 +460,15 @@ class GoughStewart:
         tolerance: float = 1e-12,
         max_iterations: int = 50,
     ) -> Pose:
-        """The assembly with leg lengths ``lengths`` reached by damped Newton from ``guess``.
+        """The assembly with leg lengths ``lengths`` reached by trust-region Newton from ``guess``.
 
-        Levenberg-Marquardt on ``l(pose) - lengths`` with the step a platform twist applied as a
-        left increment (``R <- exp([dw]x) R``, ``p <- p + dv``); the angular columns are scaled
-        by ``L`` for conditioning. From a guess near an assembly it converges quadratically to
-        that assembly, which keeps the assembly mode.
+        Newton on ``l(pose) - lengths`` with the step a platform twist applied as a left increment
+        (``R <- exp([dw]x) R``, ``p <- p + dv``; the angular part scaled by ``L`` for
+        conditioning), globalised by Powell's dogleg trust region (see
+        :func:`._compiled.fast_fk`). Near a regular assembly the full Newton step is taken, so the
+        convergence is quadratic however ill-conditioned the Jacobian (a condition number of
+        ``1e5`` costs nothing but the ``cond * residual`` accuracy of the pose); the trust region
+        keeps far guesses from jumping to another assembly mode.
 
         Parameters
         ----------
@@ -440,18 +477,21 @@ class GoughStewart:
         guess
             One numeric pose.
         tolerance
-            Convergence threshold on ``max_i |l_i(pose) - lengths_i|``, metres.
+            Convergence threshold on ``max_i |l_i(pose) - lengths_i|``, metres; positive (a
+            tolerance below the rounding level, about ``1e-16 max(lengths)``, cannot be met).
         max_iterations
-            Newton iterations allowed.
+            Newton iterations allowed (at least 1).
 
         Raises
         ------
         InvalidInputError
-            On bad lengths (shape, NaN, non-positive) or a bad guess.
+            On bad lengths (shape, NaN, non-positive), a bad guess, a tolerance that is not
+            positive and finite, or ``max_iterations < 1``.
         ForwardKinematicsError
             If the iteration does not converge (no assembly nearby, or a singular path).
         """
         target = _validated_lengths(lengths)
+        _check_solver_settings(tolerance, max_iterations)
         guess = single_numeric(guess, "forward_kinematics")
         p, R = self._solve(
             target, guess.position.copy(), guess.rotation.copy(), tolerance, max_iterations
@@ -486,19 +526,25 @@ class GoughStewart:
             "forward_kinematics_all",
             3: "forward kinematics reached a pose with a zero-length leg; try another guess",
         }[int(status)]
+        if status == 2 and err <= _ROUNDING * float(target.max()):
+            reason = (
+                f"forward kinematics reached the rounding level (residual {err:.3g} m) without "
+                f"meeting tolerance {tolerance:g} m; use a tolerance above "
+                f"{_ROUNDING * float(target.max()):.1g} m"
+            )
         raise ForwardKinematicsError(reason, float(err), int(iterations))
 
     def forward_kinematics_all(
         self,
         lengths: Any,
-        n_starts: int = 200,
+        n_starts: int = 1000,
         seed: int = 0,
         *,
         tolerance: float = 1e-12,
-        max_iterations: int = 60,
+        max_iterations: int = 1000,
         distinct: float = 1e-7,
     ) -> list[Pose]:
-        """All distinct assemblies found by damped Newton from ``n_starts`` random guesses.
+        """All distinct assemblies found by trust-region Newton from ``n_starts`` random guesses.
 
         Starting orientations are uniform rotation vectors in the ball of radius pi; starting
         positions are uniform in a box centred on the base centroid, ``+-max(lengths)`` wide
@@ -506,14 +552,28 @@ class GoughStewart:
         same when positions differ by less than ``distinct`` metres and rotations by less than
         ``distinct`` (max entry). Returned highest ``z`` first.
 
+        The search stops early once :data:`MAX_ASSEMBLIES` (40) distinct assemblies are found: a
+        6-6 Gough-Stewart platform has at most 40 isolated assemblies, real or complex (the
+        generic root count bounds every instance), so none can be missing then. This is a
+        multi-start search, not a polynomial-continuation solver: with fewer than 40 found it
+        cannot prove that none is missing. The defaults find all 40 real assemblies of
+        Dietmaier's (1998) 40-real-solution geometry (``tests/test_fk_robust.py``, five seeds).
+
         Raises
         ------
+        InvalidInputError
+            On bad lengths, ``n_starts < 1`` or bad solver settings.
         ForwardKinematicsError
             If no start converges (the lengths probably have no assembly).
         """
         target = _validated_lengths(lengths)
-        if int(n_starts) < 1:
+        _check_solver_settings(tolerance, max_iterations)
+        if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
             raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
+        if not 1 <= int(n_starts) <= MAX_STARTS:
+            raise InvalidInputError(
+                "n_starts", f"must be an integer in [1, {MAX_STARTS}], got {n_starts!r}"
+            )
         rng = np.random.default_rng(seed)
         centre = self.base_points.mean(axis=0)
         reach = float(target.max())
@@ -533,6 +593,8 @@ class GoughStewart:
                 for pf, Rf in found
             ):
                 found.append((p, R))
+                if len(found) == MAX_ASSEMBLIES:
+                    break
         if not found:
             raise ForwardKinematicsError(
                 f"none of {n_starts} random starts converged: the leg lengths probably have no "
