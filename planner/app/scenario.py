@@ -48,6 +48,7 @@ cannot reach or that already breaks its limits.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -69,6 +70,7 @@ from ..limits import (
     SingularityMargin,
 )
 from ..limits.limit_set import LimitSet
+from ..sizes import MAX_KNOTS, MAX_RATE_HZ
 from .toml_table import MAX_LENGTH_M, MISSING, TomlTable, in_unit, type_name
 
 __all__ = [
@@ -92,6 +94,15 @@ SCENARIOS_ENV = "SCREWPLAN_SCENARIOS"
 
 _OBJECTIVES = ("time", "effort", "margin")
 _SOLVERS = ("osqp", "daqp", "proxqp", "quadprog", "clarabel", "highs", "piqp", "cvxopt")
+#: The Python module each QP solver needs (checked at load, without importing it).
+_SOLVER_MODULES = {"proxqp": "proxsuite", "highs": "highspy"}
+#: Upper bounds of the size keys (they set array and problem sizes; see :mod:`planner.sizes`).
+MAX_PATH_SAMPLES = 5000
+MAX_DURATION_S = 3600.0
+MAX_SETTLE_S = 60.0
+#: Default of ``[controller] tracking_tolerance_m``: the largest closed-loop position error
+#: ``track`` accepts before it exits 1 (1 cm; the shipped scenarios track to about 1 mm).
+TRACKING_TOLERANCE_M = 0.01
 
 
 # --------------------------------------------------------------------------------------------
@@ -345,7 +356,9 @@ class ControllerSettings:
     ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): how fast a margin
     may approach its bound, ``dm/dt >= -barrier_gain (m - m_min)``; ``motor_lag`` (s, 0 for none);
     ``noise_position`` (m) and ``noise_orientation`` (rad): standard deviations of the measurement
-    noise; ``settle``: extra time simulated after the trajectory ends (s); ``seed`` of the noise.
+    noise; ``settle``: extra time simulated after the trajectory ends (s); ``seed`` of the noise;
+    ``tracking_tolerance`` (m): the largest position tracking error ``screwplan track`` accepts
+    (exit code 1 above it).
     """
 
     rate: float = 500.0
@@ -358,6 +371,7 @@ class ControllerSettings:
     noise_orientation: float = 0.0
     settle: float = 0.2
     seed: int = 0
+    tracking_tolerance: float = TRACKING_TOLERANCE_M
 
 
 @dataclass(frozen=True)
@@ -636,7 +650,7 @@ def _bounds(t: TomlTable) -> PlatformBounds:
 
 def _fixed_path(t: TomlTable) -> FixedPath:
     shape = t.string("shape", choices=("circle", "polyline"))
-    samples = t.integer("samples", 100, low=10)
+    samples = t.integer("samples", 100, low=10, high=MAX_PATH_SAMPLES)
     if shape == "circle":
         center = t.array("center_m", (3,), unit="m")
         radius = _length(t, "radius_m")
@@ -710,9 +724,11 @@ def _planner(t: TomlTable | None) -> PlannerSettings:
         return PlannerSettings()
     d = PlannerSettings()
     s = PlannerSettings(
-        knots=t.integer("knots", d.knots, low=4),
+        knots=t.integer("knots", d.knots, low=4, high=MAX_KNOTS),
         objective=t.string("objective", d.objective, choices=_OBJECTIVES),
-        duration=t.number("duration_s", None, low=0.0, low_open=True, unit="s"),
+        duration=t.number(
+            "duration_s", None, low=0.0, low_open=True, high=MAX_DURATION_S, unit="s"
+        ),
         effort_weight=t.number("effort_weight", d.effort_weight, low=0.0),
         margin_weight=t.number("margin_weight", d.margin_weight, low=0.0),
     )
@@ -729,8 +745,8 @@ def _controller(t: TomlTable | None) -> ControllerSettings:
     positive = dict(low=0.0, low_open=True)
     nonneg = dict(low=0.0)
     s = ControllerSettings(
-        rate=t.number("rate_hz", d.rate, high=1e5, unit="Hz", **positive),
-        solver=t.string("solver", d.solver, choices=_SOLVERS),
+        rate=t.number("rate_hz", d.rate, high=MAX_RATE_HZ, unit="Hz", **positive),
+        solver=_solver(t, d.solver),
         position_gain=t.number("position_gain_per_s", d.position_gain, unit="1/s", **positive),
         orientation_gain=t.number(
             "orientation_gain_per_s", d.orientation_gain, unit="1/s", **positive
@@ -741,11 +757,28 @@ def _controller(t: TomlTable | None) -> ControllerSettings:
         noise_orientation=t.number(
             "noise_orientation_rad", d.noise_orientation, unit="rad", **nonneg
         ),
-        settle=t.number("settle_s", d.settle, unit="s", **nonneg),
-        seed=t.integer("seed", d.seed, low=0),
+        settle=t.number("settle_s", d.settle, high=MAX_SETTLE_S, unit="s", **nonneg),
+        seed=t.integer("seed", d.seed, low=0, high=2**63 - 1),
+        tracking_tolerance=t.number(
+            "tracking_tolerance_m", d.tracking_tolerance, high=1.0, unit="m", **positive
+        ),
     )
     t.finish()
     return s
+
+
+def _solver(t: TomlTable, default: str) -> str:
+    """``controller.solver``: a known name whose Python package is installed (checked with
+    ``importlib.util.find_spec``, without the import)."""
+    name = t.string("solver", default, choices=_SOLVERS)
+    module = _SOLVER_MODULES.get(name, name)
+    if importlib.util.find_spec(module) is None:
+        raise t.error(
+            "solver",
+            f"QP solver {name!r} is not installed (no Python module {module!r}); install it "
+            "(e.g. pip install qpsolvers[" + name + "]) or use 'osqp'",
+        )
+    return name
 
 
 def _output(t: TomlTable | None) -> OutputSettings:
@@ -753,7 +786,12 @@ def _output(t: TomlTable | None) -> OutputSettings:
         return OutputSettings()
     s = OutputSettings(
         sample_rate=t.number(
-            "sample_rate_hz", OutputSettings.sample_rate, low=0, low_open=True, high=1e5, unit="Hz"
+            "sample_rate_hz",
+            OutputSettings.sample_rate,
+            low=0,
+            low_open=True,
+            high=MAX_RATE_HZ,
+            unit="Hz",
         )
     )
     t.finish()
@@ -835,6 +873,9 @@ def _bind(path: Path, limits: MotorLimits, n_motors: int) -> MotorLimits:
 def check_scenario_poses(scenario: Scenario) -> None:
     """Check that the task's poses are reachable and hold the limits and the margin.
 
+    A pose at or below the base plane (:func:`_base_height`) is refused too: it is reachable
+    (the mirror assembly) but not a pose of the robot as built.
+
     Raises
     ------
     ScenarioError
@@ -857,8 +898,25 @@ def check_scenario_poses(scenario: Scenario) -> None:
         named.append(("task.start", task.start.to_pose()))
         named += [(f"task.waypoints[{i}]", w.to_pose()) for i, w in enumerate(task.waypoints)]
         named.append(("task.goal", task.goal.to_pose()))
+    floor = _base_height(scenario, model)
     for key, pose in named:
+        if float(pose.position[2]) <= floor:
+            raise ScenarioError(
+                path,
+                key,
+                f"the platform is at z = {float(pose.position[2]):.4g} m, not above the base "
+                f"(z = {floor:.4g} m): that assembly is the mirror image below the base plane; "
+                "give positions with z above the base",
+            )
         _check_pose(scenario, model, key, pose)
+
+
+def _base_height(scenario: Scenario, model: Any) -> float:
+    """Height of the base plane, m: the feet's plane ``z = 0`` of a Tsai-Tahmasebi robot, the
+    mean height of the base joints of a Gough-Stewart one."""
+    if isinstance(scenario.robot, GoughStewartSpec):
+        return float(np.mean(model.base_points[:, 2]))
+    return 0.0
 
 
 def _check_pose(scenario: Scenario, model: Any, key: str, pose: Pose) -> None:

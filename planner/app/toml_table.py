@@ -148,7 +148,9 @@ class TomlTable:
             raise self.error(key, f"must be in {interval}{in_unit(unit)}, got {x:g}{hint}")
         return x
 
-    def integer(self, key: str, default: Any = MISSING, *, low: int | None = None) -> Any:
+    def integer(
+        self, key: str, default: Any = MISSING, *, low: int | None = None, high: int | None = None
+    ) -> Any:
         x = self.raw(key, default, hint="an integer")
         if key not in self.data:
             return x
@@ -156,6 +158,8 @@ class TomlTable:
             raise self.error(key, f"expected an integer, got {type_name(x)}")
         if low is not None and x < low:
             raise self.error(key, f"must be at least {low}, got {x}")
+        if high is not None and x > high:
+            raise self.error(key, f"must be at most {high}, got {x:.4g}")
         return x
 
     def string(self, key: str, default: Any = MISSING, *, choices: tuple[str, ...] = ()) -> Any:

@@ -38,6 +38,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InvalidStateError
 from ..limits import LimitSet
+from ..sizes import check_simulation
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -222,6 +223,7 @@ def simulate(
         duration = float(trajectory_or_target.duration)
     if not (math.isfinite(duration) and duration > 0):
         raise InvalidStateError("duration", f"must be positive, got {duration!r}")
+    check_simulation(duration, dt)
     if pose0 is None:
         if is_target:
             raise InvalidStateError("pose0", "a fixed target needs a start pose")

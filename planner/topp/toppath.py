@@ -69,6 +69,7 @@ from screwkin.pose import Pose
 
 from ..errors import InfeasibleProblemError, InvalidLimitsError, LimitViolationError
 from ..limits import MotorLimits, SingularityMargin
+from ..sizes import check_gridpoints
 from ..trajectory.path import PathTiming, SplinePath
 from ..trajectory.result import PathTrajectory
 from ._core import backward_pass, forward_pass
@@ -562,6 +563,7 @@ def time_optimal_along_path(
     """
     if not isinstance(limits, MotorLimits):
         raise InvalidLimitsError("limits", f"expected a MotorLimits, got {type(limits).__name__}")
+    check_gridpoints(gridpoints, poses)
     if limits.jerk is not None:
         raise InvalidLimitsError(
             "jerk",

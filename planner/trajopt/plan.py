@@ -40,6 +40,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InfeasibleProblemError, LimitViolationError
 from ..limits import FootDisk, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..sizes import check_knots
 from ..trajectory.result import KnotTrajectory
 from ..trajectory.verification import LimitCheck, check_trajectory
 from ._compiled import compiler
@@ -302,6 +303,7 @@ def plan_trajectory(
     InvalidInputError
         On malformed arguments.
     """
+    check_knots(knots)
     options = options or PlanOptions()
     problem = _state_problem(
         model, start, goal, limits, margin, waypoints, objective, duration, bounds
