@@ -22,6 +22,7 @@ __all__ = [
     "err",
     "output_dir",
     "slug",
+    "unique_slugs",
 ]
 
 EXIT_OK = 0
@@ -48,8 +49,28 @@ def console(stderr: bool = False) -> Any:
 
 
 def slug(name: str, fallback: str = "scenario") -> str:
-    """``name`` as a folder name: runs of other characters than ``A-Za-z0-9_.-`` become ``-``."""
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or fallback
+    """``name`` as a safe folder name: runs of other characters than ``A-Za-z0-9_.-`` become
+    ``-``, leading and trailing ``-`` and ``.`` are dropped (so no ``.``, ``..`` or hidden
+    name), at most 100 characters; ``fallback`` when nothing is left. Never a path component
+    other than a plain name."""
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)[:100].strip("-.")
+    return s or fallback
+
+
+def unique_slugs(names: list[str], fallback: str = "scenario") -> list[str]:
+    """:func:`slug` of each name, made unique by ``-2``, ``-3``, ... suffixes (case-insensitive,
+    so the folders stay apart on case-insensitive file systems too), in order."""
+    seen: set[str] = set()
+    out = []
+    for name in names:
+        base = slug(name, fallback)
+        s, k = base, 1
+        while s.lower() in seen:
+            k += 1
+            s = f"{base}-{k}"
+        seen.add(s.lower())
+        out.append(s)
+    return out
 
 
 def output_dir(out: Path) -> Path:

@@ -10,8 +10,13 @@
     screwplan list                            the shipped scenarios
     screwplan sweep SWEEP [-o DIR]            a design sweep on Dask (planner.app.sweep_cli)
 
-Exit codes: 0 done; 1 planning or tracking failed (the reason is printed); 2 bad input (a
-scenario file or an argument; the message names the file and the key), never with a traceback.
+Exit codes: 0 done; 1 planning or tracking failed, or the closed loop missed
+``[controller] tracking_tolerance_m`` (the reason is printed); 2 bad input (a scenario file or an
+argument; the message names the file and the key) or an unusable environment (unwritable output
+folder, full disk, missing QP solver), in one line, never with a traceback; 130 interrupted.
+
+Outputs are written atomically (:class:`planner.app.atomic.OutputSet`): an interrupted or failed
+run leaves the previous outputs complete, a finished one replaces them all.
 
 The shipped scenarios are found in ``<repository>/scenarios`` next to the ``planner`` package
 (an editable install from the repository) or in ``$SCREWPLAN_SCENARIOS``.
@@ -27,9 +32,20 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ._cli_common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, BadInputError, err, output_dir, slug
+from ..errors import InvalidArgumentError, ScenarioError
+from ..sizes import MAX_EXPORT_SAMPLES, MAX_RATE_HZ, check_allocation
+from ._cli_common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    BadInputError,
+    err,
+    output_dir,
+    slug,
+    unique_slugs,
+)
 from ._cli_common import console as _console
+from .atomic import OutputSet, describe_os_error
 from .report import ScenarioResult, dump_json
 
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
@@ -115,8 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         err(f"bad input: {exc}")
         return EXIT_USAGE
     except KeyboardInterrupt:
-        err("interrupted")
+        err("interrupted; the previous outputs are unchanged")
         return 130
+    except OSError as exc:  # the file system (outputs): unusable environment
+        err(f"cannot write: {describe_os_error(exc)}")
+        return EXIT_USAGE
     except Exception as exc:
         if is_failure(exc):
             err(f"failed: {type(exc).__name__}: {exc}")
@@ -217,21 +236,31 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     scenario = _load(args.scenario, args.quick)
     rate = args.rate if args.rate is not None else scenario.output.sample_rate
-    if not (np.isfinite(rate) and rate > 0):
-        raise BadInputError(f"--rate: must be a positive rate in Hz, got {rate}")
+    if not (np.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
+        raise BadInputError(f"--rate: must be a rate in (0, {MAX_RATE_HZ:g}] Hz, got {rate}")
     out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
-    with console.status(f"planning {scenario.name}"):
-        plan = plan_scenario(scenario)
-    smp = plan.sample if rate == CHECK_RATE else plan.trajectory.sample_at_rate(rate)
-    plan.trajectory.to_csv(out / "trajectory.csv", rate, sample=smp)
-    plan.trajectory.to_npz(out / "trajectory.npz", rate, sample=smp)
-    files = [out / "trajectory.csv", out / "trajectory.npz"]
-    if not args.no_plots:
-        files += _plan_plots(out, scenario, plan)
-    result = result_of(scenario, plan)
-    result.files = [f.name for f in files]
-    dump_json(result.to_dict(), out / "plan.json")
+    with OutputSet(out) as staged:  # an unwritable folder fails here, before planning
+        with console.status(f"planning {scenario.name}"):
+            plan = plan_scenario(scenario)
+        try:  # 7 columns of float64 per sample, in the sample, the CSV text and the NPZ
+            check_allocation(
+                f"--rate {rate:g} Hz over {plan.trajectory.duration:.4g} s",
+                plan.trajectory.duration * rate + 1,
+                400,
+                MAX_EXPORT_SAMPLES,
+            )
+        except InvalidArgumentError as exc:
+            raise BadInputError(str(exc)) from None
+        smp = plan.sample if rate == CHECK_RATE else plan.trajectory.sample_at_rate(rate)
+        plan.trajectory.to_csv(staged.path("trajectory.csv"), rate, sample=smp)
+        plan.trajectory.to_npz(staged.path("trajectory.npz"), rate, sample=smp)
+        files = [staged.path("trajectory.csv"), staged.path("trajectory.npz")]
+        if not args.no_plots:
+            files += _plan_plots(staged.root, scenario, plan)
+        result = result_of(scenario, plan)
+        result.files = [f.name for f in files]
+        dump_json(result.to_dict(), staged.path("plan.json"))
     _print_summary(console, [result], f"screwplan plan: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and plan.json to {out}")
     if plan.violations:
@@ -246,36 +275,47 @@ def _cmd_track(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario, args.quick)
     out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
-    with console.status(f"planning {scenario.name}"):
-        plan = plan_scenario(scenario)
-    with console.status(f"tracking {scenario.name} in closed loop"):
-        track = track_scenario(scenario, plan)
-    np.savez(
-        out / "tracking.npz",
-        times=track.times,
-        q=track.q,
-        position_error=track.position_error,
-        orientation_error=track.orientation_error,
-        tick_times=track.tick_times,
-    )
-    files = [out / "tracking.npz"]
-    if not args.no_plots:
-        files += _plan_plots(out, scenario, plan)
-        files += _track_plots(out, scenario, track)
-    result = result_of(scenario, plan, track)
-    result.files = [f.name for f in files]
-    dump_json(result.to_dict(), out / "track.json")
+    with OutputSet(out) as staged:  # an unwritable folder fails here, before planning
+        with console.status(f"planning {scenario.name}"):
+            plan = plan_scenario(scenario)
+        with console.status(f"tracking {scenario.name} in closed loop"):
+            try:
+                track = track_scenario(scenario, plan)
+            except InvalidArgumentError as exc:  # too many ticks for the rate and settle time
+                raise BadInputError(f"controller.rate_hz / controller.settle_s: {exc}") from None
+        np.savez(
+            staged.path("tracking.npz"),
+            times=track.times,
+            q=track.q,
+            position_error=track.position_error,
+            orientation_error=track.orientation_error,
+            tick_times=track.tick_times,
+        )
+        files = [staged.path("tracking.npz")]
+        if not args.no_plots:
+            files += _plan_plots(staged.root, scenario, plan)
+            files += _track_plots(staged.root, scenario, track)
+        result = result_of(scenario, plan, track)
+        result.files = [f.name for f in files]
+        dump_json(result.to_dict(), staged.path("track.json"))
     _print_summary(console, [result], f"screwplan track: {scenario.name}")
     console.print(f"wrote {', '.join(result.files)} and track.json to {out}")
+    code = EXIT_OK
     if track.violations:
         err("the closed loop broke hard limits: " + "; ".join(track.violations[:10]))
-        return EXIT_FAILED
-    return EXIT_OK
+        code = EXIT_FAILED
+    tolerance = scenario.controller.tracking_tolerance
+    worst = float(np.max(track.position_error)) if len(track.position_error) else 0.0
+    if not worst <= tolerance:
+        err(
+            f"tracking error {1e3 * worst:.3g} mm exceeds [controller] tracking_tolerance_m = "
+            f"{tolerance:g} m ({1e3 * tolerance:.3g} mm)"
+        )
+        code = EXIT_FAILED
+    return code
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .pipeline import analyze_scenario, singularity_map
-
     if args.resolution < 5 or args.resolution > 2001:
         raise BadInputError(
             f"--resolution: expected 5 to 2001 cells per side, got {args.resolution}"
@@ -283,6 +323,23 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario)
     out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
+    with OutputSet(out) as staged:
+        _, files, a = _analyze_into(staged, console, scenario, args)
+    console.print(
+        f"{scenario.name}: reachable {100 * a.reachable.mean():.1f}% "
+        f"({1e4 * a.reachable_area:.4g} cm²), singularity-free {100 * a.free_fraction:.1f}% "
+        f"({1e4 * a.free_area:.4g} cm²) of the {len(a.x)}x{len(a.y)} slice; wrote "
+        f"{', '.join(files)} and analysis.json to {out}"
+    )
+    return EXIT_OK
+
+
+def _analyze_into(
+    staged: OutputSet, console: Any, scenario: Any, args: argparse.Namespace
+) -> tuple[dict[str, Any], list[str], Any]:
+    from .pipeline import analyze_scenario, singularity_map
+
+    out = staged.root
     with console.status(f"mapping the workspace of {scenario.name}"):
         a = analyze_scenario(scenario, resolution=args.resolution)
         smap = singularity_map(scenario, resolution=args.resolution)
@@ -358,20 +415,10 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         "files": files,
     }
     dump_json(summary, out / "analysis.json")
-    console.print(
-        f"{scenario.name}: reachable {100 * a.reachable.mean():.1f}% "
-        f"({1e4 * a.reachable_area:.4g} cm²), singularity-free {100 * a.free_fraction:.1f}% "
-        f"({1e4 * a.free_area:.4g} cm²) of the {len(a.x)}x{len(a.y)} slice; wrote "
-        f"{', '.join(files)} and analysis.json to {out}"
-    )
-    return EXIT_OK
+    return summary, files, a
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from .pipeline import is_failure, plan_scenario, result_of, track_scenario
-    from .report import write_json, write_markdown
     from .scenario import shipped_scenarios
 
     paths = list(args.scenarios) or shipped_scenarios()
@@ -379,9 +426,30 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise BadInputError("no scenario files given and none shipped")
     scenarios = [_load(p, args.quick) for p in paths]  # bad input stops before any work
     out = _output_dir(args, DEFAULT_OUT)
+    with OutputSet(out) as staged:  # an unwritable folder fails here, before any work
+        results = _bench_into(staged, scenarios, args)
+    console = _console()
+    _print_summary(console, results, "screwplan bench")
+    console.print(f"report: {out / 'report.md'}, {out / 'report.json'}")
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        err(f"{r.name} failed: {r.reason}")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def _bench_into(
+    staged: OutputSet, scenarios: list[Any], args: argparse.Namespace
+) -> list[ScenarioResult]:
+    """Run the bench, writing every plot and report into the staged set (one folder per
+    scenario, named by :func:`unique_slugs` of the scenario names)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .pipeline import is_failure, plan_scenario, result_of, track_scenario
+    from .report import write_json, write_markdown
+
+    root = staged.root
     track = not args.no_track
     results: list[ScenarioResult] = []
-    console = _console()
     progress = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -390,10 +458,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         console=_console(stderr=True),
         transient=False,
     )
+    folders = unique_slugs([s.name for s in scenarios])
     with progress:
         task = progress.add_task("bench", total=len(scenarios))
-        for scenario in scenarios:
-            sub = out / slug(scenario.name)
+        for scenario, folder in zip(scenarios, folders, strict=True):
+            sub = root / folder
             sub.mkdir(exist_ok=True)
             plan = tr = error = None
             files: list[Path] = []
@@ -407,6 +476,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                     tr = track_scenario(scenario, plan)
                     if not args.no_plots:
                         files += _track_plots(sub, scenario, tr)
+            except OSError:
+                raise  # the file system, not the scenario: the whole set fails (exit 2)
             except Exception as exc:  # recorded; one broken scenario must not lose the run
                 if not is_failure(exc):
                     progress.console.print(
@@ -415,14 +486,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                     )
                 error = exc
             result = result_of(scenario, plan, tr, error)
-            result.files = [str(f.relative_to(out)) for f in files]
+            result.files = [f.relative_to(root).as_posix() for f in files]
             results.append(result)
             progress.advance(task)
         progress.update(task, description="bench")
     extra = {"quick": bool(args.quick), "tracking": track}
-    write_json(results, out / "report.json", extra={"options": extra})
+    write_json(results, root / "report.json", extra={"options": extra})
     notes = {"Options": f"quick={args.quick}, tracking={'on' if track else 'off'}"}
-    write_markdown(results, out / "report.md", extra=notes)
+    write_markdown(results, root / "report.md", extra=notes)
     if not args.no_plots:
         from . import plots
 
@@ -432,13 +503,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             [r.acceleration_ratio for r in results],
             [r.duration_s for r in results],
         )
-        plots.save(fig, out / "summary.png")
-    _print_summary(console, results, "screwplan bench")
-    console.print(f"report: {out / 'report.md'}, {out / 'report.json'}")
-    failed = [r for r in results if not r.ok]
-    for r in failed:
-        err(f"{r.name} failed: {r.reason}")
-    return EXIT_FAILED if failed else EXIT_OK
+        plots.save(fig, root / "summary.png")
+    return results
 
 
 def _print_summary(console: Any, results: list[ScenarioResult], title: str) -> None:
