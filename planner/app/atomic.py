@@ -164,3 +164,28 @@ class OutputSet:
                 ) from None
         finally:
             self.discard()
+
+
+@contextmanager
+def deferred_interrupt() -> Iterator[None]:
+    """Hold back Ctrl-C (``SIGINT``) in the body and raise :class:`KeyboardInterrupt` after it.
+
+    For a start-up that must not be cut in half (a Dask cluster: an interrupt while it starts
+    leaves half-built objects whose ``atexit`` hooks fail with a traceback). Unlike
+    :func:`deferred_signals` this installs a Python handler instead of blocking the signal, so
+    child processes started in the body do not inherit a blocked mask. Outside the main thread
+    the body simply runs.
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt

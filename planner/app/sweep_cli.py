@@ -70,7 +70,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .sweep import load_sweep
-    from .sweep_runner import run_sweep
+    from .sweep_runner import SweepExecutionError, run_sweep
 
     if args.workers is not None and args.workers < 1:
         raise BadInputError(f"--workers: expected a positive number of workers, got {args.workers}")
@@ -117,6 +117,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             err(f"the results so far are in {out}; rerun the same command to resume")
             raise
+        except SweepExecutionError as exc:  # no Dask, or the scheduler unusable: exit 2
+            raise BadInputError(str(exc)) from None
 
     rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
     stdout.print(

@@ -185,14 +185,22 @@ class ResultsFile:
                 fh.truncate(data.rfind(b"\n") + 1)
 
     def finished_ids(self) -> set[int]:
-        """Ids of the designs that have a complete row."""
-        return {int(r["design_id"]) for r in self._raw_rows()}
+        """Ids of the designs that have a complete row.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the file, the line and the column of a corrupted ``design_id`` cell.
+        """
+        return {_design_id(self.path, r) for r in self._raw_rows()}
 
     def _raw_rows(self) -> Iterator[dict[str, str]]:
         with self.path.open(newline="") as fh:
-            for row in csv.DictReader(fh):
+            reader = csv.DictReader(fh)
+            for row in reader:
                 if None in row or any(v is None for v in row.values()):
                     continue
+                row[_LINE] = str(reader.line_num)
                 yield row
 
     def append(self, rows: Sequence[dict[str, Any]]) -> None:
@@ -207,17 +215,45 @@ class ResultsFile:
             os.fsync(fh.fileno())
 
 
-def _parse(spec: SweepSpec, raw: dict[str, str]) -> dict[str, Any]:
+#: Key under which :meth:`ResultsFile._raw_rows` passes the line number of a row.
+_LINE = "\0line"
+
+
+def _corrupted(path: Path, raw: dict[str, str], column: str, expected: str) -> ScenarioError:
+    return ScenarioError(
+        str(path),
+        f"line {raw.get(_LINE, '?')}, column {column}",
+        f"corrupted cell {raw[column]!r} (expected {expected}); fix or delete that row to resume, "
+        "or rerun with --restart",
+    )
+
+
+def _design_id(path: Path, raw: dict[str, str]) -> int:
+    try:
+        value = int(raw["design_id"])
+    except ValueError:
+        raise _corrupted(path, raw, "design_id", "a non-negative integer") from None
+    if value < 0:
+        raise _corrupted(path, raw, "design_id", "a non-negative integer")
+    return value
+
+
+def _parse(spec: SweepSpec, raw: dict[str, str], path: Path = Path("results")) -> dict[str, Any]:
     row: dict[str, Any] = {}
     numeric = set(spec.parameter_names) | set(spec.score_names)
     for c in spec.columns:
         v = raw[c]
         if c == "design_id":
-            row[c] = int(v)
+            row[c] = _design_id(path, raw)
         elif c == "feasible":
+            if v not in ("true", "false"):
+                raise _corrupted(path, raw, c, "true or false")
             row[c] = v == "true"
         elif c in numeric:
-            row[c] = None if v == "" else float(v)
+            try:
+                row[c] = None if v == "" else float(v)
+            except ValueError:
+                raise _corrupted(path, raw, c, "a number or an empty cell") from None
         else:
             row[c] = v
     return row
@@ -225,10 +261,16 @@ def _parse(spec: SweepSpec, raw: dict[str, str]) -> dict[str, Any]:
 
 def read_table(spec: SweepSpec, path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The rows of a results CSV, typed (ints, bools, floats or ``None``), sorted by id; the
-    last row of a design wins if it appears twice."""
+    last row of a design wins if it appears twice.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the line and the column of a corrupted cell.
+    """
     by_id: dict[int, dict[str, Any]] = {}
     for raw in ResultsFile(Path(path), spec.columns)._raw_rows():
-        row = _parse(spec, raw)
+        row = _parse(spec, raw, Path(path))
         by_id[row["design_id"]] = row
     return [by_id[k] for k in sorted(by_id)]
 
@@ -415,22 +457,25 @@ def _run_dask(
     n_workers: int | None,
     processes: bool,
 ) -> None:
+    from .atomic import deferred_interrupt
+
     distributed = require_distributed()
     cluster = None
     try:
         if scheduler is None:
-            cluster = distributed.LocalCluster(
-                n_workers=n_workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=processes,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = distributed.Client(cluster)
+            with deferred_interrupt():  # Ctrl-C while it starts: close it, then stop
+                cluster = distributed.LocalCluster(
+                    n_workers=n_workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=processes,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+                client = distributed.Client(cluster)
         else:
             try:
                 client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise SweepExecutionError(
                     f"cannot reach the Dask scheduler at {scheduler!r} ({exc}); check the "
                     "address (e.g. tcp://host:8786) or run without --scheduler for a local cluster"
