@@ -78,6 +78,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         raise BadInputError(f"--batch-size: expected a positive integer, got {args.batch_size}")
     if args.serial and (args.scheduler or args.workers):
         raise BadInputError("--serial runs without Dask; drop --scheduler/--workers or --serial")
+    if args.scheduler:
+        _check_scheduler_address(args.scheduler)
     spec = load_sweep(args.sweep)
     out = output_dir(args.output or Path("screwplan-out") / f"sweep-{slug(spec.name, 'sweep')}")
 
@@ -134,6 +136,24 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         err("every design failed; see the error column of " + str(outcome.files["results"]))
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _check_scheduler_address(address: str) -> None:
+    """Refuse a malformed ``--scheduler`` address before any work (a ``tcp``/``tls`` address
+    needs a host and a port); without Dask installed the run itself reports that."""
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        return
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise BadInputError(
+            f"--scheduler {address!r}: not a scheduler address ({exc}); expected e.g. "
+            "tcp://host:8786"
+        ) from None
 
 
 def _plots(spec: Any, outcome: Any, out: Path) -> dict[str, Path]:
