@@ -270,6 +270,16 @@ def test_unwritable_output_folder_in_a_subprocess(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+def _interrupt_once_started(proc: subprocess.Popen[str], out: Path, delay: float) -> None:
+    """SIGINT ``delay`` s after the command opened its output set (its staging folder appeared)
+    or ended: an interrupt while Python still imports the packages is outside the contract."""
+    while proc.poll() is None and not list(out.glob(".screwplan-staging-*")):
+        time.sleep(0.02)
+    time.sleep(delay)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+
+
 def _consistent_plan_folder(out: Path) -> None:
     """Every file plan.json lists is there, complete: the CSV has as many rows as the NPZ."""
     doc = json.loads((out / "plan.json").read_text())
@@ -284,7 +294,7 @@ def _consistent_plan_folder(out: Path) -> None:
     assert not [p for p in out.iterdir() if p.name.startswith(".screwplan")]
 
 
-@pytest.mark.parametrize("delay", [0.5, 2.5, 4.0, 5.5])
+@pytest.mark.parametrize("delay", [0.0, 0.3, 1.0, 3.0])
 def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: float) -> None:
     out = tmp_path / "out"
     assert _cli("plan", str(FAST), "--quick", "--rate", "50", "-o", str(out)).returncode == 0
@@ -298,8 +308,7 @@ def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: fl
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(delay)  # anywhere in the run: the assertions hold for every moment
-    proc.send_signal(signal.SIGINT)
+    _interrupt_once_started(proc, out, delay)  # anywhere in the run: the assertions hold
     _, stderr = proc.communicate(timeout=300)
     assert "Traceback" not in stderr
     assert proc.returncode in (EXIT_OK, 130)
@@ -311,7 +320,7 @@ def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: fl
         assert now != old  # the new set (another rate) replaced the old one
 
 
-@pytest.mark.parametrize("delay", [1.0, 6.0])
+@pytest.mark.parametrize("delay", [0.0, 2.0])
 def test_sigint_during_bench_leaves_reports_matching_plots(tmp_path: Path, delay: float) -> None:
     out = tmp_path / "out"
     args = ["bench", str(FAST), str(FAST), "--quick", "--no-track", "-o", str(out)]
@@ -332,8 +341,7 @@ def test_sigint_during_bench_leaves_reports_matching_plots(tmp_path: Path, delay
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(delay)
-    proc.send_signal(signal.SIGINT)
+    _interrupt_once_started(proc, out, delay)
     _, stderr = proc.communicate(timeout=300)
     assert "Traceback" not in stderr and proc.returncode in (EXIT_OK, 130)
     now = _snapshot(out)
