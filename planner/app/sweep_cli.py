@@ -70,7 +70,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .sweep import load_sweep
-    from .sweep_runner import run_sweep
+    from .sweep_runner import SweepExecutionError, run_sweep
 
     if args.workers is not None and args.workers < 1:
         raise BadInputError(f"--workers: expected a positive number of workers, got {args.workers}")
@@ -78,6 +78,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         raise BadInputError(f"--batch-size: expected a positive integer, got {args.batch_size}")
     if args.serial and (args.scheduler or args.workers):
         raise BadInputError("--serial runs without Dask; drop --scheduler/--workers or --serial")
+    if args.scheduler:
+        _check_scheduler_address(args.scheduler)
     spec = load_sweep(args.sweep)
     out = output_dir(args.output or Path("screwplan-out") / f"sweep-{slug(spec.name, 'sweep')}")
 
@@ -117,6 +119,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             err(f"the results so far are in {out}; rerun the same command to resume")
             raise
+        except SweepExecutionError as exc:  # no Dask, or the scheduler unusable: exit 2
+            raise BadInputError(str(exc)) from None
 
     rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
     stdout.print(
@@ -132,6 +136,24 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         err("every design failed; see the error column of " + str(outcome.files["results"]))
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _check_scheduler_address(address: str) -> None:
+    """Refuse a malformed ``--scheduler`` address before any work (a ``tcp``/``tls`` address
+    needs a host and a port); without Dask installed the run itself reports that."""
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        return
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise BadInputError(
+            f"--scheduler {address!r}: not a scheduler address ({exc}); expected e.g. "
+            "tcp://host:8786"
+        ) from None
 
 
 def _plots(spec: Any, outcome: Any, out: Path) -> dict[str, Path]:

@@ -49,6 +49,7 @@ from screwkin.pose import Pose
 
 from ..errors import InvalidArgumentError
 from ..limits import MotorLimits, PlatformBounds, SingularityMargin
+from ..sizes import check_gridpoints
 from ..trajectory.path import SplinePath
 from ..trajectory.result import PathTrajectory
 from .certificate import DiscretisationBound, discretisation_bound
@@ -194,6 +195,7 @@ def time_optimal_along_path(
         No timing holds the limits (an empty controllable set), naming the stage.
     """
     _check_options(interior_checks, foot_polygon_sides, tolerance)
+    check_gridpoints(gridpoints, poses)
     limit_set = topp_limits(model, limits, margin, bounds)
     try:
         path = SplinePath(model, poses)
