@@ -270,6 +270,11 @@ def test_unwritable_output_folder_in_a_subprocess(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+#: Exit statuses of a run that got SIGINT: done before it arrived, 130 from the command's own
+#: handler, or killed by the signal when it arrives after ``main`` returned (interpreter exit).
+INTERRUPTED_OR_DONE = (EXIT_OK, 130, -signal.SIGINT)
+
+
 def _interrupt_once_started(proc: subprocess.Popen[str], out: Path, delay: float) -> None:
     """SIGINT ``delay`` s after the command opened its output set (its staging folder appeared)
     or ended: an interrupt while Python still imports the packages is outside the contract."""
@@ -311,7 +316,7 @@ def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: fl
     _interrupt_once_started(proc, out, delay)  # anywhere in the run: the assertions hold
     _, stderr = proc.communicate(timeout=300)
     assert "Traceback" not in stderr
-    assert proc.returncode in (EXIT_OK, 130)
+    assert proc.returncode in INTERRUPTED_OR_DONE
     _consistent_plan_folder(out)
     now = _snapshot(out)
     if proc.returncode == 130:
@@ -343,7 +348,7 @@ def test_sigint_during_bench_leaves_reports_matching_plots(tmp_path: Path, delay
     )
     _interrupt_once_started(proc, out, delay)
     _, stderr = proc.communicate(timeout=300)
-    assert "Traceback" not in stderr and proc.returncode in (EXIT_OK, 130)
+    assert "Traceback" not in stderr and proc.returncode in INTERRUPTED_OR_DONE
     now = _snapshot(out)
     if proc.returncode == 130:
         assert now == old
