@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from screwkin import _compiled as nk
-from screwkin.pose import exp_so3, orthonormality_error
+from screwkin.pose import exp_so3, log_so3, orthonormality_error
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
@@ -93,3 +93,46 @@ def test_rotation_error_matches_orthonormality_error(seed: int, noise: float) ->
     assert abs(nk.rotation_error(R) - orthonormality_error(R)) < 1e-14
     R[1, 2] = np.nan
     assert nk.rotation_error(R) == np.inf
+
+
+@given(
+    w=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+    angle=st.one_of(
+        st.floats(0, 1e-5), st.floats(1e-5, 3.0), st.floats(3.1, np.pi - 1e-9), st.just(np.pi)
+    ),
+)
+def test_log_so3_kernel_matches_log_so3(w: list[float], angle: float) -> None:
+    """The compiled SO(3) log (the controller's pose error) against screwkin.pose.log_so3, over
+    the three branches (series near 0, generic, axis from the symmetric part near pi)."""
+    v = np.asarray(w)
+    if np.linalg.norm(v) < 1e-6:
+        v = np.array([0.3, -0.2, 0.9])
+    v = v / np.linalg.norm(v) * angle
+    R = exp_so3(v)
+    out = np.empty(3)
+    nk.log_so3(R, out)
+    ref = log_so3(R)
+    np.testing.assert_allclose(out, ref, atol=1e-12)
+    if angle < np.pi - 1e-6:  # at pi the sign of the axis is a convention
+        np.testing.assert_allclose(out, v, atol=1e-9)
+
+
+@given(
+    d=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=8),
+    a=st.floats(0.1, 100.0),
+    dt=st.floats(1e-4, 1e-2),
+)
+def test_braking_kernel_is_the_root_of_the_stopping_distance(
+    d: list[float], a: float, dt: float
+) -> None:
+    """``braking(d)``: one tick at ``u`` then braking at ``a`` covers exactly ``|d|``."""
+    dd = np.asarray(d, dtype=float)
+    out = np.empty_like(dd)
+    nk.braking_into(dd, np.full_like(dd, a), dt, out)
+    u = np.abs(out)
+    np.testing.assert_allclose(u * dt + u * u / (2 * a), np.abs(dd), rtol=1e-9, atol=1e-15)
+    assert np.all(out[dd >= 0] >= 0) and np.all(out[dd < 0] <= 0)
+    mirror = np.empty_like(dd)
+    nk.braking_into(-dd, np.full_like(dd, a), dt, mirror)
+    np.testing.assert_array_equal(mirror, -out)
+    assert nk.braking(np.inf, a, dt) == np.inf and nk.braking(-np.inf, a, dt) == -np.inf

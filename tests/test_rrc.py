@@ -1,5 +1,5 @@
 """Tests of the QP resolved-rate controller (planner.control.rrc, planner.control.qp,
-planner.control._kernel)."""
+planner.control._kernel, planner.control.assembly)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import InvalidLimitsError, MotorLimits, SingularityMargin
-from planner.control._kernel import pose_error, rotation_log
+from planner.control._kernel import pose_error
 from planner.control.rrc import (
     ControllerGains,
     ResolvedRateController,
@@ -62,21 +62,6 @@ def test_braking_velocity_limits():
 
 
 # ---------------------------------------------------------------- kernel pieces
-
-
-@given(
-    w=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
-    angle=st.one_of(st.floats(0, 1e-5), st.floats(1e-5, 3.0), st.floats(3.1, math.pi)),
-)
-def test_rotation_log_kernel_matches_log_so3(w, angle):
-    w = np.asarray(w)
-    if np.linalg.norm(w) < 1e-6:
-        w = np.array([0.3, -0.2, 0.9])
-    w = w / np.linalg.norm(w) * angle
-    R = exp_so3(w)
-    out = np.empty(3)
-    rotation_log(R, out)
-    np.testing.assert_allclose(out, log_so3(R), atol=1e-12)
 
 
 def test_pose_error_kernel_matches_error_to(model, q_home):
@@ -307,8 +292,11 @@ class _Unreachable:
     n_motors = 6
     n_limbs = 3
 
-    def evaluate(self, pose, gradients=False):
+    def _fail(self, *args, **kwargs):
         raise UnreachablePoseError(0, "stand-in: never reachable")
+
+    inverse_kinematics = forward_kinematics = jacobians = _fail
+    inverse_margins = forward_margin = singularity = evaluate = _fail
 
 
 def test_kinematics_failure_gives_braking_fallback(q_home):
@@ -433,7 +421,10 @@ class _EvaluateOnly:
 
     def __init__(self, model):
         self._m = model
-        self.n_motors, self.n_limbs = model.n_motors, model.n_limbs
+        self.n_motors, self.n_limbs, self.n_feet = model.n_motors, model.n_limbs, model.n_feet
+        for name in ("inverse_kinematics", "forward_kinematics", "jacobians", "singularity"):
+            setattr(self, name, getattr(model, name))
+        self.inverse_margins, self.forward_margin = model.inverse_margins, model.forward_margin
 
     def evaluate(self, pose, gradients=False):
         return self._m.evaluate(pose, gradients=gradients, fast=False)

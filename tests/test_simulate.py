@@ -62,21 +62,23 @@ def test_motor_lag_is_the_exact_first_order_response(model, q_home):
     """A constant command through the lag: q(t) = q0 + u (t - tau (1 - exp(-t / tau)))."""
     tau = 0.01
 
-    class Constant:
-        dt = DT
-        limits = MotorLimits(1.0, 100.0)
-        margin = SingularityMargin(0.0, 0.0)
+    class Constant(ResolvedRateController):
+        """A controller that commands a constant velocity on axis 1."""
 
-        def __init__(self):
-            self.last = None
-
-        def step(self, q, pose, target, ff):
-            ctrl_last = type("R", (), {"status": "solved", "n_active": 0})
-            self.last = ctrl_last
+        def step(self, q, pose, target, feedforward=None):
             return np.array([0.0, 0.01, 0.0, 0.0, 0.0, 0.0])
 
+        @property
+        def last_status(self):
+            return "solved"
+
+        @property
+        def last_n_active(self):
+            return 0
+
     traj = Circle(r=0.0, duration=0.05)
-    res = simulate(model, Constant(), traj, motor_lag=tau)
+    ctrl = Constant(model, MotorLimits(1.0, 100.0), SingularityMargin(0.0, 0.0), DT)
+    res = simulate(model, ctrl, traj, motor_lag=tau)
     t = res.times
     expected = q_home[1] + 0.01 * (t - tau * (1 - np.exp(-t / tau)))
     np.testing.assert_allclose(res.q[:, 1], expected, atol=1e-15)

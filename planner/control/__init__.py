@@ -1,6 +1,6 @@
 """Resolved-rate control: the QP controller, its solver backends, closed-loop simulation."""
 
-from .rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights
+from .rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights, braking_velocity
 from .simulate import SimulationResult, simulate
 
 __all__ = [
@@ -9,5 +9,6 @@ __all__ = [
     "SimulationResult",
     "StepReport",
     "TaskWeights",
+    "braking_velocity",
     "simulate",
 ]

@@ -8,7 +8,12 @@ platform twist follows from the velocity relation ``J_x xdot = J_q qdot`` as
 
 .. math::  \\dot x = M u, \\qquad M = J_x^{-1} J_q ,
 
-which is well defined wherever the forward margin is positive (the barrier keeps it so). The
+which is well defined wherever the forward margin is positive (the barrier keeps it so). A robot
+with fewer than six degrees of freedom (:class:`~screwkin.manipulators.base.LowerMobility`, e.g.
+:class:`~screwkin.manipulators.ThreeRPS`: ``J_x`` is ``n_dof x 6``) has its twists reciprocal to
+its constraint wrenches, ``J_c xdot = 0`` (the wrench ``[f; m]`` gives the row ``[m; f]``); the
+square system ``[J_x; J_c] xdot = [J_q u; 0]`` gives ``M = [J_x; J_c]^{-1} [J_q; 0]``, ``6 x n``,
+whose range is the allowed twist space. The
 alternative, ``xdot`` as the variable with ``qdot = J_q^{-1} J_x xdot``, would turn every box into
 a dense row.
 
@@ -26,9 +31,21 @@ SO(3) x R^3 (:meth:`screwkin.pose.Pose.error_to`) and ``K = diag(k_R I_3, k_p I_
 is soft: its slack ``s = M u - xdot_d`` is eliminated analytically (the QP over ``(u, s)`` with
 ``s = M u - xdot_d`` and cost ``s^T W s / 2`` is the same problem with six more variables), so
 the QP is always feasible whatever the target; :attr:`StepReport.task_residual` reports ``s``.
+For a lower-mobility robot the task is a least-squares one in the allowed twist space: ``M u``
+can only reach the ``W``-orthogonal projection of ``xdot_d`` onto the range of ``M``, which
+near a reachable target is the pose error itself to first order (the error of two poses on the
+motion manifold is tangent to it), so the robot converges; the part of ``xdot_d`` it cannot
+follow (the parasitic motion a target off the manifold asks for) stays in the residual.
 
 Hard constraints (never slack)
 ------------------------------
+Every limit of the :class:`~planner.limits.LimitSet` lowers itself into the row kinds of
+:mod:`planner.limits.qp_rows` (its :meth:`~planner.limits.Limit.qp_rows`); the controller gathers
+them per kind (:class:`planner.control.assembly.RowPlan`) and assembles each kind in one compiled
+loop. A limit without a controller lowering (height, tilt, cone, jerk) or that the model cannot
+hold (foot limits without :class:`~screwkin.manipulators.base.PlanarFeet`) is refused at
+construction with :class:`~planner.errors.UnsupportedLimitError`.
+
 Tier 1, actuator limits (never relaxed; they always contain the previous command ``u_prev``):
 
 * velocity ``|u_j| <= v_j`` and acceleration ``|u_j - u_prev,j| <= a_j dt`` (boxes);
@@ -68,6 +85,10 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   approach ``m - m_min ~ exp(-gamma t / dt)`` within their acceleration limits (roughly
   ``barrier <~ a_max / v_max``); a barrier that is too stiff asks for braking the motors cannot
   do, and then it is relaxed (see below).
+* the platform speed ``|v_P| <= v_max`` (``PlatformBounds(speed_max=...)``) as the constant twist
+  rows ``|n_k . (M u)_{3:6}| <= v_max c`` of a polyhedron inscribed in the ball
+  (:func:`planner.limits.qp_rows.inscribed_polyhedron`; 16 rows, ``c = 0.923`` by default):
+  conservative, it gives away at most 7.7 % of the speed (at its vertices none).
 
 ``X = q + tau v_est`` is where the motors come to rest if the command is held at zero: with
 ``motor_lag = tau > 0`` the controller runs the first-order lag model ``v' = (u - v) / tau`` on its
@@ -98,10 +119,12 @@ Cost of a tick
 --------------
 :meth:`ResolvedRateController.step` allocates nothing but the command it returns: every
 per-tick array is a segment of buffers preallocated at construction, the assembly before the
-solve and the check after it are one compiled call each (:mod:`planner.control._kernel`), the
-kinematics come packed from the model's ``state_vector`` when it has one (else ``evaluate`` is
-packed), and :attr:`ResolvedRateController.last` builds its :class:`StepReport` from copies of
-the buffers only when it is read. A loop that needs only the status and the number of active
+solve and the check after it are one compiled call each (:mod:`planner.control._kernel`, one
+loop per row kind; the buffers' layout is :mod:`planner.control.layout`), the kinematics come
+packed from the model's ``state_vector`` when it is a
+:class:`~screwkin.manipulators.base.PackedState` (else ``evaluate`` is packed), and
+:attr:`ResolvedRateController.last` builds its :class:`StepReport` from copies of the buffers
+only when it is read. A loop that needs only the status and the number of active
 constraints each tick reads :attr:`~ResolvedRateController.last_status` and
 :attr:`~ResolvedRateController.last_n_active`, which count on the live buffers (one compiled
 call, no report).
@@ -110,21 +133,25 @@ call, no report).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
+from screwkin._compiled.braking import braking_into
 from screwkin.errors import ScrewkinError
+from screwkin.manipulators.base import LowerMobility, PackedState, ParallelManipulator
 from screwkin.pose import Pose
 
-from ..errors import InvalidLimitsError, InvalidStateError
-from ..limits import FootDisk, FootPolygon, MotorLimits, SingularityMargin
+from ..errors import InvalidArgumentError, InvalidLimitsError, InvalidStateError
+from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits.qp_rows import QPContext
 from . import _kernel as _k
-from .qp import DenseQP, OsqpSettings, QPBackend, make_backend, to_problem
-
-if TYPE_CHECKING:
-    import qpsolvers
+from .assembly import RowPlan
+from .layout import F, H, I, KinLayout, Q, S, TickLayout
+from .qp import DenseQP, OsqpSettings, QPBackend, make_backend
+from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, QPSnapshot, StepReport
+from .settings import ControllerGains, TaskWeights
 
 __all__ = [
     "ControllerGains",
@@ -138,8 +165,8 @@ __all__ = [
 LIMIT_TOLERANCE = 1e-9
 #: Relative back-off of the general rows sent to the solver.
 ROW_BACKOFF = 1e-6
-#: Tolerance for reporting a constraint as active.
-ACTIVE_TOLERANCE = 1e-7
+#: Twist coordinates of a wrench ``[f; m]``'s reciprocal row ``[m; f]``.
+_SWAP = np.array([3, 4, 5, 0, 1, 2])
 
 
 def braking_velocity(d: Any, a: Any, dt: float) -> Any:
@@ -149,206 +176,25 @@ def braking_velocity(d: Any, a: Any, dt: float) -> Any:
 
     the root of ``u dt + u^2 / (2 a) = d`` for ``d >= 0`` (one tick at ``u``, then braking at
     ``a``), mirrored for ``d < 0`` (beyond the limit: the result is negative, i.e. head back).
-    ``d`` in m (``inf`` allowed), ``a`` in m/s^2, ``dt`` in s.
+    ``d`` in m (``inf`` allowed), ``a`` in m/s^2 (broadcast against ``d``), ``dt`` in s. The
+    formula is :func:`screwkin._compiled.braking.braking`, the one the tick kernel uses.
     """
-    d = np.asarray(d, dtype=float)
-    adt = a * dt
-    return np.sign(d) * (np.sqrt(adt * adt + 2.0 * a * np.abs(d)) - adt)
+    d_arr, a_arr = np.broadcast_arrays(np.asarray(d, dtype=float), np.asarray(a, dtype=float))
+    out = np.empty(d_arr.shape)
+    braking_into(
+        np.ascontiguousarray(d_arr).reshape(-1),
+        np.ascontiguousarray(a_arr).reshape(-1),
+        float(dt),
+        out.reshape(-1),
+    )
+    return out
 
 
-@dataclass(frozen=True)
-class ControllerGains:
-    """Feedback gains.
-
-    Parameters
-    ----------
-    position, orientation
-        Pose-error gains ``k_p`` (1/s) and ``k_R`` (1/s): ``xdot_d = xdot_ff + K e``.
-    posture
-        Gain ``k_q`` (1/s) of the posture task ``u -> k_q (q_ref - q)``.
-    barrier
-        Barrier rate ``gamma / dt`` (1/s): a margin may close at most this fraction of its
-        excess per second (``gamma = barrier * dt``, capped at 1).
-    """
-
-    position: float = 20.0
-    orientation: float = 20.0
-    posture: float = 1.0
-    barrier: float = 5.0
-
-    def __post_init__(self) -> None:
-        for name in ("position", "orientation", "posture"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidLimitsError(f"gains.{name}", f"must be >= 0, got {v!r}")
-        b = self.barrier
-        if not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
-            raise InvalidLimitsError("gains.barrier", f"must be a positive rate (1/s), got {b!r}")
-
-
-@dataclass(frozen=True)
-class TaskWeights:
-    """Cost weights.
-
-    Parameters
-    ----------
-    position
-        Weight on the linear-velocity residual, per (m/s)^2.
-    orientation
-        Weight on the angular-velocity residual, per (rad/s)^2 (default ``0.01``: a 0.1 m
-        lever arm, so 1 rad/s counts like 0.1 m/s).
-    posture
-        ``w_p``, weight of the posture task, per (m/s)^2 of motor velocity (0 disables it).
-    margin
-        ``w_m``, reward on the rate of ``sum_i log(m_i - m_min,i)`` (0 disables it).
-    damping
-        ``lambda``, Tikhonov term on ``u`` that keeps the Hessian positive definite at an
-        inverse singularity (where ``M`` loses rank).
-    """
-
-    position: float = 1.0
-    orientation: float = 0.01
-    posture: float = 0.0
-    margin: float = 0.0
-    damping: float = 1e-6
-
-    def __post_init__(self) -> None:
-        for name in ("position", "orientation", "posture", "margin", "damping"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidLimitsError(f"weights.{name}", f"must be >= 0, got {v!r}")
-        if self.damping <= 0 and self.posture <= 0:
-            raise InvalidLimitsError(
-                "weights.damping", "must be positive unless the posture weight is (convexity)"
-            )
-
-
-@dataclass(slots=True)
-class QPSnapshot:
-    """A copy of one tick's QP, ``min x^T P x / 2 + q^T x`` s.t. ``lb <= x <= ub``,
-    ``l <= A x <= u`` (the bounds as sent to the solver, i.e. with the row back-off)."""
-
-    P: np.ndarray
-    q: np.ndarray
-    lb: np.ndarray
-    ub: np.ndarray
-    A: np.ndarray
-    l: np.ndarray
-    u: np.ndarray
-    labels: tuple[str, ...]
-
-    def to_problem(self) -> qpsolvers.Problem:
-        """The QP as a :class:`qpsolvers.Problem`."""
-        return to_problem(self.P, self.q, self.lb, self.ub, self.A, self.l, self.u)
-
-
-@dataclass(slots=True)
-class StepReport:
-    """What one :meth:`ResolvedRateController.step` did.
-
-    Attributes
-    ----------
-    qdot
-        The command, ``(n,)`` m/s.
-    status
-        ``"solved"``, ``"relaxed"`` (solved after relaxing tier-2 constraints) or ``"fallback"``.
-    solver_status
-        The backend's status string (or why the fallback was taken).
-    relaxed
-        Names of the tier-2 constraints relaxed this tick.
-    desired_twist
-        ``xdot_d = xdot_ff + K e``, ``(6,)``.
-    twist
-        Platform twist of the command, ``M qdot`` (zeros if the kinematics failed).
-    task_residual
-        The task slack ``M qdot - xdot_d``, ``(6,)``.
-    margins
-        ``[inverse_margins; forward_margin]`` at the measured pose (empty if it failed).
-    iterations
-        Solver iterations (``-1`` if unknown).
-    qp
-        The QP of this tick (``None`` for a fallback taken before a QP was built).
-    box_lower, box_upper
-        The box on ``qdot`` after relaxation, ``(n,)``.
-    box_sources
-        ``(3, 2, n)`` candidate bounds ``[velocity, acceleration, travel] x [lower, upper]``.
-    """
-
-    qdot: np.ndarray
-    status: str
-    solver_status: str
-    relaxed: tuple[str, ...]
-    desired_twist: np.ndarray
-    twist: np.ndarray
-    task_residual: np.ndarray
-    margins: np.ndarray
-    iterations: int
-    qp: QPSnapshot | None
-    box_lower: np.ndarray
-    box_upper: np.ndarray
-    box_sources: np.ndarray = field(repr=False)
-
-    @property
-    def problem(self) -> qpsolvers.Problem | None:
-        """This tick's QP as a :class:`qpsolvers.Problem` (``None`` if none was built)."""
-        return None if self.qp is None else self.qp.to_problem()
-
-    @property
-    def slack(self) -> float:
-        """Weighted-free size of the task slack, ``|M qdot - xdot_d|_2``."""
-        return float(np.linalg.norm(self.task_residual))
-
-    @property
-    def n_active(self) -> int:
-        """Number of binding box bounds and rows (cheap; see :attr:`active_constraints`)."""
-        if self.qp is None:
-            e = np.zeros((0, len(self.qdot)))
-            return _k.count_active(
-                self.qdot, self.box_lower, self.box_upper, e, e[:, 0], e[:, 0],
-                ACTIVE_TOLERANCE, 1e-5,
-            )  # fmt: skip
-        return _k.count_active(
-            self.qdot, self.box_lower, self.box_upper, self.qp.A, self.qp.l, self.qp.u,
-            ACTIVE_TOLERANCE, 1e-5,
-        )  # fmt: skip
-
-    @property
-    def active_constraints(self) -> tuple[str, ...]:
-        """Names of the constraints that bind at ``qdot``.
-
-        Box rows are named by the bound that defines them: ``"velocity[j]"``,
-        ``"acceleration[j]"`` or ``"travel[j]"`` (ties name the first); general rows by their
-        label (``"inverse_margin[i]"``, ``"forward_margin"``, ``"foot_polygon[i]"``,
-        ``"foot_region[i]"``).
-        """
-        names: list[str] = []
-        x = self.qdot
-        kinds = ("velocity", "acceleration", "travel")
-        for j in range(len(x)):
-            for side, bound in ((0, self.box_lower[j]), (1, self.box_upper[j])):
-                if abs(x[j] - bound) <= ACTIVE_TOLERANCE * (1 + abs(bound)):
-                    cands = self.box_sources[:, side, j]
-                    k = int(np.argmin(np.abs(cands - bound)))
-                    name = f"{kinds[k]}[{j}]"
-                    if name not in names:
-                        names.append(name)
-        if self.qp is not None and self.qp.A.shape[0]:
-            r = self.qp.A @ x
-            for i, label in enumerate(self.qp.labels):
-                lo, hi = self.qp.l[i], self.qp.u[i]
-                tol = 1e-5 * (1 + abs(r[i]))  # the rows were backed off by ~1e-6
-                at_hi = np.isfinite(hi) and r[i] >= hi - tol
-                at_lo = np.isfinite(lo) and r[i] <= lo + tol
-                if (at_hi or at_lo) and label not in names:
-                    names.append(label)
-        return tuple(names)
-
-
-def _regular_polygon_normals(sides: int) -> np.ndarray:
-    """``(sides // 2, 2)`` unit normals at odd multiples of ``pi / sides`` (one per pair)."""
-    k = np.arange(sides // 2)
-    ang = (2 * k + 1) * np.pi / sides
-    return np.stack([np.cos(ang), np.sin(ang)], axis=1)
+def _check_number(value: Any, name: str, what: str, positive: bool) -> float:
+    ok = isinstance(value, (int, float)) and math.isfinite(value)
+    if not ok or value < 0 or (positive and value == 0):
+        raise InvalidLimitsError(name, f"must be {what}, got {value!r}")
+    return float(value)
 
 
 class ResolvedRateController:
@@ -357,15 +203,17 @@ class ResolvedRateController:
     Parameters
     ----------
     model
-        A :class:`screwkin.manipulators.base.ParallelManipulator`; the controller calls
-        ``model.state_vector(pose, True)`` once per tick if the model has it (the packed
-        ``[q; J_x; J_q; inverse margins; forward margin; G]``, matrices row-major, as
-        :meth:`screwkin.manipulators.TsaiTahmasebi.state_vector`), else
-        ``model.evaluate(pose, gradients=True)``.
+        A :class:`screwkin.manipulators.base.ParallelManipulator` with six motors, or one with
+        :class:`~screwkin.manipulators.base.LowerMobility` (``n_motors`` actuated rows plus
+        ``6 - n_dof`` constraint wrenches, six in all). The controller calls
+        ``model.state_vector(pose, True)`` once per tick if the model is a full-mobility
+        :class:`~screwkin.manipulators.base.PackedState` (the packed state of
+        :class:`planner.control.layout.KinLayout`), else ``model.evaluate(pose, gradients=True)``
+        (and ``constraint_wrenches`` for a lower-mobility model).
     limits
-        Motor limits (``limits.n_axes == model.n_motors``).
+        Motor limits (scalars, or one value per motor).
     margin
-        Lower bounds on the inverse and forward margins.
+        Lower bounds on the inverse and forward margins (``None``: no barriers).
     dt
         Control period, s.
     solver
@@ -374,12 +222,18 @@ class ResolvedRateController:
         path for OSQP/DAQP too).
     gains, weights
         :class:`ControllerGains` and :class:`TaskWeights`.
+    bounds
+        :class:`~planner.limits.PlatformBounds`; the controller holds its ``speed_max`` and
+        refuses its path bounds (height, tilt, cone), which it has no lowering for.
     q_ref
         Posture reference ``(n,)`` for the posture task (default: the first measured ``q``).
     motor_lag
         Time constant ``tau`` (s) of the motors' first-order response to the command, or 0.
     foot_polygon_sides
         Sides ``K`` (even, >= 4) of the polygons that replace the foot speed/acceleration disks.
+    platform_speed_level
+        Level of the platform-speed polyhedron
+        (:func:`planner.limits.qp_rows.inscribed_polyhedron`).
     osqp_settings
         :class:`planner.control.qp.OsqpSettings` for the OSQP backend.
 
@@ -387,255 +241,165 @@ class ResolvedRateController:
     ------
     InvalidLimitsError
         On a bad ``dt``, gains, weights, solver name, or limits that do not fit the model.
+    InvalidArgumentError
+        On a model that is not a parallel manipulator this controller can map to twists.
+    UnsupportedLimitError
+        On a limit the model or the controller cannot hold, naming both.
     """
 
     def __init__(
         self,
-        model: Any,
+        model: ParallelManipulator,
         limits: MotorLimits,
-        margin: SingularityMargin,
+        margin: SingularityMargin | None,
         dt: float,
         solver: str = "osqp",
         gains: ControllerGains | None = None,
         weights: TaskWeights | None = None,
         *,
+        bounds: PlatformBounds | None = None,
         q_ref: Any = None,
         motor_lag: float = 0.0,
         foot_polygon_sides: int = 16,
+        platform_speed_level: int = 1,
         osqp_settings: OsqpSettings | None = None,
     ) -> None:
-        if not isinstance(limits, MotorLimits):
-            raise InvalidLimitsError("limits", f"expected MotorLimits, got {type(limits).__name__}")
-        if not isinstance(margin, SingularityMargin):
-            raise InvalidLimitsError(
-                "margin", f"expected SingularityMargin, got {type(margin).__name__}"
-            )
-        n = int(getattr(model, "n_motors", -1))
-        n_limbs = int(getattr(model, "n_limbs", -1))
-        if n <= 0 or n_limbs <= 0 or not hasattr(model, "evaluate"):
-            raise InvalidLimitsError(
-                "model", "expected a ParallelManipulator (n_motors, n_limbs, evaluate)"
-            )
-        limits = limits.bind(model)
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise InvalidLimitsError("dt", f"must be a positive number of seconds, got {dt!r}")
-        lag_ok = isinstance(motor_lag, (int, float)) and math.isfinite(motor_lag)
-        if not (lag_ok and motor_lag >= 0):
-            raise InvalidLimitsError("motor_lag", f"must be >= 0 s, got {motor_lag!r}")
+        self._check_model(model)
+        self.dt = _check_number(dt, "dt", "a positive number of seconds", positive=True)
+        self.motor_lag = _check_number(motor_lag, "motor_lag", ">= 0 s", positive=False)
         if not (isinstance(foot_polygon_sides, int) and foot_polygon_sides >= 4):
             raise InvalidLimitsError("foot_polygon_sides", "must be an even integer >= 4")
         if foot_polygon_sides % 2:
             raise InvalidLimitsError("foot_polygon_sides", "must be even (symmetric polygon)")
-        if limits.has_feet and n % 2:
-            raise InvalidLimitsError("limits", "foot limits need an even number of motor axes")
+        self.limit_set = LimitSet.build(model, limits, margin, bounds, formulation="control")
         self.model = model
-        self.limits = limits
+        self.limits = self.limit_set.motor
         self.margin = margin
-        self.dt = float(dt)
+        self.bounds = bounds
         self.gains = gains or ControllerGains()
         self.weights = weights or TaskWeights()
-        self.motor_lag = float(motor_lag)
-        self.n = n
-        self.n_limbs = n_limbs
-        self._q_ref = None if q_ref is None else self._vector(q_ref, n, "q_ref")
-        self._lag_alpha = math.exp(-self.dt / self.motor_lag) if self.motor_lag > 0 else 0.0
-        self._m_min = np.concatenate([np.full(n_limbs, margin.inverse), [margin.forward]]).astype(
-            float
-        )
-        self._cos = math.cos(math.pi / foot_polygon_sides)
-        self._gamma = min(1.0, self.gains.barrier * self.dt)
+        self.n = int(model.n_motors)
+        self.n_limbs = int(model.n_limbs)
         self.foot_polygon_sides = foot_polygon_sides
-
-        # --- per-axis braking deceleration and tier-1 boxes ---
-        acc = limits.acceleration.copy()
-        if limits.foot_acceleration is not None:
-            foot_a = np.repeat(limits.foot_acceleration, 2) * self._cos / math.sqrt(2)
-            acc = np.minimum(acc, foot_a)
-        self._brake_acc = acc
-        self._adt = limits.acceleration * self.dt
-
-        # --- general rows: barriers, foot polygons, foot regions ---
-        labels: list[str] = [f"inverse_margin[{i}]" for i in range(n_limbs)] + ["forward_margin"]
-        pattern = [np.ones((n_limbs + 1, n), dtype=bool)]
-        rows_const: list[np.ndarray] = []
-        n_feet = n // 2
-        self._poly_rows = slice(0, 0)
-        self._region_rows = slice(0, 0)
-        start = n_limbs + 1
-        if limits.foot_speed is not None or limits.foot_acceleration is not None:
-            normals = _regular_polygon_normals(foot_polygon_sides)
-            Apoly = np.zeros((n_feet * len(normals), n))
-            for i in range(n_feet):
-                Apoly[i * len(normals) : (i + 1) * len(normals), 2 * i : 2 * i + 2] = normals
-                labels += [f"foot_polygon[{i}]"] * len(normals)
-            pattern.append(Apoly != 0)
-            rows_const.append(Apoly)
-            self._poly_rows = slice(start, start + len(Apoly))
-            start += len(Apoly)
-            k = len(normals)
-            self._poly_speed = (
-                None if limits.foot_speed is None else np.repeat(limits.foot_speed, k) * self._cos
-            )
-            self._poly_acc = (
-                None
-                if limits.foot_acceleration is None
-                else np.repeat(limits.foot_acceleration, k) * self._cos * self.dt
-            )
-        # Foot regions: polygon edges (constant rows) and disks (one row, recomputed).
-        self._edge_rows: list[tuple[int, int, np.ndarray, float, float]] = []
-        self._disk_rows: list[tuple[int, int, np.ndarray, float, float]] = []
-        if limits.foot_regions is not None:
-            foot_v = np.hypot(limits.velocity[0::2], limits.velocity[1::2])
-            if limits.foot_speed is not None:
-                foot_v = np.minimum(foot_v, limits.foot_speed)
-            region_rows = []
-            for i, region in enumerate(limits.foot_regions):
-                if isinstance(region, FootPolygon):
-                    for e in range(len(region.b)):
-                        nrm = region.A[e]
-                        a_n = self._axis_brake(i, nrm)
-                        self._edge_rows.append((start + len(region_rows), i, nrm, region.b[e], a_n))
-                        row = np.zeros(n)
-                        row[2 * i : 2 * i + 2] = nrm
-                        region_rows.append(row)
-                        labels.append(f"foot_region[{i}]")
-                elif isinstance(region, FootDisk):
-                    r = region.radius
-                    r_eff = math.sqrt(max(r * r - (self.dt * foot_v[i]) ** 2, 0.25 * r * r))
-                    # any radial direction: the smallest of the two axes' and the foot's
-                    a_n = float(np.min(limits.acceleration[2 * i : 2 * i + 2]))
-                    if limits.foot_acceleration is not None:
-                        a_n = min(a_n, float(limits.foot_acceleration[i]) * self._cos)
-                    self._disk_rows.append(
-                        (start + len(region_rows), i, np.asarray(region.center), r_eff, a_n)
-                    )
-                    row = np.zeros(n)
-                    row[2 * i : 2 * i + 2] = 1.0
-                    region_rows.append(row)
-                    labels.append(f"foot_region[{i}]")
-            Areg = np.array(region_rows).reshape(-1, n)
-            pattern.append(Areg != 0)
-            rows_const.append(Areg)
-            self._region_rows = slice(start, start + len(Areg))
-            start += len(Areg)
-        self._qp = DenseQP(n, np.vstack(pattern), labels)
-        self._A_const = np.zeros((self._qp.m_rows, n))
-        if rows_const:
-            self._A_const[n_limbs + 1 :] = np.vstack(rows_const)
-        self._qp.A[:] = self._A_const
-        n_poly = self._poly_rows.stop - self._poly_rows.start
-        if n_poly == 0:
-            self._poly_speed = self._poly_acc = None
-        self._k_poly_speed = (
-            np.full(n_poly, np.inf) if self._poly_speed is None else self._poly_speed
+        self._q_ref = None if q_ref is None else self._vector(q_ref, self.n, "q_ref")
+        self._lag_alpha = math.exp(-self.dt / self.motor_lag) if self.motor_lag > 0 else 0.0
+        self._gamma = min(1.0, self.gains.barrier * self.dt)
+        ctx = QPContext(
+            model,
+            self.n,
+            self.dt,
+            foot_polygon_sides,
+            self.limits.velocity,
+            self.limits.acceleration,
+            self.limits.foot_speed,
+            self.limits.foot_acceleration,
+            platform_speed_level,
         )
-        self._k_poly_acc = np.full(n_poly, np.inf) if self._poly_acc is None else self._poly_acc
-        er = self._edge_rows
-        self._k_edges = (
-            np.array([e[0] for e in er], dtype=np.int64),
-            np.array([e[1] for e in er], dtype=np.int64),
-            np.array([e[2] for e in er], dtype=float).reshape(-1, 2),
-            np.array([e[3] for e in er], dtype=float),
-            np.array([e[4] for e in er], dtype=float),
-        )
-        dr = self._disk_rows
-        self._k_disks = (
-            np.array([e[0] for e in dr], dtype=np.int64),
-            np.array([e[1] for e in dr], dtype=np.int64),
-            np.array([e[2] for e in dr], dtype=float).reshape(-1, 2),
-            np.array([e[3] for e in dr], dtype=float),
-            np.array([e[4] for e in dr], dtype=float),
-        )
+        self.rows = RowPlan.from_limits(self.limit_set, ctx)
+        self._qp = DenseQP(self.n, self.rows.pattern(), self.rows.labels)
+        self._qp.A[:] = self.rows.constant_rows()
         self.solver_name = solver
         self._backend: QPBackend = make_backend(solver, self._qp, osqp_settings)
-        self._init_buffers(n_poly)
+        self._layout = self._build_layout()
+        self._kin_layout = KinLayout(self.n, self.n_limbs + 1)
+        self._kin = np.zeros(self._kin_layout.size)
+        self._state_vector = self._packed_state_reader(model)
+        self._init_tick_state()
+
+    # ------------------------------------------------------------------ construction
+
+    @staticmethod
+    def _check_model(model: Any) -> None:
+        """The model contract: a ParallelManipulator whose twists the controller can map."""
+        if not isinstance(model, ParallelManipulator):
+            raise InvalidArgumentError(
+                "model",
+                f"expected a robot model (screwkin.manipulators.base.ParallelManipulator), got "
+                f"{type(model).__name__}",
+            )
+        n = int(model.n_motors)
+        rows = n + (6 - int(model.n_dof) if isinstance(model, LowerMobility) else 0)
+        if rows != 6:
+            raise InvalidArgumentError(
+                "model",
+                f"{type(model).__name__} has {n} motors and "
+                f"{rows - n} constraint wrenches; the controller maps motor rates to twists "
+                "through a square 6 x 6 system and needs six of them together",
+            )
+
+    def _packed_state_reader(self, model: Any) -> Callable[[Pose, bool], np.ndarray] | None:
+        """The model's ``state_vector`` for a full-mobility PackedState model, else ``None``."""
+        if isinstance(model, PackedState) and not isinstance(model, LowerMobility):
+            return model.state_vector
+        return None
+
+    def _build_layout(self) -> TickLayout:
+        """Preallocate everything a tick touches (:mod:`planner.control.layout`) and write the
+        constants."""
+        rows, n, nb, m = self.rows, self.n, self.n_limbs + 1, self.rows.m
+        nt, n_poly = rows.n_twist, len(rows.poly_rows)
+        ne, nd = len(rows.lin_rows), len(rows.disk_axes)
+        sizes = {
+            F.VELOCITY: n, F.ADT: n, F.BRAKE: n, F.LOWER: n, F.UPPER: n, F.K: 6, F.W: 6,
+            F.M_MIN: nb, F.TWIST_C: 6 * nt, F.TWIST_LO: nt, F.TWIST_HI: nt, F.TWIST_MMIN: nt,
+            F.A_CONST: m * n, F.POLY_SPEED: n_poly, F.POLY_ACC: n_poly, F.LIN_B: ne, F.LIN_A: ne,
+            F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
+            F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
+            F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
+            F.RESIDUAL: 6, F.LU: 48,
+        }  # fmt: skip
+        header = {
+            H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
+            H.DISK0: rows.disk.start,
+        }  # fmt: skip
+        tables = {I.TWIST_SRC: rows.twist_index, I.DISK_AXES: rows.disk_axes}
+        lay = TickLayout.build(sizes, header, self._qp.offsets, tables)
+        w, g = self.weights, self.gains
+        inv = 0.0 if self.margin is None else self.margin.inverse
+        fwd = 0.0 if self.margin is None else self.margin.forward
+        constants = {
+            F.VELOCITY: rows.velocity, F.ADT: rows.acceleration_dt, F.BRAKE: rows.brake_acc,
+            F.LOWER: rows.lower, F.UPPER: rows.upper,
+            F.K: [g.orientation] * 3 + [g.position] * 3,
+            F.W: [w.orientation] * 3 + [w.position] * 3,
+            F.M_MIN: [inv] * self.n_limbs + [fwd],
+            F.TWIST_C: rows.twist_coef, F.TWIST_LO: rows.twist_lower,
+            F.TWIST_HI: rows.twist_upper, F.TWIST_MMIN: rows.twist_bound,
+            F.A_CONST: rows.constant_rows(), F.POLY_SPEED: rows.poly_speed,
+            F.POLY_ACC: rows.poly_acc_dt, F.LIN_B: rows.lin_offset, F.LIN_A: rows.lin_decel,
+            F.DISK_C: rows.disk_center, F.DISK_R: rows.disk_radius, F.DISK_A: rows.disk_decel,
+        }  # fmt: skip
+        for seg, value in constants.items():
+            lay.view(seg)[:] = np.asarray(value, dtype=float).reshape(-1)
+        scalars = {
+            S.GAMMA: self._gamma, S.DT: self.dt, S.W_POST: w.posture, S.K_POST: g.posture,
+            S.W_DAMP: w.damping, S.W_MARGIN: w.margin, S.BACKOFF: ROW_BACKOFF,
+            S.LAG: self.motor_lag, S.LAG_ALPHA: self._lag_alpha, S.TOLERANCE: LIMIT_TOLERANCE,
+        }  # fmt: skip
+        lay.view(F.SCALARS)[:] = [scalars[s] for s in S]
+        return lay
+
+    def _init_tick_state(self) -> None:
+        """The views and records a tick updates."""
+        lay = self._layout
+        self._fb, self._ci = lay.fb, lay.ci
+        self._flags = np.zeros(self.n + self.rows.m, dtype=np.bool_)
+        self._u_prev, self._v_est = lay.view(F.U_PREV), lay.view(F.V_EST)
+        self._q_ref_buf = lay.view(F.Q_REF)
+        if self._q_ref is not None:
+            self._q_ref_buf[:] = self._q_ref
+        self._x = lay.view(F.XS)
         self._zero6 = np.zeros(6)
+        self._no_rows = np.zeros((0, self.n))
+        self._no_bounds = np.zeros(0)
         # The report of the last tick is built when ``last`` is read (see ``last``).
         self._last: StepReport | None = None
         self._pending: tuple[str, str, int, bool, bool] | None = None
         # What the cheap accessors ``last_status`` / ``last_n_active`` need of the last tick.
         self._status: str | None = None
-        self._rows = False
-        self._no_rows = np.zeros((0, n))
-        self._no_bounds = np.zeros(0)
+        self._rows_built = False
 
-    def _init_buffers(self, n_poly: int) -> None:
-        """Preallocate everything a tick touches: one flat float buffer ``_fb`` (constants,
-        state and work segments, :data:`planner.control._kernel.F_SEGMENTS`), the integer layout
-        ``_ci`` the kernels read it with, the relaxed flags, and the packed kinematic state."""
-        n, nb, m = self.n, self.n_limbs + 1, self._qp.m_rows
-        ne, nd = len(self._edge_rows), len(self._disk_rows)
-        sizes = {
-            "velocity": n, "adt": n, "brake_acc": n, "lower": n, "upper": n, "K": 6, "W": 6,
-            "m_min": nb, "A_const": m * n, "poly_speed": n_poly, "poly_acc": n_poly,
-            "edge_nrm": 2 * ne, "edge_b": ne, "edge_a": ne, "disk_c": 2 * nd, "disk_r": nd,
-            "disk_a": nd, "scalars": len(_k.F_SCALARS), "u_prev": n, "v_est": n, "q_ref": n,
-            "X": n, "src": 6 * n, "err": 6, "xd": 6, "margins": nb, "M": 6 * n, "true_l": m,
-            "true_u": m, "x": n, "twist": 6, "residual": 6,
-        }  # fmt: skip
-        starts = np.concatenate([[0], np.cumsum([sizes[k] for k in _k.F_SEGMENTS])])
-        self._fb = np.zeros(int(starts[-1]))
-        f = {name: self._fb[starts[i] : starts[i + 1]] for i, name in enumerate(_k.F_SEGMENTS)}
-        lim, w, g = self.limits, self.weights, self.gains
-        f["velocity"][:] = lim.velocity
-        f["adt"][:] = self._adt
-        f["brake_acc"][:] = self._brake_acc
-        f["lower"][:] = lim.lower
-        f["upper"][:] = lim.upper
-        f["K"][:] = [g.orientation] * 3 + [g.position] * 3
-        f["W"][:] = [w.orientation] * 3 + [w.position] * 3
-        f["m_min"][:] = self._m_min
-        f["A_const"][:] = self._A_const.reshape(-1)
-        f["poly_speed"][:] = self._k_poly_speed
-        f["poly_acc"][:] = self._k_poly_acc
-        edges, disks = self._k_edges, self._k_disks
-        f["edge_nrm"][:] = edges[2].reshape(-1)
-        f["edge_b"][:] = edges[3]
-        f["edge_a"][:] = edges[4]
-        f["disk_c"][:] = disks[2].reshape(-1)
-        f["disk_r"][:] = disks[3]
-        f["disk_a"][:] = disks[4]
-        scalars = {
-            "gamma": self._gamma, "dt": self.dt, "w_post": w.posture, "k_post": g.posture,
-            "w_damp": w.damping, "w_margin": w.margin, "backoff": ROW_BACKOFF,
-            "lag": self.motor_lag, "lag_alpha": self._lag_alpha, "tolerance": LIMIT_TOLERANCE,
-        }  # fmt: skip
-        f["scalars"][:] = [scalars[k] for k in _k.F_SCALARS]
-        header = [n, nb, m, self._poly_rows.start, self._poly_rows.stop, ne, nd]
-        self._ci = np.concatenate(
-            [header, starts, self._qp.offsets, edges[0], edges[1], disks[0], disks[1]]
-        ).astype(np.int64)
-        self._flags = np.zeros(n + m, dtype=np.bool_)
-        self._u_prev = f["u_prev"]
-        self._v_est = f["v_est"]
-        self._q_ref_buf = f["q_ref"]
-        if self._q_ref is not None:
-            self._q_ref_buf[:] = self._q_ref
-        # Work segments (everything after the state): copied once when a report is built.
-        self._work_start = int(starts[_k.F_SEGMENTS.index("X")])
-        self._work = {
-            name: (int(starts[i]) - self._work_start, int(starts[i + 1]) - self._work_start)
-            for i, name in enumerate(_k.F_SEGMENTS)
-            if starts[i] >= self._work_start
-        }
-        self._f = f
-        # Packed kinematic state [q; J_x; J_q; inverse margins; forward margin; G] (row-major).
-        self._kin_size = n + 36 + 6 * n + nb + 6 * nb
-        self._kin = np.zeros(self._kin_size)
-        sv = getattr(self.model, "state_vector", None)
-        self._state_vector = sv if callable(sv) else None
-
-    # ------------------------------------------------------------------ helpers
-
-    def _axis_brake(self, foot: int, direction: np.ndarray) -> float:
-        """Deceleration available along a unit direction of foot ``foot``'s plane, m/s^2."""
-        a = self.limits.acceleration[2 * foot : 2 * foot + 2]
-        with np.errstate(divide="ignore"):
-            caps = np.where(np.abs(direction) > 1e-12, a / np.abs(direction), np.inf)
-        out = float(np.min(caps))
-        if self.limits.foot_acceleration is not None:
-            out = min(out, float(self.limits.foot_acceleration[foot]) * self._cos)
-        return out
+    # ------------------------------------------------------------------ accessors
 
     @staticmethod
     def _vector(x: Any, n: int, name: str) -> np.ndarray:
@@ -676,12 +440,14 @@ class ResolvedRateController:
         if self._status is None:
             return 0
         qp = self._qp
-        if not self._rows:
+        if not self._rows_built:
             return _k.count_active(
-                self._f["x"], qp.lb, qp.ub, self._no_rows, self._no_bounds, self._no_bounds,
-                ACTIVE_TOLERANCE, 1e-5,
+                self._x, qp.lb, qp.ub, self._no_rows, self._no_bounds, self._no_bounds,
+                ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE,
             )  # fmt: skip
-        return _k.count_active(self._f["x"], qp.lb, qp.ub, qp.A, qp.l, qp.u, ACTIVE_TOLERANCE, 1e-5)
+        return _k.count_active(
+            self._x, qp.lb, qp.ub, qp.A, qp.l, qp.u, ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE
+        )
 
     @property
     def previous_command(self) -> np.ndarray:
@@ -689,19 +455,17 @@ class ResolvedRateController:
         return self._u_prev.copy()
 
     def reset(self, qdot: Any = None, motor_velocity: Any = None) -> None:
-        """Set the previous command (default zeros; projected into the velocity box and the
-        foot-speed polygons) and the lag model's motor velocity (default: equal to the
-        command); warm starts are dropped."""
-        n = self.n
+        """Set the previous command (default zeros; clipped into the order-1 box, then scaled
+        into the order-1 constant rows, e.g. the foot-speed polygons) and the lag model's motor
+        velocity (default: equal to the command); warm starts are dropped."""
+        n, rows = self.n, self.rows
         u = np.zeros(n) if qdot is None else self._vector(qdot, n, "qdot")
-        u = np.clip(u, -self.limits.velocity, self.limits.velocity)
-        if self.limits.foot_speed is not None:
-            # into the inscribed polygon (it contains the disk of radius V cos(pi/K))
-            feet = u.reshape(-1, 2)
-            cap = self.limits.foot_speed * self._cos
-            norms = np.linalg.norm(feet, axis=1)
-            scale = np.where(norms > cap, cap / np.maximum(norms, 1e-300), 1.0)
-            u = (feet * scale[:, None]).reshape(-1)
+        u = np.clip(u, -rows.velocity, rows.velocity)
+        if len(rows.poly_rows):
+            r = np.abs(rows.poly_rows @ u)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(r > rows.poly_speed, rows.poly_speed / r, 1.0)
+            u = u * float(np.min(scale, initial=1.0))
         v = u if motor_velocity is None else self._vector(motor_velocity, n, "v")
         self._u_prev[:] = u
         self._v_est[:] = v
@@ -760,23 +524,14 @@ class ResolvedRateController:
             self._q_ref = self._vector(q, n, "q").copy()
             self._q_ref_buf[:] = self._q_ref
 
-        # --- kinematics: the model's packed state vector, or evaluate() packed here ---
         why = ""
         kin = self._kin
         try:
-            if self._state_vector is not None:
-                kin = self._state_vector(pose, True)
-                if type(kin) is not np.ndarray or kin.shape != (self._kin_size,):
-                    raise ValueError(
-                        f"state_vector returned shape {np.shape(kin)}, need ({self._kin_size},)"
-                    )
-            else:
-                self._pack_state(self.model.evaluate(pose, gradients=True))
+            kin = self._kinematics(pose)
         except (ScrewkinError, ValueError, FloatingPointError) as exc:
             why = f"kinematics failed: {exc}"
             kin = self._kin
 
-        # --- box, pose error, cost and rows in one compiled call ---
         code = _k.tick(
             pR, pp, tR, tp, q, ff, kin, not why, self._fb, self._qp.data, self._ci, self._flags
         )
@@ -802,75 +557,92 @@ class ResolvedRateController:
         self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
         return x
 
-    def _pack_state(self, st: Any) -> None:
-        """A :class:`KinematicState` into the packed vector ``_kin`` (raises ValueError on
-        shapes that do not fit)."""
-        n, nb = self.n, self.n_limbs + 1
+    def _kinematics(self, pose: Pose) -> np.ndarray:
+        """The packed kinematic state at ``pose`` (:class:`~planner.control.layout.KinLayout`):
+        the model's ``state_vector``, or ``evaluate`` packed here (raises ValueError on shapes
+        that do not fit)."""
+        if self._state_vector is not None:
+            kin = self._state_vector(pose, True)
+            if type(kin) is not np.ndarray or kin.shape != (self._kin_layout.size,):
+                raise ValueError(
+                    f"state_vector returned shape {np.shape(kin)}, need ({self._kin_layout.size},)"
+                )
+            return kin
+        self._pack_state(pose)
+        return self._kin
+
+    def _pack_state(self, pose: Pose) -> None:
+        """``model.evaluate(pose, gradients=True)`` into ``_kin``; for a lower-mobility model
+        ``J_x`` becomes ``[J_x; J_c]`` and ``J_q`` becomes ``[J_q; 0]`` (module docstring)."""
+        st = self.model.evaluate(pose, gradients=True)
         kin = self._kin
-        o = n
-        kin[o : o + 36].reshape(6, 6)[...] = st.Jx
-        o += 36
-        kin[o : o + 6 * n].reshape(6, n)[...] = st.Jq
-        o += 6 * n
-        kin[o : o + nb - 1] = st.inverse_margins
-        kin[o + nb - 1] = st.forward_margin
-        o += nb
+        kin[: self.n] = st.q
+        Jx, Jq, margins, G = self._kin_layout.views(kin)
+        k = np.shape(st.Jx)[0]
+        Jx[:k] = st.Jx
+        Jq[:k] = st.Jq
+        if k < 6:
+            if not isinstance(self.model, LowerMobility):
+                raise ValueError(f"evaluate returned a {k} x 6 J_x for a full-mobility model")
+            wrenches = np.asarray(self.model.constraint_wrenches(pose), dtype=float)
+            Jx[k:] = wrenches[:, _SWAP]
+            Jq[k:] = 0.0
+        margins[:-1] = st.inverse_margins
+        margins[-1] = st.forward_margin
         if st.margin_gradients is None:
             raise ValueError("evaluate(..., gradients=True) returned no margin gradients")
-        kin[o : o + 6 * nb].reshape(nb, 6)[...] = st.margin_gradients
+        G[...] = st.margin_gradients
+
+    # ------------------------------------------------------------------ reports and fallback
 
     def _build_report(
         self, status: str, solver_status: str, iterations: int, rows: bool, margins: bool
     ) -> StepReport:
         """The :class:`StepReport` of the last tick, from copies of its buffers."""
-        n = self.n
-        w = self._fb[self._work_start :].copy()
-        seg = self._work
+        n, lay, plan = self.n, self._layout, self.rows
+        work = self._fb[lay.work_start :].copy()
         flags = self._flags.copy()
         d = self._qp.data.copy()
         o = self._qp.offsets
-        m = self._qp.m_rows
-        lo, hi = d[o[2] : o[3]], d[o[3] : o[4]]
+
+        def part(k: Q) -> np.ndarray:
+            return d[o[k] : o[k + 1]]
+
+        lo, hi = part(Q.LB), part(Q.UB)
         snapshot = None
         if rows:
+            m = plan.m
             snapshot = QPSnapshot(
-                d[o[0] : o[1]].reshape(n, n),
-                d[o[1] : o[2]],
-                lo,
-                hi,
-                d[o[4] : o[5]].reshape(m, n),
-                d[o[5] : o[6]],
-                d[o[6] : o[7]],
-                self._qp.labels,
-            )
+                part(Q.P).reshape(n, n), part(Q.QV), lo, hi, part(Q.A).reshape(m, n),
+                part(Q.L), part(Q.U), plan.labels,
+            )  # fmt: skip
         names: tuple[str, ...] = ()
         if status != "solved":
             names = self._relaxed_names(flags[:n], flags[n:] if rows else None)
-
-        def part(name: str) -> np.ndarray:
-            a, b = seg[name]
-            return w[a:b]
-
         return StepReport(
-            qdot=part("x"),
+            qdot=lay.work_view(work, F.XS),
             status=status,
             solver_status=solver_status,
             relaxed=names,
-            desired_twist=part("xd"),
-            twist=part("twist"),
-            task_residual=part("residual"),
-            margins=part("margins") if margins else np.zeros(0),
+            desired_twist=lay.work_view(work, F.XD),
+            twist=lay.work_view(work, F.TWIST),
+            task_residual=lay.work_view(work, F.RESIDUAL),
+            margins=lay.work_view(work, F.MARGINS) if margins else np.zeros(0),
             iterations=iterations,
             qp=snapshot,
             box_lower=lo,
             box_upper=hi,
-            box_sources=part("src").reshape(3, 2, n),
+            box_sources=lay.work_view(work, F.SRC).reshape(3, 2, n),
+            box_names=plan.box_names,
+            row_sources=lay.work_view(work, F.POLY_SRC).reshape(2, 2, -1),
+            row_source_labels=plan.poly_sources,
+            const_rows=plan.poly,
         )
 
     def _relaxed_names(self, relaxed_box: np.ndarray, relaxed_row: np.ndarray | None) -> tuple:
-        names = [f"travel[{j}]" for j in np.flatnonzero(relaxed_box)]
+        names = [f"{self.rows.box_names[2]}[{j}]" for j in np.flatnonzero(relaxed_box)]
         if relaxed_row is not None:
-            names += [self._qp.labels[i] for i in np.flatnonzero(relaxed_row)]
+            names += [self.rows.labels[i] for i in np.flatnonzero(relaxed_row)]
         return tuple(dict.fromkeys(names))
 
     def _braking_command(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -882,7 +654,7 @@ class ResolvedRateController:
         box ``[lo, hi]`` (dampers) when that keeps every tier-1 limit.
         """
         up = self._u_prev
-        step = self._brake_acc * self.dt
+        step = self.rows.brake_acc * self.dt
         u = np.sign(up) * np.maximum(np.abs(up) - step, 0.0)
         clipped = np.clip(u, lo, hi)
         if self._tier1_ok(clipped):
@@ -890,19 +662,17 @@ class ResolvedRateController:
         return u
 
     def _tier1_ok(self, u: np.ndarray) -> bool:
-        lim = self.limits
-        tol = LIMIT_TOLERANCE
-        if np.any(np.abs(u) > lim.velocity + tol):
+        """``u`` holds every tier-1 bound: the boxes and the constant rows."""
+        rows, tol, up = self.rows, LIMIT_TOLERANCE, self._u_prev
+        if np.any(np.abs(u) > rows.velocity + tol):
             return False
-        if np.any(np.abs(u - self._u_prev) > self._adt + tol):
+        if np.any(np.abs(u - up) > rows.acceleration_dt + tol):
             return False
-        if self._poly_rows.stop > self._poly_rows.start:
-            Ap = self._A_const[self._poly_rows]
-            if self._poly_speed is not None and np.any(np.abs(Ap @ u) > self._poly_speed + tol):
+        if len(rows.poly_rows):
+            A = rows.poly_rows
+            if np.any(np.abs(A @ u) > rows.poly_speed + tol):
                 return False
-            if self._poly_acc is not None and np.any(
-                np.abs(Ap @ (u - self._u_prev)) > self._poly_acc + tol
-            ):
+            if np.any(np.abs(A @ (u - up)) > rows.poly_acc_dt + tol):
                 return False
         return True
 
@@ -911,14 +681,15 @@ class ResolvedRateController:
 
         ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
         evaluated; ``iterations``: the solver's, if it ran."""
-        f = self._f
+        lay = self._layout
         u = self._braking_command(self._qp.lb, self._qp.ub)
-        f["x"][:] = u
+        self._x[:] = u
+        twist, xd = lay.view(F.TWIST), lay.view(F.XD)
         if rows:
-            f["twist"][:] = f["M"].reshape(6, self.n) @ u
+            twist[:] = lay.view(F.M).reshape(6, self.n) @ u
         else:
-            f["twist"][:] = 0.0
-        f["residual"][:] = f["twist"] - f["xd"]
+            twist[:] = 0.0
+        lay.view(F.RESIDUAL)[:] = twist - xd
         self._u_prev[:] = u
         if self.motor_lag > 0:
             self._v_est[:] = u + (self._v_est - u) * self._lag_alpha
@@ -934,4 +705,4 @@ class ResolvedRateController:
         """Record the tick's outcome for :attr:`last` (built when read) and the accessors."""
         self._pending = (status, solver_status, iterations, rows, margins)
         self._status = status
-        self._rows = rows
+        self._rows_built = rows

@@ -26,20 +26,37 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from screwkin.errors import ScrewkinError
+from screwkin.manipulators.base import BatchEvaluation, LowerMobility, ParallelManipulator
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InvalidStateError
-from ..limits import LimitSet
+from ..limits import PlatformSpeed
+from .rrc import ResolvedRateController
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["Reference", "SimulationResult", "simulate"]
+
+
+@runtime_checkable
+class Reference(Protocol):
+    """A reference motion: a trajectory (:class:`~planner.trajectory.Trajectory` has it)."""
+
+    duration: float
+
+    def pose_at(self, t: Any) -> Pose:
+        """The pose at time(s) ``t``, s."""
+        ...
+
+    def twist_at(self, t: Any) -> Any:
+        """The twist ``[omega; v_P]`` at time(s) ``t``, ``(..., 6)``."""
+        ...
+
 
 #: Tolerance of the violation checks (m, m/s, m/s^2, margin units).
 VIOLATION_TOLERANCE = 1e-9
@@ -105,9 +122,25 @@ class SimulationResult:
         return self.failure is None
 
 
+def _twists(model: ParallelManipulator, P: np.ndarray, R: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """The platform twist ``[omega; v_P]`` of the motor velocities ``V`` at each pose,
+    ``xdot = [J_x; J_c]^{-1} [J_q v; 0]`` (the constraint rows for a lower-mobility model)."""
+    out = np.zeros((len(P), 6))
+    swap = [3, 4, 5, 0, 1, 2]
+    for k in range(len(P)):
+        pose = Pose(P[k], R[k])
+        Jx, Jq = (np.asarray(a, dtype=float) for a in model.jacobians(pose))
+        rhs = Jq @ V[k]
+        if isinstance(model, LowerMobility) and Jx.shape[0] < 6:
+            Jc = np.asarray(model.constraint_wrenches(pose), dtype=float)[:, swap]
+            Jx, rhs = np.vstack([Jx, Jc]), np.concatenate([rhs, np.zeros(len(Jc))])
+        out[k] = np.linalg.solve(Jx, rhs)
+    return out
+
+
 def _violations(
-    model: Any,
-    controller: Any,
+    model: ParallelManipulator,
+    controller: ResolvedRateController,
     Q: np.ndarray,
     U: np.ndarray,
     P: np.ndarray,
@@ -119,10 +152,11 @@ def _violations(
 
     Positions, commands and margins are judged at the ticks; the acceleration is that of the
     command, ``(u_k - u_{k-1}) / dt`` from rest (the controller's bound is ``|u_k - u_{k-1}|
-    <= a dt``). Relative excesses within :data:`VIOLATION_TOLERANCE` (scaled to each limit's
-    normalisation) count as held.
+    <= a dt``); the platform speed (when limited) that of the twist ``M u_k`` of the command at
+    each pose (what the controller bounds). Relative excesses within
+    :data:`VIOLATION_TOLERANCE` (scaled to each limit's normalisation) count as held.
     """
-    limits = LimitSet.build(model, controller.limits, controller.margin)
+    limits = controller.limit_set
     n = Q.shape[1]
     qdot = np.vstack([U, U[-1:]]) if len(U) else np.zeros_like(Q)
     qddot = np.diff(np.vstack([np.zeros((1, n)), qdot]), axis=0) / dt
@@ -135,6 +169,8 @@ def _violations(
         inverse_margins=margins[:, :-1],
         forward_margin=margins[:, -1],
     )
+    if limits.get(PlatformSpeed) is not None:
+        sample.twists = _twists(model, P, R, qdot)
     out = []
     for lab, excess in limits.excess(sample).items():
         worst = float(np.max(excess, initial=-np.inf))
@@ -153,24 +189,10 @@ def _noise_std(noise: Any) -> tuple[float, float]:
     return float(arr[0]), float(arr[1])
 
 
-def _outcome_reader(controller: Any) -> Callable[[], tuple[str, int]]:
-    """``() -> (status, n_active)`` of the controller's last tick: from the cheap accessors
-    ``last_status`` / ``last_n_active`` when it has them (no report is built), else from
-    ``controller.last``."""
-    if hasattr(controller, "last_status") and hasattr(controller, "last_n_active"):
-        return lambda: (controller.last_status, controller.last_n_active)
-
-    def from_report() -> tuple[str, int]:
-        last = controller.last
-        return last.status, last.n_active
-
-    return from_report
-
-
 def simulate(
-    model: Any,
-    controller: Any,
-    trajectory_or_target: Any,
+    model: ParallelManipulator,
+    controller: ResolvedRateController,
+    trajectory_or_target: Pose | Reference,
     duration: float | None = None,
     q0: Any = None,
     pose0: Pose | None = None,
@@ -183,10 +205,11 @@ def simulate(
     Parameters
     ----------
     model
-        The robot (``forward_kinematics``, ``inverse_kinematics``, ``evaluate``).
+        The robot (a :class:`~screwkin.manipulators.base.ParallelManipulator`; its
+        ``evaluate_batch`` when it is a :class:`~screwkin.manipulators.base.BatchEvaluation`).
     controller
-        A :class:`~planner.control.rrc.ResolvedRateController` (``step``, ``dt``, ``limits``,
-        ``margin``, and ``last_status`` / ``last_n_active`` or ``last``).
+        A :class:`~planner.control.rrc.ResolvedRateController` (its status and active count
+        are read from ``last_status`` / ``last_n_active`` each tick, no report is built).
     trajectory_or_target
         A fixed target :class:`~screwkin.pose.Pose`, or a trajectory (anything with
         ``duration``, ``pose_at(t)`` and ``twist_at(t)``).
@@ -210,9 +233,7 @@ def simulate(
     """
     dt = float(controller.dt)
     is_target = isinstance(trajectory_or_target, Pose)
-    if not is_target and not all(
-        hasattr(trajectory_or_target, a) for a in ("duration", "pose_at", "twist_at")
-    ):
+    if not is_target and not isinstance(trajectory_or_target, Reference):
         raise InvalidStateError(
             "trajectory_or_target", "expected a Pose or a trajectory (duration, pose_at, twist_at)"
         )
@@ -267,7 +288,6 @@ def simulate(
     statuses: dict[str, int] = {}
     v = np.zeros(n)
     Q[0], V[0], P[0], R[0] = q, v, pose.position, pose.rotation
-    outcome = _outcome_reader(controller)
     failure = None
     k_done = 0
     for k in range(n_ticks):
@@ -279,7 +299,7 @@ def simulate(
         t0 = time.perf_counter()
         u = controller.step(q, meas, target, None if is_target else ref_tw[k])
         tick[k] = time.perf_counter() - t0
-        status, active[k] = outcome()
+        status, active[k] = controller.last_status or "", controller.last_n_active
         statuses[status] = statuses.get(status, 0) + 1
         if lag > 0:
             q = q + dt * u + lag * (1 - alpha) * (v - u)
@@ -299,7 +319,7 @@ def simulate(
     N = k_done
     Q, V, U, P, R = Q[: N + 1], V[: N + 1], U[:N], P[: N + 1], R[: N + 1]
     margins = np.empty((N + 1, int(model.n_limbs) + 1))
-    batch = model.evaluate_batch(P, R) if hasattr(model, "evaluate_batch") else None
+    batch = model.evaluate_batch(P, R) if isinstance(model, BatchEvaluation) else None
     if batch is not None and bool(np.all(batch.reachable)):
         margins[:, :-1] = batch.inverse_margins
         margins[:, -1] = batch.forward_margin

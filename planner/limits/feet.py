@@ -9,6 +9,7 @@ A travel region keeps ``q_i`` inside a :class:`FootDisk` or a convex :class:`Foo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -18,6 +19,7 @@ from screwkin.manipulators.base import PlanarFeet
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .qp_rows import ConstantRows, LinearDampers, QPContext, QPRows, RadialDampers
 
 __all__ = [
     "FootAcceleration",
@@ -120,6 +122,18 @@ def inscribed_polygon(sides: int) -> tuple[np.ndarray, float]:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1), float(np.cos(np.pi / sides))
 
 
+def _polygon_rows(name: str, bound: np.ndarray, order: int, ctx: QPContext) -> ConstantRows:
+    """The inscribed polygon of every foot's disk ``|x_i| <= bound_i`` as constant rows
+    ``|n_k . x_i| <= bound_i cos(pi/K)`` on the foot's two axes."""
+    normals, cos = ctx.polygon
+    k = len(normals)
+    rows = np.zeros((len(bound) * k, ctx.n))
+    for i in range(len(bound)):
+        rows[i * k : (i + 1) * k, 2 * i : 2 * i + 2] = normals
+    labels = tuple(label(name, i) for i in range(len(bound)) for _ in range(k))
+    return ConstantRows(labels, rows, np.repeat(np.asarray(bound, dtype=float) * cos, k), order)
+
+
 def _feet(x: np.ndarray) -> np.ndarray:
     """``(N, 2 F)`` motor values as ``(N, F, 2)`` foot vectors."""
     return x.reshape(len(x), -1, 2)
@@ -150,6 +164,10 @@ class FootSpeed(_FootNorm):
         n = self._norms(sample.qdot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
 
+    def qp_rows(self, ctx: QPContext) -> tuple[ConstantRows, ...]:
+        """Tier 1: the inscribed ``K``-gon of each foot's speed disk, ``|n_k . u_i| <= V_i cos``."""
+        return (_polygon_rows(self.name, self.bound, 1, ctx),)
+
 
 @dataclass(frozen=True, eq=False)
 class FootAcceleration(_FootNorm):
@@ -161,6 +179,11 @@ class FootAcceleration(_FootNorm):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         n = self._norms(sample.qddot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ConstantRows, ...]:
+        """Tier 1: the inscribed ``K``-gon of each foot's acceleration disk,
+        ``|n_k . (u_i - u_prev,i)| <= A_i cos(pi/K) dt``."""
+        return (_polygon_rows(self.name, self.bound, 2, ctx),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,3 +217,51 @@ class FootRegions(Limit):
                     )
                 )
         return out
+
+    def qp_rows(self, ctx: QPContext) -> tuple[QPRows, ...]:
+        """Tier-2 dampers on the foot's rest position ``X_i``.
+
+        A polygon gives one :class:`LinearDampers` row per edge, ``n_e . u_i <=
+        beta(b_e - n_e . X_i)``, braking at the deceleration available along ``n_e``. A disk of
+        radius ``r`` gives one :class:`RadialDampers` row ``n . u_i <= beta(r' - |X_i - c|)``
+        with ``r' = sqrt(r^2 - (dt V)^2)`` (at least ``r / 2``; ``V`` the foot's largest speed),
+        shrunk so that the tangential step of one tick cannot carry the foot out; it brakes at
+        the deceleration available in any direction.
+        """
+        n, dt = ctx.n, ctx.dt
+        e_rows, e_labels, e_off, e_dec = [], [], [], []
+        d_labels, d_axes, d_center, d_radius, d_dec = [], [], [], [], []
+        for i, region in enumerate(self.regions):
+            lab = label(self.name, i)
+            if isinstance(region, FootPolygon):
+                for e in range(len(region.b)):
+                    row = np.zeros(n)
+                    row[2 * i : 2 * i + 2] = region.A[e]
+                    e_rows.append(row)
+                    e_labels.append(lab)
+                    e_off.append(float(region.b[e]))
+                    e_dec.append(ctx.pair_brake(i, region.A[e]))
+            else:
+                r = float(region.radius)
+                shrink = (dt * ctx.pair_speed(i)) ** 2
+                d_labels.append(lab)
+                d_axes.append((2 * i, 2 * i + 1))
+                d_center.append(np.asarray(region.center, dtype=float))
+                d_radius.append(math.sqrt(max(r * r - shrink, 0.25 * r * r)))
+                d_dec.append(ctx.pair_brake(i))
+        out: list[QPRows] = []
+        if e_rows:
+            out.append(
+                LinearDampers(tuple(e_labels), np.array(e_rows), np.array(e_off), np.array(e_dec))
+            )
+        if d_labels:
+            out.append(
+                RadialDampers(
+                    tuple(d_labels),
+                    np.array(d_axes, dtype=np.int64),
+                    np.array(d_center),
+                    np.array(d_radius),
+                    np.array(d_dec),
+                )
+            )
+        return tuple(out)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .qp_rows import MarginBarriers, QPContext
 
 __all__ = ["ForwardMargin", "InverseMargin", "SingularityMargin"]
 
@@ -80,6 +81,12 @@ class InverseMargin(Limit):
             if v < self.bound - 1e-9
         ]
 
+    def qp_rows(self, ctx: QPContext) -> tuple[MarginBarriers, ...]:
+        """Tier-2 linearised barriers ``G_i M u >= -gamma (m_i - bound) / dt``, one per limb."""
+        k = int(ctx.model.n_limbs)
+        labels = self.labels(ctx.model)
+        return (MarginBarriers(labels, np.arange(k, dtype=np.int64), np.full(k, self.bound)),)
+
 
 @dataclass(frozen=True, eq=False)
 class ForwardMargin(Limit):
@@ -103,3 +110,9 @@ class ForwardMargin(Limit):
                 self.name, 1 - v / self.bound, f"forward margin {v:.4g} below {self.bound:.4g}"
             )
         ]
+
+    def qp_rows(self, ctx: QPContext) -> tuple[MarginBarriers, ...]:
+        """Tier-2 linearised barrier ``G_f M u >= -gamma (m_f - bound) / dt``."""
+        k = int(ctx.model.n_limbs)
+        index = np.array([k], dtype=np.int64)
+        return (MarginBarriers((self.name,), index, np.array([self.bound])),)

@@ -18,6 +18,7 @@ from ..errors import InvalidLimitsError
 from ._validate import length_of, per_axis, positive
 from .base import Limit, Violation, label, model_name
 from .feet import FootAcceleration, FootDisk, FootPolygon, FootRegions, FootSpeed
+from .qp_rows import AxisBox, AxisDamper, QPContext
 
 __all__ = ["Acceleration", "Jerk", "MotorLimits", "Travel", "Velocity"]
 
@@ -219,6 +220,10 @@ class Velocity(_AxisBound):
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qdot
 
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisBox, ...]:
+        """Tier-1 box ``|u_j| <= velocity_j``."""
+        return (AxisBox(self.name, np.asarray(self.bound, dtype=float), 1),)
+
 
 @dataclass(frozen=True, eq=False)
 class Acceleration(_AxisBound):
@@ -229,6 +234,10 @@ class Acceleration(_AxisBound):
 
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qddot
+
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisBox, ...]:
+        """Tier-1 box ``|u_j - u_prev,j| <= acceleration_j dt``."""
+        return (AxisBox(self.name, np.asarray(self.bound, dtype=float), 2),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,3 +302,15 @@ class Travel(Limit):
                     )
                 )
         return out
+
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisDamper, ...]:
+        """Tier-2 braking dampers on the rest position ``X_j`` at the deceleration every axis
+        can always use (:attr:`QPContext.brake_acc`)."""
+        return (
+            AxisDamper(
+                self.name,
+                np.asarray(self.lower, dtype=float),
+                np.asarray(self.upper, dtype=float),
+                ctx.brake_acc,
+            ),
+        )

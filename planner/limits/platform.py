@@ -19,6 +19,7 @@ from screwkin.manipulators.base import SphericalJointCones
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .qp_rows import QPContext, TwistRows, inscribed_polyhedron
 
 __all__ = ["HEIGHT_SCALE", "Height", "PlatformBounds", "PlatformSpeed", "SphericalCone", "Tilt"]
 
@@ -202,3 +203,14 @@ class PlatformSpeed(Limit):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         speed = np.linalg.norm(np.asarray(sample.twists)[:, 3:6], axis=1)
         return {self.name: speed / self.speed_max - 1}
+
+    def qp_rows(self, ctx: QPContext) -> tuple[TwistRows, ...]:
+        """Tier-2 rows ``|n_k . v_P| <= speed_max c`` on the twist ``M u``: the polyhedron of
+        :func:`~planner.limits.qp_rows.inscribed_polyhedron` (``ctx.polyhedron_level``), inside
+        the ball ``|v_P| <= speed_max`` and touching it at its vertices (conservative by at most
+        the fraction ``1 - c``, 7.7 % at the default level)."""
+        normals, c = inscribed_polyhedron(ctx.polyhedron_level)
+        coef = np.zeros((len(normals), 6))
+        coef[:, 3:6] = normals
+        h = np.full(len(normals), self.speed_max * c)
+        return (TwistRows((self.name,) * len(normals), coef, -h, h),)

@@ -1,4 +1,4 @@
-"""Small compiled (numba) kernels shared by every fast path: linear algebra and SO(3).
+"""Small compiled (numba) kernels shared by every fast path: linear algebra, SO(3), braking.
 
 Private to screwkin and planner. The callers are the scalar-loop fast paths of the robot models
 (:mod:`screwkin.manipulators.tsai_tahmasebi._compiled`,
@@ -9,15 +9,19 @@ Private to screwkin and planner. The callers are the scalar-loop fast paths of t
 that saves an allocation in a hot loop, and none of them divides by zero.
 """
 
+from .braking import braking, braking_into
 from .checks import pose_ok
 from .linalg import cofactors, cofactors_by_minors, det, lu, lu_solve
-from .so3 import exp_left, rotation_error
+from .so3 import exp_left, log_so3, rotation_error
 
 __all__ = [
+    "braking",
+    "braking_into",
     "cofactors",
     "cofactors_by_minors",
     "det",
     "exp_left",
+    "log_so3",
     "lu",
     "lu_solve",
     "pose_ok",
