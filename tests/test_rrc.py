@@ -25,7 +25,6 @@ from planner.errors import InvalidStateError
 from planner.limits import FootDisk
 from screwkin import Pose
 from screwkin.errors import UnreachablePoseError
-from screwkin.pose import exp_so3, log_so3
 
 MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
 
@@ -437,7 +436,7 @@ def test_generic_model_path_matches_the_packed_state_path(model, q_home):
     lim = limits_around(q_home, travel=0.02, foot_speed=0.45, foot_acceleration=4.0)
     a = ResolvedRateController(model, lim, MARGIN, DT)
     b = ResolvedRateController(_EvaluateOnly(model), lim, MARGIN, DT)
-    assert a._state_vector is not None and b._state_vector is None
+    assert a._kinematics.packed is not None and b._kinematics.packed is None
     for _ in range(15):
         q, pose, target = _random_tick(a, model, rng)
         b.reset(qdot=a.previous_command)

@@ -17,12 +17,13 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InvalidLimitsError
-from ..limits import LimitSet
+from ..limits import LimitSet, SingularityMargin
 from ..limits.qp_rows import (
     AxisBox,
     AxisDamper,
@@ -34,8 +35,14 @@ from ..limits.qp_rows import (
     RadialDampers,
     TwistRows,
 )
+from .layout import F, H, I, S, TickLayout
+from .qp import DenseQP
+from .settings import ControllerGains, TaskWeights
 
-__all__ = ["RowPlan"]
+__all__ = ["ROW_BACKOFF", "RowPlan", "tick_layout"]
+
+#: Relative back-off of the general rows sent to the solver.
+ROW_BACKOFF = 1e-6
 
 
 @dataclass(frozen=True)
@@ -132,6 +139,48 @@ class RowPlan:
             pat[r, [i, k]] = True
         return pat
 
+    # -- tier 1 and the braking fallback --------------------------------------------------------
+
+    def project_velocity(self, u: np.ndarray) -> np.ndarray:
+        """``u`` clipped into the order-1 box, then scaled into the order-1 constant rows (the
+        foot-speed polygons; both are symmetric about 0, so the scaling keeps the box)."""
+        u = np.clip(u, -self.velocity, self.velocity)
+        if len(self.poly_rows):
+            r = np.abs(self.poly_rows @ u)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(r > self.poly_speed, self.poly_speed / r, 1.0)
+            u = u * float(np.min(scale, initial=1.0))
+        return u
+
+    def tier1_ok(self, u: np.ndarray, u_prev: np.ndarray, tol: float) -> bool:
+        """``u`` holds every tier-1 bound (boxes and constant rows) within ``tol``."""
+        if np.any(np.abs(u) > self.velocity + tol):
+            return False
+        if np.any(np.abs(u - u_prev) > self.acceleration_dt + tol):
+            return False
+        if len(self.poly_rows):
+            A = self.poly_rows
+            if np.any(np.abs(A @ u) > self.poly_speed + tol):
+                return False
+            if np.any(np.abs(A @ (u - u_prev)) > self.poly_acc_dt + tol):
+                return False
+        return True
+
+    def braking_command(
+        self, u_prev: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, tol: float = 1e-9
+    ) -> np.ndarray:
+        """Every axis brakes toward zero at the deceleration the dampers assume, then the box.
+
+        ``u_j = sign(u_prev,j) max(|u_prev,j| - a_j dt, 0)`` with ``a_j`` the braking
+        deceleration (:attr:`brake_acc`: both axes of a foot at once fit its acceleration
+        polygon; shrinking each component keeps the velocity box and the symmetric speed
+        polygon). Clipped into the box ``[lo, hi]`` (dampers) when that keeps every tier-1
+        bound (:meth:`tier1_ok`).
+        """
+        u = np.sign(u_prev) * np.maximum(np.abs(u_prev) - self.brake_acc * dt, 0.0)
+        clipped = np.clip(u, lo, hi)
+        return clipped if self.tier1_ok(clipped, u_prev, tol) else u
+
     # -- lowering -------------------------------------------------------------------------------
 
     @classmethod
@@ -224,3 +273,61 @@ class RowPlan:
             disk_decel=cat([d.decel for d in disks] or empty, ()),
             labels=tuple(labels),
         )
+
+
+def tick_layout(
+    rows: RowPlan,
+    qp: DenseQP,
+    gains: ControllerGains,
+    weights: TaskWeights,
+    margin: SingularityMargin | None,
+    n_limbs: int,
+    dt: float,
+    motor_lag: float,
+    gamma: float,
+    tolerance: float,
+) -> TickLayout:
+    """Preallocate everything a tick touches (:mod:`planner.control.layout`) and write the
+    constants: the row tables, the gains and weights, and the scalars."""
+    n, nb, m = rows.n, n_limbs + 1, rows.m
+    nt, n_poly = rows.n_twist, len(rows.poly_rows)
+    ne, nd = len(rows.lin_rows), len(rows.disk_axes)
+    sizes = {
+        F.VELOCITY: n, F.ADT: n, F.BRAKE: n, F.LOWER: n, F.UPPER: n, F.K: 6, F.W: 6,
+        F.M_MIN: nb, F.TWIST_C: 6 * nt, F.TWIST_LO: nt, F.TWIST_HI: nt, F.TWIST_MMIN: nt,
+        F.A_CONST: m * n, F.POLY_SPEED: n_poly, F.POLY_ACC: n_poly, F.LIN_B: ne, F.LIN_A: ne,
+        F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
+        F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
+        F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
+        F.RESIDUAL: 6, F.LU: 48,
+    }  # fmt: skip
+    header = {
+        H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
+        H.DISK0: rows.disk.start,
+    }  # fmt: skip
+    tables = {I.TWIST_SRC: rows.twist_index, I.DISK_AXES: rows.disk_axes}
+    lay = TickLayout.build(sizes, header, qp.offsets, tables)
+    w, g = weights, gains
+    inv = 0.0 if margin is None else margin.inverse
+    fwd = 0.0 if margin is None else margin.forward
+    constants = {
+        F.VELOCITY: rows.velocity, F.ADT: rows.acceleration_dt, F.BRAKE: rows.brake_acc,
+        F.LOWER: rows.lower, F.UPPER: rows.upper,
+        F.K: [g.orientation] * 3 + [g.position] * 3,
+        F.W: [w.orientation] * 3 + [w.position] * 3,
+        F.M_MIN: [inv] * n_limbs + [fwd],
+        F.TWIST_C: rows.twist_coef, F.TWIST_LO: rows.twist_lower,
+        F.TWIST_HI: rows.twist_upper, F.TWIST_MMIN: rows.twist_bound,
+        F.A_CONST: rows.constant_rows(), F.POLY_SPEED: rows.poly_speed,
+        F.POLY_ACC: rows.poly_acc_dt, F.LIN_B: rows.lin_offset, F.LIN_A: rows.lin_decel,
+        F.DISK_C: rows.disk_center, F.DISK_R: rows.disk_radius, F.DISK_A: rows.disk_decel,
+    }  # fmt: skip
+    for seg, value in constants.items():
+        lay.view(seg)[:] = np.asarray(value, dtype=float).reshape(-1)
+    scalars = {
+        S.GAMMA: gamma, S.DT: dt, S.W_POST: w.posture, S.K_POST: g.posture,
+        S.W_DAMP: w.damping, S.W_MARGIN: w.margin, S.BACKOFF: ROW_BACKOFF, S.LAG: motor_lag,
+        S.LAG_ALPHA: math.exp(-dt / motor_lag) if motor_lag > 0 else 0.0, S.TOLERANCE: tolerance,
+    }  # fmt: skip
+    lay.view(F.SCALARS)[:] = [scalars[s] for s in S]
+    return lay

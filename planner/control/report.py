@@ -8,12 +8,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import _kernel as _k
-from .qp import to_problem
+from .assembly import RowPlan
+from .layout import F, Q, TickLayout
+from .qp import DenseQP, to_problem
 
 if TYPE_CHECKING:
     import qpsolvers
 
-__all__ = ["ACTIVE_TOLERANCE", "ROW_ACTIVE_TOLERANCE", "QPSnapshot", "StepReport"]
+__all__ = ["ACTIVE_TOLERANCE", "ROW_ACTIVE_TOLERANCE", "QPSnapshot", "StepReport", "build_report"]
 
 #: Tolerance for reporting a box bound as active (relative).
 ACTIVE_TOLERANCE = 1e-7
@@ -165,3 +167,62 @@ class StepReport:
                 if label not in names:
                     names.append(label)
         return tuple(names)
+
+
+def build_report(
+    layout: TickLayout,
+    plan: RowPlan,
+    qp: DenseQP,
+    flags: np.ndarray,
+    status: str,
+    solver_status: str,
+    iterations: int,
+    rows: bool,
+    margins: bool,
+) -> StepReport:
+    """The :class:`StepReport` of the last tick, from copies of its buffers.
+
+    ``rows``: the tick assembled its QP rows; ``margins``: it evaluated the margins; ``flags``
+    the relaxed markers ``[box (n); rows (m)]``.
+    """
+    n = plan.n
+    work = layout.fb[layout.work_start :].copy()
+    flags = flags.copy()
+    d = qp.data.copy()
+    o = qp.offsets
+
+    def part(k: Q) -> np.ndarray:
+        return d[o[k] : o[k + 1]]
+
+    lo, hi = part(Q.LB), part(Q.UB)
+    snapshot = None
+    if rows:
+        snapshot = QPSnapshot(
+            part(Q.P).reshape(n, n), part(Q.QV), lo, hi, part(Q.A).reshape(plan.m, n),
+            part(Q.L), part(Q.U), plan.labels,
+        )  # fmt: skip
+    names: tuple[str, ...] = ()
+    if status != "solved":
+        relaxed = [f"{plan.box_names[2]}[{j}]" for j in np.flatnonzero(flags[:n])]
+        if rows:
+            relaxed += [plan.labels[i] for i in np.flatnonzero(flags[n:])]
+        names = tuple(dict.fromkeys(relaxed))
+    return StepReport(
+        qdot=layout.work_view(work, F.XS),
+        status=status,
+        solver_status=solver_status,
+        relaxed=names,
+        desired_twist=layout.work_view(work, F.XD),
+        twist=layout.work_view(work, F.TWIST),
+        task_residual=layout.work_view(work, F.RESIDUAL),
+        margins=layout.work_view(work, F.MARGINS) if margins else np.zeros(0),
+        iterations=iterations,
+        qp=snapshot,
+        box_lower=lo,
+        box_upper=hi,
+        box_sources=layout.work_view(work, F.SRC).reshape(3, 2, n),
+        box_names=plan.box_names,
+        row_sources=layout.work_view(work, F.POLY_SRC).reshape(2, 2, -1),
+        row_source_labels=plan.poly_sources,
+        const_rows=plan.poly,
+    )

@@ -133,24 +133,24 @@ call, no report).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from screwkin._compiled.braking import braking_into
 from screwkin.errors import ScrewkinError
-from screwkin.manipulators.base import LowerMobility, PackedState, ParallelManipulator
+from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 
-from ..errors import InvalidArgumentError, InvalidLimitsError, InvalidStateError
+from ..errors import InvalidLimitsError, InvalidStateError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.qp_rows import QPContext
 from . import _kernel as _k
-from .assembly import RowPlan
-from .layout import F, H, I, KinLayout, Q, S, TickLayout
+from .assembly import RowPlan, tick_layout
+from .kinematics import KinematicsReader
+from .layout import F
 from .qp import DenseQP, OsqpSettings, QPBackend, make_backend
-from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, QPSnapshot, StepReport
+from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_report
 from .settings import ControllerGains, TaskWeights
 
 __all__ = [
@@ -163,10 +163,6 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
-#: Relative back-off of the general rows sent to the solver.
-ROW_BACKOFF = 1e-6
-#: Twist coordinates of a wrench ``[f; m]``'s reciprocal row ``[m; f]``.
-_SWAP = np.array([3, 4, 5, 0, 1, 2])
 
 
 def braking_velocity(d: Any, a: Any, dt: float) -> Any:
@@ -264,7 +260,7 @@ class ResolvedRateController:
         platform_speed_level: int = 1,
         osqp_settings: OsqpSettings | None = None,
     ) -> None:
-        self._check_model(model)
+        self._kinematics = KinematicsReader(model)
         self.dt = _check_number(dt, "dt", "a positive number of seconds", positive=True)
         self.motor_lag = _check_number(motor_lag, "motor_lag", ">= 0 s", positive=False)
         if not (isinstance(foot_polygon_sides, int) and foot_polygon_sides >= 4):
@@ -300,84 +296,13 @@ class ResolvedRateController:
         self._qp.A[:] = self.rows.constant_rows()
         self.solver_name = solver
         self._backend: QPBackend = make_backend(solver, self._qp, osqp_settings)
-        self._layout = self._build_layout()
-        self._kin_layout = KinLayout(self.n, self.n_limbs + 1)
-        self._kin = np.zeros(self._kin_layout.size)
-        self._state_vector = self._packed_state_reader(model)
+        self._layout = tick_layout(
+            self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
+            self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
+        )  # fmt: skip
         self._init_tick_state()
 
     # ------------------------------------------------------------------ construction
-
-    @staticmethod
-    def _check_model(model: Any) -> None:
-        """The model contract: a ParallelManipulator whose twists the controller can map."""
-        if not isinstance(model, ParallelManipulator):
-            raise InvalidArgumentError(
-                "model",
-                f"expected a robot model (screwkin.manipulators.base.ParallelManipulator), got "
-                f"{type(model).__name__}",
-            )
-        n = int(model.n_motors)
-        rows = n + (6 - int(model.n_dof) if isinstance(model, LowerMobility) else 0)
-        if rows != 6:
-            raise InvalidArgumentError(
-                "model",
-                f"{type(model).__name__} has {n} motors and "
-                f"{rows - n} constraint wrenches; the controller maps motor rates to twists "
-                "through a square 6 x 6 system and needs six of them together",
-            )
-
-    def _packed_state_reader(self, model: Any) -> Callable[[Pose, bool], np.ndarray] | None:
-        """The model's ``state_vector`` for a full-mobility PackedState model, else ``None``."""
-        if isinstance(model, PackedState) and not isinstance(model, LowerMobility):
-            return model.state_vector
-        return None
-
-    def _build_layout(self) -> TickLayout:
-        """Preallocate everything a tick touches (:mod:`planner.control.layout`) and write the
-        constants."""
-        rows, n, nb, m = self.rows, self.n, self.n_limbs + 1, self.rows.m
-        nt, n_poly = rows.n_twist, len(rows.poly_rows)
-        ne, nd = len(rows.lin_rows), len(rows.disk_axes)
-        sizes = {
-            F.VELOCITY: n, F.ADT: n, F.BRAKE: n, F.LOWER: n, F.UPPER: n, F.K: 6, F.W: 6,
-            F.M_MIN: nb, F.TWIST_C: 6 * nt, F.TWIST_LO: nt, F.TWIST_HI: nt, F.TWIST_MMIN: nt,
-            F.A_CONST: m * n, F.POLY_SPEED: n_poly, F.POLY_ACC: n_poly, F.LIN_B: ne, F.LIN_A: ne,
-            F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
-            F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
-            F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
-            F.RESIDUAL: 6, F.LU: 48,
-        }  # fmt: skip
-        header = {
-            H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
-            H.DISK0: rows.disk.start,
-        }  # fmt: skip
-        tables = {I.TWIST_SRC: rows.twist_index, I.DISK_AXES: rows.disk_axes}
-        lay = TickLayout.build(sizes, header, self._qp.offsets, tables)
-        w, g = self.weights, self.gains
-        inv = 0.0 if self.margin is None else self.margin.inverse
-        fwd = 0.0 if self.margin is None else self.margin.forward
-        constants = {
-            F.VELOCITY: rows.velocity, F.ADT: rows.acceleration_dt, F.BRAKE: rows.brake_acc,
-            F.LOWER: rows.lower, F.UPPER: rows.upper,
-            F.K: [g.orientation] * 3 + [g.position] * 3,
-            F.W: [w.orientation] * 3 + [w.position] * 3,
-            F.M_MIN: [inv] * self.n_limbs + [fwd],
-            F.TWIST_C: rows.twist_coef, F.TWIST_LO: rows.twist_lower,
-            F.TWIST_HI: rows.twist_upper, F.TWIST_MMIN: rows.twist_bound,
-            F.A_CONST: rows.constant_rows(), F.POLY_SPEED: rows.poly_speed,
-            F.POLY_ACC: rows.poly_acc_dt, F.LIN_B: rows.lin_offset, F.LIN_A: rows.lin_decel,
-            F.DISK_C: rows.disk_center, F.DISK_R: rows.disk_radius, F.DISK_A: rows.disk_decel,
-        }  # fmt: skip
-        for seg, value in constants.items():
-            lay.view(seg)[:] = np.asarray(value, dtype=float).reshape(-1)
-        scalars = {
-            S.GAMMA: self._gamma, S.DT: self.dt, S.W_POST: w.posture, S.K_POST: g.posture,
-            S.W_DAMP: w.damping, S.W_MARGIN: w.margin, S.BACKOFF: ROW_BACKOFF,
-            S.LAG: self.motor_lag, S.LAG_ALPHA: self._lag_alpha, S.TOLERANCE: LIMIT_TOLERANCE,
-        }  # fmt: skip
-        lay.view(F.SCALARS)[:] = [scalars[s] for s in S]
-        return lay
 
     def _init_tick_state(self) -> None:
         """The views and records a tick updates."""
@@ -423,7 +348,9 @@ class ResolvedRateController:
         report stays valid after later ticks; ticks that nobody inspects pay nothing for it.
         """
         if self._pending is not None:
-            self._last = self._build_report(*self._pending)
+            self._last = build_report(
+                self._layout, self.rows, self._qp, self._flags, *self._pending
+            )
             self._pending = None
         return self._last
 
@@ -460,12 +387,7 @@ class ResolvedRateController:
         velocity (default: equal to the command); warm starts are dropped."""
         n, rows = self.n, self.rows
         u = np.zeros(n) if qdot is None else self._vector(qdot, n, "qdot")
-        u = np.clip(u, -rows.velocity, rows.velocity)
-        if len(rows.poly_rows):
-            r = np.abs(rows.poly_rows @ u)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                scale = np.where(r > rows.poly_speed, rows.poly_speed / r, 1.0)
-            u = u * float(np.min(scale, initial=1.0))
+        u = rows.project_velocity(u)
         v = u if motor_velocity is None else self._vector(motor_velocity, n, "v")
         self._u_prev[:] = u
         self._v_est[:] = v
@@ -525,12 +447,11 @@ class ResolvedRateController:
             self._q_ref_buf[:] = self._q_ref
 
         why = ""
-        kin = self._kin
         try:
             kin = self._kinematics(pose)
         except (ScrewkinError, ValueError, FloatingPointError) as exc:
             why = f"kinematics failed: {exc}"
-            kin = self._kin
+            kin = self._kinematics.buffer
 
         code = _k.tick(
             pR, pp, tR, tp, q, ff, kin, not why, self._fb, self._qp.data, self._ci, self._flags
@@ -557,124 +478,7 @@ class ResolvedRateController:
         self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
         return x
 
-    def _kinematics(self, pose: Pose) -> np.ndarray:
-        """The packed kinematic state at ``pose`` (:class:`~planner.control.layout.KinLayout`):
-        the model's ``state_vector``, or ``evaluate`` packed here (raises ValueError on shapes
-        that do not fit)."""
-        if self._state_vector is not None:
-            kin = self._state_vector(pose, True)
-            if type(kin) is not np.ndarray or kin.shape != (self._kin_layout.size,):
-                raise ValueError(
-                    f"state_vector returned shape {np.shape(kin)}, need ({self._kin_layout.size},)"
-                )
-            return kin
-        self._pack_state(pose)
-        return self._kin
-
-    def _pack_state(self, pose: Pose) -> None:
-        """``model.evaluate(pose, gradients=True)`` into ``_kin``; for a lower-mobility model
-        ``J_x`` becomes ``[J_x; J_c]`` and ``J_q`` becomes ``[J_q; 0]`` (module docstring)."""
-        st = self.model.evaluate(pose, gradients=True)
-        kin = self._kin
-        kin[: self.n] = st.q
-        Jx, Jq, margins, G = self._kin_layout.views(kin)
-        k = np.shape(st.Jx)[0]
-        Jx[:k] = st.Jx
-        Jq[:k] = st.Jq
-        if k < 6:
-            if not isinstance(self.model, LowerMobility):
-                raise ValueError(f"evaluate returned a {k} x 6 J_x for a full-mobility model")
-            wrenches = np.asarray(self.model.constraint_wrenches(pose), dtype=float)
-            Jx[k:] = wrenches[:, _SWAP]
-            Jq[k:] = 0.0
-        margins[:-1] = st.inverse_margins
-        margins[-1] = st.forward_margin
-        if st.margin_gradients is None:
-            raise ValueError("evaluate(..., gradients=True) returned no margin gradients")
-        G[...] = st.margin_gradients
-
     # ------------------------------------------------------------------ reports and fallback
-
-    def _build_report(
-        self, status: str, solver_status: str, iterations: int, rows: bool, margins: bool
-    ) -> StepReport:
-        """The :class:`StepReport` of the last tick, from copies of its buffers."""
-        n, lay, plan = self.n, self._layout, self.rows
-        work = self._fb[lay.work_start :].copy()
-        flags = self._flags.copy()
-        d = self._qp.data.copy()
-        o = self._qp.offsets
-
-        def part(k: Q) -> np.ndarray:
-            return d[o[k] : o[k + 1]]
-
-        lo, hi = part(Q.LB), part(Q.UB)
-        snapshot = None
-        if rows:
-            m = plan.m
-            snapshot = QPSnapshot(
-                part(Q.P).reshape(n, n), part(Q.QV), lo, hi, part(Q.A).reshape(m, n),
-                part(Q.L), part(Q.U), plan.labels,
-            )  # fmt: skip
-        names: tuple[str, ...] = ()
-        if status != "solved":
-            names = self._relaxed_names(flags[:n], flags[n:] if rows else None)
-        return StepReport(
-            qdot=lay.work_view(work, F.XS),
-            status=status,
-            solver_status=solver_status,
-            relaxed=names,
-            desired_twist=lay.work_view(work, F.XD),
-            twist=lay.work_view(work, F.TWIST),
-            task_residual=lay.work_view(work, F.RESIDUAL),
-            margins=lay.work_view(work, F.MARGINS) if margins else np.zeros(0),
-            iterations=iterations,
-            qp=snapshot,
-            box_lower=lo,
-            box_upper=hi,
-            box_sources=lay.work_view(work, F.SRC).reshape(3, 2, n),
-            box_names=plan.box_names,
-            row_sources=lay.work_view(work, F.POLY_SRC).reshape(2, 2, -1),
-            row_source_labels=plan.poly_sources,
-            const_rows=plan.poly,
-        )
-
-    def _relaxed_names(self, relaxed_box: np.ndarray, relaxed_row: np.ndarray | None) -> tuple:
-        names = [f"{self.rows.box_names[2]}[{j}]" for j in np.flatnonzero(relaxed_box)]
-        if relaxed_row is not None:
-            names += [self.rows.labels[i] for i in np.flatnonzero(relaxed_row)]
-        return tuple(dict.fromkeys(names))
-
-    def _braking_command(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Every axis brakes toward zero at the deceleration the dampers assume, then the box.
-
-        ``u_j = sign(u_prev,j) max(|u_prev,j| - a_j dt, 0)`` with ``a_j`` the braking
-        deceleration (both axes of a foot at once fit its acceleration polygon; shrinking each
-        component keeps the velocity box and the symmetric speed polygon). Clipped into the
-        box ``[lo, hi]`` (dampers) when that keeps every tier-1 limit.
-        """
-        up = self._u_prev
-        step = self.rows.brake_acc * self.dt
-        u = np.sign(up) * np.maximum(np.abs(up) - step, 0.0)
-        clipped = np.clip(u, lo, hi)
-        if self._tier1_ok(clipped):
-            return clipped
-        return u
-
-    def _tier1_ok(self, u: np.ndarray) -> bool:
-        """``u`` holds every tier-1 bound: the boxes and the constant rows."""
-        rows, tol, up = self.rows, LIMIT_TOLERANCE, self._u_prev
-        if np.any(np.abs(u) > rows.velocity + tol):
-            return False
-        if np.any(np.abs(u - up) > rows.acceleration_dt + tol):
-            return False
-        if len(rows.poly_rows):
-            A = rows.poly_rows
-            if np.any(np.abs(A @ u) > rows.poly_speed + tol):
-                return False
-            if np.any(np.abs(A @ (u - up)) > rows.poly_acc_dt + tol):
-                return False
-        return True
 
     def _fallback(self, why: str, rows: bool, margins: bool, iterations: int = -1) -> np.ndarray:
         """The braking command (see :meth:`_braking_command`), committed and reported.
@@ -682,7 +486,7 @@ class ResolvedRateController:
         ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
         evaluated; ``iterations``: the solver's, if it ran."""
         lay = self._layout
-        u = self._braking_command(self._qp.lb, self._qp.ub)
+        u = self.rows.braking_command(self._u_prev, self.dt, self._qp.lb, self._qp.ub)
         self._x[:] = u
         twist, xd = lay.view(F.TWIST), lay.view(F.XD)
         if rows:
