@@ -75,7 +75,8 @@ class KinematicsReader:
         self.model = model
         self.n = int(model.n_motors)
         self.layout = KinLayout(self.n, int(model.n_limbs) + 1)
-        self._kin = np.zeros(self.layout.size)
+        self._size = self.layout.size
+        self._kin = np.zeros(self._size)
         self.packed: Callable[[Pose, bool], np.ndarray] | None = None
         if isinstance(model, PackedState) and not isinstance(model, LowerMobility):
             self.packed = model.state_vector
@@ -97,9 +98,9 @@ class KinematicsReader:
         """
         if self.packed is not None:
             kin = self.packed(pose, True)
-            if type(kin) is not np.ndarray or kin.shape != (self.layout.size,):
+            if type(kin) is not np.ndarray or kin.shape != (self._size,):
                 raise ValueError(
-                    f"state_vector returned shape {np.shape(kin)}, need ({self.layout.size},)"
+                    f"state_vector returned shape {np.shape(kin)}, need ({self._size},)"
                 )
             return kin
         self._pack(pose)

@@ -109,7 +109,7 @@ finite command and does not raise for any finite state.
 
 Exactness
 ---------
-OSQP runs at ``eps = 1e-7`` with polishing (see :class:`planner.control.qp.OsqpSettings`). The
+OSQP runs at ``eps = 1e-7`` with polishing (see :class:`planner.control.backends.OsqpSettings`). The
 general
 rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box
 rows, so every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true
@@ -147,9 +147,10 @@ from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.qp_rows import QPContext
 from . import _kernel as _k
 from .assembly import RowPlan, tick_layout
+from .backends import OsqpSettings, QPBackend, make_backend
 from .kinematics import KinematicsReader
 from .layout import F
-from .qp import DenseQP, OsqpSettings, QPBackend, make_backend
+from .qp import DenseQP
 from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_report
 from .settings import ControllerGains, TaskWeights
 
@@ -231,7 +232,7 @@ class ResolvedRateController:
         Level of the platform-speed polyhedron
         (:func:`planner.limits.qp_rows.inscribed_polyhedron`).
     osqp_settings
-        :class:`planner.control.qp.OsqpSettings` for the OSQP backend.
+        :class:`planner.control.backends.OsqpSettings` for the OSQP backend.
 
     Raises
     ------
@@ -261,6 +262,8 @@ class ResolvedRateController:
         osqp_settings: OsqpSettings | None = None,
     ) -> None:
         self._kinematics = KinematicsReader(model)
+        self._state_vector = self._kinematics.packed
+        self._kin = self._kinematics.buffer
         self.dt = _check_number(dt, "dt", "a positive number of seconds", positive=True)
         self.motor_lag = _check_number(motor_lag, "motor_lag", ">= 0 s", positive=False)
         if not (isinstance(foot_polygon_sides, int) and foot_polygon_sides >= 4):
@@ -447,11 +450,19 @@ class ResolvedRateController:
             self._q_ref_buf[:] = self._q_ref
 
         why = ""
+        kin = self._kin
         try:
-            kin = self._kinematics(pose)
+            sv = self._state_vector
+            if sv is not None:  # the packed path inline: the tick's hottest call
+                kin = sv(pose, True)
+                if type(kin) is not np.ndarray or kin.shape != self._kin.shape:
+                    kin = self._kin
+                    raise ValueError(f"state_vector returned the wrong shape, need {kin.shape}")
+            else:
+                kin = self._kinematics(pose)
         except (ScrewkinError, ValueError, FloatingPointError) as exc:
             why = f"kinematics failed: {exc}"
-            kin = self._kinematics.buffer
+            kin = self._kin
 
         code = _k.tick(
             pR, pp, tR, tp, q, ff, kin, not why, self._fb, self._qp.data, self._ci, self._flags
