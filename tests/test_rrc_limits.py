@@ -185,3 +185,20 @@ def test_platform_speed_holds_in_closed_loop(model, q_home):
     chord = np.linalg.norm(np.diff(res_free.positions, axis=0), axis=1) / DT
     assert chord.max() > 1.5 * v_max
     assert len(q) == len(res.times)
+
+
+def test_foot_polygon_regions_hold_in_closed_loop(model, q_home):
+    """Square travel regions (linear dampers, one per edge) hold while the target pulls the feet
+    out of them, and the edges bind."""
+    feet = q_home.reshape(3, 2)
+    square = np.array([[-0.004, -0.004], [0.004, -0.004], [0.004, 0.004], [-0.004, 0.004]])
+    regions = tuple(FootPolygon(square + f) for f in feet)
+    lim = MotorLimits(velocity=0.5, acceleration=5.0, foot_regions=regions)
+    ctrl = ResolvedRateController(model, lim, MARGIN, DT)
+    target = Pose(np.array([0.03, 0.02, 0.17]), np.eye(3))
+    res = simulate(model, ctrl, target, duration=0.5, pose0=HOME)
+    assert res.completed and res.violations == [] and "fallback" not in res.statuses
+    offset = np.abs(res.q.reshape(-1, 3, 2) - feet)
+    assert offset.max() <= 0.004 + 1e-9
+    assert offset.max() > 0.0039
+    assert any(n.startswith("foot_region[") for n in ctrl.last.active_constraints)
