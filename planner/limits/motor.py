@@ -18,6 +18,7 @@ from ..errors import InvalidLimitsError
 from ._validate import length_of, per_axis, positive
 from .base import Limit, Violation, label, model_name
 from .feet import FootAcceleration, FootDisk, FootPolygon, FootRegions, FootSpeed
+from .qp_rows import AxisBox, AxisDamper, QPContext
 from .topp_rows import StageContext, StageRows, acceleration_rows, speed_rows
 
 __all__ = ["Acceleration", "Jerk", "MotorLimits", "Travel", "Velocity"]
@@ -224,6 +225,10 @@ class Velocity(_AxisBound):
         """``(q_j' / velocity_j)^2 x <= 1`` at every check point (exact)."""
         return speed_rows(self.name, ctx.dq[..., None], self.bound)
 
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisBox, ...]:
+        """Tier-1 box ``|u_j| <= velocity_j``."""
+        return (AxisBox(self.name, np.asarray(self.bound, dtype=float), 1),)
+
 
 @dataclass(frozen=True, eq=False)
 class Acceleration(_AxisBound):
@@ -238,6 +243,10 @@ class Acceleration(_AxisBound):
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """``|q_j' u + q_j'' x| <= acceleration_j`` at every check point (exact)."""
         return acceleration_rows(self.name, ctx, ctx.dq[..., None], ctx.ddq[..., None], self.bound)
+
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisBox, ...]:
+        """Tier-1 box ``|u_j - u_prev,j| <= acceleration_j dt``."""
+        return (AxisBox(self.name, np.asarray(self.bound, dtype=float), 2),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -306,3 +315,15 @@ class Travel(Limit):
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: travel is a path limit, checked along the path."""
         return StageRows.along_path()
+
+    def qp_rows(self, ctx: QPContext) -> tuple[AxisDamper, ...]:
+        """Tier-2 braking dampers on the rest position ``X_j`` at the deceleration every axis
+        can always use (:attr:`QPContext.brake_acc`)."""
+        return (
+            AxisDamper(
+                self.name,
+                np.asarray(self.lower, dtype=float),
+                np.asarray(self.upper, dtype=float),
+                ctx.brake_acc,
+            ),
+        )
