@@ -26,19 +26,15 @@ from planner import (
     plan_trajectory,
     time_optimal_along_path,
 )
+from planner.errors import InvalidArgumentError
 from planner.trajectory.result import motor_rates
 from planner.trajopt._compiled import compiler
+from planner.trajopt.guess import straight_guess
 from planner.trajopt.knot_kinematics import knot_function
-from planner.trajopt.plan import (
-    _parameters,
-    _state_problem,
-    _straight_guess,
-    _structure,
-    _uniform_fractions,
-)
+from planner.trajopt.plan import _parameters
+from planner.trajopt.problem import grid_structure, state_problem, uniform_fractions
 from planner.trajopt.transcription import transcription
 from screwkin import Pose
-from screwkin.errors import InvalidInputError
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 from screwkin.pose import exp_so3, log_so3
 
@@ -151,15 +147,17 @@ def _full_transcription(compiled: bool):
     bounds = PlatformBounds(z_min=0.1, z_max=0.22, tilt_max=0.6, spherical_cone=1.2)
     via = Pose.from_rotvec(np.array([-0.03, 0.04, 0.17]), np.array([0.0, 0.1, 0.0]))
     weights = {"time": 1.0, "effort": 0.3, "margin": 0.2}
-    problem = _state_problem(MODEL, HOME, GOAL, limits, MARGIN, [via], weights, None, bounds)
     options = PlanOptions(compiled=compiled)
-    structure = _structure(problem, options, 8)
-    tr = transcription(MODEL, structure)
-    fractions = _uniform_fractions(structure)
+    problem = state_problem(
+        MODEL, HOME, GOAL, limits, MARGIN, [via], weights, None, bounds, options
+    )
+    structure = grid_structure(problem, options, 8)
+    tr = transcription(MODEL, structure, problem.limit_set.items)
+    fractions = uniform_fractions(structure)
     p = _parameters(tr, problem, fractions, options)
     p[9 + 7 + 3] = 1e-2  # a jerk weight large enough to matter
     rng = np.random.default_rng(5)
-    x = _straight_guess(tr, problem, fractions) + 1e-2 * rng.standard_normal(tr.n_x)
+    x = straight_guess(tr, problem, fractions) + 1e-2 * rng.standard_normal(tr.n_x)
     return tr, x, p, rng.standard_normal(tr.n_g), 0.7
 
 
@@ -175,9 +173,11 @@ def _derivatives(tr, x, p, lam_g, lam_f):
 def test_explicit_nlp_derivatives_match_casadi_ad():
     """The chain-rule gradient, Jacobian and Hessian against CasADi's AD of the same NLP."""
     tr, x, p, lam_g, lam_f = _full_transcription(compiled=False)
-    families = set(tr.rows.families)
+    families = {b.name for b in tr.rows.blocks}
     assert {"jerk", "foot_speed", "foot_acceleration", "tilt", "cone", "reach"} <= families
-    assert {"foot_region[0]", "foot_region[1]", "foot_region[2]"} <= families
+    assert {"height", "travel", "inverse_margin", "forward_margin", "foot_region"} <= families
+    labels = {lab for b in tr.rows.blocks for lab in b.labels}
+    assert {"foot_region[0]", "foot_region[1]", "foot_region[2]", "height_max"} <= labels
     nlp = tr.nlp
     lag = lam_f * nlp["f"] + ca.dot(ca.DM(lam_g), nlp["g"])
     ref = ca.Function(
@@ -228,7 +228,9 @@ def test_limits_and_margins_hold_at_1khz_through_ik(min_time):
     assert min_time.stats.check.ok
     # the minimum-time plan uses its limits: some motor saturates velocity or acceleration
     assert min_time.stats.active_constraints
-    assert any(a.startswith(("qdot", "qddot")) for a in min_time.stats.active_constraints)
+    assert any(
+        a.startswith(("velocity[", "acceleration[")) for a in min_time.stats.active_constraints
+    )
 
 
 def test_rate_limits_hold_without_slack_between_knots(min_time):
@@ -405,7 +407,9 @@ def test_too_short_a_duration_is_infeasible(min_time):
     err = info.value
     assert err.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert err.active_constraints
-    assert any(a.startswith(("qdot", "qddot", "dynamics")) for a in err.active_constraints)
+    assert any(
+        a.startswith(("velocity[", "acceleration[", "dynamics")) for a in err.active_constraints
+    )
 
 
 def test_start_that_breaks_limits_is_rejected_before_solving():
@@ -421,13 +425,13 @@ def test_start_that_breaks_limits_is_rejected_before_solving():
 
 
 def test_bad_arguments_raise_package_errors():
-    with pytest.raises(InvalidInputError, match="duration"):
+    with pytest.raises(InvalidArgumentError, match="duration"):
         plan(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, objective="effort")
-    with pytest.raises(InvalidInputError, match="objective"):
+    with pytest.raises(InvalidArgumentError, match="objective"):
         plan(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, objective="speed")
-    with pytest.raises(InvalidInputError, match="knots"):
+    with pytest.raises(InvalidArgumentError, match="knots"):
         plan(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=2)
-    with pytest.raises(InvalidInputError, match="coincides"):
+    with pytest.raises(InvalidArgumentError, match="coincides"):
         plan(MODEL, HOME, HOME, LIMITS, MARGIN, knots=KNOTS)
-    with pytest.raises(InvalidInputError, match="hessian"):
+    with pytest.raises(InvalidArgumentError, match="hessian"):
         PlanOptions(hessian="bfgs")

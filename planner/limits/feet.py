@@ -12,12 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
 
 from screwkin.manipulators.base import PlanarFeet
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows, pair_norms2
 
 __all__ = [
     "FootAcceleration",
@@ -150,6 +152,12 @@ class FootSpeed(_FootNorm):
         n = self._norms(sample.qdot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|qdot_i|^2 <= s_i^2`` at the moving knots (squared: smooth at rest)."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.qdot, "moving"))
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "moving", -np.inf, b2, "square")]
+
 
 @dataclass(frozen=True, eq=False)
 class FootAcceleration(_FootNorm):
@@ -161,6 +169,12 @@ class FootAcceleration(_FootNorm):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         n = self._norms(sample.qddot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|qddot_i|^2 <= a_i^2`` at every knot."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.qddot, "every"))
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "every", -np.inf, b2, "square")]
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,6 +205,34 @@ class FootRegions(Limit):
                         e,
                         f"{label(self.name, i)}: foot {i} at ({xy[i, 0]:.4g}, {xy[i, 1]:.4g}) m "
                         "leaves its travel region",
+                    )
+                )
+        return out
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """Per foot at the free knots: a disk as ``|q_i - c|^2 / r^2 <= 1`` (tightened as a
+        squared radius), a polygon as ``A q_i - b <= 0`` (tightened by edge offsets of
+        :data:`EDGE_SCALE`)."""
+        q = ctx.at(ctx.q, "free")
+        out = []
+        for i, region in enumerate(self.regions):
+            xy = q[2 * i : 2 * i + 2, :]
+            lab = label(self.name, i)
+            if isinstance(region, FootDisk):
+                cx, cy = (float(v) for v in region.center)
+                r = float(region.radius)
+                expr = ((xy[0, :] - cx) ** 2 + (xy[1, :] - cy) ** 2) / r**2
+                key: tuple = ("disk", cx, cy, r)
+                out.append(
+                    KnotRows(self.name, (lab,), expr, "free", -np.inf, 1.0, "square", key=key)
+                )
+            else:
+                n = len(region.b)
+                expr = ca.mtimes(ca.DM(region.A), xy) - ca.repmat(ca.DM(region.b), 1, xy.shape[1])
+                key = ("polygon", *map(float, region.A.reshape(-1)), *map(float, region.b))
+                out.append(
+                    KnotRows(
+                        self.name, (lab,) * n, expr, "free", -np.inf, 0.0, "offset", EDGE_SCALE, key
                     )
                 )
         return out

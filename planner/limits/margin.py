@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows
 
 __all__ = ["ForwardMargin", "InverseMargin", "SingularityMargin"]
 
@@ -80,6 +81,14 @@ class InverseMargin(Limit):
             if v < self.bound - 1e-9
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m_i - mu_inv >= 0`` at the free knots (``mu_inv >= bound``, a decision variable
+        that the margin objective raises); tightened as a margin of :attr:`bound`."""
+        m = ctx.at(ctx.inverse_margins, "free")
+        expr = m - ctx.mu[0]
+        labels = self.labels(ctx.model)
+        return [KnotRows(self.name, labels, expr, "free", 0.0, np.inf, "margin", self.bound)]
+
 
 @dataclass(frozen=True, eq=False)
 class ForwardMargin(Limit):
@@ -103,3 +112,8 @@ class ForwardMargin(Limit):
                 self.name, 1 - v / self.bound, f"forward margin {v:.4g} below {self.bound:.4g}"
             )
         ]
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m - mu_fwd >= 0`` at the free knots (see :meth:`InverseMargin.knot_rows`)."""
+        expr = ctx.at(ctx.forward_margin, "free") - ctx.mu[1]
+        return [KnotRows(self.name, (self.name,), expr, "free", 0.0, np.inf, "margin", self.bound)]

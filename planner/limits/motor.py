@@ -12,12 +12,14 @@ from abc import abstractmethod
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
 
 from ..errors import InvalidLimitsError
 from ._validate import length_of, per_axis, positive
 from .base import Limit, Violation, label, model_name
 from .feet import FootAcceleration, FootDisk, FootPolygon, FootRegions, FootSpeed
+from .nlp_rows import KnotContext, KnotRows
 
 __all__ = ["Acceleration", "Jerk", "MotorLimits", "Travel", "Velocity"]
 
@@ -219,6 +221,13 @@ class Velocity(_AxisBound):
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qdot
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``-v_j <= qdot_j <= v_j`` at the moving knots (the ends are at rest)."""
+        b = np.asarray(self.bound, float)
+        return [
+            KnotRows(self.name, self.labels(ctx.model), ctx.at(ctx.qdot, "moving"), "moving", -b, b)
+        ]
+
 
 @dataclass(frozen=True, eq=False)
 class Acceleration(_AxisBound):
@@ -229,6 +238,13 @@ class Acceleration(_AxisBound):
 
     def _values(self, sample: Any) -> np.ndarray:
         return sample.qddot
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``-a_j <= qddot_j <= a_j`` at every knot."""
+        b = np.asarray(self.bound, float)
+        return [
+            KnotRows(self.name, self.labels(ctx.model), ctx.at(ctx.qddot, "every"), "every", -b, b)
+        ]
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,6 +258,13 @@ class Jerk(_AxisBound):
         if len(sample.times) < 3:
             return np.zeros_like(sample.qddot)
         return np.gradient(sample.qddot, sample.times, axis=0)
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|qddot_{k+1} - qddot_k| / h_k <= j`` per interval (the jerk is piecewise constant)."""
+        b = np.asarray(self.bound, float)
+        d = ctx.qddot[:, 1:] - ctx.qddot[:, :-1]
+        expr = d / ca.repmat(ctx.h, int(ctx.qddot.shape[0]), 1)
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "interval", -b, b)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,3 +316,23 @@ class Travel(Limit):
                     )
                 )
         return out
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``lower_j <= q_j <= upper_j`` at the free knots, for the axes with a finite side;
+        tightened by offsets of the travel range (:attr:`scale`)."""
+        axes = [int(j) for j in self.axes]
+        if not axes:
+            return []
+        expr = ctx.at(ctx.q, "free")[axes, :]
+        return [
+            KnotRows(
+                self.name,
+                self.labels(ctx.model),
+                expr,
+                "free",
+                self.lower[axes],
+                self.upper[axes],
+                "offset",
+                self.scale[axes],
+            )
+        ]

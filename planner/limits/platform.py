@@ -13,12 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
 
 from screwkin.manipulators.base import SphericalJointCones
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows
 
 __all__ = ["HEIGHT_SCALE", "Height", "PlatformBounds", "PlatformSpeed", "SphericalCone", "Tilt"]
 
@@ -120,6 +122,39 @@ class Height(Limit):
             )
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``p_z <= z_max`` and ``p_z >= z_min`` at the free knots, tightened by offsets of
+        :data:`HEIGHT_SCALE`."""
+        z = ctx.at(ctx.position, "free")[2, :]
+        out = []
+        if np.isfinite(self.z_max):
+            out.append(
+                KnotRows(
+                    self.name,
+                    ("height_max",),
+                    z,
+                    "free",
+                    -np.inf,
+                    self.z_max,
+                    "offset",
+                    HEIGHT_SCALE,
+                )
+            )
+        if np.isfinite(self.z_min):
+            out.append(
+                KnotRows(
+                    self.name,
+                    ("height_min",),
+                    z,
+                    "free",
+                    self.z_min,
+                    np.inf,
+                    "offset",
+                    HEIGHT_SCALE,
+                )
+            )
+        return out
+
 
 def tilt_of(rotation: np.ndarray) -> np.ndarray:
     """Angle between the platform normal ``R e_z`` and the base ``z`` axis, rad."""
@@ -150,6 +185,12 @@ class Tilt(Limit):
                 f"tilt {np.degrees(tilt):.3g} deg above {np.degrees(self.tilt_max):.3g} deg",
             )
         ]
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``R_zz >= cos(tilt_max)`` at the free knots (tightened as an angle)."""
+        expr = ctx.at(ctx.Rzz, "free")
+        lo = np.cos(self.tilt_max)
+        return [KnotRows(self.name, (self.name,), expr, "free", lo, np.inf, "angle", self.tilt_max)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +225,14 @@ class SphericalCone(Limit):
             if v > self.cone + 1e-12
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``cos(limb, base normal) >= cos(cone)`` per limb at the free knots (an angle)."""
+        expr = ctx.at(ctx.limb_cos, "free")
+        labels = self.labels(ctx.model)
+        return [
+            KnotRows(self.name, labels, expr, "free", np.cos(self.cone), np.inf, "angle", self.cone)
+        ]
+
 
 @dataclass(frozen=True, eq=False)
 class PlatformSpeed(Limit):
@@ -202,3 +251,10 @@ class PlatformSpeed(Limit):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         speed = np.linalg.norm(np.asarray(sample.twists)[:, 3:6], axis=1)
         return {self.name: speed / self.speed_max - 1}
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|v_P|^2 <= speed_max^2`` at the moving knots."""
+        v = ctx.at(ctx.twist, "moving")[3:6, :]
+        expr = ca.sum1(v**2)
+        hi = self.speed_max**2
+        return [KnotRows(self.name, (self.name,), expr, "moving", -np.inf, hi, "square")]

@@ -19,10 +19,13 @@ forward-mode directional derivative (``casadi.jtimes``) of the expression of ``q
 Tsai-Tahmasebi robot) is divided elementwise, any other one solved.
 
 Besides the model's margins (every per-limb inverse margin and the forward margin) the knot
-function returns, for models that expose their limb geometry (Tsai-Tahmasebi), the argument of the
-inverse kinematics' square root, ``cos^2(phi_i) = 1 - B_iz^2 / (L_i^2 |z x s6_i|^2)`` (the limb
-reaches iff it is non-negative, so the optimiser keeps it above a margin), and the cosine
-``s5_iz`` between each limb and the base normal (the spherical joint's cone).
+function returns what the model's capability protocols offer
+(:mod:`screwkin.manipulators.base`): the arguments of the inverse kinematics' square roots
+(``LimbReach``; for Tsai-Tahmasebi ``cos^2(phi_i) = 1 - B_iz^2 / (L_i^2 |z x s6_i|^2)``, the limb
+reaches iff it is non-negative, so the optimiser keeps it above a margin), the cosine between each
+limb and the base normal (``SphericalJointCones``, the spherical joint's cone) and the constraint
+residuals ``c(pose)`` of a lower-mobility robot (``LowerMobility``, zero on its motion manifold).
+Which of them the NLP uses is the limits' choice (:meth:`planner.limits.Limit.knot_rows`).
 
 The outputs' common subexpressions (the limb geometry, which every model method recomputes)
 are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
@@ -40,9 +43,28 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from screwkin.manipulators.base import (
+    LimbReach,
+    LowerMobility,
+    ParallelManipulator,
+    SphericalJointCones,
+)
 from screwkin.pose import Pose, exp_so3
 
-__all__ = ["KnotFunction", "knot_function"]
+__all__ = ["OUTPUTS", "KnotFunction", "knot_function"]
+
+#: The knot function's outputs, in order (:class:`KnotFunction`).
+OUTPUTS = (
+    "q",
+    "qdot",
+    "qddot",
+    "inverse_margins",
+    "forward_margin",
+    "reach",
+    "limb_cos",
+    "constraint",
+    "Rzz",
+)
 
 
 @dataclass(frozen=True)
@@ -50,9 +72,11 @@ class KnotFunction:
     """A CasADi Function of the knot quantities and the sizes of its outputs.
 
     ``function(x 18x1, R_ref 3x3) -> (q, qdot, qddot, inverse_margins, forward_margin, reach,
-    limb_cos, R_zz)`` with the knot state ``x = [p; r; xi; xi_dot]`` and the pose
-    ``(p, exp([r]x) R_ref)``; ``reach`` and ``limb_cos`` are empty (0x1) for models without limb
-    geometry; ``R_zz`` is the cosine of the platform's tilt.
+    limb_cos, constraint, R_zz)`` (:data:`OUTPUTS`) with the knot state ``x = [p; r; xi; xi_dot]``
+    and the pose ``(p, exp([r]x) R_ref)``; ``reach``, ``limb_cos`` and ``constraint`` are empty
+    (0x1) for models without the capability (:class:`~screwkin.manipulators.base.LimbReach`,
+    :class:`~screwkin.manipulators.base.SphericalJointCones`,
+    :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt.
 
     ``stacked(x, R_ref) -> o`` returns the same outputs stacked into one column ``o``
     (``n_out`` rows, in the order above), ``jacobian(x, R_ref) -> do/dx`` (``n_out x 18``,
@@ -64,6 +88,7 @@ class KnotFunction:
     n_motors: int
     n_limbs: int
     n_reach: int
+    sizes: tuple[int, ...]
     stacked: ca.Function
     jacobian: ca.Function
     hessian: ca.Function
@@ -74,27 +99,26 @@ class KnotFunction:
         return int(self.stacked.size1_out(0))
 
 
-_CACHE: weakref.WeakKeyDictionary[Any, KnotFunction] = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[ParallelManipulator, KnotFunction] = weakref.WeakKeyDictionary()
 
 
-def _reach_and_cone(model: Any, pose: Pose) -> tuple[Any, Any]:
-    """IK square-root arguments and limb/base-normal cosines, for models with limb geometry."""
-    needed = ("limb_geometry", "platform_points", "revolute_axes", "limb_lengths")
-    if not all(hasattr(model, name) for name in needed):
-        return ca.SX(0, 1), ca.SX(0, 1)
-    p, R = pose.position, pose.rotation
-    reach = []
-    for i in range(len(model.limb_lengths)):
-        B = p + ca.mtimes(R, ca.DM(model.platform_points[i]))
-        s6 = ca.mtimes(R, ca.DM(model.revolute_axes[i]))
-        horizontal2 = s6[0] ** 2 + s6[1] ** 2
-        L = float(model.limb_lengths[i])
-        reach.append(1 - B[2] ** 2 / (L**2 * horizontal2))
-    geometry = model.limb_geometry(pose)
-    return ca.vertcat(*reach), geometry.s5[:, 2]
+def _reach_and_cone(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any]:
+    """IK square-root arguments and limb/base-normal cosines, for models that expose them
+    (:class:`~screwkin.manipulators.base.LimbReach`,
+    :class:`~screwkin.manipulators.base.SphericalJointCones`); empty otherwise."""
+    reach = model.reach_arguments(pose) if isinstance(model, LimbReach) else ca.SX(0, 1)
+    cone = model.limb_base_cosines(pose) if isinstance(model, SphericalJointCones) else ca.SX(0, 1)
+    return reach, cone
 
 
-def knot_function(model: Any) -> KnotFunction:
+def _constraint(model: ParallelManipulator, pose: Pose) -> Any:
+    """Constraint residuals of a lower-mobility model (m), empty otherwise."""
+    if isinstance(model, LowerMobility):
+        return model.constraint_residuals(pose)
+    return ca.SX(0, 1)
+
+
+def knot_function(model: ParallelManipulator) -> KnotFunction:
     """The (cached, per model) :class:`KnotFunction` of ``model``."""
     try:
         return _CACHE[model]
@@ -117,8 +141,11 @@ def knot_function(model: Any) -> KnotFunction:
     inverse = model.inverse_margins(pose)
     forward = model.forward_margin(pose)
     reach, cone = _reach_and_cone(model, pose)
+    constraint = _constraint(model, pose)
     inner = ca.Function(
-        "knot_inner", [p, R, xi, xi_dot], [q, qdot, qddot, inverse, forward, reach, cone]
+        "knot_inner",
+        [p, R, xi, xi_dot],
+        [q, qdot, qddot, inverse, forward, reach, cone, constraint],
     )
     x = ca.SX.sym("x", 18)
     R_ref = ca.SX.sym("R_ref", 3, 3)
@@ -134,7 +161,7 @@ def knot_function(model: Any) -> KnotFunction:
         [x, R_ref],
         parts,
         ["x", "R_ref"],
-        ["q", "qdot", "qddot", "inverse_margins", "forward_margin", "reach", "limb_cos", "Rzz"],
+        list(OUTPUTS),
     )
     w = ca.SX.sym("w", o.shape[0])
     hess = ca.cse(ca.triu(ca.hessian(ca.dot(w, raw), x)[0]))
@@ -143,6 +170,7 @@ def knot_function(model: Any) -> KnotFunction:
         int(q.shape[0]),
         int(inverse.shape[0]),
         int(reach.shape[0]),
+        tuple(sizes),
         ca.Function("knot_stacked", [x, R_ref], [o], ["x", "R_ref"], ["o"]),
         ca.Function(
             "knot_jacobian", [x, R_ref], [ca.cse(ca.jacobian(raw, x))], ["x", "R_ref"], ["J"]

@@ -71,6 +71,7 @@ iterations and eight times the time per factorisation at 200 knots).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -79,10 +80,21 @@ import numpy as np
 
 from screwkin.pose import exp_so3
 
+from ..limits import Limit
+from ..limits.nlp_rows import KnotContext, KnotRows, collect_rows, signature
 from ._compiled import compiled
-from .knot_kinematics import knot_function
+from .knot_kinematics import OUTPUTS, knot_function
 
-__all__ = ["NLP_STATE_SIZE", "GridStructure", "NLPSolution", "Transcription", "transcription"]
+__all__ = [
+    "NLP_STATE_SIZE",
+    "GridStructure",
+    "NLPSolution",
+    "RowBlock",
+    "Transcription",
+    "knot_context",
+    "row_specs",
+    "transcription",
+]
 
 #: Decision variables per knot: p (3), r (3), xi (6), xi_dot (6).
 NLP_STATE_SIZE = 18
@@ -102,10 +114,9 @@ class GridStructure:
     phase_knots
         Knot indices where the phases begin and end: ``(0, k_1, ..., N - 1)``; the inner ones
         are the waypoints.
-    jerk, foot_speed, foot_acceleration, tilt, cone
-        Which optional constraint families are present.
-    foot_regions
-        Per foot ``("disk", cx, cy, r)`` or ``("polygon", A..., b...)`` (flattened), or ``()``.
+    rows
+        Structural signature of the limits' row blocks (:func:`planner.limits.nlp_rows.signature`):
+        problems with the same signature share the NLP, their bounds enter through ``lbg``.
     hessian
         ``"exact"`` or ``"limited-memory"``.
     compiled
@@ -115,12 +126,7 @@ class GridStructure:
 
     n_knots: int
     phase_knots: tuple[int, ...]
-    jerk: bool = False
-    foot_speed: bool = False
-    foot_acceleration: bool = False
-    tilt: bool = False
-    cone: bool = False
-    foot_regions: tuple[tuple, ...] = ()
+    rows: tuple = ()
     hessian: str = "exact"
     compiled: bool = False
 
@@ -152,21 +158,113 @@ class NLPSolution:
     solve_time: float
 
 
+@dataclass(frozen=True)
+class RowBlock:
+    """Where one block of rows sits in ``g``.
+
+    Attributes
+    ----------
+    name
+        The family (a limit's stem, ``"dynamics_twist"``, ``"duration"``, ...).
+    labels
+        Per component its label (:class:`~planner.limits.nlp_rows.KnotRows`).
+    index
+        ``(occurrences, size)`` row indices into ``g`` (column-major blocks).
+    knots
+        Per occurrence its knot (interval rows: the interval's first knot; ``-1`` for global).
+    where
+        The knot set (``"interval"`` for the dynamics, ``"global"`` for the duration).
+    spec
+        Position of the limit block in the problem's row list, or ``None`` for the NLP's own
+        rows (dynamics, duration).
+    """
+
+    name: str
+    labels: tuple[str, ...]
+    index: np.ndarray
+    knots: np.ndarray
+    where: str
+    spec: int | None = None
+
+    @property
+    def equality(self) -> bool:
+        """True for the NLP's own equality rows."""
+        return self.spec is None
+
+
 @dataclass
 class _Rows:
-    """Row bookkeeping of ``g``: per family an ``(occurrences, size)`` index array and knots."""
+    """Row bookkeeping of ``g``: the blocks in order."""
 
     count: int = 0
-    families: dict[str, np.ndarray] = field(default_factory=dict)
-    knots: dict[str, np.ndarray] = field(default_factory=dict)
+    blocks: list[RowBlock] = field(default_factory=list)
 
-    def add(self, name: str, size: int, knots: np.ndarray) -> None:
-        """Register a block of ``len(knots)`` occurrences of ``size`` rows (column-major)."""
-        n = len(knots)
+    def add(
+        self,
+        name: str,
+        labels: tuple[str, ...],
+        knots: np.ndarray,
+        where: str,
+        spec: int | None = None,
+    ) -> None:
+        """Register a block of ``len(knots)`` occurrences of ``len(labels)`` rows."""
+        n, size = len(knots), len(labels)
         idx = self.count + np.arange(n * size).reshape(n, size)
         self.count += n * size
-        self.families[name] = idx
-        self.knots[name] = np.asarray(knots, dtype=int)
+        self.blocks.append(RowBlock(name, labels, idx, np.asarray(knots, dtype=int), where, spec))
+
+    def limit_blocks(self) -> list[RowBlock]:
+        """The limits' blocks, in the order of the problem's row list."""
+        return [b for b in self.blocks if b.spec is not None]
+
+
+def knot_sets(n_knots: int, phase_knots: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """The knot sets of :data:`planner.limits.nlp_rows.KnotSet` for one grid."""
+    fixed = set(phase_knots)
+    return {
+        "free": np.array([k for k in range(n_knots) if k not in fixed], dtype=int),
+        "moving": np.arange(1, n_knots - 1),
+        "every": np.arange(n_knots),
+        "interval": np.arange(n_knots - 1),
+    }
+
+
+def knot_context(
+    model: Any, sizes: tuple[int, ...], n_knots: int, phase_knots: tuple[int, ...], **given: Any
+) -> KnotContext:
+    """A :class:`~planner.limits.nlp_rows.KnotContext` of ``n_knots`` knots.
+
+    ``given`` holds the symbols of the transcription (``O``, ``Z``, ``h``, ``mu``); without
+    them fresh symbols are made (a probe context: the limits' row specifications and their
+    structural signature, without a transcription).
+    """
+    N = n_knots
+    O = given.get("O", _SYM("O", sum(sizes), N))
+    Z = given.get("Z", _SYM("Z", NLP_STATE_SIZE, N))
+    h = given.get("h", _SYM("h", 1, N - 1))
+    mu = given.get("mu", _SYM("mu", 2))
+    off = np.cumsum([0, *sizes])
+    parts = {name: O[int(off[i]) : int(off[i + 1]), :] for i, name in enumerate(OUTPUTS)}
+    return KnotContext(
+        model=model,
+        n_knots=N,
+        knots=knot_sets(N, phase_knots),
+        position=Z[_P, :],
+        twist=Z[_XI, :],
+        twist_rate=Z[_XID, :],
+        h=h,
+        mu=mu,
+        **parts,
+    )
+
+
+def row_specs(model: Any, limits: Sequence[Limit], phase_knots: int = 1) -> list[KnotRows]:
+    """The limits' row blocks on a probe grid: their bounds, rules and signature."""
+    kf = knot_function(model)
+    n_ph = max(int(phase_knots), 1)
+    n = 2 * n_ph + 1
+    ctx = knot_context(model, kf.sizes, n, tuple(range(0, n, 2)))
+    return collect_rows(limits, ctx)
 
 
 def _rotation_residual() -> ca.Function:
@@ -329,7 +427,7 @@ class Transcription:
     fraction of a second at any size, and each evaluation costs ``N`` times one knot's.
     """
 
-    def __init__(self, model: Any, structure: GridStructure) -> None:
+    def __init__(self, model: Any, structure: GridStructure, limits: Sequence[Limit]) -> None:
         t0 = time.perf_counter()
         self.model = model
         self.structure = structure
@@ -357,54 +455,34 @@ class Transcription:
         weights = p[9 + N - 1 : 9 + N - 1 + 4]
         a_scale = p[9 + N - 1 + 4 :]
         h = ca.mtimes(T.T, ca.DM(onehot)) * frac.T  # 1 x (N-1)
-        off = np.cumsum([0, nm, nm, nm, self.n_limbs, 1, self.n_reach, self.n_reach, 1])
-        q, qdot, qddot, inv, fwd, reach, cone, Rzz = (
-            O[int(off[i]) : int(off[i + 1]), :] for i in range(8)
-        )
+        Z = ca.reshape(z[: NLP_STATE_SIZE * N], NLP_STATE_SIZE, N)
+        ctx = knot_context(model, kf.sizes, N, structure.phase_knots, O=O, Z=Z, h=h, mu=mu)
+        qddot = ctx.qddot
+        specs = collect_rows(limits, ctx)
+        if signature(specs) != structure.rows:
+            raise ValueError("internal: the limits' rows do not match the grid structure")
         rows = _Rows()
         g: list[Any] = []
 
-        def put(name: str, block: Any, knots: np.ndarray) -> None:
+        def put(
+            name: str,
+            labels: tuple[str, ...],
+            block: Any,
+            knots: np.ndarray,
+            where: str,
+            spec: int | None = None,
+        ) -> None:
             """Append ``block`` (size x len(knots)), column by column."""
-            rows.add(name, int(block.shape[0]), knots)
+            rows.add(name, labels, knots, where, spec)
             g.append(ca.vec(block))
 
-        k_int = np.arange(N - 1)
-        put("dynamics_twist", Q[0:6, :], k_int)
-        put("dynamics_position", Q[6:9, :], k_int)
-        put("dynamics_rotation", Q[9:12, :], k_int)
-        free = np.array([k for k in range(N) if k not in set(structure.phase_knots)])
-        moving = np.arange(1, N - 1)
-        every = np.arange(N)
-        put("q", q[:, free], free)
-        put("inverse_margin", inv[:, free] - ca.repmat(mu[0], self.n_limbs, len(free)), free)
-        put("forward_margin", fwd[:, free] - mu[1], free)
-        if self.n_reach:
-            put("reach", reach[:, free], free)
-        if structure.tilt:
-            put("tilt", Rzz[:, free], free)
-        if structure.cone:
-            put("cone", cone[:, free], free)
-        for i, region in enumerate(structure.foot_regions):
-            xy = q[2 * i : 2 * i + 2, free]
-            if region[0] == "disk":
-                _, cx, cy, rad = region
-                expr = ((xy[0, :] - cx) ** 2 + (xy[1, :] - cy) ** 2) / rad**2
-            else:
-                n_edges = (len(region) - 1) // 3
-                A = np.reshape(region[1 : 1 + 2 * n_edges], (n_edges, 2))
-                b = np.asarray(region[1 + 2 * n_edges :])
-                expr = ca.mtimes(ca.DM(A), xy) - ca.repmat(ca.DM(b), 1, len(free))
-            put(f"foot_region[{i}]", expr, free)
-        put("qdot", qdot[:, moving], moving)
-        if structure.foot_speed:
-            put("foot_speed", _pair_norms2(qdot[:, moving], nm), moving)
-        put("qddot", qddot, every)
-        if structure.foot_acceleration:
-            put("foot_acceleration", _pair_norms2(qddot, nm), every)
-        if structure.jerk:
-            put("jerk", (qddot[:, 1:] - qddot[:, :-1]) / ca.repmat(h, nm, 1), k_int)
-        put("duration", ca.sum1(T), np.array([-1]))
+        k_int = ctx.knots["interval"]
+        put("dynamics_twist", ("dynamics_twist",) * 6, Q[0:6, :], k_int, "interval")
+        put("dynamics_position", ("dynamics_position",) * 3, Q[6:9, :], k_int, "interval")
+        put("dynamics_rotation", ("dynamics_rotation",) * 3, Q[9:12, :], k_int, "interval")
+        for i, spec in enumerate(specs):
+            put(spec.stem, spec.labels, spec.expr, ctx.knots[spec.where], spec.where, i)
+        put("duration", ("duration",), ca.sum1(T), np.array([-1]), "global")
 
         scaled2 = ca.sum1((qddot / ca.repmat(a_scale, 1, N)) ** 2)  # 1 x N
         wk = ca.horzcat(h, 0) + ca.horzcat(0, h)
@@ -641,23 +719,22 @@ class Transcription:
         )
 
 
-def _pair_norms2(v: Any, n: int) -> Any:
-    """Squared norms of consecutive row pairs ``(v_0, v_1), (v_2, v_3), ...`` (per column)."""
-    return ca.vertcat(*[v[2 * i, :] ** 2 + v[2 * i + 1, :] ** 2 for i in range(n // 2)])
-
-
 #: Most NLPs kept; the oldest is dropped beyond this.
 CACHE_SIZE = 32
 
 _CACHE: dict[tuple[int, GridStructure], Transcription] = {}
 
 
-def transcription(model: Any, structure: GridStructure) -> Transcription:
-    """The cached :class:`Transcription` of ``(model, structure)`` (built on first use)."""
+def transcription(model: Any, structure: GridStructure, limits: Sequence[Limit]) -> Transcription:
+    """The cached :class:`Transcription` of ``(model, structure)`` (built on first use).
+
+    ``limits`` give the rows (:meth:`planner.limits.Limit.knot_rows`); their structural
+    signature must be ``structure.rows`` (problems that differ only in bounds share the NLP).
+    """
     key = (id(model), structure)
     entry = _CACHE.get(key)
     if entry is None or entry.model is not model:
-        entry = Transcription(model, structure)
+        entry = Transcription(model, structure, limits)
         _CACHE[key] = entry
         while len(_CACHE) > CACHE_SIZE:
             del _CACHE[next(iter(_CACHE))]

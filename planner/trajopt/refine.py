@@ -1,0 +1,317 @@
+"""Refinement of a knot solution until it holds its limits between the knots too.
+
+After each solve the trajectory is sampled at ``options.check_rate`` (1 kHz by default,
+:func:`verify`). Where a limit is broken between knots (by the relative excess ``e`` of
+:meth:`planner.limits.Limit.excess`, beyond the tolerance) the planner
+
+1. **tightens** that limit's knot rows at the two knots of every broken interval (the factor
+   ``s`` of :mod:`planner.limits.nlp_rows` divided by ``1 + e + tolerance``, each limit by its own
+   rule: rate limits and path limits -- height, tilt, cone, foot regions, reach, margins --
+   alike) and re-solves, warm-started (:func:`tighten`, :func:`bounds`);
+2. when the rounds on a grid do not clear the check, **splits** every interval that still breaks a
+   limit (:func:`split_grid`) and starts the rounds again on the finer grid;
+3. finally **stretches** time uniformly (:func:`stretch_to_rate_limits`) by the least factor
+   that removes the rate limits' remaining excess exactly (rates scale by ``k^-r``,
+   :attr:`planner.limits.Limit.rate_order`).
+
+:func:`binding` names the rows that bind or are violated at a solution, by the limits' labels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from screwkin.errors import ScrewkinError
+
+from ..limits import LimitSet
+from ..limits.nlp_rows import KnotRows
+from ..trajectory.result import KnotTrajectory
+from ..trajectory.verification import LimitCheck, check_trajectory
+from .model_rows import ManifoldConstraint, Reach
+from .problem import PlanOptions, TrajectoryProblem, rotvec
+from .transcription import GridStructure, NLPSolution, Transcription
+
+__all__ = [
+    "binding",
+    "bounds",
+    "split_grid",
+    "stretch_to_rate_limits",
+    "tighten",
+    "verify",
+]
+
+#: Per limit row block (its index in the problem's row list) the tightening factors
+#: ``(occurrences, size)``.
+Backoff = dict[int, np.ndarray]
+
+
+def verify(traj: KnotTrajectory, problem: TrajectoryProblem, options: PlanOptions) -> LimitCheck:
+    """The between-knot check of ``traj`` against every limit of ``problem``.
+
+    When the robot cannot take a sampled pose (the inverse kinematics raises between knots),
+    the check is made of the pose-only model rows (:class:`~planner.trajopt.model_rows.Reach`,
+    :class:`~planner.trajopt.model_rows.ManifoldConstraint`), which say where and by how much.
+    """
+    extra = tuple(i for i in problem.limit_set if isinstance(i, (Reach, ManifoldConstraint)))
+    try:
+        return check_trajectory(
+            traj,
+            problem.limits,
+            problem.margin,
+            problem.bounds,
+            options.check_rate,
+            options.check_tolerance,
+            extra=extra,
+        )
+    except ScrewkinError:
+        n = max(int(np.ceil(traj.duration * options.check_rate)) + 1, 2)
+        t = np.linspace(0.0, traj.duration, n)
+        sample = SimpleNamespace(times=t, poses=traj.pose_at(t))
+        cols: dict[str, np.ndarray] = {}
+        for item in extra:
+            cols.update(item.excess(problem.model, sample))
+        if not cols:
+            raise
+        worst = np.max(np.stack(list(cols.values()), axis=1), axis=1)
+        families = {k: float(v.max()) for k, v in cols.items()}
+        return LimitCheck(t, worst, families, float(options.check_tolerance), cols, None)
+
+
+def bounds(
+    tr: Transcription,
+    problem: TrajectoryProblem,
+    options: PlanOptions,
+    specs: list[KnotRows],
+    backoff: Mapping[int, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(lbx, ubx, lbg, ubg)`` of the NLP: fixed poses and rest as variable bounds, the
+    limits' rows from their specifications ``specs`` tightened by ``backoff``."""
+    st = tr.structure
+    N = st.n_knots
+    lbx = np.full(tr.n_x, -np.inf)
+    ubx = np.full(tr.n_x, np.inf)
+    for k in range(N):
+        r = tr.state_index(k, slice(3, 6))
+        lbx[r], ubx[r] = -0.99 * np.pi, 0.99 * np.pi
+    for j, k in enumerate(st.phase_knots):
+        pose = problem.poses[j]
+        ip, ir = tr.state_index(k, slice(0, 3)), tr.state_index(k, slice(3, 6))
+        lbx[ip] = ubx[ip] = pose.position
+        lbx[ir] = ubx[ir] = rotvec(problem, pose)
+    for k in (0, N - 1):
+        ixi = tr.state_index(k, slice(6, 12))
+        lbx[ixi] = ubx[ixi] = 0.0
+    it = tr.time_index
+    lbx[it], ubx[it] = 1e-3, options.max_duration
+    im = tr.margin_index
+    mg = np.array([problem.margin.inverse, problem.margin.forward])
+    lbx[im] = mg
+    ubx[im] = 1.0 if problem.weights[2] > 0 else mg
+
+    lbg = np.full(tr.n_g, -np.inf)
+    ubg = np.full(tr.n_g, np.inf)
+    backoff = backoff or {}
+    for block in tr.rows.blocks:
+        if block.spec is None:
+            if block.name.startswith("dynamics"):
+                lbg[block.index] = ubg[block.index] = 0.0
+            elif block.name == "duration" and problem.duration is not None:
+                lbg[block.index] = ubg[block.index] = problem.duration
+            continue
+        spec = specs[block.spec]
+        s = backoff.get(block.spec)
+        lo, hi = spec.bounds(np.ones(block.index.shape) if s is None else s)
+        lbg[block.index] = lo
+        ubg[block.index] = hi
+    return lbx, ubx, lbg, ubg
+
+
+def tighten(backoff: Backoff, check: LimitCheck, traj: KnotTrajectory, tr: Transcription) -> bool:
+    """Tighten the knot rows around every interval where the check found an excess.
+
+    The factor of the broken label's rows at the interval's knots (interval rows: the interval
+    itself) is divided by ``1 + excess + tolerance``. Returns False when a broken label has no
+    knot rows (nothing to tighten: the grid must be split instead).
+    """
+    kt = traj.knot_times
+    N = len(kt)
+    tol = check.tolerance
+    changed = False
+    owners: dict[str, list[tuple[Any, np.ndarray]]] = {}
+    for block in tr.rows.limit_blocks():
+        for lab in set(block.labels):
+            comps = np.array([c for c, x in enumerate(block.labels) if x == lab])
+            owners.setdefault(lab, []).append((block, comps))
+    for lab, excess in check.excess.items():
+        if excess.max() <= tol:
+            continue
+        if lab not in owners:
+            return False
+        bad = excess > tol
+        k = np.clip(np.searchsorted(kt, check.times[bad], side="right") - 1, 0, N - 2)
+        for block, comps in owners[lab]:
+            arr = backoff.setdefault(block.spec, np.ones(block.index.shape))
+            for kk in np.unique(k):
+                e = float(excess[bad][k == kk].max())
+                knots = (kk,) if block.where == "interval" else (kk, kk + 1)
+                occ = np.flatnonzero(np.isin(block.knots, knots))
+                arr[np.ix_(occ, comps)] /= 1 + e + tol
+                changed = changed or occ.size > 0
+    return changed
+
+
+def split_grid(
+    structure: GridStructure, fractions: np.ndarray, traj: KnotTrajectory, check: LimitCheck
+) -> tuple[GridStructure, np.ndarray]:
+    """Split every interval that holds a sample breaking a limit; return the new grid."""
+    bad_t = check.times[check.worst > check.tolerance]
+    kt = traj.knot_times
+    bad = set(np.unique(np.clip(np.searchsorted(kt, bad_t, side="right") - 1, 0, len(kt) - 2)))
+    new_f: list[float] = []
+    phase_knots = [0]
+    pk = structure.phase_knots
+    for j in range(structure.n_phases):
+        for k in range(pk[j], pk[j + 1]):
+            if k in bad:
+                new_f += [fractions[k] / 2, fractions[k] / 2]
+            else:
+                new_f.append(fractions[k])
+        phase_knots.append(len(new_f))
+    new_structure = replace(structure, n_knots=len(new_f) + 1, phase_knots=tuple(phase_knots))
+    return new_structure, np.array(new_f)
+
+
+def _grid_times(structure: GridStructure, fractions: np.ndarray, phase_times: np.ndarray):
+    """Knot times of a grid whose phases start and end at ``phase_times``."""
+    out = [np.zeros(1) + phase_times[0]]
+    pk = structure.phase_knots
+    for j in range(structure.n_phases):
+        f = np.cumsum(fractions[pk[j] : pk[j + 1]])
+        out.append(phase_times[j] + (phase_times[j + 1] - phase_times[j]) * f)
+    return np.concatenate(out)
+
+
+def carry_backoff(
+    backoff: Backoff,
+    old_tr: Transcription,
+    new_tr: Transcription,
+    traj: KnotTrajectory,
+    new_fractions: np.ndarray,
+) -> Backoff:
+    """The tightening factors of ``old_tr``'s grid carried onto the finer grid of ``new_tr``.
+
+    A knot of both grids keeps its factor; a knot added inside an old interval takes the
+    smaller factor of the interval's ends; an interval row that of the old interval holding
+    it. ``traj`` is the trajectory on the old grid (its knot times place the new knots).
+    """
+    if not backoff:
+        return {}
+    old_t = traj.knot_times
+    phase_t = old_t[list(old_tr.structure.phase_knots)]
+    new_t = _grid_times(new_tr.structure, new_fractions, phase_t)
+    N_old = len(old_t)
+    pos = np.clip(np.searchsorted(old_t, new_t, side="right") - 1, 0, N_old - 2)
+    on_knot = np.isclose(new_t, old_t[pos], rtol=0, atol=1e-12 * max(1.0, old_t[-1]))
+    new_blocks = {b.spec: b for b in new_tr.rows.limit_blocks()}
+    out: Backoff = {}
+    for block in old_tr.rows.limit_blocks():
+        arr = backoff.get(block.spec)
+        nb = new_blocks.get(block.spec)
+        if arr is None or nb is None:
+            continue
+        size = arr.shape[1]
+        if block.where == "interval":
+            per = np.ones((N_old - 1, size))
+            per[block.knots] = arr
+            mid = 0.5 * (new_t[nb.knots] + new_t[nb.knots + 1])
+            j = np.clip(np.searchsorted(old_t, mid, side="right") - 1, 0, N_old - 2)
+            out[block.spec] = per[j]
+            continue
+        per = np.ones((N_old, size))
+        per[block.knots] = arr
+        k = pos[nb.knots]
+        here = np.where(on_knot[nb.knots, None], per[k], np.minimum(per[k], per[k + 1]))
+        out[block.spec] = here
+    return out
+
+
+def stretch_to_rate_limits(
+    traj: KnotTrajectory, check: LimitCheck, limit_set: LimitSet
+) -> tuple[KnotTrajectory, float]:
+    """The same path timed ``k`` times slower, with ``k`` the least that clears every rate limit.
+
+    A limit of rate order ``r`` (:meth:`planner.limits.LimitSet.rate_order`) whose relative
+    excess can reach ``e`` needs ``k^r >= 1 + e``. ``e`` is the largest sampled excess plus the
+    chord bound ``max|Delta^2 e_i| / 8`` on how much a smooth function can rise between samples
+    (its second difference over one sample step), so the limit holds between the samples too.
+    The knot times scale by ``k``, twists by ``1/k`` and twist rates by ``1/k^2``; the Hermite
+    segments are written in normalised time, so the path is unchanged point for point.
+    """
+    k = 1.0
+    for lab, series in check.excess.items():
+        order = limit_set.rate_order(lab)
+        if order is None or len(series) < 3:
+            continue
+        e = float(series.max()) + float(np.abs(np.diff(series, 2)).max()) / 8
+        if e > 0:
+            k = max(k, (1.0 + e) ** (1.0 / order))
+    if k == 1.0:
+        return traj, 1.0
+    rates = None if traj.knot_twist_rates is None else traj.knot_twist_rates / k**2
+    stretched = KnotTrajectory(
+        traj.model, traj.knot_times * k, traj.knot_poses, traj.knot_twists / k, rates
+    )
+    return stretched, k
+
+
+def binding(
+    tr: Transcription,
+    sol: NLPSolution,
+    nlp_bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    options: PlanOptions,
+    violated: bool,
+) -> Any:
+    """Labels of the rows that bind (or, with ``violated``, are broken) at ``sol``.
+
+    With ``violated``: the labels, most violated first (and ``"max_duration"`` when a phase
+    hit it). Otherwise ``(labels, knots)``: the binding labels, most knots first, and per label
+    the knots where it binds.
+    """
+    _, _, lbg, ubg = nlp_bounds
+    g = sol.g
+    scale = 1.0 + np.maximum(
+        np.where(np.isfinite(lbg), np.abs(lbg), 0), np.where(np.isfinite(ubg), np.abs(ubg), 0)
+    )
+    excess = np.maximum(lbg - g, g - ubg) / scale
+    gap = np.minimum(np.abs(g - lbg), np.abs(ubg - g)) / scale
+    per_label: dict[str, tuple[float, set[int]]] = {}
+    for block in tr.rows.blocks:
+        if not violated and block.equality:
+            continue
+        for lab in dict.fromkeys(block.labels):
+            comps = [c for c, x in enumerate(block.labels) if x == lab]
+            rows = block.index[:, comps]
+            if violated:
+                hit = (excess[rows] > 1e-6).any(axis=1)
+                score = float(excess[rows].max(initial=0.0))
+            else:
+                on = (gap[rows] < 1e-6) & (np.abs(sol.lam_g[rows]) > 1e-9)
+                hit = on.any(axis=1)
+                score = float(np.abs(sol.lam_g[rows][on]).sum())
+            if np.any(hit):
+                old = per_label.get(lab, (0.0, set()))
+                knots = {int(k) for k in block.knots[hit]}
+                per_label[lab] = (max(old[0], score), old[1] | knots)
+    order = sorted(per_label, key=lambda k: (-per_label[k][0], k))
+    if violated:
+        if sol.x[tr.time_index].max() >= options.max_duration * (1 - 1e-6):
+            order.append("max_duration")
+        return order
+    where = {k: tuple(sorted(per_label[k][1])) for k in order}
+    order = sorted(order, key=lambda k: -len(where[k]))
+    return order, where

@@ -1,0 +1,81 @@
+"""What the planner returns: the trajectory with its statistics."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..trajectory.result import KnotTrajectory
+from ..trajectory.verification import LimitCheck
+from .problem import TrajectoryProblem
+
+__all__ = ["PlanStats", "PlannedTrajectory"]
+
+
+@dataclass(frozen=True)
+class PlanStats:
+    """How the plan was found.
+
+    Attributes
+    ----------
+    status
+        IPOPT's return status of the last solve.
+    iterations
+        IPOPT iterations over all solves.
+    solve_time
+        Wall time in IPOPT over all solves, s (NLP construction excluded).
+    build_time
+        Wall time spent building NLPs in this call (zero when all were cached), s.
+    n_knots
+        Knots of the final grid.
+    refinements
+        Re-solves after the first one (limit tightenings and grid splits).
+    active_constraints
+        Labels of the limit components that bind at the solution (``"acceleration[2]"``,
+        ``"inverse_margin[0]"``, ...; :func:`planner.limits.label`), most knots first.
+    active_knots
+        Per active family, the knots where it binds.
+    objective
+        Final objective value.
+    warm_started
+        Whether the first solve was warm-started (primal and dual) from ``warm_start``.
+    check
+        The final between-knot :class:`~planner.trajectory.verification.LimitCheck`.
+    time_scale
+        Factor ``k >= 1`` by which the solved timing was stretched so that every rate limit
+        holds exactly between knots (``1.0`` when none was exceeded).
+    """
+
+    status: str
+    iterations: int
+    solve_time: float
+    build_time: float
+    n_knots: int
+    refinements: int
+    active_constraints: tuple[str, ...]
+    active_knots: Mapping[str, tuple[int, ...]]
+    objective: float
+    warm_started: bool
+    check: LimitCheck
+    time_scale: float = 1.0
+
+
+class PlannedTrajectory(KnotTrajectory):
+    """A :class:`~planner.trajectory.result.KnotTrajectory` with the planner's statistics.
+
+    Attributes
+    ----------
+    stats
+        :class:`PlanStats`.
+    problem
+        The :class:`TrajectoryProblem` solved.
+    """
+
+    def __init__(
+        self, base: KnotTrajectory, stats: PlanStats, problem: TrajectoryProblem, raw: Any
+    ):
+        self.__dict__.update(base.__dict__)
+        self.stats = stats
+        self.problem = problem
+        self._raw = raw
