@@ -279,8 +279,9 @@ def binding(
     """Labels of the rows that bind (or, with ``violated``, are broken) at ``sol``.
 
     With ``violated``: the labels, most violated first (and ``"max_duration"`` when a phase
-    hit it). Otherwise ``(labels, knots)``: the binding labels, most knots first, and per label
-    the knots where it binds.
+    hit it). Otherwise ``(labels, knots)``: the binding inequality rows' labels, most knots
+    first, and per label the knots where it binds (equalities, such as a lower-mobility
+    robot's ``constraint[i]``, always hold and are not listed).
     """
     _, _, lbg, ubg = nlp_bounds
     g = sol.g
@@ -300,7 +301,8 @@ def binding(
                 hit = (excess[rows] > 1e-6).any(axis=1)
                 score = float(excess[rows].max(initial=0.0))
             else:
-                on = (gap[rows] < 1e-6) & (np.abs(sol.lam_g[rows]) > 1e-9)
+                inequality = lbg[rows] < ubg[rows]
+                on = inequality & (gap[rows] < 1e-6) & (np.abs(sol.lam_g[rows]) > 1e-9)
                 hit = on.any(axis=1)
                 score = float(np.abs(sol.lam_g[rows][on]).sum())
             if np.any(hit):
