@@ -30,7 +30,7 @@ from planner import (
     plan_trajectory,
     time_optimal_along_path,
 )
-from planner.trajopt.plan import _state_problem, _structure
+from planner.trajopt.problem import grid_structure, state_problem
 from planner.trajopt.transcription import transcription
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
@@ -45,9 +45,9 @@ MOVED = Pose.from_rotvec(np.array([0.055, 0.03, 0.2]), np.array([0.1, 0.0, 0.2])
 
 
 def build_time(knots: int, options: PlanOptions) -> float:
-    problem = _state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None)
+    problem = state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None, options)
     t0 = time.perf_counter()
-    transcription(MODEL, _structure(problem, options, knots))
+    transcription(MODEL, grid_structure(problem, options, knots), problem.limit_set.items)
     return time.perf_counter() - t0
 
 
@@ -70,8 +70,9 @@ def main() -> None:
     options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
     setup = build_time(4, options)
-    problem = _state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None)
-    compiled = transcription(MODEL, _structure(problem, options, 4)).compiled
+    problem = state_problem(MODEL, START, GOAL, LIMITS, MARGIN, (), "time", None, None, options)
+    structure = grid_structure(problem, options, 4)
+    compiled = transcription(MODEL, structure, problem.limit_set.items).compiled
     print(f"hessian: {args.hessian}, repeats: {args.repeats}, compiled blocks: {compiled}")
     print(f"one-off per-model setup (knot Functions, C compilation if not cached): {setup:.2f} s")
     print(

@@ -20,6 +20,7 @@ import pytest
 from planner import (
     FootDisk,
     FootPolygon,
+    LimitViolationError,
     MotorLimits,
     PlanOptions,
     PlatformBounds,
@@ -234,7 +235,7 @@ def test_three_rps_plans_on_its_motion_manifold():
 def test_three_rps_start_off_the_manifold_is_refused():
     bad = Pose(np.array([0.01, 0.0, 0.25]), np.eye(3))
     goal = RPS.complete_pose(0.28, 0.1, 0.0)
-    with pytest.raises(Exception, match="complete_pose"):
+    with pytest.raises(LimitViolationError, match="complete_pose"):
         plan_trajectory(RPS, bad, goal, MotorLimits(velocity=0.2, acceleration=2.0), knots=10)
 
 
@@ -300,10 +301,10 @@ def test_every_limit_on_every_model_plans_or_is_refused_by_name(name, family):
     options = PlanOptions(compiled=False)
     if (name, family) in REFUSED:
         with pytest.raises(UnsupportedLimitError, match=family) as info:
-            plan_trajectory(model, start, goal, limits, margin, 12, bounds=bounds, options=options)
+            plan_trajectory(model, start, goal, limits, margin, 20, bounds=bounds, options=options)
         assert info.value.model == type(model).__name__ and info.value.formulation == "plan"
         return
-    traj = plan_trajectory(model, start, goal, limits, margin, 12, bounds=bounds, options=options)
+    traj = plan_trajectory(model, start, goal, limits, margin, 20, bounds=bounds, options=options)
     _assert_holds(model, traj, limits, margin, bounds, slack=5e-3)
     labels = traj.problem.limit_set.labels()
     assert any(lab.split("[")[0] == family or lab.startswith(family) for lab in labels)

@@ -32,11 +32,12 @@ so that to first order the bound moves inwards by the excess in the limit's own 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     "KNOT_SETS",
@@ -138,7 +139,8 @@ class KnotRows:
     where
         The :data:`KnotSet` of the columns.
     lower, upper
-        Nominal bounds per component, ``(len(labels),)``; ``+-inf`` where one-sided.
+        Nominal bounds per component (a number or ``(len(labels),)``; stored as arrays);
+        ``+-inf`` where one-sided.
     tightening
         The :data:`Tightening` rule.
     scale
@@ -152,10 +154,10 @@ class KnotRows:
     labels: tuple[str, ...]
     expr: Any
     where: KnotSet
-    lower: np.ndarray
-    upper: np.ndarray
+    lower: npt.ArrayLike
+    upper: npt.ArrayLike
     tightening: Tightening = "scale"
-    scale: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    scale: npt.ArrayLike = 0.0
     key: tuple = ()
 
     def __post_init__(self) -> None:
@@ -167,8 +169,7 @@ class KnotRows:
         set_ = object.__setattr__
         set_(self, "lower", np.broadcast_to(np.asarray(self.lower, float), (n,)).copy())
         set_(self, "upper", np.broadcast_to(np.asarray(self.upper, float), (n,)).copy())
-        scale = np.asarray(self.scale, float)
-        set_(self, "scale", np.broadcast_to(scale if scale.size else 0.0, (n,)).copy())
+        set_(self, "scale", np.broadcast_to(np.asarray(self.scale, float), (n,)).copy())
         if int(self.expr.shape[0]) != n:
             raise ValueError(f"{self.stem}: expr has {self.expr.shape[0]} rows, labels {n}")
 
@@ -185,12 +186,12 @@ class KnotRows:
     def bounds(self, s: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(lo, hi)`` for the per-row factors ``s`` (``(occurrences, size)``, or
         ``None`` for nominal bounds of shape ``(size,)``), by the tightening rule."""
-        lo, hi = self.lower, self.upper
+        lo, hi = np.array(self.lower, float), np.array(self.upper, float)
         if s is None:
-            return lo.copy(), hi.copy()
+            return lo, hi
         s = np.asarray(s, float)
         lo, hi = np.broadcast_to(lo, s.shape).copy(), np.broadcast_to(hi, s.shape).copy()
-        rule, d = self.tightening, self.scale
+        rule, d = self.tightening, np.asarray(self.scale, float)
         if rule == "scale":
             return lo * s, hi * s
         if rule == "square":

@@ -36,7 +36,6 @@ manifold rows).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -161,23 +160,28 @@ def plan_trajectory(
     warm_started = lam is not None
     backoff: refine.Backoff = {}
     rounds_on_grid, splits = 0, 0
-    last: tuple[KnotTrajectory, Any] | None = None
+    last: tuple[KnotTrajectory, LimitCheck, Transcription] | None = None
     while True:
         nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
         sol = _solve(tr, problem, fractions, x0, lam, options, nlp_bounds)
         iterations += sol.iterations
         solve_time += sol.solve_time
         if not sol.success and sol.status not in _SUCCESS:
-            if backoff and last is not None and _may_split(options, splits):
+            if backoff and last is not None and last[2] is tr and _may_split(options, splits):
                 # The tightened knot rows cut the knot problem off: refine the grid instead.
-                traj, check = last
-                old_tr = tr
+                traj, check, old_tr = last
                 tr, structure, fractions, x0, more = _split(
                     tr, problem, structure, fractions, traj, check
                 )
                 build_time += more
                 lam, rounds_on_grid, splits, refinements = None, 0, splits + 1, refinements + 1
                 backoff = refine.carry_backoff(backoff, old_tr, tr, traj, fractions)
+                continue
+            if backoff:
+                # Even the carried tightening is too much on this grid: solve it untightened
+                # and split where that breaks.
+                backoff, lam, rounds_on_grid = {}, None, options.max_refinements
+                refinements += 1
                 continue
             broken = [] if last is None else last[1].broken
             raise InfeasibleProblemError(
@@ -192,7 +196,7 @@ def plan_trajectory(
         check = refine.verify(traj, problem, options)
         if check.ok:
             break
-        last = (traj, check)
+        last = (traj, check, tr)
         if rounds_on_grid < options.max_refinements and refine.tighten(backoff, check, traj, tr):
             rounds_on_grid += 1
             refinements += 1

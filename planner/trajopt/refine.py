@@ -117,7 +117,7 @@ def bounds(
     ubg = np.full(tr.n_g, np.inf)
     backoff = backoff or {}
     for block in tr.rows.blocks:
-        if block.spec is None:
+        if block.equality:
             if block.name.startswith("dynamics"):
                 lbg[block.index] = ubg[block.index] = 0.0
             elif block.name == "duration" and problem.duration is not None:

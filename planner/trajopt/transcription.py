@@ -31,17 +31,17 @@ for the
 position (a cubic is its own quintic interpolant); for the orientation they agree to the order
 above.
 
-Constraints at every knot
--------------------------
-Travel ``lower <= q <= upper``, ``|qdot| <= v``, ``|qddot| <= a`` (see
-:mod:`planner.trajopt.knot_kinematics`), every per-limb inverse margin ``>= mu_inv``, the forward
-margin
-``>= mu_fwd``, the IK square-root argument ``cos^2 phi_i >= reach_margin``; optionally the jerk
-``|qddot_{k+1} - qddot_k| / h_k <= j`` (per interval), per-foot speed and acceleration
-``|(xdot_i, ydot_i)|^2 <= s_i^2``, foot travel regions, platform height (as variable bounds),
-tilt ``R_zz >= cos(tilt_max)`` and the spherical cone ``s5_iz >= cos(cone)``. Limits enter only
-through the bounds ``lbg``/``ubg``/``lbx``/``ubx``; start, goal and waypoints are fixed through
-variable bounds. So one solver instance serves every request with the same structure.
+Constraints at the knots
+------------------------
+Every limit of the problem lowers itself into rows (:meth:`planner.limits.Limit.knot_rows`):
+it picks expressions of the knot outputs (motor coordinates and rates, margins, reach
+arguments, limb cones, constraint residuals; :mod:`planner.trajopt.knot_kinematics`) and of the
+decision variables (pose, twist, interval lengths, margin levels) from a
+:class:`~planner.limits.nlp_rows.KnotContext`, at the knots it names (the free knots, the moving
+knots, every knot or every interval). The rows' structural signature is part of the cache key
+(:class:`GridStructure`); their bounds enter only through ``lbg``/``ubg``, and start, goal and
+waypoints are fixed through variable bounds, so one solver instance serves every request with
+the same structure (:mod:`planner.trajopt.layout` holds the row bookkeeping).
 
 Objective
 ---------
@@ -72,18 +72,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from screwkin.pose import exp_so3
-
 from ..limits import Limit
-from ..limits.nlp_rows import KnotContext, KnotRows, collect_rows, signature
-from ._compiled import compiled
-from .knot_kinematics import OUTPUTS, knot_function
+from ..limits.nlp_rows import KNOT_SETS, collect_rows, signature
+from .blocks import (
+    INTERVAL_OUT,
+    block_diagonal,
+    block_functions,
+    interval_selection,
+    used_rows,
+)
+from .knot_kinematics import knot_function
+from .layout import NLP_STATE_SIZE, RowBlock, Rows, knot_context, knot_sets, row_specs
 
 __all__ = [
     "NLP_STATE_SIZE",
@@ -92,14 +97,11 @@ __all__ = [
     "RowBlock",
     "Transcription",
     "knot_context",
+    "knot_sets",
     "row_specs",
     "transcription",
 ]
 
-#: Decision variables per knot: p (3), r (3), xi (6), xi_dot (6).
-NLP_STATE_SIZE = 18
-
-_P, _R, _XI, _XID = slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 18)
 _SYM = ca.SX.sym
 
 
@@ -158,244 +160,6 @@ class NLPSolution:
     solve_time: float
 
 
-@dataclass(frozen=True)
-class RowBlock:
-    """Where one block of rows sits in ``g``.
-
-    Attributes
-    ----------
-    name
-        The family (a limit's stem, ``"dynamics_twist"``, ``"duration"``, ...).
-    labels
-        Per component its label (:class:`~planner.limits.nlp_rows.KnotRows`).
-    index
-        ``(occurrences, size)`` row indices into ``g`` (column-major blocks).
-    knots
-        Per occurrence its knot (interval rows: the interval's first knot; ``-1`` for global).
-    where
-        The knot set (``"interval"`` for the dynamics, ``"global"`` for the duration).
-    spec
-        Position of the limit block in the problem's row list, or ``None`` for the NLP's own
-        rows (dynamics, duration).
-    """
-
-    name: str
-    labels: tuple[str, ...]
-    index: np.ndarray
-    knots: np.ndarray
-    where: str
-    spec: int | None = None
-
-    @property
-    def equality(self) -> bool:
-        """True for the NLP's own equality rows."""
-        return self.spec is None
-
-
-@dataclass
-class _Rows:
-    """Row bookkeeping of ``g``: the blocks in order."""
-
-    count: int = 0
-    blocks: list[RowBlock] = field(default_factory=list)
-
-    def add(
-        self,
-        name: str,
-        labels: tuple[str, ...],
-        knots: np.ndarray,
-        where: str,
-        spec: int | None = None,
-    ) -> None:
-        """Register a block of ``len(knots)`` occurrences of ``len(labels)`` rows."""
-        n, size = len(knots), len(labels)
-        idx = self.count + np.arange(n * size).reshape(n, size)
-        self.count += n * size
-        self.blocks.append(RowBlock(name, labels, idx, np.asarray(knots, dtype=int), where, spec))
-
-    def limit_blocks(self) -> list[RowBlock]:
-        """The limits' blocks, in the order of the problem's row list."""
-        return [b for b in self.blocks if b.spec is not None]
-
-
-def knot_sets(n_knots: int, phase_knots: tuple[int, ...]) -> dict[str, np.ndarray]:
-    """The knot sets of :data:`planner.limits.nlp_rows.KnotSet` for one grid."""
-    fixed = set(phase_knots)
-    return {
-        "free": np.array([k for k in range(n_knots) if k not in fixed], dtype=int),
-        "moving": np.arange(1, n_knots - 1),
-        "every": np.arange(n_knots),
-        "interval": np.arange(n_knots - 1),
-    }
-
-
-def knot_context(
-    model: Any, sizes: tuple[int, ...], n_knots: int, phase_knots: tuple[int, ...], **given: Any
-) -> KnotContext:
-    """A :class:`~planner.limits.nlp_rows.KnotContext` of ``n_knots`` knots.
-
-    ``given`` holds the symbols of the transcription (``O``, ``Z``, ``h``, ``mu``); without
-    them fresh symbols are made (a probe context: the limits' row specifications and their
-    structural signature, without a transcription).
-    """
-    N = n_knots
-    O = given.get("O", _SYM("O", sum(sizes), N))
-    Z = given.get("Z", _SYM("Z", NLP_STATE_SIZE, N))
-    h = given.get("h", _SYM("h", 1, N - 1))
-    mu = given.get("mu", _SYM("mu", 2))
-    off = np.cumsum([0, *sizes])
-    parts = {name: O[int(off[i]) : int(off[i + 1]), :] for i, name in enumerate(OUTPUTS)}
-    return KnotContext(
-        model=model,
-        n_knots=N,
-        knots=knot_sets(N, phase_knots),
-        position=Z[_P, :],
-        twist=Z[_XI, :],
-        twist_rate=Z[_XID, :],
-        h=h,
-        mu=mu,
-        **parts,
-    )
-
-
-def row_specs(model: Any, limits: Sequence[Limit], phase_knots: int = 1) -> list[KnotRows]:
-    """The limits' row blocks on a probe grid: their bounds, rules and signature."""
-    kf = knot_function(model)
-    n_ph = max(int(phase_knots), 1)
-    n = 2 * n_ph + 1
-    ctx = knot_context(model, kf.sizes, n, tuple(range(0, n, 2)))
-    return collect_rows(limits, ctx)
-
-
-def _rotation_residual() -> ca.Function:
-    """``vee(E - E^T)/2`` of ``E = exp(r1) exp(r0)^T exp(-delta)`` (see the module docstring)."""
-    r0, r1, w0, w1, al0, al1 = (ca.SX.sym(n, 3) for n in ("r0", "r1", "w0", "w1", "al0", "al1"))
-    h = ca.SX.sym("h")
-    delta = h / 2 * (w0 + w1) - h**2 / 12 * (al1 - al0)
-    E = ca.mtimes(ca.mtimes(exp_so3(r1), exp_so3(r0).T), exp_so3(-delta))
-    res = 0.5 * ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
-    return ca.Function("rotation_residual", [r0, r1, w0, w1, al0, al1, h], [res])
-
-
-_ROTATION_RESIDUAL = _rotation_residual()
-
-#: Outputs of one interval: twist (6), position (3) and rotation (3) residuals, jerk term (1).
-_INTERVAL_OUT = 13
-#: Inputs of one interval: ``y = [x_k; x_{k+1}; T_phase]``.
-_INTERVAL_IN = 2 * NLP_STATE_SIZE + 1
-
-
-@dataclass(frozen=True)
-class _Blocks:
-    """Per-knot and per-interval Functions and their derivatives (one knot / interval each).
-
-    ``knot_jac_f`` is ``knot_jac`` restricted to the knot outputs the objective uses.
-    """
-
-    knot: ca.Function
-    knot_jac: ca.Function
-    knot_jac_f: ca.Function
-    knot_hess: ca.Function
-    interval: ca.Function
-    interval_jac: ca.Function
-    interval_hess: ca.Function
-    compiled: bool
-
-
-def _interval_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
-    """``c(y, f)`` of one interval (module docstring), its Jacobian and weighted Hessian.
-
-    ``y = [x_k; x_{k+1}; T]`` with ``T`` the phase duration and ``f`` the interval's grid
-    fraction (``h = T f``); ``c = [twist; position; rotation residuals; |a_{k+1} - a_k|^2 / h]``.
-    """
-    y = ca.SX.sym("y", _INTERVAL_IN)
-    frac = ca.SX.sym("f")
-    x0, x1 = y[0:NLP_STATE_SIZE], y[NLP_STATE_SIZE : 2 * NLP_STATE_SIZE]
-    h = y[2 * NLP_STATE_SIZE] * frac
-    twist = x1[_XI] - x0[_XI] - h / 2 * (x0[_XID] + x1[_XID])
-    position = x1[_P] - x0[_P] - h / 2 * (x0[9:12] + x1[9:12]) + h**2 / 12 * (x1[15:18] - x0[15:18])
-    rotation = _ROTATION_RESIDUAL(x0[_R], x1[_R], x0[6:9], x1[6:9], x0[12:15], x1[12:15], h)
-    jerk2 = ca.sum1((x1[_XID] - x0[_XID]) ** 2) / h
-    c = ca.vertcat(twist, position, rotation, jerk2)
-    nu = ca.SX.sym("nu", _INTERVAL_OUT)
-    hess = ca.cse(ca.triu(ca.hessian(ca.dot(nu, c), y)[0]))
-    return (
-        ca.Function("interval", [y, frac], [c], ["y", "f"], ["c"]),
-        ca.Function("interval_jacobian", [y, frac], [ca.jacobian(c, y)], ["y", "f"], ["J"]),
-        ca.Function("interval_hessian", [y, frac, nu], [hess], ["y", "f", "nu"], ["H"]),
-    )
-
-
-_INTERVAL: tuple[ca.Function, ...] = ()
-_BLOCKS: dict[tuple, tuple[Any, _Blocks]] = {}
-
-
-def _block_functions(kf: Any, f_rows: list[int], compile_: bool) -> _Blocks:
-    """The block Functions of a model's :class:`~planner.trajopt.knot_kinematics.KnotFunction`.
-
-    With ``compile_`` they are compiled to C when possible (:mod:`planner.trajopt._compiled`); the
-    result is cached per knot function.
-    """
-    global _INTERVAL
-    key = (id(kf), tuple(f_rows), compile_)
-    hit = _BLOCKS.get(key)
-    if hit is not None and hit[0] is kf:
-        return hit[1]
-    if not _INTERVAL:
-        _INTERVAL = _interval_functions()
-    fns = [kf.stacked, kf.jacobian, _row_subset(kf.jacobian, f_rows), kf.hessian, *_INTERVAL]
-    done = compiled(fns) if compile_ else None
-    blocks = _Blocks(*(done or fns), compiled=done is not None)
-    _BLOCKS[key] = (kf, blocks)
-    return blocks
-
-
-def _block_diagonal(
-    fn: ca.Function, args: list[Any], n: int, n_cols: int | None = None, square: bool = False
-) -> Any:
-    """``fn.map(n)(*args)``, the blocks ``[B_0, ..., B_{n-1}]``, as a block-diagonal matrix.
-
-    The nonzeros of the horizontal concatenation are, column by column, those of the block
-    diagonal, so this is a reinterpretation of the same nonzeros. With ``n_cols`` the matrix is
-    padded with zero columns to that width (and with ``square`` with zero rows too).
-    """
-    block = fn.sparsity_out(0)
-    rows, cols = block.size1(), block.size2()
-    mapped = fn.map(n)(*args)
-    diag = ca.sparsity_cast(mapped, ca.diagcat(*([block] * n)))
-    if n_cols is None or n_cols == n * cols:
-        return diag
-    pad = n_cols - n * cols
-    if square:
-        return ca.diagcat(diag, ca.MX(pad, pad))
-    return ca.horzcat(diag, ca.MX(n * rows, pad))
-
-
-def _used_rows(sparsity: ca.Sparsity, m: int) -> list[int]:
-    """Rows (modulo ``m``) of the block-stacked column vector ``sparsity`` that are nonzero."""
-    return sorted({int(r) % m for r in sparsity.row()})
-
-
-def _row_subset(fn: ca.Function, rows: list[int]) -> ca.Function:
-    """``fn`` restricted to ``rows`` of its (single) output; SX, so unused work is dropped."""
-    ins = fn.sx_in()
-    return ca.Function(f"{fn.name()}_rows", ins, [fn(*ins)[rows, :]], fn.name_in(), ["J"])
-
-
-def _interval_selection(N: int, n_phases: int, phase: np.ndarray) -> ca.DM:
-    """The 0/1 matrix ``A`` with ``vec(Y) = A z``, ``Y[:, k] = [x_k; x_{k+1}; T_phase(k)]``."""
-    n_z = NLP_STATE_SIZE * N + n_phases + 2
-    r, c = [], []
-    for k in range(N - 1):
-        base = _INTERVAL_IN * k
-        r += list(range(base, base + 2 * NLP_STATE_SIZE))
-        c += list(range(NLP_STATE_SIZE * k, NLP_STATE_SIZE * (k + 2)))
-        r.append(base + 2 * NLP_STATE_SIZE)
-        c.append(NLP_STATE_SIZE * N + int(phase[k]))
-    sp = ca.Sparsity.triplet(_INTERVAL_IN * (N - 1), n_z, r, c)
-    return ca.DM(sp, 1.0)
-
-
 class Transcription:
     """The NLP of one :class:`GridStructure` for one model, with its IPOPT solver(s).
 
@@ -437,7 +201,7 @@ class Transcription:
         n_ph = structure.n_phases
         nm = self.n_motors
         m = kf.n_out
-        nq = _INTERVAL_OUT
+        nq = INTERVAL_OUT
         n_z = NLP_STATE_SIZE * N + n_ph + 2
         n_p = 9 + (N - 1) + 4 + nm
         phase = structure.interval_phase()
@@ -461,7 +225,7 @@ class Transcription:
         specs = collect_rows(limits, ctx)
         if signature(specs) != structure.rows:
             raise ValueError("internal: the limits' rows do not match the grid structure")
-        rows = _Rows()
+        rows = Rows()
         g: list[Any] = []
 
         def put(
@@ -470,7 +234,7 @@ class Transcription:
             block: Any,
             knots: np.ndarray,
             where: str,
-            spec: int | None = None,
+            spec: int = -1,
         ) -> None:
             """Append ``block`` (size x len(knots)), column by column."""
             rows.add(name, labels, knots, where, spec)
@@ -480,7 +244,10 @@ class Transcription:
         put("dynamics_twist", ("dynamics_twist",) * 6, Q[0:6, :], k_int, "interval")
         put("dynamics_position", ("dynamics_position",) * 3, Q[6:9, :], k_int, "interval")
         put("dynamics_rotation", ("dynamics_rotation",) * 3, Q[9:12, :], k_int, "interval")
-        for i, spec in enumerate(specs):
+        # Blocks grouped by knot set (free, moving, every, interval): the KKT matrix keeps the
+        # layout for which MUMPS' AMD ordering was tuned (its fill-in depends on the row order).
+        for i in sorted(range(len(specs)), key=lambda i: KNOT_SETS.index(specs[i].where)):
+            spec = specs[i]
             put(spec.stem, spec.labels, spec.expr, ctx.knots[spec.where], spec.where, i)
         put("duration", ("duration",), ca.sum1(T), np.array([-1]), "global")
 
@@ -522,8 +289,8 @@ class Transcription:
         )
         # The objective depends on a few of the knot outputs (the motor accelerations): only
         # their rows of the knot Jacobian are evaluated for its gradient.
-        f_rows = _used_rows(assemble_jac.sparsity_out(1), m)
-        blocks = _block_functions(kf, f_rows, structure.compiled)
+        f_rows = used_rows(assemble_jac.sparsity_out(1), m)
+        blocks = block_functions(kf, f_rows, structure.compiled)
         self.compiled = blocks.compiled
         L_OO = ca.jacobian(omega, vO)
         assemble_hess = ca.Function(
@@ -558,7 +325,7 @@ class Transcription:
             # The NLP given to nlpsol keeps the interpreted blocks: CasADi differentiates it
             # once at construction (the multipliers' post-processing), which compiled
             # Functions do not allow. Each iteration calls the compiled ones below.
-            plain = _block_functions(kf, f_rows, False)
+            plain = block_functions(kf, f_rows, False)
             f_nlp, g_nlp = assemble(
                 x_mx,
                 ca.vec(plain.knot.map(N)(X, R_ref)),
@@ -567,17 +334,17 @@ class Transcription:
             )
         else:
             f_nlp, g_nlp = f_mx, g_mx
-        select = _interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
-        J_O = _block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
-        J_Q = ca.mtimes(_block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
+        select = interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
+        J_O = block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
+        J_Q = ca.mtimes(block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
         f_z, f_O, f_Q, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
         jac_g = g_z + ca.mtimes(g_O, J_O) + ca.mtimes(g_Q, J_Q)
-        J_Of = _block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
+        J_Of = block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
         f_Of = ca.vec(ca.reshape(f_O, m, N)[f_rows, :])
         grad_f = f_z + ca.mtimes(J_Of.T, f_Of) + ca.mtimes(J_Q.T, f_Q)
         om, nu_mx, L_zz, L_zO, L_OO_mx = assemble_hess(x_mx, vO_mx, vQ_mx, p_mx, lf_mx, lg_mx)
-        H_knots = _block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
-        H_int = _block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
+        H_knots = block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
+        H_int = block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
         S = ca.mtimes(L_zO, J_O)
         hess = L_zz + H_knots + ca.mtimes(select.T, ca.mtimes(H_int, select))
         hess = hess + ca.triu(S + S.T)
