@@ -253,8 +253,19 @@ class PlatformSpeed(Limit):
         return {self.name: speed / self.speed_max - 1}
 
     def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
-        """``|v_P|^2 <= speed_max^2`` at the moving knots."""
+        """``|v_P|^2 <= speed_max^2`` at the moving knots and at every interval's midpoint.
+
+        The planner's position is the cubic through the knot values (linear twist rate), whose
+        velocity at the midpoint is ``(v_k + v_{k+1}) / 2 + h_k (a_k - a_{k+1}) / 8``; bounding
+        it too keeps the minimum-time optimum from speeding up between the knots.
+        """
         v = ctx.at(ctx.twist, "moving")[3:6, :]
-        expr = ca.sum1(v**2)
         hi = self.speed_max**2
-        return [KnotRows(self.name, (self.name,), expr, "moving", -np.inf, hi, "square")]
+        lab = (self.name,)
+        v0, v1 = ctx.twist[3:6, :-1], ctx.twist[3:6, 1:]
+        a0, a1 = ctx.twist_rate[3:6, :-1], ctx.twist_rate[3:6, 1:]
+        mid = (v0 + v1) / 2 + ca.repmat(ctx.h, 3, 1) * (a0 - a1) / 8
+        return [
+            KnotRows(self.name, lab, ca.sum1(v**2), "moving", -np.inf, hi, "square"),
+            KnotRows(self.name, lab, ca.sum1(mid**2), "interval", -np.inf, hi, "square"),
+        ]
