@@ -13,17 +13,16 @@ The planner keeps per row a factor ``s in (0, 1]`` (``1`` nominal); each round w
 finds the limit broken by the relative excess ``e`` on an interval divides the factor of the
 interval's knots by ``1 + e + tolerance``. The record's rule turns ``s`` into bounds:
 
-==========  =============================================================  ===================
-rule        bounds                                                         used by
-==========  =============================================================  ===================
-``none``    unchanged                                                      equalities
-``scale``   ``s lower, s upper``                                           ``|x| <= b`` rates
-``square``  ``s^2 upper`` (rows of squared norms)                          norms, disks
-``angle``   ``lower = cos(s a)`` (rows of cosines, ``a`` = :attr:`scale`)  tilt, cone
-``margin``  ``lower + m (1/s - 1)`` (``m`` = :attr:`scale`)                margins, reach
-``offset``  ``lower + (1 - s) d, upper - (1 - s) d`` (``d`` = :attr:`scale`)  travel, height,
-                                                                           polygon edges
-==========  =============================================================  ===================
+==========  ==========================================  ==================================
+rule        bounds (``p`` = :attr:`KnotRows.scale`)      used by
+==========  ==========================================  ==================================
+``none``    unchanged                                   equalities (constraint residuals)
+``scale``   ``s lower, s upper``                        ``|x| <= b`` rates
+``square``  ``s^2 upper`` (rows of squared norms)       foot and platform speeds, disks
+``angle``   ``lower = cos(s p)`` (rows of cosines)      tilt, spherical cone
+``margin``  ``lower + p (1/s - 1)``                     margins, reach
+``offset``  ``lower + (1 - s) p, upper - (1 - s) p``    travel, height, polygon edges
+==========  ==========================================  ==================================
 
 so that to first order the bound moves inwards by the excess in the limit's own normalisation
 (:meth:`planner.limits.Limit.excess`).
