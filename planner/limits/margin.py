@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows
 from .qp_rows import MarginBarriers, QPContext
 from .topp_rows import StageContext, StageRows
 
@@ -82,6 +83,14 @@ class InverseMargin(Limit):
             if v < self.bound - 1e-9
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m_i - mu_inv >= 0`` at the free knots (``mu_inv >= bound``, a decision variable
+        that the margin objective raises); tightened as a margin of :attr:`bound`."""
+        m = ctx.at(ctx.inverse_margins, "free")
+        expr = m - ctx.mu[0]
+        labels = self.labels(ctx.model)
+        return [KnotRows(self.name, labels, expr, "free", 0.0, np.inf, "margin", self.bound)]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: a margin is a path limit, checked along the path."""
         return StageRows.along_path()
@@ -115,6 +124,11 @@ class ForwardMargin(Limit):
                 self.name, 1 - v / self.bound, f"forward margin {v:.4g} below {self.bound:.4g}"
             )
         ]
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m - mu_fwd >= 0`` at the free knots (see :meth:`InverseMargin.knot_rows`)."""
+        expr = ctx.at(ctx.forward_margin, "free") - ctx.mu[1]
+        return [KnotRows(self.name, (self.name,), expr, "free", 0.0, np.inf, "margin", self.bound)]
 
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: a margin is a path limit, checked along the path."""

@@ -13,12 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
 
 from screwkin.manipulators.base import SphericalJointCones
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows
 from .qp_rows import QPContext, TwistRows, inscribed_polyhedron
 from .topp_rows import StageContext, StageRows, speed_rows
 
@@ -122,6 +124,39 @@ class Height(Limit):
             )
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``p_z <= z_max`` and ``p_z >= z_min`` at the free knots, tightened by offsets of
+        :data:`HEIGHT_SCALE`."""
+        z = ctx.at(ctx.position, "free")[2, :]
+        out = []
+        if np.isfinite(self.z_max):
+            out.append(
+                KnotRows(
+                    self.name,
+                    ("height_max",),
+                    z,
+                    "free",
+                    -np.inf,
+                    self.z_max,
+                    "offset",
+                    HEIGHT_SCALE,
+                )
+            )
+        if np.isfinite(self.z_min):
+            out.append(
+                KnotRows(
+                    self.name,
+                    ("height_min",),
+                    z,
+                    "free",
+                    self.z_min,
+                    np.inf,
+                    "offset",
+                    HEIGHT_SCALE,
+                )
+            )
+        return out
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the height is a path limit, checked along the path."""
         return StageRows.along_path()
@@ -156,6 +191,12 @@ class Tilt(Limit):
                 f"tilt {np.degrees(tilt):.3g} deg above {np.degrees(self.tilt_max):.3g} deg",
             )
         ]
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``R_zz >= cos(tilt_max)`` at the free knots (tightened as an angle)."""
+        expr = ctx.at(ctx.Rzz, "free")
+        lo = np.cos(self.tilt_max)
+        return [KnotRows(self.name, (self.name,), expr, "free", lo, np.inf, "angle", self.tilt_max)]
 
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the tilt is a path limit, checked along the path."""
@@ -194,6 +235,14 @@ class SphericalCone(Limit):
             if v > self.cone + 1e-12
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``cos(limb, base normal) >= cos(cone)`` per limb at the free knots (an angle)."""
+        expr = ctx.at(ctx.limb_cos, "free")
+        labels = self.labels(ctx.model)
+        return [
+            KnotRows(self.name, labels, expr, "free", np.cos(self.cone), np.inf, "angle", self.cone)
+        ]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the cone is a path limit, checked along the path."""
         return StageRows.along_path()
@@ -216,6 +265,24 @@ class PlatformSpeed(Limit):
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         speed = np.linalg.norm(np.asarray(sample.twists)[:, 3:6], axis=1)
         return {self.name: speed / self.speed_max - 1}
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|v_P|^2 <= speed_max^2`` at the moving knots and at every interval's midpoint.
+
+        The planner's position is the cubic through the knot values (linear twist rate), whose
+        velocity at the midpoint is ``(v_k + v_{k+1}) / 2 + h_k (a_k - a_{k+1}) / 8``; bounding
+        it too keeps the minimum-time optimum from speeding up between the knots.
+        """
+        v = ctx.at(ctx.twist, "moving")[3:6, :]
+        hi = self.speed_max**2
+        lab = (self.name,)
+        v0, v1 = ctx.twist[3:6, :-1], ctx.twist[3:6, 1:]
+        a0, a1 = ctx.twist_rate[3:6, :-1], ctx.twist_rate[3:6, 1:]
+        mid = (v0 + v1) / 2 + ca.repmat(ctx.h, 3, 1) * (a0 - a1) / 8
+        return [
+            KnotRows(self.name, lab, ca.sum1(v**2), "moving", -np.inf, hi, "square"),
+            KnotRows(self.name, lab, ca.sum1(mid**2), "interval", -np.inf, hi, "square"),
+        ]
 
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """``|p'(s)|^2 x <= speed_max^2`` (exact): ``v_P = p'(s) sdot`` on the path."""

@@ -31,17 +31,17 @@ for the
 position (a cubic is its own quintic interpolant); for the orientation they agree to the order
 above.
 
-Constraints at every knot
--------------------------
-Travel ``lower <= q <= upper``, ``|qdot| <= v``, ``|qddot| <= a`` (see
-:mod:`planner.trajopt.knot_kinematics`), every per-limb inverse margin ``>= mu_inv``, the forward
-margin
-``>= mu_fwd``, the IK square-root argument ``cos^2 phi_i >= reach_margin``; optionally the jerk
-``|qddot_{k+1} - qddot_k| / h_k <= j`` (per interval), per-foot speed and acceleration
-``|(xdot_i, ydot_i)|^2 <= s_i^2``, foot travel regions, platform height (as variable bounds),
-tilt ``R_zz >= cos(tilt_max)`` and the spherical cone ``s5_iz >= cos(cone)``. Limits enter only
-through the bounds ``lbg``/``ubg``/``lbx``/``ubx``; start, goal and waypoints are fixed through
-variable bounds. So one solver instance serves every request with the same structure.
+Constraints at the knots
+------------------------
+Every limit of the problem lowers itself into rows (:meth:`planner.limits.Limit.knot_rows`):
+it picks expressions of the knot outputs (motor coordinates and rates, margins, reach
+arguments, limb cones, constraint residuals; :mod:`planner.trajopt.knot_kinematics`) and of the
+decision variables (pose, twist, interval lengths, margin levels) from a
+:class:`~planner.limits.nlp_rows.KnotContext`, at the knots it names (the free knots, the moving
+knots, every knot or every interval). The rows' structural signature is part of the cache key
+(:class:`GridStructure`); their bounds enter only through ``lbg``/``ubg``, and start, goal and
+waypoints are fixed through variable bounds, so one solver instance serves every request with
+the same structure (:mod:`planner.trajopt.layout` holds the row bookkeeping).
 
 Objective
 ---------
@@ -71,23 +71,37 @@ iterations and eight times the time per factorisation at 200 knots).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from screwkin.pose import exp_so3
-
-from ._compiled import compiled
+from ..limits import Limit
+from ..limits.nlp_rows import KNOT_SETS, collect_rows, signature
+from .blocks import (
+    INTERVAL_OUT,
+    block_diagonal,
+    block_functions,
+    interval_selection,
+    used_rows,
+)
 from .knot_kinematics import knot_function
+from .layout import NLP_STATE_SIZE, RowBlock, Rows, knot_context, knot_sets, row_specs
 
-__all__ = ["NLP_STATE_SIZE", "GridStructure", "NLPSolution", "Transcription", "transcription"]
+__all__ = [
+    "NLP_STATE_SIZE",
+    "GridStructure",
+    "NLPSolution",
+    "RowBlock",
+    "Transcription",
+    "knot_context",
+    "knot_sets",
+    "row_specs",
+    "transcription",
+]
 
-#: Decision variables per knot: p (3), r (3), xi (6), xi_dot (6).
-NLP_STATE_SIZE = 18
-
-_P, _R, _XI, _XID = slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 18)
 _SYM = ca.SX.sym
 
 
@@ -102,10 +116,9 @@ class GridStructure:
     phase_knots
         Knot indices where the phases begin and end: ``(0, k_1, ..., N - 1)``; the inner ones
         are the waypoints.
-    jerk, foot_speed, foot_acceleration, tilt, cone
-        Which optional constraint families are present.
-    foot_regions
-        Per foot ``("disk", cx, cy, r)`` or ``("polygon", A..., b...)`` (flattened), or ``()``.
+    rows
+        Structural signature of the limits' row blocks (:func:`planner.limits.nlp_rows.signature`):
+        problems with the same signature share the NLP, their bounds enter through ``lbg``.
     hessian
         ``"exact"`` or ``"limited-memory"``.
     compiled
@@ -115,12 +128,7 @@ class GridStructure:
 
     n_knots: int
     phase_knots: tuple[int, ...]
-    jerk: bool = False
-    foot_speed: bool = False
-    foot_acceleration: bool = False
-    tilt: bool = False
-    cone: bool = False
-    foot_regions: tuple[tuple, ...] = ()
+    rows: tuple = ()
     hessian: str = "exact"
     compiled: bool = False
 
@@ -150,152 +158,6 @@ class NLPSolution:
     success: bool
     iterations: int
     solve_time: float
-
-
-@dataclass
-class _Rows:
-    """Row bookkeeping of ``g``: per family an ``(occurrences, size)`` index array and knots."""
-
-    count: int = 0
-    families: dict[str, np.ndarray] = field(default_factory=dict)
-    knots: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def add(self, name: str, size: int, knots: np.ndarray) -> None:
-        """Register a block of ``len(knots)`` occurrences of ``size`` rows (column-major)."""
-        n = len(knots)
-        idx = self.count + np.arange(n * size).reshape(n, size)
-        self.count += n * size
-        self.families[name] = idx
-        self.knots[name] = np.asarray(knots, dtype=int)
-
-
-def _rotation_residual() -> ca.Function:
-    """``vee(E - E^T)/2`` of ``E = exp(r1) exp(r0)^T exp(-delta)`` (see the module docstring)."""
-    r0, r1, w0, w1, al0, al1 = (ca.SX.sym(n, 3) for n in ("r0", "r1", "w0", "w1", "al0", "al1"))
-    h = ca.SX.sym("h")
-    delta = h / 2 * (w0 + w1) - h**2 / 12 * (al1 - al0)
-    E = ca.mtimes(ca.mtimes(exp_so3(r1), exp_so3(r0).T), exp_so3(-delta))
-    res = 0.5 * ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
-    return ca.Function("rotation_residual", [r0, r1, w0, w1, al0, al1, h], [res])
-
-
-_ROTATION_RESIDUAL = _rotation_residual()
-
-#: Outputs of one interval: twist (6), position (3) and rotation (3) residuals, jerk term (1).
-_INTERVAL_OUT = 13
-#: Inputs of one interval: ``y = [x_k; x_{k+1}; T_phase]``.
-_INTERVAL_IN = 2 * NLP_STATE_SIZE + 1
-
-
-@dataclass(frozen=True)
-class _Blocks:
-    """Per-knot and per-interval Functions and their derivatives (one knot / interval each).
-
-    ``knot_jac_f`` is ``knot_jac`` restricted to the knot outputs the objective uses.
-    """
-
-    knot: ca.Function
-    knot_jac: ca.Function
-    knot_jac_f: ca.Function
-    knot_hess: ca.Function
-    interval: ca.Function
-    interval_jac: ca.Function
-    interval_hess: ca.Function
-    compiled: bool
-
-
-def _interval_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
-    """``c(y, f)`` of one interval (module docstring), its Jacobian and weighted Hessian.
-
-    ``y = [x_k; x_{k+1}; T]`` with ``T`` the phase duration and ``f`` the interval's grid
-    fraction (``h = T f``); ``c = [twist; position; rotation residuals; |a_{k+1} - a_k|^2 / h]``.
-    """
-    y = ca.SX.sym("y", _INTERVAL_IN)
-    frac = ca.SX.sym("f")
-    x0, x1 = y[0:NLP_STATE_SIZE], y[NLP_STATE_SIZE : 2 * NLP_STATE_SIZE]
-    h = y[2 * NLP_STATE_SIZE] * frac
-    twist = x1[_XI] - x0[_XI] - h / 2 * (x0[_XID] + x1[_XID])
-    position = x1[_P] - x0[_P] - h / 2 * (x0[9:12] + x1[9:12]) + h**2 / 12 * (x1[15:18] - x0[15:18])
-    rotation = _ROTATION_RESIDUAL(x0[_R], x1[_R], x0[6:9], x1[6:9], x0[12:15], x1[12:15], h)
-    jerk2 = ca.sum1((x1[_XID] - x0[_XID]) ** 2) / h
-    c = ca.vertcat(twist, position, rotation, jerk2)
-    nu = ca.SX.sym("nu", _INTERVAL_OUT)
-    hess = ca.cse(ca.triu(ca.hessian(ca.dot(nu, c), y)[0]))
-    return (
-        ca.Function("interval", [y, frac], [c], ["y", "f"], ["c"]),
-        ca.Function("interval_jacobian", [y, frac], [ca.jacobian(c, y)], ["y", "f"], ["J"]),
-        ca.Function("interval_hessian", [y, frac, nu], [hess], ["y", "f", "nu"], ["H"]),
-    )
-
-
-_INTERVAL: tuple[ca.Function, ...] = ()
-_BLOCKS: dict[tuple, tuple[Any, _Blocks]] = {}
-
-
-def _block_functions(kf: Any, f_rows: list[int], compile_: bool) -> _Blocks:
-    """The block Functions of a model's :class:`~planner.trajopt.knot_kinematics.KnotFunction`.
-
-    With ``compile_`` they are compiled to C when possible (:mod:`planner.trajopt._compiled`); the
-    result is cached per knot function.
-    """
-    global _INTERVAL
-    key = (id(kf), tuple(f_rows), compile_)
-    hit = _BLOCKS.get(key)
-    if hit is not None and hit[0] is kf:
-        return hit[1]
-    if not _INTERVAL:
-        _INTERVAL = _interval_functions()
-    fns = [kf.stacked, kf.jacobian, _row_subset(kf.jacobian, f_rows), kf.hessian, *_INTERVAL]
-    done = compiled(fns) if compile_ else None
-    blocks = _Blocks(*(done or fns), compiled=done is not None)
-    _BLOCKS[key] = (kf, blocks)
-    return blocks
-
-
-def _block_diagonal(
-    fn: ca.Function, args: list[Any], n: int, n_cols: int | None = None, square: bool = False
-) -> Any:
-    """``fn.map(n)(*args)``, the blocks ``[B_0, ..., B_{n-1}]``, as a block-diagonal matrix.
-
-    The nonzeros of the horizontal concatenation are, column by column, those of the block
-    diagonal, so this is a reinterpretation of the same nonzeros. With ``n_cols`` the matrix is
-    padded with zero columns to that width (and with ``square`` with zero rows too).
-    """
-    block = fn.sparsity_out(0)
-    rows, cols = block.size1(), block.size2()
-    mapped = fn.map(n)(*args)
-    diag = ca.sparsity_cast(mapped, ca.diagcat(*([block] * n)))
-    if n_cols is None or n_cols == n * cols:
-        return diag
-    pad = n_cols - n * cols
-    if square:
-        return ca.diagcat(diag, ca.MX(pad, pad))
-    return ca.horzcat(diag, ca.MX(n * rows, pad))
-
-
-def _used_rows(sparsity: ca.Sparsity, m: int) -> list[int]:
-    """Rows (modulo ``m``) of the block-stacked column vector ``sparsity`` that are nonzero."""
-    return sorted({int(r) % m for r in sparsity.row()})
-
-
-def _row_subset(fn: ca.Function, rows: list[int]) -> ca.Function:
-    """``fn`` restricted to ``rows`` of its (single) output; SX, so unused work is dropped."""
-    ins = fn.sx_in()
-    return ca.Function(f"{fn.name()}_rows", ins, [fn(*ins)[rows, :]], fn.name_in(), ["J"])
-
-
-def _interval_selection(N: int, n_phases: int, phase: np.ndarray) -> ca.DM:
-    """The 0/1 matrix ``A`` with ``vec(Y) = A z``, ``Y[:, k] = [x_k; x_{k+1}; T_phase(k)]``."""
-    n_z = NLP_STATE_SIZE * N + n_phases + 2
-    r, c = [], []
-    for k in range(N - 1):
-        base = _INTERVAL_IN * k
-        r += list(range(base, base + 2 * NLP_STATE_SIZE))
-        c += list(range(NLP_STATE_SIZE * k, NLP_STATE_SIZE * (k + 2)))
-        r.append(base + 2 * NLP_STATE_SIZE)
-        c.append(NLP_STATE_SIZE * N + int(phase[k]))
-    sp = ca.Sparsity.triplet(_INTERVAL_IN * (N - 1), n_z, r, c)
-    return ca.DM(sp, 1.0)
 
 
 class Transcription:
@@ -329,7 +191,7 @@ class Transcription:
     fraction of a second at any size, and each evaluation costs ``N`` times one knot's.
     """
 
-    def __init__(self, model: Any, structure: GridStructure) -> None:
+    def __init__(self, model: Any, structure: GridStructure, limits: Sequence[Limit]) -> None:
         t0 = time.perf_counter()
         self.model = model
         self.structure = structure
@@ -339,7 +201,7 @@ class Transcription:
         n_ph = structure.n_phases
         nm = self.n_motors
         m = kf.n_out
-        nq = _INTERVAL_OUT
+        nq = INTERVAL_OUT
         n_z = NLP_STATE_SIZE * N + n_ph + 2
         n_p = 9 + (N - 1) + 4 + nm
         phase = structure.interval_phase()
@@ -357,54 +219,37 @@ class Transcription:
         weights = p[9 + N - 1 : 9 + N - 1 + 4]
         a_scale = p[9 + N - 1 + 4 :]
         h = ca.mtimes(T.T, ca.DM(onehot)) * frac.T  # 1 x (N-1)
-        off = np.cumsum([0, nm, nm, nm, self.n_limbs, 1, self.n_reach, self.n_reach, 1])
-        q, qdot, qddot, inv, fwd, reach, cone, Rzz = (
-            O[int(off[i]) : int(off[i + 1]), :] for i in range(8)
-        )
-        rows = _Rows()
+        Z = ca.reshape(z[: NLP_STATE_SIZE * N], NLP_STATE_SIZE, N)
+        ctx = knot_context(model, kf.sizes, N, structure.phase_knots, O=O, Z=Z, h=h, mu=mu)
+        qddot = ctx.qddot
+        specs = collect_rows(limits, ctx)
+        if signature(specs) != structure.rows:
+            raise ValueError("internal: the limits' rows do not match the grid structure")
+        rows = Rows()
         g: list[Any] = []
 
-        def put(name: str, block: Any, knots: np.ndarray) -> None:
+        def put(
+            name: str,
+            labels: tuple[str, ...],
+            block: Any,
+            knots: np.ndarray,
+            where: str,
+            spec: int = -1,
+        ) -> None:
             """Append ``block`` (size x len(knots)), column by column."""
-            rows.add(name, int(block.shape[0]), knots)
+            rows.add(name, labels, knots, where, spec)
             g.append(ca.vec(block))
 
-        k_int = np.arange(N - 1)
-        put("dynamics_twist", Q[0:6, :], k_int)
-        put("dynamics_position", Q[6:9, :], k_int)
-        put("dynamics_rotation", Q[9:12, :], k_int)
-        free = np.array([k for k in range(N) if k not in set(structure.phase_knots)])
-        moving = np.arange(1, N - 1)
-        every = np.arange(N)
-        put("q", q[:, free], free)
-        put("inverse_margin", inv[:, free] - ca.repmat(mu[0], self.n_limbs, len(free)), free)
-        put("forward_margin", fwd[:, free] - mu[1], free)
-        if self.n_reach:
-            put("reach", reach[:, free], free)
-        if structure.tilt:
-            put("tilt", Rzz[:, free], free)
-        if structure.cone:
-            put("cone", cone[:, free], free)
-        for i, region in enumerate(structure.foot_regions):
-            xy = q[2 * i : 2 * i + 2, free]
-            if region[0] == "disk":
-                _, cx, cy, rad = region
-                expr = ((xy[0, :] - cx) ** 2 + (xy[1, :] - cy) ** 2) / rad**2
-            else:
-                n_edges = (len(region) - 1) // 3
-                A = np.reshape(region[1 : 1 + 2 * n_edges], (n_edges, 2))
-                b = np.asarray(region[1 + 2 * n_edges :])
-                expr = ca.mtimes(ca.DM(A), xy) - ca.repmat(ca.DM(b), 1, len(free))
-            put(f"foot_region[{i}]", expr, free)
-        put("qdot", qdot[:, moving], moving)
-        if structure.foot_speed:
-            put("foot_speed", _pair_norms2(qdot[:, moving], nm), moving)
-        put("qddot", qddot, every)
-        if structure.foot_acceleration:
-            put("foot_acceleration", _pair_norms2(qddot, nm), every)
-        if structure.jerk:
-            put("jerk", (qddot[:, 1:] - qddot[:, :-1]) / ca.repmat(h, nm, 1), k_int)
-        put("duration", ca.sum1(T), np.array([-1]))
+        k_int = ctx.knots["interval"]
+        put("dynamics_twist", ("dynamics_twist",) * 6, Q[0:6, :], k_int, "interval")
+        put("dynamics_position", ("dynamics_position",) * 3, Q[6:9, :], k_int, "interval")
+        put("dynamics_rotation", ("dynamics_rotation",) * 3, Q[9:12, :], k_int, "interval")
+        # Blocks grouped by knot set (free, moving, every, interval): the KKT matrix keeps the
+        # layout for which MUMPS' AMD ordering was tuned (its fill-in depends on the row order).
+        for i in sorted(range(len(specs)), key=lambda i: KNOT_SETS.index(specs[i].where)):
+            spec = specs[i]
+            put(spec.stem, spec.labels, spec.expr, ctx.knots[spec.where], spec.where, i)
+        put("duration", ("duration",), ca.sum1(T), np.array([-1]), "global")
 
         scaled2 = ca.sum1((qddot / ca.repmat(a_scale, 1, N)) ** 2)  # 1 x N
         wk = ca.horzcat(h, 0) + ca.horzcat(0, h)
@@ -444,8 +289,8 @@ class Transcription:
         )
         # The objective depends on a few of the knot outputs (the motor accelerations): only
         # their rows of the knot Jacobian are evaluated for its gradient.
-        f_rows = _used_rows(assemble_jac.sparsity_out(1), m)
-        blocks = _block_functions(kf, f_rows, structure.compiled)
+        f_rows = used_rows(assemble_jac.sparsity_out(1), m)
+        blocks = block_functions(kf, f_rows, structure.compiled)
         self.compiled = blocks.compiled
         L_OO = ca.jacobian(omega, vO)
         assemble_hess = ca.Function(
@@ -480,7 +325,7 @@ class Transcription:
             # The NLP given to nlpsol keeps the interpreted blocks: CasADi differentiates it
             # once at construction (the multipliers' post-processing), which compiled
             # Functions do not allow. Each iteration calls the compiled ones below.
-            plain = _block_functions(kf, f_rows, False)
+            plain = block_functions(kf, f_rows, False)
             f_nlp, g_nlp = assemble(
                 x_mx,
                 ca.vec(plain.knot.map(N)(X, R_ref)),
@@ -489,17 +334,17 @@ class Transcription:
             )
         else:
             f_nlp, g_nlp = f_mx, g_mx
-        select = _interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
-        J_O = _block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
-        J_Q = ca.mtimes(_block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
+        select = interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
+        J_O = block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
+        J_Q = ca.mtimes(block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
         f_z, f_O, f_Q, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
         jac_g = g_z + ca.mtimes(g_O, J_O) + ca.mtimes(g_Q, J_Q)
-        J_Of = _block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
+        J_Of = block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
         f_Of = ca.vec(ca.reshape(f_O, m, N)[f_rows, :])
         grad_f = f_z + ca.mtimes(J_Of.T, f_Of) + ca.mtimes(J_Q.T, f_Q)
         om, nu_mx, L_zz, L_zO, L_OO_mx = assemble_hess(x_mx, vO_mx, vQ_mx, p_mx, lf_mx, lg_mx)
-        H_knots = _block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
-        H_int = _block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
+        H_knots = block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
+        H_int = block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
         S = ca.mtimes(L_zO, J_O)
         hess = L_zz + H_knots + ca.mtimes(select.T, ca.mtimes(H_int, select))
         hess = hess + ca.triu(S + S.T)
@@ -641,23 +486,22 @@ class Transcription:
         )
 
 
-def _pair_norms2(v: Any, n: int) -> Any:
-    """Squared norms of consecutive row pairs ``(v_0, v_1), (v_2, v_3), ...`` (per column)."""
-    return ca.vertcat(*[v[2 * i, :] ** 2 + v[2 * i + 1, :] ** 2 for i in range(n // 2)])
-
-
 #: Most NLPs kept; the oldest is dropped beyond this.
 CACHE_SIZE = 32
 
 _CACHE: dict[tuple[int, GridStructure], Transcription] = {}
 
 
-def transcription(model: Any, structure: GridStructure) -> Transcription:
-    """The cached :class:`Transcription` of ``(model, structure)`` (built on first use)."""
+def transcription(model: Any, structure: GridStructure, limits: Sequence[Limit]) -> Transcription:
+    """The cached :class:`Transcription` of ``(model, structure)`` (built on first use).
+
+    ``limits`` give the rows (:meth:`planner.limits.Limit.knot_rows`); their structural
+    signature must be ``structure.rows`` (problems that differ only in bounds share the NLP).
+    """
     key = (id(model), structure)
     entry = _CACHE.get(key)
     if entry is None or entry.model is not model:
-        entry = Transcription(model, structure)
+        entry = Transcription(model, structure, limits)
         _CACHE[key] = entry
         while len(_CACHE) > CACHE_SIZE:
             del _CACHE[next(iter(_CACHE))]
