@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
@@ -105,6 +105,7 @@ class ToySpec:
     """The test model of ``tests/_toy_model.py`` as a registered robot."""
 
     radius: float
+    tool_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     model: Literal["toy_legs"] = "toy_legs"
     n_motors: ClassVar[int] = 6
 

@@ -33,7 +33,8 @@ ANIMATION_FRAMES = 48
 
 def trajectory_metadata(scenario: Any, trajectory: Any, rate: float) -> dict[str, Any]:
     """The ``trajectory`` block of ``plan.json``/``track.json``: joint names, units, robot,
-    scenario and the setpoint rate."""
+    scenario, the setpoint rate and which point the poses are of (``pose_point``: the
+    platform's reference point P, ``tool_offset_m`` from the scenario's task point)."""
     from ..trajectory.export import units
 
     names = list(trajectory.joint_names)
@@ -43,6 +44,8 @@ def trajectory_metadata(scenario: Any, trajectory: Any, rate: float) -> dict[str
         "robot": scenario.robot.model,
         "scenario": scenario.name,
         "rate_hz": rate,
+        "pose_point": "platform P (task poses are of the tool point P + R tool_offset_m)",
+        "tool_offset_m": np.asarray(scenario.robot.tool_offset, dtype=float).tolist(),
     }
 
 

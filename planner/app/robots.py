@@ -20,7 +20,16 @@ scale (:attr:`RobotSpec.size`) and builds the model (:meth:`RobotSpec.build`).
 ``three_rps``       symmetric: ``base_radius_m``, ``platform_radius_m``; general:
                     ``base_points_m``, ``platform_points_m`` (3 x 3 each), ``base_axes`` (3 unit
                     revolute axes), ``characteristic_length_m``
+(every model)       ``tool_offset_m`` (3, platform frame, default zero): the tool centre point T
 ==================  ===========================================================================
+
+Tool centre point
+-----------------
+Task poses (start, goal, waypoints, fixed paths) are poses of the tool frame: the platform frame
+moved to the tool centre point T, ``p_T = p_P + R o`` with ``o = tool_offset_m``, same
+orientation. They are converted to platform poses at load, ``pose_P = pose_T (I, -o)``:
+``p_P = p_T - R o`` (:func:`platform_pose`); everything after the loader (planner, controller,
+exports, maps) works on platform poses of P.
 
 Poses
 -----
@@ -42,7 +51,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import ClassVar, Literal, Protocol
 
 import numpy as np
@@ -55,19 +64,23 @@ from screwkin.manipulators.three_rps.geometry import CONSTRAINT_TOL
 from screwkin.pose import log_so3
 
 from ..errors import InvalidArgumentError, ScenarioError
+from .grid_poses import six_dof_grid, three_rps_grid
 from .toml_table import MAX_LENGTH_M, TomlTable, type_name
 
 __all__ = [
     "GoughStewartSpec",
+    "MapExtent",
     "PoseSpec",
     "RobotEntry",
     "RobotSpec",
     "ThreeRPSSpec",
     "TsaiTahmasebiSpec",
+    "platform_pose",
     "read_branches",
     "read_full_pose",
     "read_robot",
     "read_rotvec",
+    "read_tool_offset",
     "register",
     "robot_entry",
     "robot_names",
@@ -96,6 +109,24 @@ class PoseSpec:
     def to_pose(self) -> Pose:
         """The :class:`~screwkin.Pose`."""
         return Pose.from_rotvec(self.position, self.rotvec)
+
+
+def platform_pose(tool: PoseSpec, offset: np.ndarray) -> PoseSpec:
+    """The platform pose of a tool pose: ``p_P = p_T - R o``, same orientation (``o`` in the
+    platform frame, m)."""
+    if not np.any(offset):
+        return tool
+    R = Pose.from_rotvec(tool.position, tool.rotvec).rotation
+    return PoseSpec(tool.position - R @ offset, tool.rotvec)
+
+
+def read_tool_offset(t: TomlTable) -> np.ndarray:
+    """``tool_offset_m`` of the ``[robot]`` table: the tool centre point in the platform frame,
+    m, ``(3,)`` (default zero)."""
+    offset = np.asarray(t.array("tool_offset_m", (3,), np.zeros(3), unit="m"), dtype=float)
+    if np.abs(offset).max() > MAX_LENGTH_M:
+        raise t.error("tool_offset_m", "lengths are in metres; this looks like millimetres")
+    return offset
 
 
 def read_rotvec(t: TomlTable, *, required: bool = True) -> np.ndarray | None:
@@ -131,10 +162,14 @@ def _full_pose(t: TomlTable) -> PoseSpec:
 
 
 def read_full_pose(spec: RobotSpec | None, t: TomlTable) -> PoseSpec:
-    """``{ position_m = [...], rotvec_deg = [...] }`` (orientation optional, default level)."""
+    """``{ position_m = [...], rotvec_deg = [...] }`` (orientation optional, default level).
+
+    With a ``spec``, the pose read is the tool's and the platform pose is returned
+    (:func:`platform_pose`); without one (fixed-path vertices) the tool pose itself.
+    """
     pose = _full_pose(t)
     t.finish()
-    return pose
+    return pose if spec is None else platform_pose(pose, spec.tool_offset)
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,6 +188,8 @@ class RobotSpec(Protocol):
     size
         A characteristic length of the design, m (weighs rotation against translation in a
         polyline's length).
+    tool_offset
+        The tool centre point in the platform frame, m, ``(3,)`` (task poses are its poses).
     """
 
     n_motors: ClassVar[int]
@@ -163,9 +200,51 @@ class RobotSpec(Protocol):
     @property
     def size(self) -> float: ...
 
+    @property
+    def tool_offset(self) -> np.ndarray: ...
+
     def build(self) -> ParallelManipulator:
         """The robot model (built fresh on each call)."""
         ...
+
+    def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
+        """What the analysis maps span and show, about a pose at ``height`` (m) with motor
+        travel upper limits ``upper`` ``(n_motors,)`` (m, maybe infinite)."""
+        ...
+
+    def map_poses(
+        self,
+        model: ParallelManipulator,
+        at: Pose,
+        z: np.ndarray,
+        tilt_x: np.ndarray,
+        tilt_y: np.ndarray,
+    ) -> tuple[Pose, np.ndarray]:
+        """Platform poses with height ``z`` (m) and tilts (rad) near the pose ``at``, and the
+        mask of those that exist (:mod:`planner.app.grid_poses`)."""
+        ...
+
+
+@dataclass(frozen=True)
+class MapExtent:
+    """The span of a robot's analysis maps (:mod:`planner.app.maps`).
+
+    Attributes
+    ----------
+    heights
+        ``(low, high)`` platform heights of the height-tilt map, m.
+    xy_reach
+        Half-width of the x-y slice about the reference pose, m; ``None`` when x and y are not
+        task coordinates (they follow from the others, as for a 3-RPS robot).
+    xy_margins_vary
+        Whether the margins change on an x-y slice. ``False`` when they are invariant under
+        x-y translation (the motors move with the platform, Tsai-Tahmasebi): then only the
+        reachability within the travel limits changes there.
+    """
+
+    heights: tuple[float, float]
+    xy_reach: float | None
+    xy_margins_vary: bool = True
 
 
 #: Reads one task pose (a table) of a robot in its pose format.
@@ -235,7 +314,8 @@ def robot_entry(name: str) -> RobotEntry:
 
 
 def read_robot(t: TomlTable) -> tuple[RobotEntry, RobotSpec]:
-    """The entry and the spec of the ``[robot]`` table ``t`` (which is finished).
+    """The entry and the spec of the ``[robot]`` table ``t`` (which is finished); the common
+    ``tool_offset_m`` is read here and set on the spec (a field of every spec).
 
     Raises
     ------
@@ -243,7 +323,19 @@ def read_robot(t: TomlTable) -> tuple[RobotEntry, RobotSpec]:
         Naming ``robot.model`` for an unknown model (with the nearest name) or the key at fault.
     """
     entry = robot_entry(t.string("model", choices=robot_names()))
-    return entry, entry.read(t)
+    offset = read_tool_offset(t)
+    spec = entry.read(t)
+    return entry, (replace(spec, tool_offset=offset) if np.any(offset) else spec)
+
+
+def _zero_offset() -> np.ndarray:
+    return np.zeros(3)
+
+
+def _finite_max(upper: np.ndarray, default: float) -> float:
+    upper = np.asarray(upper, dtype=float)
+    finite = upper[np.isfinite(upper)]
+    return float(finite.max()) if finite.size else default
 
 
 def _exclusive(t: TomlTable, general: tuple[str, ...], symmetric: tuple[str, ...]) -> bool:
@@ -288,6 +380,7 @@ class TsaiTahmasebiSpec:
     revolute_axes: np.ndarray | None = None
     limb_lengths: np.ndarray | None = None
     characteristic_length: float | None = None
+    tool_offset: np.ndarray = field(default_factory=_zero_offset)
     model: Literal["tsai_tahmasebi"] = "tsai_tahmasebi"
 
     #: Motor axes of the robot.
@@ -316,6 +409,24 @@ class TsaiTahmasebiSpec:
         if self.platform_radius is not None:
             return self.platform_radius
         return float(np.linalg.norm(self.platform_points, axis=1).max())
+
+    def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
+        """Heights from 5 % of the longest limb ``L`` to ``L`` (above it no limb reaches); an
+        x-y slice of half-width ``1.5 (size + L)`` that shows reachability only: translating
+        the platform moves every foot alike, so the margins are the same everywhere on it."""
+        top = self.limb_length if self.limb_lengths is None else float(max(self.limb_lengths))
+        return MapExtent((0.05 * top, top), 1.5 * (self.size + top), xy_margins_vary=False)
+
+    def map_poses(
+        self,
+        model: ParallelManipulator,
+        at: Pose,
+        z: np.ndarray,
+        tilt_x: np.ndarray,
+        tilt_y: np.ndarray,
+    ) -> tuple[Pose, np.ndarray]:
+        """Poses at the ``(x, y)`` and yaw of ``at`` (:func:`.grid_poses.six_dof_grid`)."""
+        return six_dof_grid(at, z, tilt_x, tilt_y)
 
 
 def read_branches(t: TomlTable) -> tuple[int, int, int]:
@@ -389,6 +500,7 @@ class GoughStewartSpec:
     platform_half_angle: float = math.radians(10.0)
     base_points: np.ndarray | None = None
     platform_points: np.ndarray | None = None
+    tool_offset: np.ndarray = field(default_factory=_zero_offset)
     model: Literal["gough_stewart"] = "gough_stewart"
 
     #: Motor axes of the robot.
@@ -411,6 +523,22 @@ class GoughStewartSpec:
         if self.platform_points is None:
             return self.platform_radius
         return float(np.linalg.norm(self.platform_points, axis=1).max())
+
+    def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
+        """Heights from half to 1.5 times ``height``; an x-y slice of half-width the longest
+        leg travel (0.5 m without travel limits), where both margins change."""
+        return MapExtent((0.5 * height, 1.5 * height), _finite_max(upper, 0.5))
+
+    def map_poses(
+        self,
+        model: ParallelManipulator,
+        at: Pose,
+        z: np.ndarray,
+        tilt_x: np.ndarray,
+        tilt_y: np.ndarray,
+    ) -> tuple[Pose, np.ndarray]:
+        """Poses at the ``(x, y)`` and yaw of ``at`` (:func:`.grid_poses.six_dof_grid`)."""
+        return six_dof_grid(at, z, tilt_x, tilt_y)
 
 
 def _read_gough_stewart(t: TomlTable) -> GoughStewartSpec:
@@ -455,6 +583,7 @@ class ThreeRPSSpec:
     base_axes: np.ndarray | None = None
     platform_points: np.ndarray | None = None
     characteristic_length: float | None = None
+    tool_offset: np.ndarray = field(default_factory=_zero_offset)
     model: Literal["three_rps"] = "three_rps"
 
     #: Motor axes of the robot (the three leg lengths).
@@ -479,6 +608,23 @@ class ThreeRPSSpec:
         if self.platform_points is None:
             return self.platform_radius
         return float(np.linalg.norm(self.platform_points, axis=1).max())
+
+    def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
+        """Heights from half to 1.5 times ``height``; no x-y slice (x and y are parasitic)."""
+        return MapExtent((0.5 * height, 1.5 * height), None)
+
+    def map_poses(
+        self,
+        model: ParallelManipulator,
+        at: Pose,
+        z: np.ndarray,
+        tilt_x: np.ndarray,
+        tilt_y: np.ndarray,
+    ) -> tuple[Pose, np.ndarray]:
+        """Feasible poses of the task coordinates ``(z, tilt_x, tilt_y)``
+        (:func:`~planner.app.grid_poses.three_rps_grid`; ``at`` is not needed)."""
+        assert isinstance(model, ThreeRPS)
+        return three_rps_grid(model, z, tilt_x, tilt_y)
 
 
 def _read_three_rps(t: TomlTable) -> ThreeRPSSpec:
@@ -511,7 +657,13 @@ def _three_rps_model(spec: RobotSpec, t: TomlTable) -> ThreeRPS:
 
 def read_three_rps_pose(spec: RobotSpec, t: TomlTable) -> PoseSpec:
     """A 3-RPS pose: task coordinates ``{ z_m, tilt_deg = [alpha, beta] }`` completed by
-    :meth:`~screwkin.manipulators.ThreeRPS.complete_pose`, or a full pose on the manifold."""
+    :meth:`~screwkin.manipulators.ThreeRPS.complete_pose`, or a full pose on the manifold.
+
+    Both are the tool's (``z_m`` is the height of the tool centre point T). With a tool offset
+    ``o`` the platform's height is ``z_P = z_T - (R o)_z``, where ``(R o)_z = (R_y(beta)
+    R_x(alpha) o)_z`` does not depend on the parasitic yaw, so the tilts and ``z_P`` fix the
+    platform pose as without an offset.
+    """
     full = ("position_m", "rotvec_deg", "rotvec_rad")
     task = ("z_m", "tilt_deg", "tilt_rad")
     given_full = [k for k in full if t.has(k)]
@@ -523,7 +675,7 @@ def read_three_rps_pose(spec: RobotSpec, t: TomlTable) -> PoseSpec:
         )
     model = _three_rps_model(spec, t)
     if given_full:
-        pose = _full_pose(t)
+        pose = platform_pose(_full_pose(t), spec.tool_offset)
         t.known.update(task)
         t.finish()
         c = np.abs(np.asarray(model.constraint_residuals(pose.to_pose()), dtype=float))
@@ -547,8 +699,11 @@ def read_three_rps_pose(spec: RobotSpec, t: TomlTable) -> PoseSpec:
         raise t.error(key, "each tilt must be below 90 deg in magnitude")
     t.known.update(full)
     t.finish()
+    a, b = float(tilt[0]), float(tilt[1])
+    o = spec.tool_offset
+    z -= -math.sin(b) * o[0] + math.cos(b) * (math.sin(a) * o[1] + math.cos(a) * o[2])
     try:
-        pose = model.complete_pose(z, float(tilt[0]), float(tilt[1]))
+        pose = model.complete_pose(z, a, b)
     except ScrewkinError as exc:
         raise t.error(key, f"no feasible 3-RPS pose: {exc}") from None
     return PoseSpec(pose.position.copy(), log_so3(pose.rotation))

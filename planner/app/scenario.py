@@ -47,7 +47,9 @@ robot's geometry. Per-axis limits are a number or one value per motor (six, or t
 for a 3-RPS robot (three dof), whose poses are given by their task coordinates,
 ``{ z_m = 0.25, tilt_deg = [alpha, beta] }`` (height of P, tilts about x and y), completed by
 its constraints into a full pose (a full pose is accepted only on its motion manifold); a 3-RPS
-robot takes no fixed path.
+robot takes no fixed path. Task poses are those of the tool centre point, ``[robot]
+tool_offset_m`` (platform frame, default zero) from the platform's P; the loaded
+:class:`Scenario` holds platform poses (:func:`planner.app.robots.platform_pose`).
 
 Limit keys
 ----------
@@ -186,7 +188,9 @@ class FixedPath:
     orientations along ``exp(s log(R_1 R_0^T)) R_0``), parametrised by the length
     ``|dp| + size * |dtheta|``.
 
-    ``samples`` poses at uniform ``s`` in ``[0, 1]`` are handed to the planner.
+    ``samples`` poses at uniform ``s`` in ``[0, 1]`` are handed to the planner. The path is
+    that of the tool centre point, ``tool_offset`` (m, platform frame) from P; :meth:`poses`
+    gives the platform's poses, ``p_P = p_T - R tool_offset``.
     """
 
     shape: Literal["circle", "polyline"]
@@ -197,9 +201,10 @@ class FixedPath:
     start_angle: float = 0.0
     sweep: float = 2 * math.pi
     vertices: tuple[PoseSpec, ...] = ()
+    tool_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def poses(self, size: float = 0.1, samples: int | None = None) -> Pose:
-        """``samples`` poses at uniform ``s`` in ``[0, 1]``, a batched :class:`Pose`.
+        """``samples`` platform poses at uniform ``s`` in ``[0, 1]``, a batched :class:`Pose`.
 
         ``size`` (m) weighs rotation against translation in a polyline's length.
         """
@@ -208,8 +213,8 @@ class FixedPath:
         if self.shape == "circle":
             th = self.start_angle + s * self.sweep
             p = self.center + self.radius * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1)
-            R = np.broadcast_to(exp_so3(self.rotvec), (n, 3, 3))
-            return Pose(p, R.copy())
+            R = np.broadcast_to(exp_so3(self.rotvec), (n, 3, 3)).copy()
+            return Pose(p - R @ self.tool_offset, R)
         P = np.array([v.position for v in self.vertices])
         Rs = exp_so3(np.array([v.rotvec for v in self.vertices]))
         rel = log_so3(Rs[1:] @ np.swapaxes(Rs[:-1], -1, -2))
@@ -219,7 +224,7 @@ class FixedPath:
         u = (s - cum[k]) / (cum[k + 1] - cum[k])
         p = P[k] + u[:, None] * (P[k + 1] - P[k])
         R = exp_so3(u[:, None] * rel[k]) @ Rs[k]
-        return Pose(p, R)
+        return Pose(p - R @ self.tool_offset, R)
 
 
 @dataclass(frozen=True)
@@ -535,7 +540,7 @@ def _task(t: TomlTable, entry: RobotEntry, robot: RobotSpec) -> Task:
             "'waypoints'",
         )
     if kind == "fixed_path":
-        path = _fixed_path(t.table("path"))
+        path = replace(_fixed_path(t.table("path")), tool_offset=robot.tool_offset)
         for key in ("start", "goal", "waypoints"):
             if t.has(key):
                 raise t.error(key, "kind 'fixed_path' takes its poses from [task.path]; remove it")
