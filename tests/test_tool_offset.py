@@ -151,7 +151,7 @@ goal = {{ z_m = 0.26, tilt_deg = [10.0, -8.0] }}
         pose = spec.to_pose()
         np.testing.assert_allclose(model.constraint_residuals(pose), 0.0, atol=1e-12)
         # R = R_z(gamma) R_y(beta) R_x(alpha): the tilts from SciPy's intrinsic ZYX angles
-        gamma, beta, alpha = Rotation.from_matrix(pose.rotation).as_euler("ZYX")
+        _gamma, beta, alpha = Rotation.from_matrix(pose.rotation).as_euler("ZYX")
         assert (math.degrees(alpha), math.degrees(beta)) == pytest.approx(tilt, abs=1e-9)
         assert (pose.position + pose.rotation @ np.asarray(OFFSET))[2] == pytest.approx(z)
 
