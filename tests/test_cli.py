@@ -214,14 +214,33 @@ def test_analyze_writes_maps(tmp_path: Path) -> None:
     out = tmp_path / "analyze"
     assert main(["analyze", str(FAST), "-o", str(out), "--resolution", "21"]) == EXIT_OK
     doc = json.loads((out / "analysis.json").read_text())
-    assert doc["grid"] == [21, 21]
-    assert 0 < doc["free_fraction"] <= doc["reachable_fraction"] <= 1
+    _unit_rule(doc)
+    assert set(doc["maps"]) == {"tilt", "height_tilt", "xy"}
+    for m in doc["maps"].values():
+        assert m["grid"] == [21, 21]
+        assert 0 < m["free_fraction"] <= m["reachable_fraction"] <= 1
+    # the Tsai-Tahmasebi margins do not change on the x-y slice: only its reach is drawn
+    assert doc["maps"]["xy"]["margins_vary"] is False
+    assert "xy_reachable.png" in doc["files"] and "xy_margins.png" not in doc["files"]
+    assert {"tilt_margins.png", "height_tilt_margins.png"} <= set(doc["files"])
     for name in doc["files"]:
         assert (out / name).stat().st_size > 0, name
     with np.load(out / "analysis.npz") as data:
-        free, inv = data["free"], data["inverse_margin"]
-        # free cells hold the margin bound (checked independently of the command's mask logic)
-        assert np.all(inv[free] >= 0.2)
+        for name in doc["maps"]:
+            free, inv = data[f"{name}_free"], data[f"{name}_inverse_margin"]
+            # free cells hold the margin bounds (independently of the command's mask logic)
+            assert np.all(inv[free] >= 0.2)
+            assert np.all(data[f"{name}_forward_margin"][free] >= 0.05)
+        np.testing.assert_allclose(np.ptp(data["tilt_tilt_x"]), np.radians(90.0))
+
+
+def test_analyze_a_three_rps_robot_has_no_xy_slice(tmp_path: Path) -> None:
+    out = tmp_path / "analyze"
+    scenario = scenarios_dir() / "three_rps_tilt.toml"
+    assert main(["analyze", str(scenario), "-o", str(out), "--resolution", "11"]) == EXIT_OK
+    doc = json.loads((out / "analysis.json").read_text())
+    assert set(doc["maps"]) == {"tilt", "height_tilt"}
+    assert doc["files"] == ["analysis.npz", "tilt_margins.png", "height_tilt_margins.png"]
 
 
 def test_bench_on_one_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -8,7 +8,7 @@
                                               with plots; --animate adds animation.gif
     screwplan track SCENARIO [-o DIR]         plan, then the closed-loop simulation: setpoints,
                                               the per-tick log tracking.npz, plots (--animate)
-    screwplan analyze SCENARIO [-o DIR]       singularity and workspace maps of the robot
+    screwplan analyze SCENARIO [-o DIR]       margin maps over tilts, height-tilt and x-y
     screwplan export-c SCENARIO [-o DIR]      C code of the robot's IK, Jacobians and margins
     screwplan list                            the shipped scenarios
     screwplan sweep SWEEP [-o DIR]            a design sweep on Dask (planner.app.sweep_cli)
@@ -134,7 +134,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.set_defaults(func=_cmd_export_c)
 
-    p = sub.add_parser("analyze", help="singularity and workspace maps of a scenario's robot")
+    p = sub.add_parser(
+        "analyze",
+        help="margin maps of a scenario's robot: over its tilts, height and tilt, and x-y",
+        description="Inverse and forward margin maps through the start pose: tilt about x by "
+        "tilt about y at the start height, height by tilt about x, and an x-y slice where "
+        "something changes on it (the margins, or the reach within finite travel limits).",
+    )
     p.add_argument("scenario", type=Path, metavar="SCENARIO")
     p.add_argument("-o", "--output", type=Path, default=None, metavar="DIR")
     p.add_argument("--resolution", type=int, default=121, metavar="N", help="grid cells per side")
@@ -333,7 +339,7 @@ def _cmd_export_c(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .pipeline import analyze_scenario, singularity_map
+    from .pipeline import analyze_scenario
 
     if args.resolution < 5 or args.resolution > 2001:
         raise BadInputError(
@@ -342,88 +348,105 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario)
     out = _output_dir(args, DEFAULT_OUT / slug(scenario.name))
     console = _console()
-    with console.status(f"mapping the workspace of {scenario.name}"):
-        a = analyze_scenario(scenario, resolution=args.resolution)
-        smap = singularity_map(scenario, resolution=args.resolution)
-    np.savez(
-        out / "analysis.npz",
-        x=a.x,
-        y=a.y,
-        reachable=a.reachable,
-        free=a.free,
-        inverse_margin=a.inverse_margin,
-        forward_margin=a.forward_margin,
-        map_tilt=smap.tilt,
-        map_height=smap.height,
-        map_reachable=smap.reachable,
-        map_inverse_margin=smap.inverse_margin,
-        map_forward_margin=smap.forward_margin,
-    )
+    with console.status(f"mapping the margins of {scenario.name}"):
+        analysis = analyze_scenario(scenario, resolution=args.resolution)
+    arrays: dict[str, np.ndarray] = {}
+    for m in analysis.maps:
+        arrays.update({f"{m.name}_{m.axes[0]}": m.u, f"{m.name}_{m.axes[1]}": m.v})
+        for key in ("reachable", "free", "inverse_margin", "forward_margin", "task"):
+            arrays[f"{m.name}_{key}"] = getattr(m, key)
+    np.savez(out / "analysis.npz", **arrays)
     files = ["analysis.npz"]
     if not args.no_plots:
-        from . import plots
-
-        slice_text = f"z = {a.height:.3f} m, rotvec = {np.degrees(a.rotvec).round(1)} deg"
-        for key, values, bound in (
-            ("inverse", a.inverse_margin, scenario.margin.inverse),
-            ("forward", a.forward_margin, scenario.margin.forward),
-        ):
-            fig = plots.workspace_map(
-                a.x,
-                a.y,
-                values,
-                reachable=a.reachable,
-                bound=bound,
-                label=f"{key} margin",
-                title=f"{scenario.name}: {key} margin, {slice_text}",
-            )
-            files.append(plots.save(fig, out / f"{key}_margin_map.png").name)
-        fig = plots.workspace_map(
-            a.x,
-            a.y,
-            a.free.astype(float),
-            reachable=a.reachable,
-            label="singularity-free (1) / too close (0)",
-            title=f"{scenario.name}: free workspace {100 * a.free_fraction:.1f}% of the slice",
-        )
-        files.append(plots.save(fig, out / "free_workspace_map.png").name)
-        for key, values, bound in (
-            ("inverse", smap.inverse_margin, scenario.margin.inverse),
-            ("forward", smap.forward_margin, scenario.margin.forward),
-        ):
-            fig = plots.workspace_map(
-                np.degrees(smap.tilt),
-                smap.height,
-                values,
-                reachable=smap.reachable,
-                bound=bound,
-                label=f"{key} margin",
-                title=f"{scenario.name}: {key} margin over height and tilt about x",
-                xlabel="tilt about x (deg)",
-                ylabel="height z (m)",
-                equal_aspect=False,
-            )
-            files.append(plots.save(fig, out / f"{key}_margin_height_tilt.png").name)
+        files += _analysis_plots(out, scenario, analysis.maps)
     summary = {
         "scenario": scenario.name,
         "file": str(scenario.path),
-        "slice_height_m": a.height,
-        "slice_rotvec_rad": a.rotvec,
-        "grid": [len(a.x), len(a.y)],
-        "reachable_fraction": float(a.reachable.mean()),
-        "free_fraction": a.free_fraction,
-        "reachable_area_m2": a.reachable_area,
-        "free_area_m2": a.free_area,
+        "pose_point": "platform P",
+        "tool_offset_m": np.asarray(scenario.robot.tool_offset, dtype=float).tolist(),
+        "maps": {m.name: _map_summary(m) for m in analysis.maps},
         "files": files,
     }
     dump_json(summary, out / "analysis.json")
+    parts = [
+        f"{m.name} reachable {100 * m.reachable_fraction:.1f}%, free {100 * m.free_fraction:.1f}%"
+        for m in analysis.maps
+    ]
     console.print(
-        f"{scenario.name}: reachable {100 * a.reachable.mean():.1f}% "
-        f"({1e4 * a.reachable_area:.4g} cm²), singularity-free {100 * a.free_fraction:.1f}% "
-        f"({1e4 * a.free_area:.4g} cm²) of the {len(a.x)}x{len(a.y)} slice; wrote "
-        f"{', '.join(files)} and analysis.json to {out}"
+        f"{scenario.name} ({args.resolution}x{args.resolution} grids): {'; '.join(parts)}; "
+        f"wrote {', '.join(files)} and analysis.json to {out}"
     )
     return EXIT_OK
+
+
+_AXIS_LABELS = {
+    "tilt_x": "tilt about x (deg)",
+    "tilt_y": "tilt about y (deg)",
+    "z": "height z of P (m)",
+    "x": "x of P (m)",
+    "y": "y of P (m)",
+}
+
+
+def _map_summary(m: Any) -> dict[str, Any]:
+    """The ``analysis.json`` entry of a map: axes, span, fractions (and areas in m² on x-y)."""
+    doc: dict[str, Any] = {
+        "axes": list(m.axes),
+        "units": list(m.units),
+        "fixed": m.fixed,
+        "grid": [len(m.u), len(m.v)],
+        "margins_vary": m.margins_vary,
+        "reachable_fraction": m.reachable_fraction,
+        "free_fraction": m.free_fraction,
+    }
+    if m.units == ("m", "m"):
+        doc["reachable_area_m2"] = m.measure(m.reachable)
+        doc["free_area_m2"] = m.measure(m.free)
+    return doc
+
+
+def _analysis_plots(out: Path, scenario: Any, maps: Sequence[Any]) -> list[str]:
+    """``<map>_margins.png`` per map whose margins vary, ``<map>_reachable.png`` otherwise."""
+    from . import plots
+
+    files = []
+    for m in maps:
+        scale = [np.degrees if unit == "rad" else np.asarray for unit in m.units]
+        u, v = scale[0](m.u), scale[1](m.v)
+        task = np.column_stack([scale[0](m.task[:, 0]), scale[1](m.task[:, 1])])
+        labels = dict(xlabel=_AXIS_LABELS[m.axes[0]], ylabel=_AXIS_LABELS[m.axes[1]])
+        if m.margins_vary:
+            inv = m.inverse_margin[m.reachable]
+            flat = inv.size > 0 and float(np.ptp(inv)) <= 1e-12
+            note = f"; inverse margin {inv[0]:.3g} everywhere" if flat else ""
+            fig = plots.margin_maps(
+                u,
+                v,
+                None if flat else m.inverse_margin,
+                m.forward_margin,
+                reachable=m.reachable,
+                inverse_bound=scenario.margin.inverse,
+                forward_bound=scenario.margin.forward,
+                task=task,
+                title=f"{scenario.name}: margins at {m.fixed}\n"
+                f"(free {100 * m.free_fraction:.1f}% of the grid{note})",
+                equal_aspect=m.units == ("m", "m"),
+                **labels,
+            )
+            files.append(plots.save(fig, out / f"{m.name}_margins.png").name)
+            continue
+        fig = plots.workspace_map(
+            u,
+            v,
+            m.reachable.astype(float),
+            label="reachable within the travel limits (1) / not (0)",
+            title=f"{scenario.name}: reachable at {m.fixed}\n(the margins are the same "
+            "everywhere on this slice)",
+            path_xy=task,
+            **labels,
+        )
+        files.append(plots.save(fig, out / f"{m.name}_reachable.png").name)
+    return files
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

@@ -14,8 +14,9 @@ Stages
 the
   robot (:func:`planner.control.simulate.simulate`) following the planned trajectory
   (:class:`TrackOutcome`).
-* :func:`analyze_scenario`: singularity and workspace maps of the robot on an x-y slice at the
-  start pose's height and orientation (:class:`AnalysisOutcome`).
+* :func:`analyze_scenario`: margin maps of the robot through the start pose, over its tilts, its
+  height and tilt, and an x-y slice where that varies (:class:`AnalysisOutcome`,
+  :mod:`planner.app.maps`).
 """
 
 from __future__ import annotations
@@ -26,24 +27,24 @@ from typing import Any
 
 import numpy as np
 
-from screwkin import Pose
+from screwkin.manipulators.base import ParallelManipulator
 
 from ..errors import PlannerError
+from .maps import MAX_TILT, MarginMap, height_tilt_map, tilt_map, xy_map
 from .report import ScenarioResult
 from .scenario import Scenario
 
 __all__ = [
     "CHECK_RATE",
     "AnalysisOutcome",
+    "MarginMap",
     "PlanOutcome",
-    "SingularityMap",
     "TrackOutcome",
     "TrackingError",
     "analyze_scenario",
     "controller_for",
     "plan_scenario",
     "result_of",
-    "singularity_map",
     "track_scenario",
 ]
 
@@ -104,46 +105,18 @@ class TrackOutcome:
 
 @dataclass
 class AnalysisOutcome:
-    """Maps on an x-y grid at fixed height and orientation.
+    """The analysis maps of a scenario (:class:`~planner.app.maps.MarginMap`): ``tilt`` (tilt
+    about x by tilt about y), ``height_tilt`` (height by tilt about x) and ``xy`` (an x-y slice,
+    ``None`` where nothing changes on it)."""
 
-    ``x``, ``y`` ``(nx,)``, ``(ny,)`` m; ``reachable``, ``free`` (reachable and both margins
-    above their bounds) ``(ny, nx)`` bool; ``inverse_margin``, ``forward_margin`` ``(ny, nx)``;
-    ``height`` (m) and ``rotvec`` (rad) of the slice; ``reachable_area`` and ``free_area``
-    (m^2); ``free_fraction`` of the grid.
-    """
-
-    x: np.ndarray
-    y: np.ndarray
-    height: float
-    rotvec: np.ndarray
-    reachable: np.ndarray
-    free: np.ndarray
-    inverse_margin: np.ndarray
-    forward_margin: np.ndarray
-    reachable_area: float = 0.0
-    free_area: float = 0.0
+    tilt: MarginMap
+    height_tilt: MarginMap
+    xy: MarginMap | None = None
 
     @property
-    def free_fraction(self) -> float:
-        """Fraction of the grid that is reachable and singularity-free."""
-        return float(self.free.mean())
-
-
-@dataclass
-class SingularityMap:
-    """Margins over platform height and tilt (about the base x axis) at the start's x-y.
-
-    ``tilt`` ``(nt,)`` rad, ``height`` ``(nz,)`` m; ``reachable``, ``inverse_margin``,
-    ``forward_margin`` ``(nz, nt)``. For the Tsai-Tahmasebi robot the margins do not change
-    with x-y translation or yaw about z (the feet follow), so this map shows all of its
-    singular set that matters for a level-yaw task.
-    """
-
-    tilt: np.ndarray
-    height: np.ndarray
-    reachable: np.ndarray
-    inverse_margin: np.ndarray
-    forward_margin: np.ndarray
+    def maps(self) -> tuple[MarginMap, ...]:
+        """The maps present, in the order ``tilt``, ``height_tilt``, ``xy``."""
+        return tuple(m for m in (self.tilt, self.height_tilt, self.xy) if m is not None)
 
 
 # --------------------------------------------------------------------------------------------
@@ -259,149 +232,24 @@ def _track_outcome(result: Any, log: Any = None) -> TrackOutcome:
 
 
 def analyze_scenario(
-    scenario: Scenario, model: Any = None, resolution: int = 121
+    scenario: Scenario,
+    model: ParallelManipulator | None = None,
+    resolution: int = 121,
+    max_tilt: float = MAX_TILT,
 ) -> AnalysisOutcome:
-    """Reachable and singularity-free maps on an x-y slice through the start pose.
+    """The analysis maps of the scenario's robot through its start pose (:mod:`planner.app.maps`).
 
-    The slice is ``resolution x resolution`` cells spanning ``+-reach`` about the start position
-    (1.5 x the platform size plus the limb length for Tsai-Tahmasebi, the largest leg length for
-    Gough-Stewart), at the start's height and orientation. A cell is reachable when every limb
-    reaches it within the motor travel limits (:func:`screwkin.workspace.workspace_slice` for
-    models with a batch evaluation), and free when it is reachable and both margins hold.
+    ``resolution x resolution`` grids: margins over tilt about x by tilt about y (up to
+    ``max_tilt`` rad) at the start's height, over height by tilt about x, and an x-y slice at
+    the start's height and orientation where something changes on it (see
+    :func:`~planner.app.maps.xy_map`).
     """
-    from screwkin.workspace import BatchKinematicModel, cell_widths, workspace_slice
-
     model = scenario.build_model() if model is None else model
-    start = scenario.task.start
-    reach = _reach(scenario)
-    x = start.position[0] + np.linspace(-reach, reach, resolution)
-    y = start.position[1] + np.linspace(-reach, reach, resolution)
-    height = float(start.position[2])
-    R = Pose.from_rotvec(start.position, start.rotvec).rotation
-    m = scenario.margin
-    if isinstance(model, BatchKinematicModel):
-        w = workspace_slice(model, x, y, height, R, motor_bounds=scenario.limits)
-        reachable, free = w.reachable.T, w.free(m).T  # (ny, nx) for plotting
-        inv, fwd = w.inverse_margin.T, w.forward_margin.T
-        areas = (w.measure(), w.free_measure(m))
-    else:
-        X, Y = np.meshgrid(x, y)
-        P = np.stack([X.ravel(), Y.ravel(), np.full(X.size, height)], axis=1)
-        inv, fwd, ok = _margins_on_grid(model, P, R)
-        q = _ik_on_grid(model, P, R, ok)
-        ok &= np.all((q >= scenario.limits.lower) & (q <= scenario.limits.upper), axis=1)
-        inv, fwd = np.where(ok, inv, 0.0), np.where(ok, fwd, 0.0)
-        shape = X.shape
-        reachable = ok.reshape(shape)
-        free = (ok & (inv >= m.inverse) & (fwd >= m.forward) & (inv > 0) & (fwd > 0)).reshape(shape)
-        inv, fwd = inv.reshape(shape), fwd.reshape(shape)
-        cell = np.outer(cell_widths(y), cell_widths(x))
-        areas = (float(cell[reachable].sum()), float(cell[free].sum()))
     return AnalysisOutcome(
-        x=x,
-        y=y,
-        height=height,
-        rotvec=start.rotvec,
-        reachable=reachable,
-        free=free,
-        inverse_margin=inv,
-        forward_margin=fwd,
-        reachable_area=areas[0],
-        free_area=areas[1],
+        tilt=tilt_map(scenario, model, resolution, max_tilt),
+        height_tilt=height_tilt_map(scenario, model, resolution, max_tilt),
+        xy=xy_map(scenario, model, resolution),
     )
-
-
-def singularity_map(
-    scenario: Scenario, model: Any = None, resolution: int = 121, max_tilt: float = np.pi / 4
-) -> SingularityMap:
-    """Margins on a height x tilt grid (tilt about the base x axis, up to ``max_tilt`` rad)."""
-    model = scenario.build_model() if model is None else model
-    start = scenario.task.start
-    robot = scenario.robot
-    if robot.model == "tsai_tahmasebi":
-        top = robot.limb_length if robot.limb_lengths is None else float(max(robot.limb_lengths))
-        heights = np.linspace(0.05 * top, top, resolution)
-    else:
-        z0 = float(start.position[2])
-        heights = np.linspace(0.5 * z0, 1.5 * z0, resolution)
-    tilts = np.linspace(-max_tilt, max_tilt, resolution)
-    Z, T = np.meshgrid(heights, tilts, indexing="ij")
-    P = np.stack([np.full(Z.size, start.position[0]), np.full(Z.size, start.position[1])], 1)
-    P = np.concatenate([P, Z.reshape(-1, 1)], axis=1)
-    rotvecs = np.zeros((Z.size, 3))
-    rotvecs[:, 0] = T.ravel()
-    R = Pose.from_rotvec(P, rotvecs).rotation
-    inv, fwd, ok = _margins_on_grid(model, P, R)
-    shape = Z.shape
-    return SingularityMap(
-        tilt=tilts,
-        height=heights,
-        reachable=ok.reshape(shape),
-        inverse_margin=np.where(ok, inv, 0.0).reshape(shape),
-        forward_margin=np.where(ok, fwd, 0.0).reshape(shape),
-    )
-
-
-def _reach(scenario: Scenario) -> float:
-    robot = scenario.robot
-    if robot.model == "tsai_tahmasebi":
-        lengths = robot.limb_length if robot.limb_lengths is None else max(robot.limb_lengths)
-        return 1.5 * (robot.size + lengths)
-    upper = scenario.limits.upper
-    span = float(np.max(upper[np.isfinite(upper)])) if np.isfinite(upper).any() else 0.5
-    return 1.0 * span
-
-
-def _margins_on_grid(model: Any, P: np.ndarray, R: np.ndarray):
-    """Smallest inverse margin, forward margin and reachability of poses ``(N, 3)`` at ``R``."""
-    from screwkin.errors import ScrewkinError
-
-    batch = getattr(model, "evaluate_batch", None)
-    if batch is not None:
-        b = batch(P, R)
-        return b.inverse_margin, b.forward_margin, np.asarray(b.reachable, dtype=bool)
-    Rs = np.broadcast_to(R, (len(P), 3, 3)).copy()
-    try:
-        poses = Pose(P, Rs)
-        inv = np.asarray(model.inverse_margins(poses), dtype=float).min(axis=-1)
-        fwd = np.asarray(model.forward_margin(poses), dtype=float)
-        return inv, fwd, np.ones(len(P), dtype=bool)
-    except ScrewkinError:
-        pass
-    inv = np.zeros(len(P))
-    fwd = np.zeros(len(P))
-    ok = np.zeros(len(P), dtype=bool)
-    for k, p in enumerate(P):
-        try:
-            rep = model.singularity(Pose(p, Rs[k]))
-        except ScrewkinError:
-            continue
-        inv[k], fwd[k], ok[k] = rep.inverse_margin, rep.forward_margin, True
-    return inv, fwd, ok
-
-
-def _ik_on_grid(model: Any, P: np.ndarray, R: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """Motor coordinates of the reachable grid poses (0 elsewhere)."""
-    from screwkin.errors import ScrewkinError
-
-    batch = getattr(model, "evaluate_batch", None)
-    if batch is not None:
-        return np.asarray(batch(P, R).q, dtype=float)
-    q = np.zeros((len(P), model.n_motors))
-    idx = np.flatnonzero(ok)
-    try:
-        Rs = np.broadcast_to(R, (len(idx), 3, 3)).copy()
-        q[idx] = np.asarray(model.inverse_kinematics(Pose(P[idx], Rs)), dtype=float)
-        return q
-    except ScrewkinError:
-        pass
-    Rs = np.broadcast_to(R, (len(P), 3, 3))
-    for k in idx:
-        try:
-            q[k] = model.inverse_kinematics(Pose(P[k], Rs[k].copy()))
-        except ScrewkinError:
-            ok[k] = False
-    return q
 
 
 # --------------------------------------------------------------------------------------------

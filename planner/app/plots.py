@@ -17,6 +17,7 @@ import numpy as np
 __all__ = [
     "bench_summary",
     "figure",
+    "margin_maps",
     "margins",
     "motor_profiles",
     "platform_path",
@@ -269,6 +270,63 @@ def workspace_map(
         ax.set_aspect("equal")
     if title:
         ax.set_title(title)
+    return fig
+
+
+def margin_maps(
+    u: np.ndarray,
+    v: np.ndarray,
+    inverse_margin: np.ndarray | None,
+    forward_margin: np.ndarray,
+    *,
+    reachable: np.ndarray,
+    inverse_bound: float | None = None,
+    forward_bound: float | None = None,
+    task: np.ndarray | None = None,
+    xlabel: str = "",
+    ylabel: str = "",
+    title: str = "",
+    equal_aspect: bool = False,
+) -> Any:
+    """The inverse and the forward margin side by side on one grid, unreachable cells blank.
+
+    Parameters
+    ----------
+    u, v
+        Grid coordinates ``(nu,)``, ``(nv,)`` in the units of the labels.
+    inverse_margin, forward_margin, reachable
+        ``(nv, nu)`` (dimensionless; bool). ``inverse_margin=None`` draws the forward margin
+        alone (e.g. when the inverse margin is the same everywhere, as for prismatic legs).
+    inverse_bound, forward_bound
+        Bounds drawn as red contours where the map crosses them.
+    task
+        ``(k, 2)`` task poses in ``(u, v)``, drawn as a white line from a circle (start) to a
+        cross (goal).
+    """
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    mask = np.asarray(reachable, dtype=bool)
+    panels = [(forward_margin, forward_bound, "forward margin")]
+    if inverse_margin is not None:
+        panels.insert(0, (inverse_margin, inverse_bound, "inverse margin (smallest over limbs)"))
+    fig, axes = figure(1, len(panels), size=(5.75 * len(panels) + 0.5, 4.8))
+    for ax, (values, bound, label) in zip(axes[0], panels, strict=True):
+        vals = np.where(mask, np.asarray(values, dtype=float), np.nan)
+        mesh = ax.pcolormesh(u, v, np.ma.masked_invalid(vals), shading="auto", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=label)
+        if bound is not None and mask.any() and np.nanmin(vals) < bound < np.nanmax(vals):
+            ax.contour(u, v, np.ma.masked_invalid(vals), levels=[bound], colors="r", linewidths=1.2)
+        if task is not None and len(task):
+            t = np.asarray(task, dtype=float)
+            ax.plot(t[:, 0], t[:, 1], "w-", lw=1.5)
+            ax.plot(*t[0], "wo", ms=6, mfc="none", mew=1.5)
+            ax.plot(*t[-1], "wx", ms=7, mew=1.8)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{label}; red: bound {bound:g}" if bound is not None else label)
+        if equal_aspect:
+            ax.set_aspect("equal")
+    if title:
+        fig.suptitle(title)
     return fig
 
 
