@@ -147,7 +147,7 @@ def _full_jacobian(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any, in
     else:
         Jx, Jq = model.jacobians(pose)
     n = int(Jx.shape[-2])
-    if lower:
+    if isinstance(model, LowerMobility):
         W = model.constraint_wrenches(pose)
         c = int(W.shape[-2])
         if bk.is_symbolic(Jx, W):

@@ -164,7 +164,7 @@ def _write(path: Path, fig: Any, update: Any, frames: int, fps: float) -> None:
     if path.suffix.lower() == ".mp4":
         from matplotlib.animation import FFMpegWriter
 
-        writer = FFMpegWriter(fps=fps)
+        writer = FFMpegWriter(fps=round(fps))
         with writer.saving(fig, str(path), fig.dpi):
             for k in range(frames):
                 update(k)
@@ -177,7 +177,9 @@ def _write(path: Path, fig: Any, update: Any, frames: int, fps: float) -> None:
         update(k)
         fig.canvas.draw()
         rgba = np.asarray(fig.canvas.buffer_rgba())
-        images.append(Image.fromarray(rgba[..., :3].copy()).quantize(colors=255, dither=0))
+        images.append(
+            Image.fromarray(rgba[..., :3].copy()).quantize(colors=255, dither=Image.Dither.NONE)
+        )
     images[0].save(
         path,
         save_all=True,

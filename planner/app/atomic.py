@@ -90,11 +90,18 @@ class OutputSet:
 
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
-        self.root: Path | None = None
+        self._root: Path | None = None
+
+    @property
+    def root(self) -> Path:
+        """The staging folder (inside the output folder) while the ``with`` block runs."""
+        if self._root is None:
+            raise RuntimeError("OutputSet.root outside its with block")
+        return self._root
 
     def __enter__(self) -> OutputSet:
         try:
-            self.root = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=self.folder))
+            self._root = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=self.folder))
         except OSError as exc:
             raise OutputError(
                 f"-o {self.folder}: cannot write the outputs there ({describe_os_error(exc)})"
@@ -103,8 +110,6 @@ class OutputSet:
 
     def path(self, name: str | Path) -> Path:
         """The staged path of the output ``name`` (relative to the folder; parents created)."""
-        if self.root is None:
-            raise RuntimeError("OutputSet.path outside its with block")
         rel = Path(name)
         if rel.is_absolute() or ".." in rel.parts:
             raise ValueError(f"output name {name!s} must stay inside the output folder")
@@ -114,17 +119,14 @@ class OutputSet:
 
     def final(self, staged: Path) -> Path:
         """Where the staged file ``staged`` ends up."""
-        assert self.root is not None
         return self.folder / Path(staged).relative_to(self.root)
 
     def staged_files(self) -> list[Path]:
         """The staged files, relative to the folder, sorted."""
-        assert self.root is not None
         return sorted(p.relative_to(self.root) for p in self.root.rglob("*") if p.is_file())
 
     def commit(self) -> list[Path]:
         """Flush every staged file and rename it over its final path (signals deferred)."""
-        assert self.root is not None
         files = self.staged_files()
         for rel in files:
             with open(self.root / rel, "rb") as fh:
@@ -138,9 +140,9 @@ class OutputSet:
 
     def discard(self) -> None:
         """Remove the staging folder (and whatever is left in it)."""
-        if self.root is not None:
-            shutil.rmtree(self.root, ignore_errors=True)
-            self.root = None
+        if self._root is not None:
+            shutil.rmtree(self._root, ignore_errors=True)
+            self._root = None
 
     def __exit__(
         self,

@@ -394,7 +394,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     console = _console()
     with console.status(f"mapping the margins of {scenario.name}"):
         analysis = analyze_scenario(scenario, resolution=args.resolution)
-    arrays: dict[str, np.ndarray] = {}
+    arrays: dict[str, Any] = {}
     for m in analysis.maps:
         arrays.update({f"{m.name}_{m.axes[0]}": m.u, f"{m.name}_{m.axes[1]}": m.v})
         for key in ("reachable", "free", "inverse_margin", "forward_margin", "task"):
@@ -459,7 +459,9 @@ def _analysis_plots(out: Path, scenario: Any, maps: Sequence[Any]) -> list[str]:
         scale = [np.degrees if unit == "rad" else np.asarray for unit in m.units]
         u, v = scale[0](m.u), scale[1](m.v)
         task = np.column_stack([scale[0](m.task[:, 0]), scale[1](m.task[:, 1])])
-        labels = dict(xlabel=_AXIS_LABELS[m.axes[0]], ylabel=_AXIS_LABELS[m.axes[1]])
+        labels: dict[str, Any] = dict(
+            xlabel=_AXIS_LABELS[m.axes[0]], ylabel=_AXIS_LABELS[m.axes[1]]
+        )
         if m.margins_vary:
             inv = m.inverse_margin[m.reachable]
             flat = inv.size > 0 and float(np.ptp(inv)) <= 1e-12

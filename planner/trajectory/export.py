@@ -66,7 +66,7 @@ MOTOR_UNIT = "m"
 #: Version of the NPZ ``metadata`` layout.
 FORMAT_VERSION = 1
 
-_POSE_COLUMNS = ("px_m", "py_m", "pz_m", "quat_x", "quat_y", "quat_z", "quat_w")
+_POSE_COLUMNS: tuple[str, ...] = ("px_m", "py_m", "pz_m", "quat_x", "quat_y", "quat_z", "quat_w")
 _POSE_COLUMNS += ("rx_rad", "ry_rad", "rz_rad")
 _POSE_COLUMNS += ("wx_rad_per_s", "wy_rad_per_s", "wz_rad_per_s")
 _POSE_COLUMNS += ("vx_m_per_s", "vy_m_per_s", "vz_m_per_s")

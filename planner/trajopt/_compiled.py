@@ -79,7 +79,7 @@ def compiled(functions: Sequence[ca.Function]) -> list[ca.Function] | None:
             src = _source(fn)
             flags = ("-O1" if fn.n_instructions() <= OPTIMISE_UP_TO else "-O0", *FLAGS)
             key = hashlib.sha256(
-                "\n".join([ca.__version__, " ".join(flags), src]).encode()
+                "\n".join([ca.CasadiMeta.version(), " ".join(flags), src]).encode()
             ).hexdigest()[:24]
             lib = where / f"{fn.name()}_{key}.so"
             targets.append((fn.name(), lib))
