@@ -7,6 +7,8 @@ module                 limits
 :mod:`.feet`           foot speed, foot acceleration, foot travel regions (planar feet)
 :mod:`.margin`         :class:`SingularityMargin`: inverse and forward margins
 :mod:`.platform`       :class:`PlatformBounds`: height, tilt, spherical-joint cone, speed
+:mod:`.force`          motor forces per axis and per foot (``MotorLimits(force=...)``), with
+                       the platform's :class:`Dynamics`
 =====================  ================================================================
 
 :class:`LimitSet` decomposes the public constructors into limits for one model; each limit
@@ -23,6 +25,7 @@ from .feet import (
     FootSpeed,
     inscribed_polygon,
 )
+from .force import Dynamics, FootForce, ForceLimit, MotorForce
 from .limit_set import LimitSet
 from .margin import ForwardMargin, InverseMargin, SingularityMargin
 from .motor import Acceleration, Jerk, MotorLimits, Travel, Velocity
@@ -31,11 +34,14 @@ from .platform import Height, PlatformBounds, PlatformSpeed, SphericalCone, Tilt
 __all__ = [
     "FORMULATIONS",
     "Acceleration",
+    "Dynamics",
     "FootAcceleration",
     "FootDisk",
+    "FootForce",
     "FootPolygon",
     "FootRegions",
     "FootSpeed",
+    "ForceLimit",
     "Formulation",
     "ForwardMargin",
     "Height",
@@ -43,6 +49,7 @@ __all__ = [
     "Jerk",
     "Limit",
     "LimitSet",
+    "MotorForce",
     "MotorLimits",
     "PlatformBounds",
     "PlatformSpeed",

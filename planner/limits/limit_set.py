@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import InvalidArgumentError, InvalidLimitsError
 from .base import Formulation, Limit, Violation
+from .force import Dynamics
 from .margin import SingularityMargin
 from .motor import MotorLimits
 from .platform import PlatformBounds
@@ -35,6 +36,9 @@ class LimitSet:
         The motor limits, bound to the model (``motor.n_axes == model.n_motors``).
     margin, bounds
         The singularity margin and platform bounds as given (``None`` when not given).
+    dynamics
+        The platform's mass properties and gravity for the force limits
+        (:class:`~planner.limits.force.Dynamics`), or ``None``.
     items
         The limits, in a fixed order: motor, feet, margins, platform, then ``extra``.
     """
@@ -44,6 +48,7 @@ class LimitSet:
     margin: SingularityMargin | None
     bounds: PlatformBounds | None
     items: tuple[Limit, ...]
+    dynamics: Dynamics | None = None
 
     @classmethod
     def build(
@@ -54,8 +59,13 @@ class LimitSet:
         bounds: PlatformBounds | None = None,
         extra: Sequence[Limit] = (),
         formulation: Formulation | None = None,
+        dynamics: Dynamics | None = None,
     ) -> LimitSet:
         """Validate, decompose and bind; with ``formulation``, check every limit is supported.
+
+        ``dynamics`` (:class:`~planner.limits.force.Dynamics`: the platform inertia, gravity,
+        carriage masses) is what the force limits compute the motor forces with; a force limit
+        without it is refused by every formulation, naming ``force`` and ``inertia``.
 
         Raises
         ------
@@ -83,17 +93,22 @@ class LimitSet:
             raise InvalidLimitsError(
                 "bounds", f"expected PlatformBounds or None, got {type(bounds).__name__}"
             )
+        if dynamics is not None and not isinstance(dynamics, Dynamics):
+            raise InvalidLimitsError(
+                "dynamics",
+                f"expected planner.limits.Dynamics or None, got {type(dynamics).__name__}",
+            )
         for item in extra:
             if not isinstance(item, Limit):
                 raise InvalidLimitsError("extra", f"expected Limit objects, got {item!r}")
         motor = limits.bind(model)
-        items: list[Limit] = motor.limits()
+        items: list[Limit] = motor.limits(dynamics)
         if margin is not None:
             items += margin.limits()
         if bounds is not None:
             items += bounds.limits()
         items += list(extra)
-        out = cls(model, motor, margin, bounds, tuple(items))
+        out = cls(model, motor, margin, bounds, tuple(items), dynamics)
         if formulation is not None:
             out.ensure_supported(formulation)
         return out

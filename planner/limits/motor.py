@@ -1,9 +1,9 @@
-"""Per-axis motor limits: travel, velocity, acceleration and jerk.
+"""Per-axis motor limits: travel, velocity, acceleration and jerk (and motor forces).
 
 :class:`MotorLimits` is the public constructor of every motor limit, per axis and (for robots
 with planar feet) per foot; :meth:`MotorLimits.limits` decomposes it into the :class:`Limit`
-objects below and those of :mod:`planner.limits.feet`. Units are the motor coordinates' (m, m/s,
-m/s^2, m/s^3 for both shipped six-dof robots).
+objects below and those of :mod:`planner.limits.feet` and :mod:`planner.limits.force`. Units are
+the motor coordinates' (m, m/s, m/s^2, m/s^3 for both shipped six-dof robots; forces in N).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from ..errors import InvalidLimitsError
 from ._validate import length_of, per_axis, positive
 from .base import Limit, Violation, label, model_name
 from .feet import FootAcceleration, FootDisk, FootPolygon, FootRegions, FootSpeed
+from .force import Dynamics, FootForce, MotorForce
 from .topp_rows import StageContext, StageRows, acceleration_rows, speed_rows
 
 __all__ = ["Acceleration", "Jerk", "MotorLimits", "Travel", "Velocity"]
@@ -47,6 +48,13 @@ class MotorLimits:
         planar feet (:class:`~screwkin.manipulators.base.PlanarFeet`).
     foot_regions
         Optional travel region per foot (:class:`FootDisk` or :class:`FootPolygon`), one per foot.
+    force
+        Optional largest motor force ``|tau_j|`` per axis, N (the generalised force dual to
+        ``qdot_j``; :mod:`planner.limits.force`). Needs the platform's mass properties: the
+        planners take ``inertia=PlatformInertia(...)`` and ``gravity=``.
+    foot_force
+        Optional largest force ``|(tau_2i, tau_2i+1)|`` of each foot's planar motor, N (robots
+        with planar feet).
     n_axes
         Number of motor axes. By default it follows the arrays given (every per-axis array
         must then have the same length) or, when all are scalars, the robot the limits are used
@@ -68,9 +76,18 @@ class MotorLimits:
     foot_acceleration: Any = None
     foot_regions: tuple[FootDisk | FootPolygon, ...] | None = None
     n_axes: int | None = None
+    force: Any = None
+    foot_force: Any = None
 
-    _AXIS_FIELDS: ClassVar[tuple[str, ...]] = ("velocity", "acceleration", "lower", "upper", "jerk")
-    _FOOT_FIELDS: ClassVar[tuple[str, ...]] = ("foot_speed", "foot_acceleration")
+    _AXIS_FIELDS: ClassVar[tuple[str, ...]] = (
+        "velocity",
+        "acceleration",
+        "lower",
+        "upper",
+        "jerk",
+        "force",
+    )
+    _FOOT_FIELDS: ClassVar[tuple[str, ...]] = ("foot_speed", "foot_acceleration", "foot_force")
 
     def __post_init__(self) -> None:
         n = self._axes()
@@ -86,8 +103,9 @@ class MotorLimits:
             raise InvalidLimitsError("lower/upper", f"need lower < upper; broken on axes {bad}")
         set_(self, "lower", lower)
         set_(self, "upper", upper)
-        if self.jerk is not None:
-            set_(self, "jerk", positive(self.jerk, width, "jerk"))
+        for name in ("jerk", "force"):
+            if getattr(self, name) is not None:
+                set_(self, name, positive(getattr(self, name), width, name))
         feet = self._feet(n)
         for name in self._FOOT_FIELDS:
             value = getattr(self, name)
@@ -146,8 +164,14 @@ class MotorLimits:
     def has_feet(self) -> bool:
         """True when any coupled planar-motor (per-foot) limit is set."""
         return any(
-            x is not None for x in (self.foot_speed, self.foot_acceleration, self.foot_regions)
+            x is not None
+            for x in (self.foot_speed, self.foot_acceleration, self.foot_regions, self.foot_force)
         )
+
+    @property
+    def has_force(self) -> bool:
+        """True when a motor force limit (per axis or per foot) is set."""
+        return self.force is not None or self.foot_force is not None
 
     def bind(self, model: Any) -> MotorLimits:
         """These limits for ``model`` (or a number of axes): scalars repeated per axis.
@@ -169,8 +193,12 @@ class MotorLimits:
             )
         return replace(self, n_axes=n)
 
-    def limits(self) -> list[Limit]:
-        """The :class:`Limit` objects of these (bound) motor limits."""
+    def limits(self, dynamics: Dynamics | None = None) -> list[Limit]:
+        """The :class:`Limit` objects of these (bound) motor limits.
+
+        ``dynamics`` (:class:`~planner.limits.force.Dynamics`) goes to the force limits; without
+        it they are built but refused by every formulation (``inertia`` missing).
+        """
         if self.n_axes is None:
             raise InvalidLimitsError("limits", "not bound to a robot yet; call bind(model)")
         out: list[Limit] = [
@@ -186,6 +214,10 @@ class MotorLimits:
             out.append(FootAcceleration(self.foot_acceleration))
         if self.foot_regions is not None:
             out.append(FootRegions(self.foot_regions))
+        if self.force is not None:
+            out.append(MotorForce(self.force, dynamics))
+        if self.foot_force is not None:
+            out.append(FootForce(self.foot_force, dynamics))
         return out
 
 

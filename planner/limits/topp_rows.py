@@ -150,7 +150,10 @@ class StageRows:
     Attributes
     ----------
     A, B
-        ``(T, N, m)`` acceleration-type rows ``A u + B x <= 1``, or ``None``.
+        ``(T, N, m)`` acceleration-type rows ``A u + B x <= C``, or ``None``.
+    C
+        ``(T, N, m)`` their right-hand sides, or ``None`` for ``C = 1`` (the rows of a limit
+        with an offset, e.g. a force with its static part, are ``A u + B x <= 1 - offset``).
     c
         ``(T, N, k)`` speed-type coefficients ``c (x + lever u) <= 1``, or ``None``.
     terms
@@ -159,6 +162,7 @@ class StageRows:
 
     A: np.ndarray | None = None
     B: np.ndarray | None = None
+    C: np.ndarray | None = None
     c: np.ndarray | None = None
     terms: tuple[ChordTerm, ...] = ()
 

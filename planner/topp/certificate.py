@@ -25,7 +25,7 @@ vertex), so the bound holds for every ``s``, not only at samples.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -54,12 +54,19 @@ class DiscretisationBound:
     accel_terms
         ``(m, 2)`` ``(alpha, beta)`` of every acceleration-type component: factor
         ``1 + alpha h^2 + beta h`` (``h`` the check spacing).
+    sampled
+        Per limit family without a chord term (the motor forces, :mod:`planner.limits.force`)
+        the largest relative excess found at the midpoints between the check points by
+        :func:`planner.topp.solve.solve_timing_adaptive`: a sample, not a certificate; not part
+        of :attr:`excess`. Empty when there is no such limit (or the bound was not made by the
+        adaptive solve).
     """
 
     spacing: float
     factors: dict[str, np.ndarray]
     speed_terms: np.ndarray
     accel_terms: np.ndarray
+    sampled: dict[str, float] = field(default_factory=dict)
 
     def factor(self, name: str) -> np.ndarray | None:
         """The factors of family ``name``, or ``None`` when that limit is not set."""

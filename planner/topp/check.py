@@ -2,11 +2,13 @@
 
 A timing cannot change where the path goes, so the path limits (those with
 :attr:`~planner.limits.Limit.rate_order` ``None``: travel, foot regions, margins, height, tilt,
-cone) are checked on path samples: the given poses and the interpolated path at the check
-points. One loop asks every such limit of the :class:`~planner.limits.LimitSet` for its
-:meth:`~planner.limits.Limit.excess` on a :class:`~planner.trajectory.TrajectorySample` of the
-path (motor coordinates ``q(s)`` from the motor spline, poses from the pose spline, margins of
-those poses; its ``times`` are the ``s`` values and its rates zero, which no path limit reads).
+cone; not the force limits, whose ``rate_order`` is ``None`` because a time stretch changes them
+by two laws, :mod:`planner.limits.force`) are checked on path samples: the given poses and the
+interpolated path at the check points. One loop asks every such limit of the
+:class:`~planner.limits.LimitSet` for its :meth:`~planner.limits.Limit.excess` on a
+:class:`~planner.trajectory.TrajectorySample` of the path (motor coordinates ``q(s)`` from the
+motor spline, poses from the pose spline, margins of those poses; its ``times`` are the ``s``
+values and its rates zero, which no path limit reads).
 
 Lower mobility. The pose spline between two poses on the motion manifold of a
 :class:`~screwkin.manipulators.base.LowerMobility` robot leaves the manifold by its
@@ -30,6 +32,7 @@ from screwkin.manipulators.base import LowerMobility
 
 from ..errors import LimitViolationError
 from ..limits import (
+    ForceLimit,
     ForwardMargin,
     InverseMargin,
     LimitSet,
@@ -106,7 +109,13 @@ def check_path(
     s = path.s if s_check is None else np.union1d(path.s, s_check)
     if isinstance(path.model, LowerMobility):
         _check_manifold(path, s)
-    items = [item for item in limits if item.rate_order is None and item.labels(path.model)]
+    items = [
+        item
+        for item in limits
+        if item.rate_order is None
+        and not isinstance(item, ForceLimit)  # a timing changes forces (stage rows hold them)
+        and item.labels(path.model)
+    ]
     if not items:
         return
     sample = path_sample(path, limits, s)

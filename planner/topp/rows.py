@@ -6,8 +6,9 @@ Stage ``i`` has the variables ``u_i = sddot`` (constant on ``[s_i, s_{i+1}]``) a
 (:meth:`planner.limits.Limit.stage_rows`, vocabulary in :mod:`planner.limits.topp_rows`) at the
 check points of every stage:
 
-* acceleration-type rows ``A u + B x <= 1`` at both ends (``theta = 0, 1``) and at
-  ``interior_checks`` equally spaced interior points;
+* acceleration-type rows ``A u + B x <= C`` (``C = 1`` but for limits with an offset, the
+  motor forces' static part) at both ends (``theta = 0, 1``) and at ``interior_checks``
+  equally spaced interior points;
 * speed-type coefficients ``c`` (``c x <= 1``): of all of them only the tightest per check
   point is kept, as the cap ``x_i <= 1 / c`` at ``theta = 0`` and the rows
   ``c (x_i + 2 theta delta_i u_i) <= 1`` at the interior points (the end ``theta = 1`` is the
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UnsupportedLimitError
-from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits import Dynamics, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.base import model_name
 from ..limits.topp_rows import ChordTerm, StageContext
 from ..trajectory.path import SplinePath
@@ -41,13 +42,17 @@ X_CAP = 1e12
 @dataclass(frozen=True)
 class StageConstraints:
     """The stage constraints ``A u + B x <= C`` (``(N, m)`` each), the caps ``x <= x_cap``
-    (``(N,)``) and the limits' :class:`~planner.limits.topp_rows.ChordTerm` records."""
+    (``(N,)``), the limits' :class:`~planner.limits.topp_rows.ChordTerm` records, and the
+    names of the limits that gave rows but no chord term (``sampled``: held at the check
+    points, not certified between them; :func:`planner.topp.solve.solve_timing_adaptive`
+    samples them between the check points)."""
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     x_cap: np.ndarray
     terms: tuple[ChordTerm, ...]
+    sampled: tuple[str, ...] = ()
 
 
 def topp_limits(
@@ -55,11 +60,13 @@ def topp_limits(
     limits: LimitSet | MotorLimits,
     margin: SingularityMargin | None = None,
     bounds: PlatformBounds | None = None,
+    dynamics: Dynamics | None = None,
 ) -> LimitSet:
     """The :class:`LimitSet` of a fixed-path timing, every limit checked for support.
 
     A :class:`LimitSet` is taken as built (it must be of ``model``); :class:`MotorLimits` are
-    built with ``margin`` and ``bounds`` into one and checked.
+    built with ``margin``, ``bounds`` and ``dynamics`` (for the force limits) into one and
+    checked.
 
     Raises
     ------
@@ -67,11 +74,12 @@ def topp_limits(
         Objects of the wrong type, or motor limits for another number of axes.
     UnsupportedLimitError
         A limit of rate order above two (jerk: TOPP-RA is second order), or one that the model
-        cannot hold (foot limits without planar feet, the cone without spherical-joint cones).
+        cannot hold (foot limits without planar feet, the cone without spherical-joint cones,
+        a force limit without ``dynamics``).
     """
     if isinstance(limits, LimitSet):
         return limits
-    out = LimitSet.build(model, limits, margin, bounds)
+    out = LimitSet.build(model, limits, margin, bounds, dynamics=dynamics)
     for item in out:
         if item.rate_order is not None and item.rate_order > 2:
             raise UnsupportedLimitError(
@@ -131,7 +139,8 @@ def stage_constraints(
 ) -> StageConstraints:
     """Assemble every limit's stage rows on ``grid`` (see the module docstring).
 
-    Rows are scaled so that ``C = 1``. ``limits`` must have been checked for the ``"topp"``
+    Rows are scaled so that ``C = 1``, except those of limits with an offset (a force limit:
+    ``C = 1 -+ c / F``). ``limits`` must have been checked for the ``"topp"``
     formulation (:meth:`LimitSet.ensure_supported`).
     """
     limits = topp_limits(path.model, limits)
@@ -139,13 +148,18 @@ def stage_constraints(
     T, N = ctx.s.shape
     rows_A: list[np.ndarray] = []
     rows_B: list[np.ndarray] = []
+    rows_C: list[np.ndarray] = []
     speeds: list[np.ndarray] = []
     terms: list[ChordTerm] = []
+    sampled: list[str] = []
     for item in limits:
         part = item.stage_rows(ctx)
         if part.A is not None and part.B is not None:
+            if not part.terms:
+                sampled.append(item.name)
             rows_A.append(part.A)
             rows_B.append(part.B)
+            rows_C.append(np.ones_like(part.A) if part.C is None else part.C)
         if part.c is not None:
             speeds.append(part.c.max(axis=-1))
         terms += part.terms
@@ -156,12 +170,15 @@ def stage_constraints(
         cv = c[1:-1]
         rows_A.append((cv * ctx.lever[1:-1])[..., None])
         rows_B.append(cv[..., None])
+        rows_C.append(np.ones_like(cv)[..., None])
     A = _per_stage(rows_A, N)
     B = _per_stage(rows_B, N)
+    C = _per_stage(rows_C, N)
     return StageConstraints(
         np.ascontiguousarray(A),
         np.ascontiguousarray(B),
-        np.ones_like(A),
+        np.ascontiguousarray(C),
         np.ascontiguousarray(x_cap),
         tuple(terms),
+        tuple(sampled),
     )

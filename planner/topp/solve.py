@@ -8,9 +8,18 @@ every grid interval longer than the spacing the bound asks for as equal parts an
 The parts add check points, not variables (``sddot`` stays one constant per given interval;
 the timing gets knots at the part boundaries), so each solve is the given grid's problem with
 more constraints.
+
+Limits without a chord term (the motor forces, :mod:`planner.limits.force`: their coefficients
+go through the inverse of ``J_F`` and are no spline) are not covered by the bound. For them
+the loop samples their rows at the midpoint of every check interval with the solved ``(u, x)``
+(:func:`sampled_excess`) and, where a midpoint exceeds the limit by more than ``tolerance``,
+halves that interval's check spacing and solves again. The sampled excess is reported in
+:attr:`DiscretisationBound.sampled`; it is a sample, not a certificate.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,11 +28,12 @@ from ..limits import LimitSet, MotorLimits
 from ..trajectory.path import PathTiming, SplinePath
 from ._core import backward_pass, forward_pass
 from .certificate import DiscretisationBound, discretisation_bound
-from .rows import StageConstraints, stage_constraints, topp_limits
+from .rows import StageConstraints, stage_constraints, stage_context, topp_limits
 
 __all__ = [
     "DEFAULT_TOLERANCE",
     "MAX_GRIDPOINTS",
+    "sampled_excess",
     "solve_timing",
     "solve_timing_adaptive",
 ]
@@ -48,7 +58,8 @@ def _solve(
     interior_checks: int,
     foot_polygon_sides: int,
     splits: np.ndarray | None,
-) -> tuple[PathTiming, StageConstraints]:
+) -> tuple[PathTiming, StageConstraints, np.ndarray, np.ndarray]:
+    """One solve: the timing, its stage constraints, ``x`` at ``grid`` and ``u`` per interval."""
     rows = stage_constraints(path, limits, grid, interior_checks, foot_polygon_sides, splits)
     deltas = np.diff(grid)
     K, bad = backward_pass(rows.A, rows.B, rows.C, deltas, rows.x_cap, 0.0)
@@ -58,11 +69,11 @@ def _solve(
             [f"stage {bad} (s = {grid[bad]:.4f})"],
             f"no timing holds the limits from s = {grid[bad]:.4f} to the end at rest",
         )
-    x, _ = forward_pass(rows.A, rows.B, rows.C, deltas, K, 0.0)
+    x, u = forward_pass(rows.A, rows.B, rows.C, deltas, K, 0.0)
     if splits is not None and np.any(np.asarray(splits) > 1):
         fine = _subdivide(grid, np.asarray(splits, dtype=np.int64))
-        return PathTiming.from_sdot_squared(fine, np.interp(fine, grid, x)), rows
-    return PathTiming.from_sdot_squared(grid, x), rows
+        return PathTiming.from_sdot_squared(fine, np.interp(fine, grid, x)), rows, x, u
+    return PathTiming.from_sdot_squared(grid, x), rows, x, u
 
 
 def solve_timing(
@@ -88,6 +99,41 @@ def solve_timing(
     return _solve(path, limits, grid, interior_checks, foot_polygon_sides, splits)[0]
 
 
+def sampled_excess(
+    path: SplinePath,
+    limits: LimitSet,
+    names: tuple[str, ...],
+    grid: np.ndarray,
+    x: np.ndarray,
+    u: np.ndarray,
+    interior_checks: int = 1,
+    foot_polygon_sides: int = 16,
+    splits: np.ndarray | None = None,
+) -> tuple[dict[str, float], np.ndarray]:
+    """The excess of the limits ``names`` at the midpoints between the check points.
+
+    With ``x`` (``sdot^2`` at ``grid``) and ``u`` (``sddot`` per interval) of a solve, the
+    rows ``A u + B x <= C`` of each such limit are evaluated at the check points of a context
+    with ``2 interior_checks + 1`` interior points (the check points and the midpoints between
+    them); ``A u + B x - C`` is the excess as a fraction of the limit (the rows are divided by
+    the bound). Returns per family its largest excess and per interval ``(N,)`` the largest
+    excess of any of them.
+    """
+    ctx = stage_context(path, limits, grid, 2 * interior_checks + 1, foot_polygon_sides, splits)
+    per_interval = np.full(len(grid) - 1, -np.inf)
+    out: dict[str, float] = {}
+    for item in limits:
+        if item.name not in names:
+            continue
+        part = item.stage_rows(ctx)
+        C = np.ones_like(part.A) if part.C is None else part.C
+        value = part.A * u[None, :, None] + part.B * x[:-1][None, :, None] - C
+        worst = value.max(axis=(0, 2))
+        per_interval = np.maximum(per_interval, worst)
+        out[item.name] = float(worst.max())
+    return out, per_interval
+
+
 def _subdivide(grid: np.ndarray, splits: np.ndarray) -> np.ndarray:
     """The gridpoints with interval ``i`` split into ``splits[i]`` equal parts."""
     d = np.diff(grid)
@@ -110,8 +156,11 @@ def solve_timing_adaptive(
     splits (for checking) every interval longer than ``0.9 (interior_checks + 1) h*`` into
     equal parts no longer than that (``h*`` the check spacing the bound asks for at this
     timing's ``|u|`` and ``x``; the longest intervals get at least one more part) and solves
-    again. The split intervals keep one constant ``sddot`` each, so every solve is TOPP-RA's
-    problem on ``grid`` with more constraints and its timing a feasible point of that problem.
+    again. Limits without a chord term (forces) are sampled at the midpoints between the check
+    points (:func:`sampled_excess`); intervals where they exceed ``tolerance`` get twice the
+    parts, and the solve is repeated (module docstring). The split intervals keep one constant
+    ``sddot`` each, so every solve is TOPP-RA's problem on ``grid`` with more constraints and
+    its timing a feasible point of that problem.
     (Its duration is not bounded below by TOPP-RA's greedy solution of that problem exactly:
     the greedy pass is not optimal for the interpolation scheme, and more checks can steer it
     to a timing a little faster, by 2e-4 on some test paths.) The returned timing has a knot at
@@ -129,24 +178,39 @@ def solve_timing_adaptive(
     d = np.diff(grid)
     splits = np.ones(len(d), dtype=np.int64)
     for _ in range(_MAX_ROUNDS):
-        timing, rows = _solve(path, limits, grid, interior_checks, foot_polygon_sides, splits)
+        timing, rows, x, u = _solve(path, limits, grid, interior_checks, foot_polygon_sides, splits)
         bound = discretisation_bound(
             path, limits, timing, interior_checks, foot_polygon_sides, rows.terms
         )
-        if tolerance is None or bound.excess <= tolerance:
+        sampled_bad = np.zeros(len(d), dtype=bool)
+        if rows.sampled:
+            found, per_interval = sampled_excess(
+                path, limits, rows.sampled, grid, x, u, interior_checks, foot_polygon_sides, splits
+            )
+            bound = replace(bound, sampled=found)
+            if tolerance is not None:
+                sampled_bad = per_interval > tolerance
+        if tolerance is None or (bound.excess <= tolerance and not sampled_bad.any()):
             return timing, bound
-        step = _SPACING_SAFETY * (interior_checks + 1) * bound.spacing_for(tolerance)
-        part = d / splits
-        longest = part >= part.max() * (1 - 1e-12)
-        need = np.minimum(np.ceil(d / max(step, np.finfo(float).tiny) - 1e-9), MAX_GRIDPOINTS + 1)
-        more = np.maximum(splits, need.astype(np.int64))
-        more = np.where(longest, np.maximum(more, splits + 1), more)
+        more = splits.copy()
+        if bound.excess > tolerance:
+            step = _SPACING_SAFETY * (interior_checks + 1) * bound.spacing_for(tolerance)
+            part = d / splits
+            longest = part >= part.max() * (1 - 1e-12)
+            need = np.minimum(
+                np.ceil(d / max(step, np.finfo(float).tiny) - 1e-9), MAX_GRIDPOINTS + 1
+            )
+            more = np.maximum(splits, need.astype(np.int64))
+            more = np.where(longest, np.maximum(more, splits + 1), more)
+        more = np.where(sampled_bad, np.maximum(more, 2 * splits), more)
         if more.sum() + 1 > MAX_GRIDPOINTS:
             break
         splits = more
+    worst = max([bound.excess, *bound.sampled.values()])
     raise InvalidArgumentError(
         "tolerance",
         f"holding the limits to within {tolerance:.3g} between check points needs more than "
-        f"{MAX_GRIDPOINTS} check intervals on this path (with {splits.sum()} the bound allows "
-        f"{bound.excess:.3g}); raise the tolerance, or pass tolerance=None to keep the given grid",
+        f"{MAX_GRIDPOINTS} check intervals or {_MAX_ROUNDS} refinements on this path (with "
+        f"{splits.sum()} the limits may be exceeded by {worst:.3g}); raise the tolerance, or "
+        "pass tolerance=None to keep the given grid",
     )

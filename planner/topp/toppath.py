@@ -33,6 +33,11 @@ set of half-planes in ``(u, x)``. The pipeline, one module per step:
    one interior check per interval keeps the actual excess at 1 kHz to about 1e-4 of the limit
    on the shipped examples.
 
+Motor forces (``MotorLimits(force=..., foot_force=...)``, with ``inertia=`` and ``gravity=``)
+are linear in ``(u, x)`` too, ``tau = a(s) u + b(s) x + c(s)`` as TOPP-RA's joint-torque
+constraint (:mod:`planner.limits.force`); they are held at the check points and sampled between
+them (no chord certificate, :mod:`planner.topp.solve`).
+
 Limits of rate order three (jerk) are refused by name: TOPP-RA is a second-order method.
 """
 
@@ -43,12 +48,14 @@ from typing import Any
 
 import numpy as np
 
+from screwkin.dynamics import GRAVITY, PlatformInertia
 from screwkin.errors import InvalidInputError
 from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 
 from ..errors import InvalidArgumentError
 from ..limits import MotorLimits, PlatformBounds, SingularityMargin
+from ..limits.force import dynamics_of
 from ..sizes import check_gridpoints
 from ..trajectory.path import SplinePath
 from ..trajectory.result import PathTrajectory
@@ -138,6 +145,9 @@ def time_optimal_along_path(
     interior_checks: int = 1,
     foot_polygon_sides: int = 16,
     tolerance: float | None = DEFAULT_TOLERANCE,
+    inertia: PlatformInertia | None = None,
+    gravity: Any = GRAVITY,
+    carriage_mass: Any = None,
 ) -> PathTrajectory:
     """Fastest timing of a fixed pose path under its limits, from rest to rest.
 
@@ -151,8 +161,9 @@ def time_optimal_along_path(
         At least two platform poses at uniform ``s in [0, 1]`` (a batched Pose or a list).
     limits
         Motor limits: per-axis velocity and acceleration, foot speed and acceleration (the
-        latter conservatively, by the inscribed polygon) are enforced; travel limits and foot
-        regions are checked on the path. A jerk limit is refused.
+        latter conservatively, by the inscribed polygon), motor forces per axis and per foot
+        (the latter by the inscribed polygon; both need ``inertia``) are enforced; travel
+        limits and foot regions are checked on the path. A jerk limit is refused.
     margin
         Singularity margin checked on the path, or ``None``.
     gridpoints
@@ -170,8 +181,18 @@ def time_optimal_along_path(
     tolerance
         Relative amount (dimensionless, default 0.01 = 1 %) by which the returned trajectory
         may exceed any rate limit anywhere along the path, between check points included. The
-        grid is refined until :func:`discretisation_bound` certifies it. ``None`` keeps the
-        grid as given, without that guarantee.
+        grid is refined until :func:`discretisation_bound` certifies it (force limits: until
+        their excess sampled midway between the check points is within it, not a
+        certificate: :attr:`DiscretisationBound.sampled`). ``None`` keeps the grid as given,
+        without that guarantee.
+    inertia
+        The platform with its payload (:class:`screwkin.PlatformInertia`), for force limits;
+        a force limit without it is refused (:class:`~planner.errors.UnsupportedLimitError`
+        naming ``force``).
+    gravity
+        Gravity in the base frame, m/s^2 (default ``(0, 0, -9.81)``).
+    carriage_mass
+        Point masses moving with the motor coordinates, kg (one, or one per axis), or ``None``.
 
     Returns
     -------
@@ -186,8 +207,8 @@ def time_optimal_along_path(
     InvalidLimitsError
         Limits of the wrong type or for a different number of motor axes.
     UnsupportedLimitError
-        A jerk limit (TOPP-RA is second order), or a limit the model does not support; raised
-        before any work.
+        A jerk limit (TOPP-RA is second order), a force limit without ``inertia``, or a limit
+        the model does not support; raised before any work.
     LimitViolationError
         A path pose that is unreachable, or a path that breaks a path limit (or leaves a
         lower-mobility robot's motion manifold); the message says where along the path.
@@ -196,7 +217,8 @@ def time_optimal_along_path(
     """
     _check_options(interior_checks, foot_polygon_sides, tolerance)
     check_gridpoints(gridpoints, poses)
-    limit_set = topp_limits(model, limits, margin, bounds)
+    dynamics = dynamics_of(inertia, gravity, carriage_mass)
+    limit_set = topp_limits(model, limits, margin, bounds, dynamics)
     try:
         path = SplinePath(model, poses)
     except InvalidInputError as exc:

@@ -67,6 +67,9 @@ class TrajectorySample:
         ``(N, n_limbs)`` per-limb inverse margins (dimensionless).
     forward_margin
         ``(N,)`` forward margin (dimensionless).
+    twist_rates
+        ``(N, 6)`` twist time derivatives ``[alpha; a_P]`` (rad/s^2, m/s^2), or ``None`` when
+        the trajectory does not provide them (a force limit then differentiates ``twists``).
     """
 
     times: np.ndarray
@@ -77,6 +80,7 @@ class TrajectorySample:
     twists: np.ndarray
     inverse_margins: np.ndarray
     forward_margin: np.ndarray
+    twist_rates: np.ndarray | None = None
 
 
 class Trajectory(ABC):
@@ -105,6 +109,10 @@ class Trajectory(ABC):
     @abstractmethod
     def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Poses, twists, q, qdot, qddot at validated 1-D times."""
+
+    def _twist_rates(self, t: np.ndarray) -> np.ndarray | None:
+        """Twist rates at validated 1-D times, or ``None`` (the default) when not available."""
+        return None
 
     @classmethod
     def from_knots(
@@ -150,7 +158,8 @@ class Trajectory(ABC):
         poses, twists, q, qdot, qddot = self._motors(t)
         inv = np.asarray(self.model.inverse_margins(poses), dtype=float).reshape(len(t), -1)
         fwd = np.asarray(self.model.forward_margin(poses), dtype=float).reshape(len(t))
-        return TrajectorySample(t, poses, q, qdot, qddot, twists, inv, fwd)
+        rates = self._twist_rates(t)
+        return TrajectorySample(t, poses, q, qdot, qddot, twists, inv, fwd, rates)
 
     def pose_at(self, t: Any) -> Pose:
         """Platform pose at time ``t`` (a single Pose for a scalar, batched for an array)."""
@@ -409,6 +418,9 @@ class KnotTrajectory(Trajectory):
         _, _, rate = self._evaluate(tt)
         return rate[0] if scalar else rate
 
+    def _twist_rates(self, t: np.ndarray) -> np.ndarray:
+        return self._evaluate(t)[2]
+
     def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         poses, tw, rate = self._evaluate(t)
         q = np.asarray(self.model.inverse_kinematics(poses), dtype=float).reshape(len(t), -1)
@@ -455,6 +467,12 @@ class PathTrajectory(Trajectory):
         s, sdot, _ = self.timing.evaluate(t)
         poses, xi, _ = self.path.pose_derivatives(s)
         return poses, xi * sdot[:, None]
+
+    def _twist_rates(self, t: np.ndarray) -> np.ndarray:
+        """``xi(s) sddot + xi'(s) sdot^2`` (the path twist and its ``s``-derivative)."""
+        s, sdot, sddot = self.timing.evaluate(t)
+        _, xi, dxi = self.path.pose_derivatives(s)
+        return xi * sddot[:, None] + dxi * (sdot**2)[:, None]
 
     def _motors(self, t: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         s, sdot, sddot = self.timing.evaluate(t)

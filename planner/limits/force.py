@@ -1,0 +1,393 @@
+"""Motor force limits: per axis ``|tau_j| <= F_j``; for planar feet the disk ``|tau_i| <= F_i``.
+
+The motor forces of a motion are the model's inverse dynamics (:mod:`screwkin.dynamics`: the
+Newton-Euler equations of the platform about ``P``, resolved through the reciprocal screws,
+massless limbs, optional carriage point masses), so a force limit needs the platform's mass
+properties and gravity: a :class:`Dynamics` (built by the planners from their ``inertia=``,
+``gravity=`` and ``carriage_mass=`` keywords). Without it a force limit is refused by name in
+every formulation (:meth:`ForceLimit.unsupported`).
+
+Time scaling. A force is not homogeneous in time: under a uniform stretch ``t -> k t``,
+
+.. math:: \\tau = \\tau_{dyn} / k^2 + \\tau_{static},
+
+where ``tau_static`` is the part of gravity (and of a constant external wrench), the force at
+rest at the same pose, and ``tau_dyn`` the rest (accelerations and velocity products, both of
+order two in time). So :attr:`ForceLimit.rate_order` is ``None``, but a force limit is *not* a
+path limit: slowing down helps as long as ``|tau_static| < F``. :meth:`ForceLimit.stretch`
+gives the smallest ``k`` that restores each sample (``inf`` where gravity alone breaks the
+limit); a free-path refinement that stretches time must use it instead of ``k^r``.
+
+Fixed-path timing (:meth:`ForceLimit.stage_rows`). Along a path with ``x = sdot^2`` and
+``u = sddot``, ``tau(s) = a(s) u + b(s) x + c(s)``
+(:func:`screwkin.dynamics.path_force_coefficients`), linear in ``(u, x)`` as TOPP-RA's
+joint-torque constraint: ``-F - c <= a u + b x <= F - c`` per axis, and for a disk
+``|n_k . (a u + b x + c)| <= F cos(pi / P)`` on the normals of
+:func:`~planner.limits.inscribed_polygon`. ``a``, ``b`` and ``c`` go through the inverse of
+``J_F`` and are no spline, so the chord-error certificate of :mod:`planner.topp.certificate`
+does not cover a force limit: it is enforced at the check points and *sampled* at the midpoints
+between them by the adaptive loop (:func:`planner.topp.solve.solve_timing_adaptive`), which adds
+check points until the sampled excess is within the tolerance; not a certificate.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from screwkin.dynamics import GRAVITY, PlatformInertia, path_force_coefficients
+from screwkin.errors import ScrewkinError, SingularConfigurationError
+from screwkin.manipulators.base import PlanarFeet
+from screwkin.pose import Pose
+
+from ..errors import InvalidArgumentError, InvalidLimitsError, LimitViolationError
+from .base import Formulation, Limit, Violation, label, model_name
+from .feet import inscribed_polygon
+from .topp_rows import StageContext, StageRows
+
+__all__ = ["Dynamics", "FootForce", "ForceLimit", "MotorForce", "dynamics_of"]
+
+
+def _vector(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidArgumentError(name, f"expected numbers of shape {shape}") from exc
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise InvalidArgumentError(name, f"expected finite numbers of shape {shape}, got {arr!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Dynamics:
+    """What a force limit needs to compute the motor forces of a motion.
+
+    Parameters
+    ----------
+    inertia
+        The platform with its payload (:class:`screwkin.PlatformInertia`).
+    gravity
+        ``(3,)`` gravity in the base frame, m/s^2 (default ``(0, 0, -9.81)``).
+    carriage_mass
+        ``None``, one mass or one per motor axis, kg: point masses moving with the motor
+        coordinates (their inertia ``m_j qddot_j`` adds to the motor forces).
+    external
+        ``None`` or a constant external wrench ``[f; m_P]`` on the platform (N, N m about P).
+
+    Raises
+    ------
+    InvalidArgumentError
+        When ``inertia`` is not a :class:`~screwkin.PlatformInertia` or a vector is malformed.
+    """
+
+    inertia: PlatformInertia
+    gravity: Any = GRAVITY
+    carriage_mass: Any = None
+    external: Any = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.inertia, PlatformInertia):
+            raise InvalidArgumentError(
+                "inertia",
+                f"expected screwkin.PlatformInertia(mass, inertia_about_P, com_offset), got "
+                f"{type(self.inertia).__name__}",
+            )
+        object.__setattr__(self, "gravity", _vector(self.gravity, "gravity", (3,)))
+        if self.external is not None:
+            object.__setattr__(self, "external", _vector(self.external, "external", (6,)))
+        if self.carriage_mass is not None:
+            m = np.asarray(self.carriage_mass, dtype=float)
+            if m.ndim > 1 or not np.all(np.isfinite(m)) or np.any(m < 0):
+                raise InvalidArgumentError(
+                    "carriage_mass", f"expected one mass or one per axis, >= 0 kg, got {m!r}"
+                )
+
+    def _opts(self) -> dict[str, Any]:
+        return dict(gravity=self.gravity, external=self.external, carriage_mass=self.carriage_mass)
+
+    def forces(self, model: Any, poses: Pose, twists: Any, twist_rates: Any) -> np.ndarray:
+        """Motor forces ``(N, n_motors)``, N, of the motions at ``poses`` (inverse dynamics).
+
+        A pose near a forward singularity (where the limbs cannot balance the load) gets
+        ``inf`` in every component instead of an error.
+        """
+        twists = np.asarray(twists, dtype=float).reshape(-1, 6)
+        rates = np.asarray(twist_rates, dtype=float).reshape(-1, 6)
+        n = len(twists)
+        try:
+            tau = model.inverse_dynamics(poses, twists, rates, self.inertia, **self._opts())
+            return np.asarray(tau, dtype=float).reshape(n, -1)
+        except SingularConfigurationError:
+            pass
+        out = np.full((n, int(model.n_motors)), np.inf)
+        for k in range(n):
+            try:
+                tau = model.inverse_dynamics(
+                    poses[k], twists[k], rates[k], self.inertia, **self._opts()
+                )
+            except SingularConfigurationError:
+                continue
+            out[k] = np.asarray(tau, dtype=float).reshape(-1)
+        return out
+
+    def static(self, model: Any, poses: Pose) -> np.ndarray:
+        """The forces at rest, ``(N, n_motors)``: gravity and the external wrench only."""
+        n = int(np.prod(poses.batch_shape)) if poses.batch_shape else 1
+        zero = np.zeros((n, 6))
+        return self.forces(model, poses, zero, zero)
+
+    def path_coefficients(
+        self, model: Any, poses: Pose, tangent: np.ndarray, tangent_rate: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(a, b, c)``, each ``(N, n_motors)``: ``tau = a sddot + b sdot^2 + c`` along a path
+        (:func:`screwkin.dynamics.path_force_coefficients`).
+
+        Raises
+        ------
+        SingularConfigurationError
+            At a forward singularity (the caller names where).
+        """
+        co = path_force_coefficients(
+            model, poses, tangent, tangent_rate, self.inertia, **self._opts()
+        )
+        n = len(tangent)
+        return tuple(np.asarray(x, dtype=float).reshape(n, -1) for x in (co.a, co.b, co.c))
+
+
+def dynamics_of(
+    inertia: PlatformInertia | None, gravity: Any = GRAVITY, carriage_mass: Any = None
+) -> Dynamics | None:
+    """The planners' ``inertia=``, ``gravity=``, ``carriage_mass=`` keywords as a
+    :class:`Dynamics` (``None`` without ``inertia``).
+
+    Raises
+    ------
+    InvalidArgumentError
+        On ``carriage_mass`` without ``inertia``, or malformed values.
+    """
+    if inertia is None:
+        if carriage_mass is not None:
+            raise InvalidArgumentError(
+                "carriage_mass", "carriage masses need the platform's inertia=PlatformInertia(...)"
+            )
+        return None
+    return Dynamics(inertia, gravity, carriage_mass)
+
+
+def _twist_rates(sample: Any) -> np.ndarray:
+    """The sample's twist rates, or the time derivative of its twists when it has none."""
+    rates = getattr(sample, "twist_rates", None)
+    if rates is not None:
+        return np.asarray(rates, dtype=float)
+    tw = np.asarray(sample.twists, dtype=float)
+    if len(tw) < 2:
+        return np.zeros_like(tw)
+    return np.gradient(tw, np.asarray(sample.times, dtype=float), axis=0)
+
+
+_NEEDS = {
+    "plan": "plan_trajectory",
+    "topp": "time_optimal_along_path",
+    "control": "the controller",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class ForceLimit(Limit):
+    """A bound on the motor forces of the motion (module docstring).
+
+    Attributes
+    ----------
+    bound
+        Per component the largest force, N.
+    dynamics
+        The :class:`Dynamics` the forces are computed with, or ``None`` (then the limit is
+        refused by every formulation and its :meth:`excess` raises).
+    """
+
+    bound: np.ndarray
+    dynamics: Dynamics | None = None
+    rate_order: ClassVar[int | None] = None
+
+    def labels(self, model: Any) -> tuple[str, ...]:
+        return tuple(label(self.name, i) for i in range(len(self.bound)))
+
+    def unsupported(self, model: Any, formulation: Formulation) -> str | None:
+        """The base reasons, then a missing :class:`Dynamics` (no ``inertia=``)."""
+        reason = super().unsupported(model, formulation)
+        if reason is None and self.dynamics is None:
+            return (
+                f"{self.name} limits need the platform's mass properties: pass "
+                f"inertia=PlatformInertia(...) (and gravity=...) to {_NEEDS[formulation]}"
+            )
+        return reason
+
+    def _dynamics(self, model: Any) -> Dynamics:
+        if self.dynamics is None:
+            raise InvalidLimitsError(
+                self.name,
+                f"the motor forces of {model_name(model)} need the platform's mass properties: "
+                "build the limits with dynamics=Dynamics(PlatformInertia(...), gravity)",
+            )
+        return self.dynamics
+
+    @abstractmethod
+    def _ratios(self, tau: np.ndarray) -> np.ndarray:
+        """``(..., k)`` the force of each component over its bound."""
+
+    def forces(self, model: Any, sample: Any) -> np.ndarray:
+        """The motor forces ``(N, n_motors)`` on the samples, N (``inf`` at a singularity)."""
+        return self._dynamics(model).forces(
+            model, sample.poses, sample.twists, _twist_rates(sample)
+        )
+
+    def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        """``|tau| / F - 1`` per component (``inf`` near a forward singularity)."""
+        r = self._ratios(self.forces(model, sample)) - 1
+        return {lab: r[:, i] for i, lab in enumerate(self.labels(model))}
+
+    def pose_violations(self, model: Any, pose: Any, q: np.ndarray) -> list[Violation]:
+        """The force needed to *hold* the pose at rest (gravity, external wrench) over its bound."""
+        if self.dynamics is None:
+            return []
+        try:
+            tau = self.dynamics.static(model, pose)
+        except ScrewkinError:
+            return []
+        r = self._ratios(tau)[0]
+        return [
+            Violation(
+                label(self.name, i),
+                float(r[i] - 1),
+                f"{label(self.name, i)}: holding the payload at rest needs "
+                f"{r[i] * self.bound[i]:.4g} N, more than {self.bound[i]:.4g} N",
+            )
+            for i in np.flatnonzero(r > 1 + 1e-9)
+        ]
+
+    def stretch(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
+        """The smallest uniform time stretch ``k >= 1`` that brings each sample within the
+        limit, per label (1 where it holds; ``inf`` where the static force alone breaks it).
+
+        With ``tau = tau_dyn / k^2 + tau_static`` (module docstring), per component
+        ``|tau_dyn w + tau_static| <= F`` for ``w = 1 / k^2``, whose largest ``w`` in ``(0, 1]``
+        is closed form (a linear bound per axis, a quadratic in ``w`` for a disk).
+        """
+        d = self._dynamics(model)
+        tau = self.forces(model, sample)
+        static = d.static(model, sample.poses)
+        w = self._largest_weight(tau - static, static)
+        k = np.where(w > 0, 1 / np.sqrt(np.minimum(np.where(w > 0, w, 1.0), 1.0)), np.inf)
+        return {lab: k[:, i] for i, lab in enumerate(self.labels(model))}
+
+    @abstractmethod
+    def _largest_weight(self, dyn: np.ndarray, static: np.ndarray) -> np.ndarray:
+        """``(N, k)`` the largest ``w >= 0`` with ``|dyn w + static| <= F`` (``0``: none)."""
+
+    def _coefficients(self, ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``a, b, c`` ``(T, N, n_motors)`` at the check points of ``ctx``."""
+        d = self._dynamics(ctx.model)
+        s = ctx.s.ravel()
+        poses = ctx.path.pose(s)
+        xi, dxi = ctx.xi.reshape(-1, 6), ctx.dxi.reshape(-1, 6)
+        try:
+            a, b, c = d.path_coefficients(ctx.model, poses, xi, dxi)
+        except SingularConfigurationError:
+            bad = next(k for k in range(len(s)) if _singular(d, ctx.model, poses[k], xi[k], dxi[k]))
+            raise LimitViolationError(
+                f"the path at s = {s[bad]:.4f}",
+                [
+                    f"{self.name}: the limbs cannot balance the platform's load there (a forward "
+                    "singularity); keep a forward margin (SingularityMargin) or change the path"
+                ],
+            ) from None
+        shape = (*ctx.s.shape, -1)
+        return a.reshape(shape), b.reshape(shape), c.reshape(shape)
+
+
+def _singular(d: Dynamics, model: Any, pose: Pose, xi: np.ndarray, dxi: np.ndarray) -> bool:
+    try:
+        d.path_coefficients(model, pose, xi[None], dxi[None])
+    except SingularConfigurationError:
+        return True
+    return False
+
+
+@dataclass(frozen=True, eq=False)
+class MotorForce(ForceLimit):
+    """``|tau_j| <= force_j`` per motor axis (N)."""
+
+    name: ClassVar[str] = "force"
+
+    def _ratios(self, tau: np.ndarray) -> np.ndarray:
+        return np.abs(tau) / self.bound
+
+    def _largest_weight(self, dyn: np.ndarray, static: np.ndarray) -> np.ndarray:
+        F = self.bound
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(dyn > 0, (F - static) / dyn, (-F - static) / dyn)
+        w = np.where(dyn == 0, np.inf, room)
+        return np.where(np.abs(static) > F, 0.0, np.maximum(w, 0.0))
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """``+-(a_j + l b_j) u + b_j x <= F_j -+ c_j`` at every check point (lever ``l``),
+        divided by ``F_j``; held at the check points only (module docstring)."""
+        a, b, c = self._coefficients(ctx)
+        F = self.bound
+        Au = (a + ctx.lever[..., None] * b) / F
+        B = b / F
+        off = c / F
+        return StageRows(
+            A=np.concatenate([Au, -Au], axis=-1),
+            B=np.concatenate([B, -B], axis=-1),
+            C=np.concatenate([1 - off, 1 + off], axis=-1),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class FootForce(ForceLimit):
+    """``|(tau_2i, tau_2i+1)| <= foot_force_i`` (N): the force of foot ``i``'s planar motor."""
+
+    name: ClassVar[str] = "foot_force"
+    requires: ClassVar[tuple[type, ...]] = (PlanarFeet,)
+
+    def _ratios(self, tau: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(tau.reshape(*tau.shape[:-1], -1, 2), axis=-1) / self.bound
+
+    def _largest_weight(self, dyn: np.ndarray, static: np.ndarray) -> np.ndarray:
+        d = dyn.reshape(len(dyn), -1, 2)
+        s0 = static.reshape(len(static), -1, 2)
+        F = self.bound
+        dd = (d**2).sum(-1)
+        ds = (d * s0).sum(-1)
+        ss = (s0**2).sum(-1)
+        # |d w + s0|^2 <= F^2: dd w^2 + 2 ds w + ss - F^2 <= 0, largest root.
+        disc = np.maximum(ds**2 - dd * (ss - F**2), 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(dd > 0, (-ds + np.sqrt(disc)) / dd, np.inf)
+        return np.where(ss > F**2, 0.0, np.maximum(w, 0.0))
+
+    def stage_rows(self, ctx: StageContext) -> StageRows:
+        """The disk ``|a_i u + b_i x + c_i| <= foot_force_i`` replaced by its inscribed polygon
+        (:func:`~planner.limits.inscribed_polygon` with ``ctx.polygon_sides``): conservative by
+        at most ``1 - cos(pi / P)``; held at the check points only (module docstring)."""
+        a, b, c = self._coefficients(ctx)
+        normals, shrink = inscribed_polygon(ctx.polygon_sides)
+        eff = (self.bound * shrink)[:, None]  # (F, 1)
+        pair = ctx.pairs
+        Au = pair(a + ctx.lever[..., None] * b)
+        T, N = ctx.s.shape
+
+        def faces(v: np.ndarray) -> np.ndarray:
+            return (np.einsum("tnfi,ki->tnfk", v, normals) / eff).reshape(T, N, -1)
+
+        A, B, off = faces(Au), faces(pair(b)), faces(pair(c))
+        return StageRows(
+            A=np.concatenate([A, -A], axis=-1),
+            B=np.concatenate([B, -B], axis=-1),
+            C=np.concatenate([1 - off, 1 + off], axis=-1),
+        )
