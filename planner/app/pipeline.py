@@ -168,10 +168,18 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
         from ..topp.toppath import time_optimal_along_path
 
         poses = task.path.poses(scenario.robot.size)
-        traj = time_optimal_along_path(model, poses, scenario.limits, scenario.margin)
+        payload = scenario.payload
+        traj = time_optimal_along_path(
+            model,
+            poses,
+            scenario.limits,
+            scenario.margin,
+            **({} if payload is None else _dynamics_keywords(payload)),
+        )
     else:
         from ..trajopt.plan import plan_trajectory
 
+        _refuse_forces(scenario, model, "plan")
         p = scenario.planner
         traj = plan_trajectory(
             model,
@@ -200,8 +208,32 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
         CHECK_RATE,
         CHECK_TOLERANCE,
         sample=sample,
+        dynamics=scenario.payload,
     )
     return PlanOutcome(traj, solve_time, sample, list(check.broken), active)
+
+
+def _dynamics_keywords(payload: Any) -> dict[str, Any]:
+    """The planners' ``inertia=``, ``gravity=``, ``carriage_mass=`` of a scenario's payload."""
+    return dict(
+        inertia=payload.inertia, gravity=payload.gravity, carriage_mass=payload.carriage_mass
+    )
+
+
+def _refuse_forces(scenario: Scenario, model: Any, formulation: Any) -> None:
+    """Raise :class:`~planner.errors.UnsupportedLimitError` for a force limit that
+    ``formulation`` does not lower (the free-path planner and the controller do not yet): it
+    is never dropped silently."""
+    if not scenario.limits.has_force:
+        return
+    from ..limits import ForceLimit, LimitSet
+
+    limits = LimitSet.build(
+        model, scenario.limits, scenario.margin, scenario.bounds, dynamics=scenario.payload
+    )
+    for item in limits:
+        if isinstance(item, ForceLimit):
+            item.ensure_supported(model, formulation)
 
 
 def controller_for(scenario: Scenario, model: Any) -> Any:
@@ -209,6 +241,7 @@ def controller_for(scenario: Scenario, model: Any) -> Any:
     ``[controller]``."""
     from ..control.rrc import ControllerGains, ResolvedRateController
 
+    _refuse_forces(scenario, model, "control")
     c = scenario.controller
     return ResolvedRateController(
         model,
@@ -434,6 +467,9 @@ def result_of(
         r.peak_acceleration_m_per_s2, r.acceleration_limit_m_per_s2, r.acceleration_ratio = _peak(
             smp.qddot, lim.acceleration
         )
+        if scenario.payload is not None:
+            force = _force_peak(scenario, plan.trajectory.model, smp)
+            r.peak_force_n, r.force_limit_n, r.force_ratio = force
         r.min_inverse_margin = float(np.min(smp.inverse_margins))
         r.min_forward_margin = float(np.min(smp.forward_margin))
         r.violations = list(plan.violations)
@@ -455,6 +491,21 @@ def _peak(values: np.ndarray, limit: np.ndarray) -> tuple[float, float, float]:
     ratios = peaks / limit
     j = int(np.argmax(ratios))
     return float(peaks[j]), float(limit[j]), float(ratios[j])
+
+
+def _force_peak(
+    scenario: Scenario, model: Any, smp: Any
+) -> tuple[float, float | None, float | None]:
+    """The peak motor force (N) on the check sample against its limit: per axis with
+    ``force_n``, per foot (the planar motor's ``|(tau_x, tau_y)|``) with only ``foot_force_n``,
+    and without a limit the largest ``|tau_j|`` (limit and ratio ``None``)."""
+    tau = scenario.payload.on_sample(model, smp)
+    lim = scenario.limits
+    if lim.force is not None:
+        return _peak(tau, lim.force)
+    if lim.foot_force is not None:
+        return _peak(np.linalg.norm(tau.reshape(len(tau), -1, 2), axis=-1), lim.foot_force)
+    return float(np.max(np.abs(tau))), None, None
 
 
 def is_failure(exc: BaseException) -> bool:

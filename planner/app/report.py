@@ -2,14 +2,15 @@
 
 One :class:`ScenarioResult` per scenario holds the figures ``screwplan bench`` reports: the
 trajectory's duration and solve time, its peak motor speed and acceleration against the limits
-(checked on a fine resampling through the inverse kinematics), the smallest singularity margins
+(checked on a fine resampling through the inverse kinematics), with a payload its peak motor
+force against the force limit, the smallest singularity margins
 against their bounds, and the closed-loop tracking error and controller tick time.
 
 JSON keys (``report.json``, ``plan.json``, ``track.json``, ``analysis.json``) follow one rule:
 a key whose value has a unit ends with that unit, in the spelling of the scenario files --
 ``_m``, ``_m2``, ``_m_per_s``, ``_m_per_s2``, ``_rad``, ``_s``, ``_us`` (microseconds),
-``_hz`` -- and a key without a suffix holds a dimensionless number (a margin, a ratio, a
-fraction, a count), a string, a flag or a list of those. Motor figures are in metres for every
+``_hz``, ``_n`` (newton) -- and a key without a suffix holds a dimensionless number (a margin,
+a ratio, a fraction, a count), a string, a flag or a list of those. Motor figures are in metres for every
 shipped robot (prismatic motors).
 """
 
@@ -56,6 +57,10 @@ class ScenarioResult:
         and limit on that axis.
     peak_acceleration_m_per_s2, acceleration_limit_m_per_s2, acceleration_ratio
         Same for ``|qddot_j|``.
+    peak_force_n, force_limit_n, force_ratio
+        With a payload: the largest motor force over its limit (``force_ratio``, per axis, or
+        per foot with only a foot force limit) and the force and limit on that axis, N; without
+        a force limit the largest ``|tau_j|`` and no limit or ratio. ``None`` without a payload.
     min_inverse_margin, inverse_margin_bound, min_forward_margin, forward_margin_bound
         Smallest margins along the trajectory and their bounds (dimensionless).
     violations
@@ -84,6 +89,9 @@ class ScenarioResult:
     peak_acceleration_m_per_s2: float | None = None
     acceleration_limit_m_per_s2: float | None = None
     acceleration_ratio: float | None = None
+    peak_force_n: float | None = None
+    force_limit_n: float | None = None
+    force_ratio: float | None = None
     min_inverse_margin: float | None = None
     inverse_margin_bound: float | None = None
     min_forward_margin: float | None = None
@@ -141,6 +149,8 @@ def _fmt(x: float | None, spec: str = ".3g", scale: float = 1.0, unit: str = "")
 
 
 def _against(value: float | None, limit: float | None, ratio: float | None) -> str:
+    if value is not None and limit is None:
+        return f"{value:.3g}/-"
     if value is None or limit is None or ratio is None:
         return "-"
     return f"{value:.3g}/{limit:.3g}\n{100 * ratio:.0f}%"
@@ -181,6 +191,18 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("tick\nµs", "tick"),
 )
 
+#: The force column, after the acceleration, only when some result has a payload.
+FORCE_COLUMN: tuple[str, str] = ("force N\npeak/limit", "force")
+
+
+def columns(results: list[ScenarioResult]) -> tuple[tuple[str, str], ...]:
+    """The summary columns of ``results``: :data:`COLUMNS`, with :data:`FORCE_COLUMN` after
+    the acceleration when any result reports a motor force."""
+    if not any(r.peak_force_n is not None for r in results):
+        return COLUMNS
+    at = [key for _, key in COLUMNS].index("accel") + 1
+    return (*COLUMNS[:at], FORCE_COLUMN, *COLUMNS[at:])
+
 
 def _row(r: ScenarioResult) -> dict[str, str]:
     return {
@@ -192,6 +214,7 @@ def _row(r: ScenarioResult) -> dict[str, str]:
         "accel": _against(
             r.peak_acceleration_m_per_s2, r.acceleration_limit_m_per_s2, r.acceleration_ratio
         ),
+        "force": _against(r.peak_force_n, r.force_limit_n, r.force_ratio),
         "margins": _margins(r),
         "tracking": _tracking(r),
         "tick": _tick(r),
@@ -207,7 +230,8 @@ def summary_table(results: list[ScenarioResult], title: str = "screwplan bench")
     from rich.table import Table
 
     table = Table(title=title, header_style="bold", box=box.SIMPLE_HEAD, padding=0)
-    for header, key in COLUMNS:
+    cols = columns(results)
+    for header, key in cols:
         if key == "name":
             table.add_column(header, justify="left", overflow="fold", min_width=12)
         else:
@@ -217,7 +241,7 @@ def summary_table(results: list[ScenarioResult], title: str = "screwplan bench")
         style = None if r.ok else "red"
         if r.ok and r.violations:
             style = "yellow"
-        table.add_row(*(row[key] for _, key in COLUMNS), style=style)
+        table.add_row(*(row[key] for _, key in cols), style=style)
     return table
 
 
@@ -259,20 +283,25 @@ def write_markdown(
     )
     for k, v in (extra or {}).items():
         lines.append(f"{k}: {v}.")
-    lines += ["", "| " + " | ".join(h.replace("\n", " ") for h, _ in COLUMNS) + " |"]
-    lines.append(
-        "|" + "|".join("---" if k in ("name", "status") else "--:" for _, k in COLUMNS) + "|"
-    )
+    cols = columns(results)
+    lines += ["", "| " + " | ".join(h.replace("\n", " ") for h, _ in cols) + " |"]
+    lines.append("|" + "|".join("---" if k in ("name", "status") else "--:" for _, k in cols) + "|")
     for r in results:
         row = _row(r)
-        cells = (row[k].replace("|", "/").replace("\n", " / ") for _, k in COLUMNS)
+        cells = (row[k].replace("|", "/").replace("\n", " / ") for _, k in cols)
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "Peak speed and acceleration are the largest `|qdot_j| / limit_j` and `|qddot_j| / "
         "limit_j` over the trajectory resampled at 1 kHz through the inverse kinematics; margins "
         "are the smallest inverse (per limb) and forward margins on the same samples, with their "
-        "bounds; tracking error is the closed-loop position error of the platform.",
+        "bounds; tracking error is the closed-loop position error of the platform."
+        + (
+            " Peak force is the largest `|tau_j| / limit_j` of the motor forces (inverse "
+            "dynamics of the platform with its payload) on the same samples."
+            if any(r.peak_force_n is not None for r in results)
+            else ""
+        ),
         "",
     ]
     failed = [r for r in results if not r.ok]

@@ -13,6 +13,7 @@ suffix                      unit
 ``_m_per_s3``               metre per second cubed
 ``_deg`` / ``_rad``         degree / radian (orientation: ``rotvec_deg`` or ``rotvec_rad``)
 ``_s``, ``_hz``             second, hertz
+``_n``, ``_kg``, ``_kg_m2``  newton, kilogram, kilogram square metre
 (none)                      dimensionless (margins, weights, counts, unit axis vectors)
 ==========================  ==========================================================
 
@@ -59,6 +60,18 @@ also ``foot_speed_m_per_s``, ``foot_acceleration_m_per_s2`` and ``[[limits.foot_
 (robots with spherical-joint cones), ``platform_speed_max_m_per_s`` (the speed ``|v_P|`` of the
 platform's reference point, :class:`~planner.limits.PlatformBounds` ``speed_max``).
 
+Forces. ``[limits] force_n`` (a number or one per motor axis) bounds the motor forces
+``|tau_j|`` (N; for the Tsai-Tahmasebi planar motors the force along each axis, for legs the
+leg force), ``foot_force_n`` (per foot, planar feet only) the force ``|(tau_2i, tau_2i+1)|`` of
+each foot's planar motor. They need the mass properties of the moving platform with its
+payload, the optional ``[payload]`` table: ``mass_kg`` (required), ``inertia_kg_m2`` (about
+the centre of mass, platform frame: a 3x3 tensor or its diagonal of 3; default 0, a point
+mass), ``com_offset_m`` (the centre of mass from ``P``, platform frame; default 0),
+``gravity_m_per_s2`` (base frame; default ``[0, 0, -9.81]``) and ``carriage_mass_kg`` (point
+masses moving with the motor coordinates, one or one per axis; default none). A force key
+without ``[payload]`` is refused, naming it. Only the fixed-path timing holds force limits so
+far; the free-path planner and the controller refuse them by name.
+
 A limit the robot cannot hold at all (foot limits on a robot without planar feet, a cone on a
 robot without spherical-joint cones) is refused at load, naming its key, with the limit's own
 reason (:meth:`planner.limits.Limit.unsupported`); whether the planner, the fixed-path timing
@@ -81,7 +94,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from screwkin import Pose
+from screwkin import PlatformInertia, Pose
+from screwkin.dynamics import GRAVITY
 from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import ParallelManipulator, PlanarFeet
 from screwkin.pose import exp_so3, log_so3
@@ -96,6 +110,7 @@ from ..limits import (
 )
 from ..limits.base import Limit
 from ..limits.feet import FootAcceleration, FootRegions, FootSpeed
+from ..limits.force import Dynamics, FootForce
 from ..limits.limit_set import LimitSet
 from ..sizes import MAX_KNOTS, MAX_RATE_HZ
 from .robots import (
@@ -330,6 +345,10 @@ class Scenario:
         Motor limits, singularity margin and optional platform bounds, as the planner takes them.
     task, planner, controller, output
         The task and the settings.
+    payload
+        The ``[payload]`` table as the planners' force-limit context
+        (:class:`~planner.limits.force.Dynamics`: inertia, gravity, carriage masses), or
+        ``None``.
     """
 
     path: Path
@@ -343,6 +362,7 @@ class Scenario:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
+    payload: Dynamics | None = None
 
     def build_model(self) -> ParallelManipulator:
         """The robot model (built fresh on each call)."""
@@ -381,6 +401,8 @@ LIMIT_KEYS = {
     "tilt": "bounds.tilt_max_deg",
     "cone": "bounds.spherical_cone_deg",
     "platform_speed": "bounds.platform_speed_max_m_per_s",
+    "force": "limits.force_n",
+    "foot_force": "limits.foot_force_n",
 }
 
 
@@ -428,6 +450,8 @@ def _limits(t: TomlTable, model: ParallelManipulator) -> MotorLimits:
         jerk=per_axis("jerk_m_per_s3", "m/s^3", None),
         foot_speed=per_foot("foot_speed_m_per_s", "m/s"),
         foot_acceleration=per_foot("foot_acceleration_m_per_s2", "m/s^2"),
+        force=per_axis("force_n", "N", None),
+        foot_force=per_foot("foot_force_n", "N"),
     )
     regions = []
     region_tables = t.tables("foot_regions")
@@ -453,6 +477,8 @@ def _limits(t: TomlTable, model: ParallelManipulator) -> MotorLimits:
     if kwargs["foot_acceleration"] is not None:
         bound = np.atleast_1d(kwargs["foot_acceleration"])
         feet.append(("foot_acceleration_m_per_s2", FootAcceleration(bound)))
+    if kwargs["foot_force"] is not None:
+        feet.append(("foot_force_n", FootForce(np.atleast_1d(kwargs["foot_force"]))))
     if regions:
         feet.append(("foot_regions", FootRegions(tuple(regions))))
     for key, item in feet:
@@ -471,6 +497,30 @@ def _limits(t: TomlTable, model: ParallelManipulator) -> MotorLimits:
     except InvalidLimitsError as exc:
         key = {"lower/upper": "lower_m"}.get(exc.name, exc.name)
         raise t.error(key, str(exc)) from None
+
+
+def _payload(t: TomlTable, model: ParallelManipulator) -> Dynamics:
+    """The ``[payload]`` table: the moving platform's mass properties and gravity."""
+    mass = t.number("mass_kg", low=0.0, low_open=True, high=1e5, unit="kg")
+    raw = t.raw("inertia_kg_m2", None)
+    if raw is None:
+        inertia = np.zeros((3, 3))
+    elif isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
+        inertia = t.array("inertia_kg_m2", (3, 3), unit="kg m^2")
+    else:
+        inertia = np.diag(t.array("inertia_kg_m2", (3,), unit="kg m^2"))
+    com = t.array("com_offset_m", (3,), np.zeros(3), unit="m")
+    gravity = t.array("gravity_m_per_s2", (3,), np.asarray(GRAVITY), unit="m/s^2")
+    n = int(model.n_motors)
+    carriage = t.array("carriage_mass_kg", (n,), None, unit="kg", scalar_ok=True)
+    if carriage is not None and np.any(np.asarray(carriage) < 0):
+        raise t.error("carriage_mass_kg", f"must be >= 0 kg, got {carriage}")
+    t.finish()
+    try:
+        body = PlatformInertia.from_com(mass, inertia, com)
+    except ScrewkinError as exc:
+        raise t.error("inertia_kg_m2", str(exc)) from None
+    return Dynamics(body, gravity, carriage)
 
 
 def _margin(t: TomlTable) -> SingularityMargin:
@@ -697,6 +747,16 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
     margin = _margin(root.table("margin"))
     bounds_table = root.table("bounds", None)
     bounds = None if bounds_table is None else _bounds(bounds_table)
+    payload_table = root.table("payload", None)
+    payload = None if payload_table is None else _payload(payload_table, model)
+    if payload is None and limits.has_force:
+        key = "force_n" if limits.force is not None else "foot_force_n"
+        raise ScenarioError(
+            str(path),
+            f"limits.{key}",
+            "a motor force limit needs the mass properties of the moving platform: add a "
+            "[payload] table with mass_kg (and inertia_kg_m2, com_offset_m, gravity_m_per_s2)",
+        )
     _check_capabilities(path, model, limits, margin, bounds)
     task = _task(root.table("task"), entry, robot)
     if task.kind == "fixed_path" and limits.jerk is not None:
@@ -718,6 +778,7 @@ def load_scenario(path: str | os.PathLike[str], *, check_poses: bool = True) -> 
         planner=_planner(root.table("planner", None)),
         controller=_controller(root.table("controller", None)),
         output=_output(root.table("output", None)),
+        payload=payload,
     )
     root.finish()
     if check_poses:
@@ -803,7 +864,9 @@ def _base_height(scenario: Scenario, model: Any) -> float:
 def _check_pose(scenario: Scenario, model: Any, key: str, pose: Pose) -> None:
     path = str(scenario.path)
     try:
-        limits = LimitSet.build(model, scenario.limits, scenario.margin, scenario.bounds)
+        limits = LimitSet.build(
+            model, scenario.limits, scenario.margin, scenario.bounds, dynamics=scenario.payload
+        )
         broken = limits.pose_violations(pose)
     except ScrewkinError as exc:
         raise ScenarioError(path, key, f"the robot cannot reach this pose: {exc}") from None

@@ -134,6 +134,12 @@ class Dynamics:
             out[k] = np.asarray(tau, dtype=float).reshape(-1)
         return out
 
+    def on_sample(self, model: Any, sample: Any) -> np.ndarray:
+        """The motor forces ``(N, n_motors)`` on a :class:`~planner.trajectory.TrajectorySample`
+        (its poses, twists and twist rates; without twist rates, the time derivative of its
+        twists), ``inf`` near a forward singularity."""
+        return self.forces(model, sample.poses, sample.twists, _twist_rates(sample))
+
     def static(self, model: Any, poses: Pose) -> np.ndarray:
         """The forces at rest, ``(N, n_motors)``: gravity and the external wrench only."""
         n = int(np.prod(poses.batch_shape)) if poses.batch_shape else 1
@@ -241,9 +247,7 @@ class ForceLimit(Limit):
 
     def forces(self, model: Any, sample: Any) -> np.ndarray:
         """The motor forces ``(N, n_motors)`` on the samples, N (``inf`` at a singularity)."""
-        return self._dynamics(model).forces(
-            model, sample.poses, sample.twists, _twist_rates(sample)
-        )
+        return self._dynamics(model).on_sample(model, sample)
 
     def excess(self, model: Any, sample: Any) -> dict[str, np.ndarray]:
         """``|tau| / F - 1`` per component (``inf`` near a forward singularity)."""

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits import Dynamics, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 
 __all__ = ["LimitCheck", "check_trajectory"]
 
@@ -72,6 +72,7 @@ def check_trajectory(
     tolerance: float = 1e-3,
     *,
     sample: Any = None,
+    dynamics: Dynamics | None = None,
 ) -> LimitCheck:
     """Sample ``trajectory`` at ``rate`` Hz and measure every limit's relative excess.
 
@@ -88,6 +89,9 @@ def check_trajectory(
     sample
         ``trajectory.sample_at_rate(rate)`` when the caller already has it
         (:class:`~planner.trajectory.result.TrajectorySample`); it is used as given, not resampled.
+    dynamics
+        The platform's mass properties and gravity (:class:`~planner.limits.Dynamics`), needed
+        when ``limits`` hold motor forces.
 
     Returns
     -------
@@ -103,7 +107,7 @@ def check_trajectory(
         return done
     smp = trajectory.sample_at_rate(rate) if sample is None else sample
     t = smp.times
-    cols = LimitSet.build(trajectory.model, limits, margin, bounds).excess(smp)
+    cols = LimitSet.build(trajectory.model, limits, margin, bounds, dynamics=dynamics).excess(smp)
     stacked = np.stack(list(cols.values()), axis=1) if cols else np.zeros((len(t), 0))
     worst = stacked.max(axis=1) if cols else np.full(len(t), -np.inf)
     families = {k: float(v.max()) for k, v in cols.items()}
