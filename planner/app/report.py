@@ -10,8 +10,8 @@ JSON keys (``report.json``, ``plan.json``, ``track.json``, ``analysis.json``) fo
 a key whose value has a unit ends with that unit, in the spelling of the scenario files --
 ``_m``, ``_m2``, ``_m_per_s``, ``_m_per_s2``, ``_rad``, ``_s``, ``_us`` (microseconds),
 ``_hz``, ``_n`` (newton) -- and a key without a suffix holds a dimensionless number (a margin,
-a ratio, a fraction, a count), a string, a flag or a list of those. Motor figures are in metres for every
-shipped robot (prismatic motors).
+a ratio, a fraction, a count), a string, a flag or a list of those. Motor figures are in metres
+for every shipped robot (prismatic motors), motor forces in newtons.
 """
 
 from __future__ import annotations
