@@ -149,11 +149,18 @@ def _fmt(x: float | None, spec: str = ".3g", scale: float = 1.0, unit: str = "")
 
 
 def _against(value: float | None, limit: float | None, ratio: float | None) -> str:
-    if value is not None and limit is None:
-        return f"{value:.3g}/-"
     if value is None or limit is None or ratio is None:
         return "-"
     return f"{value:.3g}/{limit:.3g}\n{100 * ratio:.0f}%"
+
+
+def _force(r: ScenarioResult) -> str:
+    """Peak motor force over its limit in whole newtons (``peak/-`` without a limit)."""
+    if r.peak_force_n is None:
+        return "-"
+    if r.force_limit_n is None or r.force_ratio is None:
+        return f"{r.peak_force_n:.0f}/-"
+    return f"{r.peak_force_n:.0f}/{r.force_limit_n:.0f}\n{100 * r.force_ratio:.0f}%"
 
 
 def _margins(r: ScenarioResult) -> str:
@@ -191,8 +198,10 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("tick\nµs", "tick"),
 )
 
-#: The force column, after the acceleration, only when some result has a payload.
-FORCE_COLUMN: tuple[str, str] = ("force N\npeak/limit", "force")
+#: The force column, after the acceleration, only when some result has a payload; the
+#: peak/limit columns then get shorter headers (units only) so the table keeps 80 columns.
+FORCE_COLUMN: tuple[str, str] = ("force\nN", "force")
+_SHORT = {"speed": "speed\nm/s", "accel": "accel\nm/s²"}
 
 
 def columns(results: list[ScenarioResult]) -> tuple[tuple[str, str], ...]:
@@ -200,8 +209,9 @@ def columns(results: list[ScenarioResult]) -> tuple[tuple[str, str], ...]:
     the acceleration when any result reports a motor force."""
     if not any(r.peak_force_n is not None for r in results):
         return COLUMNS
-    at = [key for _, key in COLUMNS].index("accel") + 1
-    return (*COLUMNS[:at], FORCE_COLUMN, *COLUMNS[at:])
+    short = tuple((_SHORT.get(key, header), key) for header, key in COLUMNS)
+    at = [key for _, key in short].index("accel") + 1
+    return (*short[:at], FORCE_COLUMN, *short[at:])
 
 
 def _row(r: ScenarioResult) -> dict[str, str]:
@@ -214,7 +224,7 @@ def _row(r: ScenarioResult) -> dict[str, str]:
         "accel": _against(
             r.peak_acceleration_m_per_s2, r.acceleration_limit_m_per_s2, r.acceleration_ratio
         ),
-        "force": _against(r.peak_force_n, r.force_limit_n, r.force_ratio),
+        "force": _force(r),
         "margins": _margins(r),
         "tracking": _tracking(r),
         "tick": _tick(r),
@@ -297,8 +307,9 @@ def write_markdown(
         "are the smallest inverse (per limb) and forward margins on the same samples, with their "
         "bounds; tracking error is the closed-loop position error of the platform."
         + (
-            " Peak force is the largest `|tau_j| / limit_j` of the motor forces (inverse "
-            "dynamics of the platform with its payload) on the same samples."
+            " Speed, acceleration and force cells are peak / limit and the ratio; the force is "
+            "the largest `|tau_j| / limit_j` of the motor forces (inverse dynamics of the "
+            "platform with its payload) on the same samples."
             if any(r.peak_force_n is not None for r in results)
             else ""
         ),
