@@ -18,12 +18,21 @@ the path knots, one interior check, and adaptive checks until the limits are cer
 within 1 % everywhere (its "solve" is ``solve_timing_adaptive``: every solve, bound and
 refinement). A third case, a fast sweep on a sparse grid, makes the adaptive loop refine.
 
+A fourth case adds motor force limits (a 20 kg payload, ``force`` 1.3 times the static peak):
+toppra's ``JointTorqueConstraint`` (interpolation scheme) is fed the inverse dynamics in motor
+coordinates (forward kinematics, the twist from the Jacobians, ``xi_dot`` from ``qddot`` minus
+its velocity-product part, ``model.inverse_dynamics``; docs/forces.md), timed once (its
+per-gridpoint callbacks take seconds); the planner's force rows come from the batched
+``path_force_coefficients``. The planner's "default" row samples the force between check points
+(``sampled``), which is not part of the certified excess.
+
 Run: ``python benchmarks/bench_toppath.py``.
 """
 
 from __future__ import annotations
 
 import functools
+import time
 
 import _timing
 import numpy as np
@@ -32,8 +41,11 @@ import toppra.algorithm
 import toppra.constraint
 
 from planner import MotorLimits, SingularityMargin, time_optimal_along_path
+from planner.limits import Dynamics, LimitSet
 from planner.topp.toppath import discretisation_bound, solve_timing, solve_timing_adaptive
 from planner.trajectory.path import SplinePath
+from screwkin import PlatformInertia
+from screwkin.dynamics import motor_accelerations
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 
@@ -125,6 +137,74 @@ def run_case(name, model, poses, limits, margin, gridpoints=GRIDPOINTS):
         )
 
 
+def torque_solver(model, path, limits, inertia, grid):
+    """toppra with velocity, acceleration and JointTorqueConstraint limits (module docstring)."""
+    from toppra.constraint import DiscretizationType
+
+    def inv_dyn(q, qd, qdd):
+        k = int(np.argmin(np.linalg.norm(path.q_knots - q, axis=1)))
+        pose = model.forward_kinematics(q, path.poses[k])
+        Jx, Jq = (np.asarray(J, dtype=float) for J in model.jacobians(pose))
+        M = np.linalg.solve(Jq, Jx)
+        xi = np.linalg.solve(M, qd)
+        h = motor_accelerations(model, pose, xi, np.zeros(6))[1]
+        xid = np.linalg.solve(M, qdd - h)
+        return np.asarray(model.inverse_dynamics(pose, xi, xid, inertia)).reshape(-1)
+
+    spline = toppra.SplineInterpolator(path.s, path.q_knots)
+    constraints = [
+        toppra.constraint.JointVelocityConstraint(np.stack([-limits.velocity, limits.velocity], 1)),
+        toppra.constraint.JointAccelerationConstraint(
+            np.stack([-limits.acceleration, limits.acceleration], 1)
+        ),
+        toppra.constraint.JointTorqueConstraint(
+            inv_dyn,
+            np.stack([-limits.force, limits.force], 1),
+            np.zeros(6),
+            discretization_scheme=DiscretizationType.Interpolation,
+        ),
+    ]
+    return toppra.algorithm.TOPPRA(constraints, spline, gridpoints=grid, solver_wrapper="seidel")
+
+
+def run_force_case(name, model, poses, inertia, factor=1.3):
+    grid = np.linspace(0, 1, GRIDPOINTS)
+    path = SplinePath(model, poses)
+    static = np.abs(Dynamics(inertia).static(model, path.poses)).max()
+    limits = MotorLimits(velocity=0.5, acceleration=5.0, force=factor * static).bind(model)
+    t0 = time.perf_counter()
+    algo = torque_solver(model, path, limits, inertia, grid)
+    t_ref = toppra_duration(algo, grid)
+    ref_total = time.perf_counter() - t0
+    free = time_optimal_along_path(model, poses, MotorLimits(velocity=0.5, acceleration=5.0))
+    print(
+        f"\n{name}: {len(poses)} path poses, {GRIDPOINTS} gridpoints, force {limits.force[0]:.1f} N"
+    )
+    print(
+        f"  toppra (seidel, torque)  duration {t_ref:.6f} s   end to end (once) "
+        f"{1e3 * ref_total:9.1f} ms   (without the force limit {free.duration:.6f} s)"
+    )
+    dyn = Dynamics(inertia)
+    for label, kw in (
+        ("checks=0", dict(gridpoints=grid, interior_checks=0, tolerance=None)),
+        ("default", {}),
+    ):
+
+        def call(kw=kw):
+            return time_optimal_along_path(model, poses, limits, inertia=inertia, **kw)
+
+        traj = call()
+        total = _timing.median_time(call, number=1, repeats=5)
+        smp = traj.sample_at_rate(1000)
+        ex = LimitSet.build(model, limits, dynamics=dyn).excess(smp)
+        dense = max(v.max() for k, v in ex.items() if k.startswith("force"))
+        print(
+            f"  {'planner (' + label + ')':<24} duration {traj.duration:.6f} s   end to end "
+            f"{1e3 * total:9.1f} ms   ratio {traj.duration / t_ref:.6f} (<= 1.01)"
+        )
+        print(f"  {'':<24} knots {len(traj.timing.s)}   force excess at 1 kHz {100 * dense:.3f} %")
+
+
 def main():
     toppra.setup_logging("WARNING")
     tt = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
@@ -149,6 +229,12 @@ def main():
         MotorLimits(velocity=0.6, acceleration=1.0),
         None,
         gridpoints=30,
+    )
+    run_force_case(
+        "Tsai-Tahmasebi, loop with a 20 kg payload and force limits",
+        tt,
+        tt_path(30),
+        PlatformInertia.from_com(20.0, np.diag([0.05, 0.05, 0.08]), (0.0, 0.0, 0.03)),
     )
 
 
