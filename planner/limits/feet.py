@@ -9,15 +9,19 @@ A travel region keeps ``q_i`` inside a :class:`FootDisk` or a convex :class:`Foo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
 
 from screwkin.manipulators.base import PlanarFeet
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows, pair_norms2
+from .qp_rows import ConstantRows, LinearDampers, QPContext, QPRows, RadialDampers
 from .topp_rows import StageContext, StageRows, acceleration_rows, speed_rows
 
 __all__ = [
@@ -121,6 +125,18 @@ def inscribed_polygon(sides: int) -> tuple[np.ndarray, float]:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1), float(np.cos(np.pi / sides))
 
 
+def _polygon_rows(name: str, bound: np.ndarray, order: int, ctx: QPContext) -> ConstantRows:
+    """The inscribed polygon of every foot's disk ``|x_i| <= bound_i`` as constant rows
+    ``|n_k . x_i| <= bound_i cos(pi/K)`` on the foot's two axes."""
+    normals, cos = ctx.polygon
+    k = len(normals)
+    rows = np.zeros((len(bound) * k, ctx.n))
+    for i in range(len(bound)):
+        rows[i * k : (i + 1) * k, 2 * i : 2 * i + 2] = normals
+    labels = tuple(label(name, i) for i in range(len(bound)) for _ in range(k))
+    return ConstantRows(labels, rows, np.repeat(np.asarray(bound, dtype=float) * cos, k), order)
+
+
 def _feet(x: np.ndarray) -> np.ndarray:
     """``(N, 2 F)`` motor values as ``(N, F, 2)`` foot vectors."""
     return x.reshape(len(x), -1, 2)
@@ -151,9 +167,19 @@ class FootSpeed(_FootNorm):
         n = self._norms(sample.qdot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|qdot_i|^2 <= s_i^2`` at the moving knots (squared: smooth at rest)."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.qdot, "moving"))
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "moving", -np.inf, b2, "square")]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """``|q_i'|^2 x <= foot_speed_i^2`` for the foot vectors ``q_i'`` (exact)."""
         return speed_rows(self.name, ctx.pairs(ctx.dq), self.bound)
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ConstantRows, ...]:
+        """Tier 1: the inscribed ``K``-gon of each foot's speed disk, ``|n_k . u_i| <= V_i cos``."""
+        return (_polygon_rows(self.name, self.bound, 1, ctx),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,10 +193,21 @@ class FootAcceleration(_FootNorm):
         n = self._norms(sample.qddot)
         return {label(self.name, i): n[:, i] / b - 1 for i, b in enumerate(self.bound)}
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|qddot_i|^2 <= a_i^2`` at every knot."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.qddot, "every"))
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "every", -np.inf, b2, "square")]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """The disk ``|q_i' u + q_i'' x| <= foot_acceleration_i`` replaced by its inscribed
         polygon (:func:`inscribed_polygon` with ``ctx.polygon_sides``): conservative."""
         return acceleration_rows(self.name, ctx, ctx.pairs(ctx.dq), ctx.pairs(ctx.ddq), self.bound)
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ConstantRows, ...]:
+        """Tier 1: the inscribed ``K``-gon of each foot's acceleration disk,
+        ``|n_k . (u_i - u_prev,i)| <= A_i cos(pi/K) dt``."""
+        return (_polygon_rows(self.name, self.bound, 2, ctx),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,6 +242,82 @@ class FootRegions(Limit):
                 )
         return out
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """Per foot at the free knots: a disk as ``|q_i - c|^2 / r^2 <= 1`` (tightened as a
+        squared radius), a polygon as ``A q_i - b <= 0`` (tightened by edge offsets of
+        :data:`EDGE_SCALE`)."""
+        q = ctx.at(ctx.q, "free")
+        out = []
+        for i, region in enumerate(self.regions):
+            xy = q[2 * i : 2 * i + 2, :]
+            lab = label(self.name, i)
+            if isinstance(region, FootDisk):
+                cx, cy = (float(v) for v in region.center)
+                r = float(region.radius)
+                expr = ((xy[0, :] - cx) ** 2 + (xy[1, :] - cy) ** 2) / r**2
+                key: tuple = ("disk", cx, cy, r)
+                out.append(
+                    KnotRows(self.name, (lab,), expr, "free", -np.inf, 1.0, "square", key=key)
+                )
+            else:
+                n = len(region.b)
+                expr = ca.mtimes(ca.DM(region.A), xy) - ca.repmat(ca.DM(region.b), 1, xy.shape[1])
+                key = ("polygon", *map(float, region.A.reshape(-1)), *map(float, region.b))
+                out.append(
+                    KnotRows(
+                        self.name, (lab,) * n, expr, "free", -np.inf, 0.0, "offset", EDGE_SCALE, key
+                    )
+                )
+        return out
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the regions are path limits, checked along the path."""
         return StageRows.along_path()
+
+    def qp_rows(self, ctx: QPContext) -> tuple[QPRows, ...]:
+        """Tier-2 dampers on the foot's rest position ``X_i``.
+
+        A polygon gives one :class:`LinearDampers` row per edge, ``n_e . u_i <=
+        beta(b_e - n_e . X_i)``, braking at the deceleration available along ``n_e``. A disk of
+        radius ``r`` gives one :class:`RadialDampers` row ``n . u_i <= beta(r' - |X_i - c|)``
+        with ``r' = sqrt(r^2 - (dt V)^2)`` (at least ``r / 2``; ``V`` the foot's largest speed),
+        shrunk so that the tangential step of one tick cannot carry the foot out; it brakes at
+        the deceleration available in any direction.
+        """
+        n, dt = ctx.n, ctx.dt
+        e_rows, e_labels, e_off, e_dec = [], [], [], []
+        d_labels, d_axes, d_center, d_radius, d_dec = [], [], [], [], []
+        for i, region in enumerate(self.regions):
+            lab = label(self.name, i)
+            if isinstance(region, FootPolygon):
+                for e in range(len(region.b)):
+                    row = np.zeros(n)
+                    row[2 * i : 2 * i + 2] = region.A[e]
+                    e_rows.append(row)
+                    e_labels.append(lab)
+                    e_off.append(float(region.b[e]))
+                    e_dec.append(ctx.pair_brake(i, region.A[e]))
+            else:
+                r = float(region.radius)
+                shrink = (dt * ctx.pair_speed(i)) ** 2
+                d_labels.append(lab)
+                d_axes.append((2 * i, 2 * i + 1))
+                d_center.append(np.asarray(region.center, dtype=float))
+                d_radius.append(math.sqrt(max(r * r - shrink, 0.25 * r * r)))
+                d_dec.append(ctx.pair_brake(i))
+        out: list[QPRows] = []
+        if e_rows:
+            out.append(
+                LinearDampers(tuple(e_labels), np.array(e_rows), np.array(e_off), np.array(e_dec))
+            )
+        if d_labels:
+            out.append(
+                RadialDampers(
+                    tuple(d_labels),
+                    np.array(d_axes, dtype=np.int64),
+                    np.array(d_center),
+                    np.array(d_radius),
+                    np.array(d_dec),
+                )
+            )
+        return tuple(out)

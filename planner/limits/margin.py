@@ -15,6 +15,8 @@ import numpy as np
 
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
+from .nlp_rows import KnotContext, KnotRows
+from .qp_rows import MarginBarriers, QPContext
 from .topp_rows import StageContext, StageRows
 
 __all__ = ["ForwardMargin", "InverseMargin", "SingularityMargin"]
@@ -81,9 +83,23 @@ class InverseMargin(Limit):
             if v < self.bound - 1e-9
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m_i - mu_inv >= 0`` at the free knots (``mu_inv >= bound``, a decision variable
+        that the margin objective raises); tightened as a margin of :attr:`bound`."""
+        m = ctx.at(ctx.inverse_margins, "free")
+        expr = m - ctx.mu[0]
+        labels = self.labels(ctx.model)
+        return [KnotRows(self.name, labels, expr, "free", 0.0, np.inf, "margin", self.bound)]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: a margin is a path limit, checked along the path."""
         return StageRows.along_path()
+
+    def qp_rows(self, ctx: QPContext) -> tuple[MarginBarriers, ...]:
+        """Tier-2 linearised barriers ``G_i M u >= -gamma (m_i - bound) / dt``, one per limb."""
+        k = int(ctx.model.n_limbs)
+        labels = self.labels(ctx.model)
+        return (MarginBarriers(labels, np.arange(k, dtype=np.int64), np.full(k, self.bound)),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +125,17 @@ class ForwardMargin(Limit):
             )
         ]
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``m - mu_fwd >= 0`` at the free knots (see :meth:`InverseMargin.knot_rows`)."""
+        expr = ctx.at(ctx.forward_margin, "free") - ctx.mu[1]
+        return [KnotRows(self.name, (self.name,), expr, "free", 0.0, np.inf, "margin", self.bound)]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: a margin is a path limit, checked along the path."""
         return StageRows.along_path()
+
+    def qp_rows(self, ctx: QPContext) -> tuple[MarginBarriers, ...]:
+        """Tier-2 linearised barrier ``G_f M u >= -gamma (m_f - bound) / dt``."""
+        k = int(ctx.model.n_limbs)
+        index = np.array([k], dtype=np.int64)
+        return (MarginBarriers((self.name,), index, np.array([self.bound])),)
