@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..limits import Limit, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits import Dynamics, Limit, LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 
 __all__ = ["LimitCheck", "check_trajectory"]
 
@@ -74,6 +74,7 @@ def check_trajectory(
     *,
     sample: Any = None,
     extra: Sequence[Limit] = (),
+    dynamics: Dynamics | None = None,
 ) -> LimitCheck:
     """Sample ``trajectory`` at ``rate`` Hz and measure every limit's relative excess.
 
@@ -93,6 +94,9 @@ def check_trajectory(
     extra
         Further :class:`~planner.limits.Limit` objects to check (e.g. the planner's model rows,
         :mod:`planner.trajopt.model_rows`).
+    dynamics
+        The platform's mass properties and gravity (:class:`~planner.limits.Dynamics`), needed
+        when ``limits`` hold motor forces.
 
     Returns
     -------
@@ -108,7 +112,9 @@ def check_trajectory(
         return done
     smp = trajectory.sample_at_rate(rate) if sample is None else sample
     t = smp.times
-    cols = LimitSet.build(trajectory.model, limits, margin, bounds, extra=extra).excess(smp)
+    cols = LimitSet.build(
+        trajectory.model, limits, margin, bounds, extra=extra, dynamics=dynamics
+    ).excess(smp)
     stacked = np.stack(list(cols.values()), axis=1) if cols else np.zeros((len(t), 0))
     worst = stacked.max(axis=1) if cols else np.full(len(t), -np.inf)
     families = {k: float(v.max()) for k, v in cols.items()}
