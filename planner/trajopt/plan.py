@@ -36,6 +36,8 @@ manifold rows).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +61,7 @@ from .problem import (
     state_problem,
     uniform_fractions,
 )
+from .starts import bang_bang_bound, rest_to_rest, straight_lines, timed_guess
 from .stats import PlannedTrajectory, PlanStats
 from .transcription import GridStructure, NLPSolution, Transcription, transcription
 
@@ -152,14 +155,176 @@ def plan_trajectory(
     )
     check_fixed_poses(problem)
     specs = problem.rows()
-    items = problem.limit_set.items
     structure = grid_structure(problem, options, initial_knots(knots, problem.n_phases), specs)
     fractions = uniform_fractions(structure)
-    tr = transcription(model, structure, items)
+    tr = transcription(model, structure, problem.limit_set.items)
     build_time = tr.take_build_time()
     x0, lam = initial_point(tr, problem, fractions, warm_start)
-    iterations, solve_time, refinements = 0, 0.0, 0
-    warm_started = lam is not None
+    first = "warm_start" if warm_start is not None else "min_jerk"
+    grid = (tr, structure, fractions)
+    outcomes: list[_Outcome] = []
+    failures: list[_StartFailedError] = []
+
+    def attempt(name: str, x: np.ndarray, multipliers: Any, opts: PlanOptions) -> None:
+        try:
+            outcomes.append(_run(problem, opts, specs, grid, x, multipliers, name))
+        except _StartFailedError as exc:
+            failures.append(exc)
+
+    attempt(first, x0, lam, options)
+    lines = []
+    if options.line_starts and warm_start is None and rest_to_rest(problem):
+        lines = straight_lines(problem, options.check_tolerance)
+    best_line = min((line.duration for line in lines), default=np.inf)
+    slack = 1.0 + options.regularisation
+    if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
+        for line in sorted(lines, key=lambda item: item.duration):
+            attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
+    if not outcomes:
+        # Retry before claiming infeasibility: more iterations and a gradient-based scaling,
+        # from the first guess and from the same guess slowed down (more room for the rates).
+        retry = replace(
+            options,
+            ipopt={
+                "max_iter": 3000,
+                "nlp_scaling_method": "gradient-based",
+                "bound_relax_factor": 1e-9,
+                **options.ipopt,
+            },
+        )
+        attempt(f"{first}_retry", x0, None, retry)
+        if not outcomes:
+            attempt("slowed_retry", _slowed(tr, x0, 2.0), None, retry)
+    if not outcomes:
+        raise _failure_error(failures)
+    best = min(outcomes, key=lambda o: o.traj.duration if problem.weights[0] > 0 else 0.0)
+    bound = bang_bang_bound(problem) if problem.duration is None else None
+    return best.result(
+        problem,
+        options,
+        build_time + sum(o.build_time for o in outcomes),
+        sum(o.iterations for o in outcomes) + sum(f.iterations for f in failures),
+        sum(o.solve_time for o in outcomes) + sum(f.solve_time for f in failures),
+        lam is not None and best.start == first,
+        bound,
+        {line.name: line.duration for line in lines},
+        [o.start for o in outcomes] + [f.start for f in failures],
+    )
+
+
+class _StartFailedError(Exception):
+    """One start that ended without a solution (carried to the error if every start fails)."""
+
+    def __init__(
+        self,
+        start: str,
+        status: str,
+        labels: list[str],
+        shown: bool,
+        message: str,
+        iterations: int,
+        solve_time: float,
+    ) -> None:
+        super().__init__(message)
+        self.start, self.status, self.labels, self.shown = start, status, labels, shown
+        self.message, self.iterations, self.solve_time = message, iterations, solve_time
+
+
+#: IPOPT statuses that show (locally) that the knot problem has no feasible point.
+_INFEASIBLE = ("Infeasible_Problem_Detected",)
+
+
+def _failure_error(failures: list[_StartFailedError]) -> InfeasibleProblemError:
+    """The error after every start failed: infeasibility only when a solve showed it."""
+    shown = [f for f in failures if f.shown]
+    f = shown[0] if shown else failures[0]
+    tried = ", ".join(x.start for x in failures)
+    if shown:
+        return InfeasibleProblemError(f.status, f.labels, f"{f.message} (starts tried: {tried})")
+    return InfeasibleProblemError(
+        f.status,
+        f.labels,
+        f"the solver failed to converge from every start ({tried}; last status "
+        f"{failures[-1].status!r}); this does not show that no trajectory holds every limit",
+    )
+
+
+def _slowed(tr: Transcription, x0: np.ndarray, k: float) -> np.ndarray:
+    """``x0`` timed ``k`` times slower (twists / k, twist rates / k^2, durations * k)."""
+    states, durations, mu = tr.unpack(x0)
+    states = states.copy()
+    states[:, 6:12] /= k
+    states[:, 12:18] /= k**2
+    return tr.pack(states, durations * k, mu)
+
+
+@dataclass
+class _Outcome:
+    """One start's final (refined, stretched) trajectory and its bookkeeping."""
+
+    start: str
+    traj: KnotTrajectory
+    check: LimitCheck
+    sol: NLPSolution
+    tr: Transcription
+    structure: GridStructure
+    fractions: np.ndarray
+    nlp_bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    iterations: int
+    solve_time: float
+    build_time: float
+    refinements: int
+    time_scale: float
+
+    def result(
+        self,
+        problem: TrajectoryProblem,
+        options: PlanOptions,
+        build_time: float,
+        iterations: int,
+        solve_time: float,
+        warm_started: bool,
+        bound: float | None,
+        lines: dict[str, float],
+        starts: list[str],
+    ) -> PlannedTrajectory:
+        active, where = refine.binding(self.tr, self.sol, self.nlp_bounds, options, violated=False)
+        stats = PlanStats(
+            status=self.sol.status,
+            iterations=iterations,
+            solve_time=solve_time,
+            build_time=build_time,
+            n_knots=self.structure.n_knots,
+            refinements=self.refinements,
+            active_constraints=tuple(active),
+            active_knots=where,
+            objective=self.sol.objective,
+            warm_started=warm_started,
+            check=self.check,
+            time_scale=self.time_scale,
+            start=self.start,
+            starts=tuple(starts),
+            bound=bound,
+            bound_ratio=None if bound is None else self.traj.duration / bound,
+            line_durations=lines,
+        )
+        return PlannedTrajectory(
+            self.traj, stats, problem, (self.structure, self.fractions, self.sol)
+        )
+
+
+def _run(
+    problem: TrajectoryProblem,
+    options: PlanOptions,
+    specs: list[Any],
+    grid: tuple[Transcription, GridStructure, np.ndarray],
+    x0: np.ndarray,
+    lam: tuple[np.ndarray, np.ndarray] | None,
+    start: str,
+) -> _Outcome:
+    """Solve, refine and stretch from one initial point (raises :class:`_StartFailedError`)."""
+    tr, structure, fractions = grid
+    iterations, solve_time, refinements, build_time = 0, 0.0, 0, 0.0
     backoff: refine.Backoff = {}
     rounds_on_grid, splits = 0, 0
     last: tuple[KnotTrajectory, LimitCheck, Transcription] | None = None
@@ -186,13 +351,17 @@ def plan_trajectory(
                 refinements += 1
                 continue
             broken = [] if last is None else last[1].broken
-            raise InfeasibleProblemError(
+            raise _StartFailedError(
+                start,
                 sol.status,
                 [*broken, *refine.binding(tr, sol, nlp_bounds, options, violated=True)],
+                sol.status in _INFEASIBLE,
                 "no trajectory holds every limit at the knots"
                 if last is None
                 else "no trajectory holds every limit at the knots once the limits broken "
                 "between knots are tightened",
+                iterations,
+                solve_time,
             )
         traj = _trajectory(tr, problem, fractions, sol)
         check = refine.verify(traj, problem, options)
@@ -219,28 +388,31 @@ def plan_trajectory(
         if time_scale > 1.0:
             check = refine.verify(traj, problem, options)
     if not check.ok and options.strict:
-        raise InfeasibleProblemError(
+        raise _StartFailedError(
+            start,
             "limits_broken_between_knots",
             check.broken,
+            False,
             f"the solution breaks limits between knots after {refinements} refinements "
             f"({splits} grid splits)",
+            iterations,
+            solve_time,
         )
-    active, where = refine.binding(tr, sol, nlp_bounds, options, violated=False)
-    stats = PlanStats(
-        status=sol.status,
-        iterations=iterations,
-        solve_time=solve_time,
-        build_time=build_time,
-        n_knots=structure.n_knots,
-        refinements=refinements,
-        active_constraints=tuple(active),
-        active_knots=where,
-        objective=sol.objective,
-        warm_started=warm_started,
-        check=check,
-        time_scale=time_scale,
+    return _Outcome(
+        start,
+        traj,
+        check,
+        sol,
+        tr,
+        structure,
+        fractions,
+        nlp_bounds,
+        iterations,
+        solve_time,
+        build_time,
+        refinements,
+        time_scale,
     )
-    return PlannedTrajectory(traj, stats, problem, (structure, fractions, sol))
 
 
 def _may_split(options: PlanOptions, splits: int) -> bool:

@@ -92,6 +92,12 @@ class PlanOptions:
         rounding.
     ipopt
         Extra IPOPT options (names without the ``ipopt.`` prefix).
+    line_starts
+        For a rest-to-rest phase (no waypoints, free duration, no warm start): time the straight
+        pose path and the straight motor-space line by TOPP (:mod:`planner.trajopt.starts`) and,
+        when the plan from the min-jerk guess is slower than the faster of them by more than
+        ``regularisation`` (relative; the shift of the regularised optimum), solve again from
+        each of them and keep the fastest plan.
     """
 
     hessian: str = "exact"
@@ -107,6 +113,7 @@ class PlanOptions:
     strict: bool = True
     compiled: bool = True
     ipopt: Mapping[str, Any] = field(default_factory=dict)
+    line_starts: bool = True
 
     def __post_init__(self) -> None:
         if self.hessian not in ("exact", "limited-memory"):

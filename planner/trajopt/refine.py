@@ -240,24 +240,64 @@ def carry_backoff(
     return out
 
 
+def _rate_excess_bound(
+    series: np.ndarray, times: np.ndarray, knot_times: np.ndarray, at_knots: np.ndarray
+) -> float:
+    """An upper bound on the excess ``e(t)`` of one limit over the whole trajectory.
+
+    Between knots a Hermite segment is a polynomial, so ``e`` is smooth there and rises at most
+    ``max |e''| dt^2 / 8`` above the larger of two neighbouring samples; ``max |e''| dt^2`` is
+    taken per segment as its largest second difference of samples inside that segment. At
+    a knot the twist rate's slope may jump (a bang-bang motor profile has its corners there),
+    so a second difference across a knot measures the corner, not the curvature: the value at
+    the knot itself (``at_knots``) bounds that sample interval instead. The bound of a segment
+    is its largest value (samples and its two knots) plus its curvature term.
+    """
+    seg = np.clip(np.searchsorted(knot_times, times, side="right") - 1, 0, len(knot_times) - 2)
+    n_seg = len(knot_times) - 1
+    d2 = np.abs(np.diff(series, 2))
+    inside = seg[:-2] == seg[2:]
+    curv = np.zeros(n_seg)
+    have = np.zeros(n_seg, dtype=bool)
+    np.maximum.at(curv, seg[1:-1][inside], d2[inside])
+    have[seg[1:-1][inside]] = True
+    if not have.all():
+        # A segment with fewer than three samples: the largest curvature of any segment.
+        curv[~have] = d2.max(initial=0.0)
+    top = np.full(n_seg, -np.inf)
+    np.maximum.at(top, seg, series)
+    top = np.maximum(top, np.maximum(at_knots[:-1], at_knots[1:]))
+    return float(np.max(top + curv / 8))
+
+
 def stretch_to_rate_limits(
     traj: KnotTrajectory, check: LimitCheck, limit_set: LimitSet
 ) -> tuple[KnotTrajectory, float]:
     """The same path timed ``k`` times slower, with ``k`` the least that clears every rate limit.
 
     A limit of rate order ``r`` (:meth:`planner.limits.LimitSet.rate_order`) whose relative
-    excess can reach ``e`` needs ``k^r >= 1 + e``. ``e`` is the largest sampled excess plus the
-    chord bound ``max|Delta^2 e_i| / 8`` on how much a smooth function can rise between samples
-    (its second difference over one sample step), so the limit holds between the samples too.
+    excess can reach ``e`` needs ``k^r >= 1 + e``. ``e`` bounds the excess everywhere
+    (:func:`_rate_excess_bound`: per segment between knots the largest sampled or knot value
+    plus the chord bound of the segment's own curvature), so the limit holds between the
+    samples too; corners of the profile at the knots (bang-bang motor accelerations) are
+    measured at the knots, not charged as curvature.
     The knot times scale by ``k``, twists by ``1/k`` and twist rates by ``1/k^2``; the Hermite
     segments are written in normalised time, so the path is unchanged point for point.
     """
     k = 1.0
-    for lab, series in check.excess.items():
+    kt = traj.knot_times
+    rated = [
+        lab
+        for lab, series in check.excess.items()
+        if limit_set.rate_order(lab) is not None and len(series) >= 3
+    ]
+    if not rated:
+        return traj, 1.0
+    knot_excess = limit_set.excess(traj.sample(kt))
+    for lab in rated:
         order = limit_set.rate_order(lab)
-        if order is None or len(series) < 3:
-            continue
-        e = float(series.max()) + float(np.abs(np.diff(series, 2)).max()) / 8
+        assert order is not None
+        e = _rate_excess_bound(check.excess[lab], check.times, kt, knot_excess[lab])
         if e > 0:
             k = max(k, (1.0 + e) ** (1.0 / order))
     if k == 1.0:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..trajectory.result import KnotTrajectory
@@ -45,6 +45,23 @@ class PlanStats:
     time_scale
         Factor ``k >= 1`` by which the solved timing was stretched so that every rate limit
         holds exactly between knots (``1.0`` when none was exceeded).
+    start
+        The initial guess the returned plan came from: ``"min_jerk"`` (straight min-jerk
+        segments), ``"warm_start"``, ``"pose_line"`` / ``"motor_line"`` (TOPP's timing of the
+        straight pose path / motor-space line, :mod:`planner.trajopt.starts`), or one of the
+        retries after failed solves (``"min_jerk_retry"``, ``"slowed_retry"``).
+    starts
+        Every start tried, in order.
+    bound
+        The bang-bang bound ``max_j T_j`` of a rest-to-rest phase (s,
+        :func:`~planner.trajopt.starts.bang_bang_bound`; no plan is faster), ``None`` with
+        waypoints or a fixed duration.
+    bound_ratio
+        ``duration / bound`` (``>= 1``; 1 is the optimum where the motor-space line keeps
+        every path limit).
+    line_durations
+        Durations of the TOPP-timed straight lines that keep every path limit, by name
+        (s; empty when they were not computed: waypoints, a warm start, a jerk limit).
     """
 
     status: str
@@ -59,6 +76,11 @@ class PlanStats:
     warm_started: bool
     check: LimitCheck
     time_scale: float = 1.0
+    start: str = "min_jerk"
+    starts: tuple[str, ...] = ()
+    bound: float | None = None
+    bound_ratio: float | None = None
+    line_durations: Mapping[str, float] = field(default_factory=dict)
 
 
 class PlannedTrajectory(KnotTrajectory):

@@ -1,0 +1,172 @@
+"""Reference motions of a rest-to-rest problem: the bang-bang bound and the timed straight lines.
+
+For one phase from rest to rest under per-motor velocity ``v_j`` and acceleration ``a_j``
+limits no motion can move motor ``j`` by ``dq_j`` faster than its bang-bang time
+
+.. math::
+
+    T_j = 2\\sqrt{|dq_j| / a_j} \\ \\text{if}\\ |dq_j| \\le v_j^2 / a_j,
+    \\qquad T_j = |dq_j| / v_j + v_j / a_j \\ \\text{otherwise},
+
+so ``max_j T_j`` (:func:`bang_bang_bound`) is a lower bound on the duration of every plan, and
+it is attained by the straight line in motor space timed by its slowest motor whenever that
+line keeps every path limit (margins, travel, reach, platform bounds).
+
+:func:`straight_lines` times two paths between the same poses with
+:func:`~planner.topp.time_optimal_along_path` (TOPP): the straight pose path (linear position,
+geodesic orientation) and the straight motor-space line (poses by forward kinematics along
+``q(s) = q_0 + s (q_1 - q_0)``, each solve started from the previous pose). Those that keep
+every path limit serve as initial guesses of the NLP (:func:`timed_guess`) and as the yardstick
+a plan must not be slower than.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from screwkin.errors import ScrewkinError
+from screwkin.pose import Pose, exp_so3, log_so3
+
+from ..errors import PlannerError
+from ..topp import time_optimal_along_path
+from ..trajectory.path import stack_poses
+from ..trajectory.result import Trajectory
+from .model_rows import ManifoldConstraint, Reach
+from .problem import TrajectoryProblem
+from .transcription import Transcription
+
+__all__ = ["TimedLine", "bang_bang_bound", "straight_lines", "timed_guess"]
+
+#: Path samples of the straight lines (uniform in ``s``).
+LINE_SAMPLES = 101
+
+
+@dataclass(frozen=True)
+class TimedLine:
+    """A straight path between the start and the goal, timed by TOPP.
+
+    Attributes
+    ----------
+    name
+        ``"pose_line"`` (straight in SE(3)) or ``"motor_line"`` (straight in motor space).
+    trajectory
+        The TOPP-timed :class:`~planner.trajectory.result.PathTrajectory`.
+    """
+
+    name: str
+    trajectory: Trajectory
+
+    @property
+    def duration(self) -> float:
+        """Duration of the timed line, s."""
+        return self.trajectory.duration
+
+
+def rest_to_rest(problem: TrajectoryProblem) -> bool:
+    """One phase, free duration, a time objective: the case the bound and the lines serve."""
+    return problem.n_phases == 1 and problem.duration is None and problem.weights[0] > 0
+
+
+def bang_bang_bound(problem: TrajectoryProblem) -> float | None:
+    """``max_j T_j`` (s) of a single rest-to-rest phase, or ``None`` with waypoints."""
+    if problem.n_phases != 1:
+        return None
+    model, lim = problem.model, problem.limits
+    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
+    q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
+    d = np.abs(q1 - q0)
+    v, a = np.asarray(lim.velocity, dtype=float), np.asarray(lim.acceleration, dtype=float)
+    T = np.where(d <= v**2 / a, 2.0 * np.sqrt(d / a), d / v + v / a)
+    return float(T.max())
+
+
+def pose_line(a: Pose, b: Pose, n: int = LINE_SAMPLES) -> Pose:
+    """``n`` poses of the straight pose path ``a -> b`` (linear position, geodesic rotation)."""
+    s = np.linspace(0.0, 1.0, n)
+    d = log_so3(b.rotation @ a.rotation.T)
+    return Pose(
+        a.position + s[:, None] * (b.position - a.position), exp_so3(s[:, None] * d) @ a.rotation
+    )
+
+
+def motor_line(problem: TrajectoryProblem, n: int = LINE_SAMPLES) -> Pose:
+    """``n`` poses along the straight motor-space line, by forward kinematics from the start.
+
+    Raises
+    ------
+    ScrewkinError
+        When the forward kinematics fails along the line or does not end at the goal (the
+        line leaves the start's assembly mode).
+    """
+    model = problem.model
+    a, b = problem.poses
+    q0 = np.asarray(model.inverse_kinematics(a), dtype=float).reshape(-1)
+    q1 = np.asarray(model.inverse_kinematics(b), dtype=float).reshape(-1)
+    poses = [a]
+    for s in np.linspace(0.0, 1.0, n)[1:-1]:
+        poses.append(model.forward_kinematics(q0 + s * (q1 - q0), poses[-1]))
+    end = model.forward_kinematics(q1, poses[-1])
+    if not (
+        np.allclose(end.position, b.position, atol=1e-7)
+        and np.allclose(end.rotation, b.rotation, atol=1e-7)
+    ):
+        raise ScrewkinError("the motor-space line does not end at the goal pose")
+    poses.append(b)
+    return stack_poses(poses)
+
+
+def straight_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[TimedLine]:
+    """The TOPP-timed straight pose path and motor-space line that keep every path limit.
+
+    A line on which a path limit breaks (TOPP raises, or the model's own rows -- reach, a
+    lower-mobility robot's constraints -- exceed ``tolerance`` at 1 kHz), the forward kinematics
+    fails, or a limit TOPP cannot hold (a jerk limit) is left out; the list may be empty.
+    """
+    if problem.n_phases != 1 or problem.limits.jerk is not None:
+        return []
+    out = []
+    for name in ("pose_line", "motor_line"):
+        try:
+            path = pose_line(*problem.poses) if name == "pose_line" else motor_line(problem)
+            timed = time_optimal_along_path(
+                problem.model, path, problem.limits, problem.margin, bounds=problem.bounds
+            )
+        except (PlannerError, ScrewkinError, ValueError):
+            continue
+        extra = [i for i in problem.limit_set.items if isinstance(i, (Reach, ManifoldConstraint))]
+        if extra:
+            sample = timed.sample_at_rate(1000.0)
+            cols = [v for i in extra for v in i.excess(problem.model, sample).values()]
+            if any(float(v.max()) > tolerance for v in cols):
+                continue
+        out.append(TimedLine(name, timed))
+    return out
+
+
+def timed_guess(
+    tr: Transcription, problem: TrajectoryProblem, fractions: np.ndarray, traj: Trajectory
+) -> np.ndarray:
+    """The NLP's initial point from a timed trajectory of one phase (its own duration).
+
+    Poses and twists are sampled at the knot times of the grid; the twist rates are central
+    differences of the twist (``1e-5`` of the duration).
+    """
+    T = traj.duration
+    tau = np.concatenate([[0.0], np.cumsum(fractions)])
+    tau[-1] = 1.0
+    t = T * tau
+    poses = traj.pose_at(t)
+    twists = traj.twist_at(t)
+    dt = 1e-5 * T
+    plus = traj.twist_at(np.clip(t + dt, 0.0, T))
+    minus = traj.twist_at(np.clip(t - dt, 0.0, T))
+    span = np.clip(t + dt, 0.0, T) - np.clip(t - dt, 0.0, T)
+    states = np.zeros((tr.structure.n_knots, 18))
+    states[:, 0:3] = poses.position
+    states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
+    states[:, 6:12] = twists
+    states[:, 12:18] = (plus - minus) / span[:, None]
+    mu = np.array([problem.margin.inverse, problem.margin.forward])
+    return tr.pack(states, np.array([T]), mu)
