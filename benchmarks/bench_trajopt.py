@@ -8,7 +8,11 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
 * cold solve at 50 knots (NLP built and cached beforehand; median of repeats) against the
   300 ms target, and warm replanning to a goal moved by 5 mm against the 50 ms target;
 * the duration ratio to `time_optimal_along_path` on the straight path between the same poses;
-* solve time against knots (25, 50, 100, 200), with the NLP construction time per grid.
+* solve time against knots (25, 50, 100, 200), with the NLP construction time per grid;
+* for rest-to-rest cases under |qdot| <= 0.5 m/s, |qddot| <= 2 m/s^2 (the issue's lift-and-tilt
+  and cross-over, and this benchmark's own start and goal), the planned duration over the
+  bang-bang bound max_j T_j, over TOPP on the straight pose path and over TOPP on the
+  motor-space line, the start that won, and cold and warm (goal moved by 5 mm) solve times.
 
 Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]
 [--interpreted]`` (``--interpreted``: CasADi's virtual machine, as on a machine without a C
@@ -58,6 +62,45 @@ def straight(n: int = 100) -> Pose:
         START.position + s[:, None] * (GOAL.position - START.position),
         exp_so3(s[:, None] * d) @ START.rotation,
     )
+
+
+CASES = {
+    "lift_and_tilt": (
+        Pose.from_rotvec(np.array([0.0, 0.0, 0.17]), np.zeros(3)),
+        Pose.from_rotvec(np.array([0.03, -0.02, 0.21]), np.array([0.15, -0.1, 0.3])),
+    ),
+    "cross_over": (
+        Pose.from_rotvec(np.array([-0.04, 0.03, 0.2]), np.array([0.1, 0.1, -0.3])),
+        Pose.from_rotvec(np.array([0.04, -0.03, 0.19]), np.array([-0.1, -0.05, 0.3])),
+    ),
+    "bench_goal": (START, GOAL),
+}
+
+
+def optimum_table(options: PlanOptions, knots: int = 50) -> None:
+    limits = MotorLimits(velocity=0.5, acceleration=2.0)
+    print()
+    print(f"rest-to-rest at {knots} knots, |qdot| <= 0.5 m/s, |qddot| <= 2 m/s^2:")
+    print(
+        f"{'case':>14} {'T s':>8} {'T/bound':>8} {'T/pose':>8} {'T/motor':>8} {'start':>11} "
+        f"{'cold ms':>8} {'wall ms':>8} {'warm ms':>8}"
+    )
+    for name, (a, b) in CASES.items():
+        t0 = time.perf_counter()
+        cold = plan_trajectory(MODEL, a, b, limits, MARGIN, knots=knots, options=options)
+        wall = time.perf_counter() - t0
+        moved = Pose(b.position + np.array([0.005, 0.0, 0.0]), b.rotation)
+        warm = plan_trajectory(
+            MODEL, a, moved, limits, MARGIN, knots=knots, options=options, warm_start=cold
+        )
+        lines = cold.stats.line_durations
+        ratio = {k: cold.duration / v for k, v in lines.items()}
+        print(
+            f"{name:>14} {cold.duration:>8.4f} {cold.stats.bound_ratio:>8.4f} "
+            f"{ratio.get('pose_line', np.nan):>8.4f} {ratio.get('motor_line', np.nan):>8.4f} "
+            f"{cold.stats.start:>11} {1e3 * cold.stats.solve_time:>8.1f} {1e3 * wall:>8.1f} "
+            f"{1e3 * warm.stats.solve_time:>8.1f}"
+        )
 
 
 def main() -> None:
@@ -110,6 +153,7 @@ def main() -> None:
     if 50 in results:
         print()
         print("targets at 50 knots: cold solve <= 300 ms, warm replanning <= 50 ms (see table)")
+    optimum_table(options)
 
 
 if __name__ == "__main__":
