@@ -27,7 +27,7 @@ from planner import (
 from planner.errors import InvalidArgumentError, UnsupportedLimitError
 from planner.topp import solve
 from planner.topp._core import backward_pass
-from planner.topp.toppath import discretisation_bound, stage_constraints
+from planner.topp.toppath import MAX_GRIDPOINTS, discretisation_bound, stage_constraints
 from planner.trajectory.path import SplinePath
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
@@ -285,8 +285,27 @@ def test_bad_tolerance():
     for bad in (0.0, -0.01, float("nan"), float("inf"), "1%", True):
         with pytest.raises(InvalidArgumentError, match="tolerance"):
             time_optimal_along_path(ToyLegs(), poses, limits, tolerance=bad)
-    with pytest.raises(InvalidArgumentError, match=r"tolerance.*gridpoints|check intervals"):
-        time_optimal_along_path(ToyLegs(), poses, limits, tolerance=1e-12)
+
+
+
+def test_unreachable_tolerance_returns_the_timing_with_the_bound_it_reached():
+    """A tolerance beyond MAX_GRIDPOINTS: the timing comes back certified to the bound reached
+    (recomputed independently), holding the limits at its knots, with a warning."""
+    poses, limits = toy_path(), MotorLimits(0.2, 1.5)
+    traj = time_optimal_along_path(ToyLegs(), poses, limits, tolerance=1e-12)
+    cert = traj.certificate
+    assert not cert.met and cert.tolerance == 1e-12
+    assert cert.excess > 1e-12
+    assert "certified to within" in traj.warning and "1e-12" in traj.warning
+    assert cert.check_intervals == len(traj.timing.s) - 1 <= MAX_GRIDPOINTS
+    again = discretisation_bound(traj.path, limits, traj.timing)
+    assert again.excess == pytest.approx(cert.excess, rel=1e-9)
+    smp = traj.sample(traj.knot_times)
+    assert np.abs(smp.qdot / limits.velocity).max() <= 1 + 1e-6
+    reached = time_optimal_along_path(ToyLegs(), poses, limits, tolerance=0.01)
+    assert reached.certificate.met and reached.warning == ""
+    assert reached.certificate.excess <= 0.01
+    assert traj.duration == pytest.approx(reached.duration, rel=1e-2)
 
 
 # --------------------------------------------------------------------------- closed form

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InfeasibleProblemError, InvalidArgumentError
+from ..errors import InfeasibleProblemError
 from ..limits import LimitSet, MotorLimits
 from ..trajectory.path import PathTiming, SplinePath
 from ._core import backward_pass, forward_pass
@@ -118,10 +118,19 @@ def solve_timing_adaptive(
     every split point, and its bound is that of ``interior_checks`` checks per knot interval.
     With ``tolerance=None`` solves once.
 
+    When the tolerance would need more than :data:`MAX_GRIDPOINTS` check intervals (or more
+    than the refinement rounds allow), the last timing is returned with the bound it reached:
+    the caller sees the shortfall as ``bound.excess > tolerance`` (a valid timing of the given
+    grid's problem, certified only to within ``bound.excess``).
+
+    Returns
+    -------
+    timing, bound
+        The timing and its :class:`DiscretisationBound` (``interior_checks`` checks per knot
+        interval).
+
     Raises
     ------
-    InvalidArgumentError
-        When the tolerance would need more than :data:`MAX_GRIDPOINTS` check intervals.
     InfeasibleProblemError
         As :func:`solve_timing`.
     """
@@ -144,9 +153,4 @@ def solve_timing_adaptive(
         if more.sum() + 1 > MAX_GRIDPOINTS:
             break
         splits = more
-    raise InvalidArgumentError(
-        "tolerance",
-        f"holding the limits to within {tolerance:.3g} between check points needs more than "
-        f"{MAX_GRIDPOINTS} check intervals on this path (with {splits.sum()} the bound allows "
-        f"{bound.excess:.3g}); raise the tolerance, or pass tolerance=None to keep the given grid",
-    )
+    return timing, bound

@@ -29,9 +29,11 @@ set of half-planes in ``(u, x)``. The pipeline, one module per step:
 4. :mod:`planner.topp.certificate`: between check points a limit can be exceeded by its chord
    error; :func:`discretisation_bound` bounds it from the limits' chord terms, and by default
    the solve is repeated with more check points until every limit is certified to within
-   ``tolerance`` (1 %) everywhere along the path. The default grid holds the path knots, and
-   one interior check per interval keeps the actual excess at 1 kHz to about 1e-4 of the limit
-   on the shipped examples.
+   ``tolerance`` (1 %) everywhere along the path. Where that would need more than
+   :data:`MAX_GRIDPOINTS` check intervals, the timing comes back with the bound it reached
+   (``traj.certificate``, ``traj.warning``) instead of an error. The default grid holds the
+   path knots, and one interior check per interval keeps the actual excess at 1 kHz to about
+   1e-4 of the limit on the shipped examples.
 
 Limits of rate order three (jerk) are refused by name: TOPP-RA is a second-order method.
 """
@@ -39,6 +41,7 @@ Limits of rate order three (jerk) are refused by name: TOPP-RA is a second-order
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -63,6 +66,8 @@ __all__ = [
     "MAX_GRIDPOINTS",
     "DiscretisationBound",
     "StageConstraints",
+    "TimedPathTrajectory",
+    "TimingCertificate",
     "check_path",
     "discretisation_bound",
     "solve_timing",
@@ -74,6 +79,70 @@ __all__ = [
 
 #: Default number of gridpoints (uniform in s) when none are given.
 DEFAULT_GRIDPOINTS = 100
+
+
+@dataclass(frozen=True)
+class TimingCertificate:
+    """How closely a fixed-path timing is certified to hold its rate limits.
+
+    Attributes
+    ----------
+    tolerance
+        The requested relative excess (dimensionless), or ``None`` (no refinement asked for).
+    bound
+        The :class:`DiscretisationBound` of the returned timing: every rate limit holds
+        everywhere along the path to within ``1 + bound.excess`` times itself.
+    check_intervals
+        Check intervals along the path of the last solve (gridpoint intervals and their parts).
+    """
+
+    tolerance: float | None
+    bound: DiscretisationBound
+    check_intervals: int
+
+    @property
+    def excess(self) -> float:
+        """The certified relative excess ``max f - 1`` (dimensionless) that was reached."""
+        return self.bound.excess
+
+    @property
+    def met(self) -> bool:
+        """True when the requested tolerance was reached (always for ``tolerance=None``)."""
+        return self.tolerance is None or self.bound.excess <= self.tolerance
+
+    @property
+    def warning(self) -> str:
+        """``""`` when :attr:`met`, else what fell short and how to read the timing."""
+        if self.met:
+            return ""
+        return (
+            f"the limits are certified to within {self.excess:.3g} between check points, not the "
+            f"requested {self.tolerance:.3g}: the refinement stopped at {self.check_intervals} "
+            f"check intervals (reaching the tolerance needs more than {MAX_GRIDPOINTS}); the "
+            "timing holds the limits at every check point; check it densely "
+            "(check_trajectory) if the gap matters"
+        )
+
+
+class TimedPathTrajectory(PathTrajectory):
+    """A :class:`~planner.trajectory.result.PathTrajectory` with its accuracy certificate.
+
+    Attributes
+    ----------
+    certificate
+        :class:`TimingCertificate`: the tolerance asked for and the bound reached.
+    """
+
+    def __init__(
+        self, model: Any, path: SplinePath, timing: Any, certificate: TimingCertificate
+    ) -> None:
+        super().__init__(model, path, timing)
+        self.certificate = certificate
+
+    @property
+    def warning(self) -> str:
+        """The certificate's warning (``""`` when the tolerance was reached)."""
+        return self.certificate.warning
 
 
 def _grid(gridpoints: Any, knots: np.ndarray) -> np.ndarray:
@@ -175,14 +244,18 @@ def time_optimal_along_path(
 
     Returns
     -------
-    PathTrajectory
+    TimedPathTrajectory
         The timed path; its knots are the (possibly refined) gridpoints, ``traj.timing.s``.
+        ``traj.certificate`` holds the bound reached: when ``tolerance`` would need more than
+        :data:`MAX_GRIDPOINTS` check intervals the timing is returned with the bound of its
+        last refinement, ``traj.certificate.met`` False and ``traj.warning`` saying so (not an
+        error: the timing holds the limits at every check point).
 
     Raises
     ------
     InvalidArgumentError
         Too few poses, bad gridpoints, options or tolerance, a path that does not move the
-        motors, or a tolerance that would need more than :data:`MAX_GRIDPOINTS` intervals.
+        motors.
     InvalidLimitsError
         Limits of the wrong type or for a different number of motor axes.
     UnsupportedLimitError
@@ -206,7 +279,8 @@ def time_optimal_along_path(
     grid = _grid(gridpoints, path.s)
     mids = 0.5 * (grid[1:] + grid[:-1])
     check_path(path, limit_set, s_check=np.union1d(grid, mids))
-    timing, _ = solve_timing_adaptive(
+    timing, bound = solve_timing_adaptive(
         path, limit_set, grid, interior_checks, foot_polygon_sides, tolerance
     )
-    return PathTrajectory(model, path, timing)
+    certificate = TimingCertificate(tolerance, bound, len(timing.s) - 1)
+    return TimedPathTrajectory(model, path, timing, certificate)
