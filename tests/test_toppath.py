@@ -287,7 +287,6 @@ def test_bad_tolerance():
             time_optimal_along_path(ToyLegs(), poses, limits, tolerance=bad)
 
 
-
 def test_unreachable_tolerance_returns_the_timing_with_the_bound_it_reached():
     """A tolerance beyond MAX_GRIDPOINTS: the timing comes back certified to the bound reached
     (recomputed independently), holding the limits at its knots, with a warning."""
