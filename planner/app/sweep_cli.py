@@ -1,9 +1,13 @@
 """``screwplan sweep SWEEP.toml -o DIR``: the command-line front of :mod:`planner.app.sweep_runner`.
 
 Registered by :func:`planner.app.cli.build_parser` through :func:`add_sweep_parser`. Exit codes as
-the rest of ``screwplan``: 0 done (failed designs are recorded in the table, not an error), 1 the
-sweep could not run (Dask missing, scheduler unreachable) or every design failed, 2 bad input (a
-sweep or scenario file, or an argument; the message names the file and the key).
+the rest of ``screwplan``: 0 done (failed designs are recorded in the table, not an error), 1
+every design failed, 2 bad input (a sweep or scenario file, or an argument; the message names
+the file and the key) or the sweep could not run (Dask missing, scheduler unreachable).
+
+``screwplan sweep --report DIR`` evaluates nothing: it writes the Pareto front of the rows
+already in ``DIR/results.csv`` (a sweep may still be appending to it) as ``pareto.csv`` and the
+plots, and prints it.
 """
 
 from __future__ import annotations
@@ -27,7 +31,15 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
         "existing one (--scheduler) or serially; write results.csv (and results.parquet with "
         "pyarrow), pareto.csv and plots. Rerun the same command to resume an interrupted sweep.",
     )
-    p.add_argument("sweep", type=Path, metavar="SWEEP", help="the sweep file (.toml)")
+    p.add_argument("sweep", type=Path, metavar="SWEEP", nargs="?", help="the sweep file (.toml)")
+    p.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write the front (pareto.csv) and plots of the results in DIR so far (also of a "
+        "sweep still running); evaluates nothing",
+    )
     p.add_argument(
         "-o",
         "--output",
@@ -51,7 +63,10 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     p.add_argument(
-        "--batch-size", type=int, default=None, metavar="N", help="designs per task (default: file)"
+        "--batch-size",
+        default=None,
+        metavar="N",
+        help="designs per task, or 'auto' (sized from the measured cost; default: the file's)",
     )
     p.add_argument("--restart", action="store_true", help="discard earlier results in DIR")
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
@@ -72,10 +87,15 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from .sweep import load_sweep
     from .sweep_runner import SweepExecutionError, run_sweep
 
+    if args.report is not None:
+        if args.sweep is not None:
+            raise BadInputError("--report DIR reads the results in DIR; drop the sweep file")
+        return _report_command(args)
+    if args.sweep is None:
+        raise BadInputError("give a sweep file (screwplan sweep SWEEP.toml) or --report DIR")
     if args.workers is not None and args.workers < 1:
         raise BadInputError(f"--workers: expected a positive number of workers, got {args.workers}")
-    if args.batch_size is not None and args.batch_size < 1:
-        raise BadInputError(f"--batch-size: expected a positive integer, got {args.batch_size}")
+    batch_size = _batch_size(args.batch_size)
     if args.serial and (args.scheduler or args.workers):
         raise BadInputError("--serial runs without Dask; drop --scheduler/--workers or --serial")
     if args.scheduler:
@@ -112,7 +132,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                 executor="serial" if args.serial else "dask",
                 scheduler=args.scheduler,
                 n_workers=args.workers,
-                batch_size=args.batch_size,
+                batch_size=batch_size,
                 progress=report,
                 restart=args.restart,
             )
@@ -123,19 +143,60 @@ def run_sweep_command(args: argparse.Namespace) -> int:
             raise BadInputError(str(exc)) from None
 
     rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
+    per = f", {outcome.compute / outcome.evaluated:.3f} s per design" if outcome.evaluated else ""
     stdout.print(
         f"{spec.name}: {outcome.evaluated} designs evaluated {where} in {outcome.elapsed:.1f} s "
-        f"({rate:.1f} designs/s), {outcome.skipped} already done, {outcome.failed} failed"
+        f"({rate:.1f} designs/s{per}, {outcome.tasks} tasks), {outcome.skipped} already done"
     )
+    _print_counts(stdout, spec, outcome.table)
     if not args.no_plots and outcome.table:
         outcome.files.update(_plots(spec, outcome, out))
-    _print_front(stdout, spec, outcome)
+    _print_front(stdout, spec, outcome.table, outcome.front, outcome.files.get("pareto"))
     stdout.print("wrote " + ", ".join(str(p) for p in outcome.files.values()))
     ok = [r for r in outcome.table if r["status"] == "ok"]
     if outcome.table and not ok:
         err("every design failed; see the error column of " + str(outcome.files["results"]))
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _batch_size(text: str | None) -> int | str | None:
+    if text is None or text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise BadInputError(f"--batch-size: expected a positive integer or 'auto', got {text!r}")
+    return value
+
+
+def _report_command(args: argparse.Namespace) -> int:
+    from .sweep_results import write_report
+
+    summary, table, front, files = write_report(args.report, plots=not args.no_plots)
+    stdout = console()
+    _print_counts(stdout, summary, table)
+    _print_front(stdout, summary, table, front, files.get("pareto"))
+    stdout.print("wrote " + ", ".join(str(p) for p in files.values()))
+    return EXIT_OK
+
+
+def _print_counts(console: Any, spec: Any, table: list[dict[str, Any]]) -> None:
+    """Scored / feasible / failed counts, failures grouped by reason, infinite scores."""
+    from .sweep_results import failure_groups, infinite_counts
+
+    failed = sum(1 for r in table if r["status"] == "failed")
+    feasible = sum(1 for r in table if r["status"] == "ok" and r["feasible"])
+    console.print(
+        f"{len(table)} designs with a row: {len(table) - failed} scored, {feasible} hold every "
+        f"constraint, {failed} failed"
+    )
+    for reason, n in failure_groups(table)[:8]:
+        console.print(f"  failed x{n}: {reason}")
+    for name, n in infinite_counts(spec, table).items():
+        console.print(f"  {name} = inf for {n} designs (a task they cannot perform; see notes)")
 
 
 def _check_scheduler_address(address: str) -> None:
@@ -170,23 +231,31 @@ def _plots(spec: Any, outcome: Any, out: Path) -> dict[str, Path]:
     }
 
 
-def _print_front(console: Any, spec: Any, outcome: Any, limit: int = 15) -> None:
+def _print_front(
+    console: Any,
+    spec: Any,
+    table: list[dict[str, Any]],
+    front: list[int],
+    where: Any,
+    limit: int = 15,
+) -> None:
     from rich.table import Table
 
-    if not outcome.front:
-        feasible = sum(1 for r in outcome.table if r["status"] == "ok" and r["feasible"])
+    if not front:
+        feasible = sum(1 for r in table if r["status"] == "ok" and r["feasible"])
         console.print(f"no Pareto front: {feasible} designs hold every constraint")
         return
-    rows = [r for r in outcome.table if r["design_id"] in set(outcome.front)]
+    on = set(front)
+    rows = [r for r in table if r["design_id"] in on]
     first = spec.pareto[0]
     rows.sort(key=lambda r: r[first], reverse=spec.senses()[0] == "max")
-    table = Table(title=f"Pareto front: {len(rows)} designs (best {first} first)")
-    table.add_column("design", justify="right")
-    params = [p.name for p in spec.parameters]
+    out = Table(title=f"Pareto front: {len(rows)} designs (best {first} first)")
+    out.add_column("design", justify="right")
+    params = list(spec.swept_names)
     for name in (*params, *spec.pareto):
-        table.add_column(name, justify="right")
+        out.add_column(name, justify="right")
     for r in rows[:limit]:
-        table.add_row(str(r["design_id"]), *(f"{r[c]:.4g}" for c in (*params, *spec.pareto)))
-    console.print(table)
+        out.add_row(str(r["design_id"]), *(f"{r[c]:.4g}" for c in (*params, *spec.pareto)))
+    console.print(out)
     if len(rows) > limit:
-        console.print(f"... and {len(rows) - limit} more in {outcome.files.get('pareto')}")
+        console.print(f"... and {len(rows) - limit} more in {where}")
