@@ -148,7 +148,8 @@ def test_failed_design_is_reported_with_its_error_and_the_rest_complete(spec, tm
     assert out.complete and out.failed == 1
     bad = out.table[2]
     assert bad["status"] == "failed" and not bad["feasible"]
-    assert "InvalidInputError" in bad["error"] and "limb_length: must be positive" in bad["error"]
+    assert bad["error"].startswith("ScenarioError: ") and "design.limb_length_m" in bad["error"]
+    assert "got -0.1" in bad["error"]
     assert all(bad[s] is None for s in spec.score_names)
     others = [r for r in out.table if r["design_id"] != 2]
     assert all(r["status"] == "ok" and r["error"] == "" for r in others)
@@ -539,10 +540,10 @@ def test_existing_scheduler_by_address_and_an_unreachable_one(spec, tmp_path, mo
 
 
 def test_the_module_docstring_example_is_a_valid_sweep(tmp_path):
-    import planner.app.sweep
+    import planner.app.sweep_spec
 
-    doc = planner.app.sweep.__doc__
-    text = doc[doc.index("    [sweep]") : doc.index("Scores (all")]
+    doc = planner.app.sweep_spec.__doc__
+    text = doc[doc.index("    [sweep]") : doc.index("Design parameters\n")]
     spec = load_sweep(write(tmp_path, "\n".join(line[4:] for line in text.splitlines())))
     result = evaluate_design(spec, sample_designs(spec)[0])
     assert result.status == "ok" and set(result.scores) == {"free_volume_m3", "pick_time_s"}

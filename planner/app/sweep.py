@@ -83,7 +83,10 @@ _MODEL = "tsai_tahmasebi"
 
 
 def build_model(
-    values: Mapping[str, float], model: str = _MODEL, robot: Mapping[str, Any] | None = None
+    values: Mapping[str, float],
+    model: str = _MODEL,
+    robot: Mapping[str, Any] | None = None,
+    source: str = "<sweep>",
 ) -> ParallelManipulator:
     """The robot model of one design, built by the registry (:mod:`planner.app.robots`).
 
@@ -97,6 +100,8 @@ def build_model(
         The registered robot name.
     robot
         Its other keys (``branches``, point arrays), as TOML values.
+    source
+        The sweep file, named in errors.
 
     Raises
     ------
@@ -105,7 +110,7 @@ def build_model(
     screwkin.errors.ScrewkinError
         On a geometry the model's constructor refuses.
     """
-    return robot_spec(model, values, robot).build()
+    return robot_spec(model, values, robot, source).build()
 
 
 def motor_range(values: Mapping[str, float]) -> tuple[float, float] | None:
@@ -309,7 +314,7 @@ def _task_score(
 
 
 def _scores(spec: SweepSpec, values: Mapping[str, float]) -> tuple[dict, dict, list[str]]:
-    model = build_model(values, spec.model, spec.robot)
+    model = build_model(values, spec.model, spec.robot, str(spec.path))
     bounds = motor_range(values)
     maps: dict[str, Any] = {}
     paths: dict[Any, Any] = {}

@@ -256,7 +256,12 @@ def _check_designs(
             key = exc.key.removeprefix("design.")
             if key in swept:
                 message = str(exc).split(f"{exc.key}: ", 1)[-1]
-                raise ScenarioError(str(path), f"parameters.{key}.{end}", message) from None
+                where = f"parameters.{key}"
+                if not message.startswith("unknown key"):
+                    where += f".{end}"
+                else:
+                    message = f"not a design parameter of a {model} robot: {message}"
+                raise ScenarioError(str(path), where, message) from None
             raise
         lower = values.get("motor_lower_m", -math.inf)
         upper = values.get("motor_upper_m", math.inf)
