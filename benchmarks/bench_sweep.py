@@ -7,47 +7,76 @@ grids, two time-optimal timings and one peak-speed evaluation). Figures:
   after one warm-up design (numba compilation);
 * cluster, warm: the same sweep sent to an already running ``LocalCluster`` of 2 single-threaded
   worker processes through its scheduler address (the ``--scheduler`` path), workers warmed up,
-  for several batch sizes (designs per task);
+  with batches sized automatically from the measured cost and at fixed sizes;
 * cluster, cold: ``run_sweep`` starting its own 2-worker cluster (process start, imports and
   compilation on each worker included), as ``screwplan sweep`` does by default.
 
-Rates are medians over repeats; the machine has 2 cores shared with other work, so the speed-up
-is bounded by 2 and noisy. Run: ``python benchmarks/bench_sweep.py``.
+A design that fails does not abort the benchmark: the failed designs are counted and their
+reasons printed. Also printed: the per-design compute time, the resident memory of a worker
+after the sweep, and the load average of the machine before and after (the machine is shared:
+with other work on the 2 cores the speed-up cannot reach 2). Rates are medians over repeats.
+Run from the repository root: ``python benchmarks/bench_sweep.py``.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from planner.app.sweep import evaluate_design, load_sweep, sample_designs
-from planner.app.sweep_runner import require_distributed, run_sweep
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # measure this checkout, not an installed copy
 
-SWEEP = Path(__file__).resolve().parent.parent / "sweeps" / "example.toml"
+from planner.app.sweep import evaluate_design, load_sweep, sample_designs  # noqa: E402
+from planner.app.sweep_results import failure_groups  # noqa: E402
+from planner.app.sweep_runner import require_distributed, run_sweep  # noqa: E402
+
+SWEEP = ROOT / "sweeps" / "example.toml"
 REPEATS = 3
-BATCH_SIZES = (1, 8, 24)
+BATCH_SIZES = ("auto", 1, 8)
 
 
-def rate(spec, **kwargs) -> float:
-    """Designs per second of one full run into a fresh folder."""
+def load() -> str:
+    """The 1, 5 and 15 minute load averages."""
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def run(spec, failures: dict, **kwargs) -> tuple[float, float]:
+    """Designs per second of one full run into a fresh folder, and compute s per design."""
     with tempfile.TemporaryDirectory() as tmp:
         out = run_sweep(spec, tmp, **kwargs)
-    if not out.complete or out.failed:
-        errors = {r["error"] for r in out.table if r["error"]}
-        raise RuntimeError(f"the sweep did not complete cleanly ({out.failed} failed: {errors})")
-    return out.evaluated / out.elapsed
+    if not out.complete:
+        raise RuntimeError("the sweep did not complete")
+    for reason, n in failure_groups(out.table):
+        failures[reason] = n
+    return out.evaluated / out.elapsed, out.compute / max(out.evaluated, 1)
+
+
+def median_rate(spec, failures: dict, **kwargs) -> tuple[float, float]:
+    runs = [run(spec, failures, **kwargs) for _ in range(REPEATS)]
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+
+
+def worker_memory(client) -> list[float]:
+    """Resident set size of each worker process, MB."""
+    import psutil
+
+    rss = client.run(lambda: psutil.Process().memory_info().rss)
+    return [v / 2**20 for v in rss.values()]
 
 
 def main() -> None:
     spec = load_sweep(SWEEP)
     n = len(sample_designs(spec))
+    failures: dict[str, int] = {}
+    print(f"sweep {spec.name}: {n} designs, {os.cpu_count()} cores, load {load()}")
     evaluate_design(spec, sample_designs(spec)[0])
-    serial = statistics.median(rate(spec, executor="serial") for _ in range(REPEATS))
-    print(f"sweep {spec.name}: {n} designs, 2 cores")
-    print(f"serial                        {serial:7.1f} designs/s")
+    serial, cost = median_rate(spec, failures, executor="serial")
+    print(f"serial                          {serial:6.2f} designs/s ({cost:.3f} s per design)")
 
     distributed = require_distributed()
     with distributed.LocalCluster(
@@ -58,26 +87,32 @@ def main() -> None:
         silence_logs=logging.ERROR,
     ) as cluster:
         address = cluster.scheduler_address
-        rate(spec, executor="dask", scheduler=address, batch_size=4)  # warm up both workers
+        run(spec, failures, executor="dask", scheduler=address, batch_size=4)  # warm up both
         warm = {}
         for size in BATCH_SIZES:
-            warm[size] = statistics.median(
-                rate(spec, executor="dask", scheduler=address, batch_size=size)
-                for _ in range(REPEATS)
+            warm[size], per = median_rate(
+                spec, failures, executor="dask", scheduler=address, batch_size=size
             )
             print(
-                f"cluster (2 workers, warm), batch {size:2d}: {warm[size]:7.1f} designs/s, "
-                f"speed-up {warm[size] / serial:.2f}x"
+                f"cluster (2 workers, warm), batch {size!s:>4}: {warm[size]:6.2f} designs/s "
+                f"({per:.3f} s per design on a worker), speed-up {warm[size] / serial:.2f}x"
             )
+        with distributed.Client(address) as client:
+            mem = worker_memory(client)
+        print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
     t0 = time.perf_counter()
-    cold = rate(spec, executor="dask", n_workers=2)
+    cold, _ = run(spec, failures, executor="dask", n_workers=2)
     wall = time.perf_counter() - t0
     print(
-        f"cluster (2 workers, cold start) {cold:7.1f} designs/s including start-up "
+        f"cluster (2 workers, cold start) {cold:6.2f} designs/s including start-up "
         f"({wall:.1f} s wall for {n} designs), speed-up {cold / serial:.2f}x"
     )
     best = max(warm, key=warm.get)
     print(f"speed-up, warm cluster at batch {best} vs serial: {warm[best] / serial:.2f}x")
+    print(f"failed designs per run: {sum(failures.values())}")
+    for reason, count in failures.items():
+        print(f"  x{count}: {reason}")
+    print(f"load after: {load()}")
 
 
 if __name__ == "__main__":

@@ -399,11 +399,14 @@ def sample_designs(spec: SweepSpec) -> list[Design]:
 
             u = qmc.LatinHypercube(d=len(params), seed=spec.seed).random(spec.samples)
         columns = np.stack([p.from_unit(u[:, k]) for k, p in enumerate(params)], axis=1)
+    names = spec.parameter_names
+    swept = [p.name for p in params]
+    fixed = [(k, float(v)) for k, v in spec.fixed.items() if k not in swept]
     designs = []
-    for i, row in enumerate(columns):
-        values = dict(spec.fixed)
-        values.update({p.name: float(v) for p, v in zip(params, row, strict=True)})
-        designs.append(Design(i, {k: values[k] for k in spec.parameter_names}))
+    for i, row in enumerate(columns.tolist()):
+        values = dict(zip(swept, row, strict=True))
+        values.update(fixed)
+        designs.append(Design(i, {k: values[k] for k in names}))
     return designs
 
 
@@ -433,11 +436,21 @@ def pareto_front(values: Any, senses: Sequence[str]) -> np.ndarray:
     sign = np.array([1.0 if s == "min" else -1.0 for s in senses])
     cost = v * sign
     n = cost.shape[0]
-    front = np.ones(n, dtype=bool)
-    step = 1024
-    for start in range(0, n, step):
-        block = cost[start : start + step]
-        no_worse = np.all(cost[None, :, :] <= block[:, None, :], axis=2)
-        better = np.any(cost[None, :, :] < block[:, None, :], axis=2)
-        front[start : start + step] = ~np.any(no_worse & better, axis=1)
+    # A row can only be dominated by a row before it in lexicographic order, and a dominated
+    # row's dominator is itself dominated by (or is) a front row: checking each row against
+    # the front found so far is enough, O(N |front| k) instead of O(N^2 k).
+    order = np.lexsort(cost.T[::-1]) if n else np.zeros(0, dtype=int)
+    front = np.zeros(n, dtype=bool)
+    kept = np.empty((0, cost.shape[1]))
+    for start in range(0, n, 256):  # each block against the front so far at once ...
+        block = order[start : start + 256]
+        c = cost[block]
+        no_worse = np.all(kept[None, :, :] <= c[:, None, :], axis=2)
+        better = np.any(kept[None, :, :] < c[:, None, :], axis=2)
+        for i in block[~np.any(no_worse & better, axis=1)]:  # ... then its survivors in order
+            ci = cost[i]
+            if np.any(np.all(kept <= ci, axis=1) & np.any(kept < ci, axis=1)):
+                continue
+            front[i] = True
+            kept = np.vstack([kept, ci])
     return front
