@@ -45,20 +45,36 @@ def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def run(spec, failures: dict, **kwargs) -> tuple[float, float]:
-    """Designs per second of one full run into a fresh folder, and compute s per design."""
+def cpu_seconds(client=None) -> float:
+    """CPU time (user + system) of this process, plus that of the cluster's workers, s."""
+    import psutil
+
+    own = psutil.Process().cpu_times()
+    total = own.user + own.system
+    if client is not None:
+        times = client.run(lambda: sum(psutil.Process().cpu_times()[:2]))
+        total += sum(times.values())
+    return total
+
+
+def run(spec, failures: dict, client=None, **kwargs) -> tuple[float, float, float]:
+    """Designs per second of one full run into a fresh folder, wall s per design on the
+    workers, and CPU s per design (this process and the workers)."""
+    cpu0 = cpu_seconds(client)
     with tempfile.TemporaryDirectory() as tmp:
         out = run_sweep(spec, tmp, **kwargs)
+    cpu = cpu_seconds(client) - cpu0
     if not out.complete:
         raise RuntimeError("the sweep did not complete")
     for reason, n in failure_groups(out.table):
         failures[reason] = n
-    return out.evaluated / out.elapsed, out.compute / max(out.evaluated, 1)
+    per = max(out.evaluated, 1)
+    return out.evaluated / out.elapsed, out.compute / per, cpu / per
 
 
-def median_rate(spec, failures: dict, **kwargs) -> tuple[float, float]:
-    runs = [run(spec, failures, **kwargs) for _ in range(REPEATS)]
-    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+def median_rate(spec, failures: dict, client=None, **kwargs) -> tuple[float, float, float]:
+    runs = [run(spec, failures, client, **kwargs) for _ in range(REPEATS)]
+    return tuple(statistics.median(r[k] for r in runs) for k in range(3))
 
 
 def worker_memory(client) -> list[float]:
@@ -75,8 +91,11 @@ def main() -> None:
     failures: dict[str, int] = {}
     print(f"sweep {spec.name}: {n} designs, {os.cpu_count()} cores, load {load()}")
     evaluate_design(spec, sample_designs(spec)[0])
-    serial, cost = median_rate(spec, failures, executor="serial")
-    print(f"serial                          {serial:6.2f} designs/s ({cost:.3f} s per design)")
+    serial, cost, cpu = median_rate(spec, failures, executor="serial")
+    print(
+        f"serial                          {serial:6.2f} designs/s ({cost:.3f} s wall, "
+        f"{cpu:.3f} s CPU per design)"
+    )
 
     distributed = require_distributed()
     with distributed.LocalCluster(
@@ -89,19 +108,20 @@ def main() -> None:
         address = cluster.scheduler_address
         run(spec, failures, executor="dask", scheduler=address, batch_size=4)  # warm up both
         warm = {}
-        for size in BATCH_SIZES:
-            warm[size], per = median_rate(
-                spec, failures, executor="dask", scheduler=address, batch_size=size
-            )
-            print(
-                f"cluster (2 workers, warm), batch {size!s:>4}: {warm[size]:6.2f} designs/s "
-                f"({per:.3f} s per design on a worker), speed-up {warm[size] / serial:.2f}x"
-            )
         with distributed.Client(address) as client:
+            for size in BATCH_SIZES:
+                warm[size], per, cpu_c = median_rate(
+                    spec, failures, client, executor="dask", scheduler=address, batch_size=size
+                )
+                print(
+                    f"cluster (2 workers, warm), batch {size!s:>4}: {warm[size]:6.2f} designs/s "
+                    f"({per:.3f} s wall on a worker, {cpu_c:.3f} s CPU per design in all), "
+                    f"speed-up {warm[size] / serial:.2f}x"
+                )
             mem = worker_memory(client)
         print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
     t0 = time.perf_counter()
-    cold, _ = run(spec, failures, executor="dask", n_workers=2)
+    cold, _, _ = run(spec, failures, executor="dask", n_workers=2)
     wall = time.perf_counter() - t0
     print(
         f"cluster (2 workers, cold start) {cold:6.2f} designs/s including start-up "
