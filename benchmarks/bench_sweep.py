@@ -6,7 +6,8 @@ grids, two time-optimal timings and one peak-speed evaluation). Figures:
 * serial: :func:`planner.app.sweep_runner.run_sweep` with ``executor="serial"`` in this process,
   after one warm-up design (numba compilation);
 * cluster, warm: the same sweep sent to an already running ``LocalCluster`` of 2 single-threaded
-  worker processes through its scheduler address (the ``--scheduler`` path), workers warmed up,
+  worker processes (with the runner's quiet ``LOCAL_CLUSTER_CONFIG``) through its scheduler
+  address (the ``--scheduler`` path), workers warmed up,
   with batches sized automatically from the measured cost and at fixed sizes;
 * cluster, cold: ``run_sweep`` starting its own 2-worker cluster (process start, imports and
   compilation on each worker included), as ``screwplan sweep`` does by default.
@@ -33,7 +34,11 @@ sys.path.insert(0, str(ROOT))  # measure this checkout, not an installed copy
 
 from planner.app.sweep import evaluate_design, load_sweep, sample_designs  # noqa: E402
 from planner.app.sweep_results import failure_groups  # noqa: E402
-from planner.app.sweep_runner import require_distributed, run_sweep  # noqa: E402
+from planner.app.sweep_runner import (  # noqa: E402
+    LOCAL_CLUSTER_CONFIG,
+    require_distributed,
+    run_sweep,
+)
 
 SWEEP = ROOT / "sweeps" / "example.toml"
 REPEATS = 3
@@ -98,13 +103,18 @@ def main() -> None:
     )
 
     distributed = require_distributed()
-    with distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    ) as cluster:
+    import dask
+
+    with (
+        dask.config.set(LOCAL_CLUSTER_CONFIG),
+        distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+    ):
         address = cluster.scheduler_address
         run(spec, failures, executor="dask", scheduler=address, batch_size=4)  # warm up both
         warm = {}

@@ -63,6 +63,7 @@ from .sweep_spec import AUTO
 
 __all__ = [
     "IN_FLIGHT_PER_THREAD",
+    "LOCAL_CLUSTER_CONFIG",
     "MIN_TASKS_PER_THREAD",
     "RESULTS_CSV",
     "TARGET_TASK_S",
@@ -85,6 +86,20 @@ TARGET_TASK_S = 2.0
 
 #: Automatically sized batches leave at least this many tasks per thread of the remaining work.
 MIN_TASKS_PER_THREAD = 4
+
+#: Dask settings of the local cluster :func:`run_sweep` starts: no statistical profiler, no GIL
+#: monitor, slower system and memory monitors and event-loop ticks. An idle 2-worker cluster then
+#: takes about 2.5 % of a core instead of 16-18 % (its monitors poll every 1-100 ms by default),
+#: which is CPU the designs get on a busy machine. A cluster started by hand can take the same
+#: settings as environment variables (README, "Design sweeps").
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing-interval": "1s",
+}
 
 #: How long to try to reach an existing scheduler (a Dask time string).
 CONNECT_TIMEOUT = "10s"
@@ -394,9 +409,18 @@ def run_sweep(
 
 
 def _run_dask(run: _Run, scheduler: str | None, n_workers: int | None, processes: bool) -> None:
+    distributed = require_distributed()
+    import dask
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}):
+        _run_on(distributed, run, scheduler, n_workers, processes)
+
+
+def _run_on(
+    distributed: Any, run: _Run, scheduler: str | None, n_workers: int | None, processes: bool
+) -> None:
     from .atomic import deferred_interrupt
 
-    distributed = require_distributed()
     cluster = None
     try:
         if scheduler is None:
