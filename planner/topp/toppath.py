@@ -131,10 +131,12 @@ class TimingCertificate:
         """``""`` when :attr:`met`, else what fell short and how to read the timing."""
         if self.met:
             return ""
-        worst = max(self.excess, self.sampled_excess)
+        sampled = self.sampled_excess
+        also = f" (sampled limits: {sampled:.3g})" if np.isfinite(sampled) else ""
         return (
-            f"the limits are held to within {worst:.3g} between check points, not the "
-            f"requested {self.tolerance:.3g}: the refinement stopped at {self.check_intervals} "
+            f"the limits are certified to within {self.excess:.3g}{also} between check points, "
+            f"not the requested {self.tolerance:.3g}: the refinement stopped at "
+            f"{self.check_intervals} "
             f"check intervals (reaching the tolerance needs more than {MAX_GRIDPOINTS}); the "
             "timing holds the limits at every check point; check it densely "
             "(check_trajectory) if the gap matters"
