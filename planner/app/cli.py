@@ -509,6 +509,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     console = _console()
     _print_summary(console, results, "screwplan bench")
     console.print(f"report: {out / 'report.md'}, {out / 'report.json'}")
+    for r in results:
+        for note in r.notes:
+            console.print(f"{r.name}: {note}")
     failed = [r for r in results if not r.ok]
     for r in failed:
         err(f"{r.name} failed: {r.reason}")
@@ -523,7 +526,7 @@ def _bench_into(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import outputs
-    from .pipeline import is_failure, plan_scenario, result_of, track_scenario
+    from .pipeline import closed_loop_gap, is_failure, plan_scenario, result_of, track_scenario
     from .report import write_json, write_markdown
 
     root = staged.root
@@ -545,12 +548,16 @@ def _bench_into(
             sub.mkdir(exist_ok=True)
             plan = tr = error = None
             files: list[Path] = []
+            notes: list[str] = []
             try:
                 progress.update(task, description=f"{scenario.name}: planning")
                 plan = plan_scenario(scenario)
                 if not args.no_plots:
                     files += outputs.plan_plots(sub, scenario, plan)
-                if track:
+                gap = closed_loop_gap(scenario, plan.trajectory.model) if track else None
+                if gap is not None:
+                    notes.append(f"closed loop not run: {gap}")
+                elif track:
                     progress.update(task, description=f"{scenario.name}: tracking")
                     tr = track_scenario(scenario, plan)
                     if not args.no_plots:
@@ -565,6 +572,7 @@ def _bench_into(
                     )
                 error = exc
             result = result_of(scenario, plan, tr, error)
+            result.notes = notes
             result.files = [f.relative_to(root).as_posix() for f in files]
             results.append(result)
             progress.advance(task)

@@ -209,6 +209,19 @@ def _refuse_forces(scenario: Scenario, model: Any, formulation: Any) -> None:
             item.ensure_supported(model, formulation)
 
 
+def closed_loop_gap(scenario: Scenario, model: Any) -> str | None:
+    """Why the controller cannot hold one of the scenario's limits (it lowers no force rows
+    yet), or ``None`` when the closed loop can run. ``screwplan bench`` then skips the closed
+    loop of that scenario and says so; ``track`` fails with the same reason."""
+    from ..errors import UnsupportedLimitError
+
+    try:
+        _refuse_forces(scenario, model, "control")
+    except UnsupportedLimitError as exc:
+        return str(exc)
+    return None
+
+
 def controller_for(scenario: Scenario, model: Any) -> Any:
     """The :class:`~planner.control.rrc.ResolvedRateController` of the scenario's
     ``[controller]``."""

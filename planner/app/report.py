@@ -73,6 +73,9 @@ class ScenarioResult:
         Controller tick time (kinematics + QP), microseconds.
     files
         Files written for this scenario (relative to the report folder).
+    notes
+        Stages that were not run and why (e.g. a closed loop whose controller cannot hold one
+        of the scenario's limits yet); not failures.
     """
 
     name: str
@@ -103,6 +106,7 @@ class ScenarioResult:
     tick_median_us: float | None = None
     tick_p99_us: float | None = None
     files: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -319,6 +323,11 @@ def write_markdown(
     if failed:
         lines += ["## Failures", ""]
         lines += [f"- **{r.name}** (`{r.file}`): {r.reason}" for r in failed]
+        lines.append("")
+    noted = [r for r in results if r.notes]
+    if noted:
+        lines += ["## Notes", ""]
+        lines += [f"- **{r.name}**: " + "; ".join(r.notes) for r in noted]
         lines.append("")
     flagged = [r for r in results if r.violations]
     if flagged:
