@@ -579,8 +579,8 @@ def _bench_into(
         progress.update(task, description="bench")
     extra = {"quick": bool(args.quick), "tracking": track}
     write_json(results, root / "report.json", extra={"options": extra})
-    notes = {"Options": f"quick={args.quick}, tracking={'on' if track else 'off'}"}
-    write_markdown(results, root / "report.md", extra=notes)
+    options = {"Options": f"quick={args.quick}, tracking={'on' if track else 'off'}"}
+    write_markdown(results, root / "report.md", extra=options)
     if not args.no_plots:
         from . import plots
 

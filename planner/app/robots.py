@@ -51,8 +51,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from typing import ClassVar, Literal, Protocol
+from dataclasses import Field, dataclass, field, replace
+from typing import Any, ClassVar, Literal, Protocol, TypeVar
 
 import numpy as np
 
@@ -65,7 +65,7 @@ from screwkin.pose import log_so3
 
 from ..errors import InvalidArgumentError, ScenarioError
 from .grid_poses import six_dof_grid, three_rps_grid
-from .toml_table import MAX_LENGTH_M, TomlTable, type_name
+from .toml_table import MAX_LENGTH_M, Interval, TomlTable, type_name
 
 __all__ = [
     "GoughStewartSpec",
@@ -193,6 +193,8 @@ class RobotSpec(Protocol):
     """
 
     n_motors: ClassVar[int]
+    #: Every spec is a dataclass (so :func:`dataclasses.replace` applies).
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
 
     @property
     def model(self) -> str: ...
@@ -332,6 +334,22 @@ def _zero_offset() -> np.ndarray:
     return np.zeros(3)
 
 
+_T = TypeVar("_T")
+
+
+def _given(value: _T | None, name: str, design: str) -> _T:
+    """``value`` of a spec field that the ``design`` (symmetric or general) needs.
+
+    Raises
+    ------
+    InvalidArgumentError
+        Naming the field when it is ``None``.
+    """
+    if value is None:
+        raise InvalidArgumentError(name, f"the {design} design needs {name}; it is None")
+    return value
+
+
 def _finite_max(upper: np.ndarray, default: float) -> float:
     upper = np.asarray(upper, dtype=float)
     finite = upper[np.isfinite(upper)]
@@ -390,8 +408,8 @@ class TsaiTahmasebiSpec:
         """The :class:`~screwkin.manipulators.TsaiTahmasebi` model."""
         if self.platform_points is None:
             return TsaiTahmasebi.symmetric(
-                platform_radius=self.platform_radius,
-                limb_length=self.limb_length,
+                platform_radius=_given(self.platform_radius, "platform_radius", "symmetric"),
+                limb_length=_given(self.limb_length, "limb_length", "symmetric"),
                 branches=self.branches,
                 axis_angle=self.axis_angle,
             )
@@ -408,13 +426,17 @@ class TsaiTahmasebiSpec:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_radius is not None:
             return self.platform_radius
-        return float(np.linalg.norm(self.platform_points, axis=1).max())
+        points = _given(self.platform_points, "platform_points", "general")
+        return float(np.linalg.norm(points, axis=1).max())
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
         """Heights from 5 % of the longest limb ``L`` to ``L`` (above it no limb reaches); an
         x-y slice of half-width ``1.5 (size + L)`` that shows reachability only: translating
         the platform moves every foot alike, so the margins are the same everywhere on it."""
-        top = self.limb_length if self.limb_lengths is None else float(max(self.limb_lengths))
+        if self.limb_lengths is None:
+            top = _given(self.limb_length, "limb_length", "symmetric")
+        else:
+            top = float(max(self.limb_lengths))
         return MapExtent((0.05 * top, top), 1.5 * (self.size + top), xy_margins_vary=False)
 
     def map_poses(
@@ -510,8 +532,8 @@ class GoughStewartSpec:
         """The :class:`~screwkin.manipulators.GoughStewart` model."""
         if self.base_points is None:
             return GoughStewart.symmetric(
-                base_radius=self.base_radius,
-                platform_radius=self.platform_radius,
+                base_radius=_given(self.base_radius, "base_radius", "symmetric"),
+                platform_radius=_given(self.platform_radius, "platform_radius", "symmetric"),
                 base_half_angle=self.base_half_angle,
                 platform_half_angle=self.platform_half_angle,
             )
@@ -521,7 +543,7 @@ class GoughStewartSpec:
     def size(self) -> float:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_points is None:
-            return self.platform_radius
+            return _given(self.platform_radius, "platform_radius", "symmetric")
         return float(np.linalg.norm(self.platform_points, axis=1).max())
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
@@ -543,20 +565,26 @@ class GoughStewartSpec:
 
 def _read_gough_stewart(t: TomlTable) -> GoughStewartSpec:
     general = ("base_points_m", "platform_points_m")
-    symmetric = ("base_radius_m", "platform_radius_m", "base_half_angle_deg")
-    symmetric += ("platform_half_angle_deg",)
+    symmetric = (
+        "base_radius_m",
+        "platform_radius_m",
+        "base_half_angle_deg",
+        "platform_half_angle_deg",
+    )
     if _exclusive(t, general, symmetric):
         spec = GoughStewartSpec(
             base_points=t.points("base_points_m", 6),
             platform_points=t.points("platform_points_m", 6),
         )
     else:
-        half = dict(low=0.0, low_open=True, high=60.0, high_open=True, unit="deg")
+        half: Interval = {"low": 0.0, "low_open": True, "high": 60.0, "high_open": True}
         spec = GoughStewartSpec(
             base_radius=t.length("base_radius_m"),
             platform_radius=t.length("platform_radius_m"),
-            base_half_angle=math.radians(t.number("base_half_angle_deg", 10.0, **half)),
-            platform_half_angle=math.radians(t.number("platform_half_angle_deg", 10.0, **half)),
+            base_half_angle=math.radians(t.number("base_half_angle_deg", 10.0, unit="deg", **half)),
+            platform_half_angle=math.radians(
+                t.number("platform_half_angle_deg", 10.0, unit="deg", **half)
+            ),
         )
     _no_branches(t, "Gough-Stewart")
     t.finish()
@@ -593,7 +621,8 @@ class ThreeRPSSpec:
         """The :class:`~screwkin.manipulators.ThreeRPS` model."""
         if self.base_points is None:
             return ThreeRPS.symmetric(
-                base_radius=self.base_radius, platform_radius=self.platform_radius
+                base_radius=_given(self.base_radius, "base_radius", "symmetric"),
+                platform_radius=_given(self.platform_radius, "platform_radius", "symmetric"),
             )
         return ThreeRPS(
             self.base_points,
@@ -606,7 +635,7 @@ class ThreeRPSSpec:
     def size(self) -> float:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_points is None:
-            return self.platform_radius
+            return _given(self.platform_radius, "platform_radius", "symmetric")
         return float(np.linalg.norm(self.platform_points, axis=1).max())
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
@@ -703,10 +732,10 @@ def read_three_rps_pose(spec: RobotSpec, t: TomlTable) -> PoseSpec:
     o = spec.tool_offset
     z -= -math.sin(b) * o[0] + math.cos(b) * (math.sin(a) * o[1] + math.cos(a) * o[2])
     try:
-        pose = model.complete_pose(z, a, b)
+        completed = model.complete_pose(z, a, b)
     except ScrewkinError as exc:
         raise t.error(key, f"no feasible 3-RPS pose: {exc}") from None
-    return PoseSpec(pose.position.copy(), log_so3(pose.rotation))
+    return PoseSpec(completed.position.copy(), log_so3(completed.rotation))
 
 
 # --------------------------------------------------------------------------------------------

@@ -102,7 +102,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import ParallelManipulator, PlanarFeet
 from screwkin.pose import exp_so3, log_so3
 
-from ..errors import InvalidLimitsError, PlannerError, ScenarioError
+from ..errors import InvalidArgumentError, InvalidLimitsError, PlannerError, ScenarioError
 from ..limits import (
     FootDisk,
     FootPolygon,
@@ -127,7 +127,7 @@ from .robots import (
     read_robot,
     read_rotvec,
 )
-from .toml_table import MISSING, TomlTable, in_unit
+from .toml_table import MISSING, Interval, TomlTable, in_unit
 
 __all__ = [
     "LIMIT_KEYS",
@@ -237,6 +237,8 @@ class FixedPath:
         n = samples or self.samples
         s = np.linspace(0.0, 1.0, n)
         if self.shape == "circle":
+            if self.center is None or self.radius is None or self.rotvec is None:
+                raise InvalidArgumentError("path", "a circle needs its center, radius and rotvec")
             th = self.start_angle + s * self.sweep
             p = self.center + self.radius * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1)
             R = np.broadcast_to(exp_so3(self.rotvec), (n, 3, 3)).copy()
@@ -458,7 +460,7 @@ def _limits(t: TomlTable, model: ParallelManipulator) -> MotorLimits:
         force=per_axis("force_n", "N", None),
         foot_force=per_foot("foot_force_n", "N"),
     )
-    regions = []
+    regions: list[FootDisk | FootPolygon] = []
     region_tables = t.tables("foot_regions")
     for r in region_tables:
         if r.has("vertices_m"):
@@ -529,7 +531,7 @@ def _payload(t: TomlTable, model: ParallelManipulator) -> Dynamics:
 
 
 def _margin(t: TomlTable) -> SingularityMargin:
-    unit_interval = dict(low=0.0, high=1.0, high_open=True)
+    unit_interval: Interval = {"low": 0.0, "high": 1.0, "high_open": True}
     inverse = t.number("inverse", **unit_interval)
     forward = t.number("forward", **unit_interval)
     t.finish()
@@ -657,10 +659,10 @@ def _controller(t: TomlTable | None) -> ControllerSettings:
     if t is None:
         return ControllerSettings()
     d = ControllerSettings()
-    positive = dict(low=0.0, low_open=True)
-    nonneg = dict(low=0.0)
+    positive: Interval = {"low": 0.0, "low_open": True}
+    nonneg: Interval = {"low": 0.0}
     s = ControllerSettings(
-        rate=t.number("rate_hz", d.rate, high=MAX_RATE_HZ, unit="Hz", **positive),
+        rate=t.number("rate_hz", d.rate, low=0.0, low_open=True, high=MAX_RATE_HZ, unit="Hz"),
         solver=_solver(t, d.solver),
         position_gain=t.number("position_gain_per_s", d.position_gain, unit="1/s", **positive),
         orientation_gain=t.number(
@@ -672,10 +674,15 @@ def _controller(t: TomlTable | None) -> ControllerSettings:
         noise_orientation=t.number(
             "noise_orientation_rad", d.noise_orientation, unit="rad", **nonneg
         ),
-        settle=t.number("settle_s", d.settle, high=MAX_SETTLE_S, unit="s", **nonneg),
+        settle=t.number("settle_s", d.settle, low=0.0, high=MAX_SETTLE_S, unit="s"),
         seed=t.integer("seed", d.seed, low=0, high=2**63 - 1),
         tracking_tolerance=t.number(
-            "tracking_tolerance_m", d.tracking_tolerance, high=1.0, unit="m", **positive
+            "tracking_tolerance_m",
+            d.tracking_tolerance,
+            low=0.0,
+            low_open=True,
+            high=1.0,
+            unit="m",
         ),
     )
     t.finish()

@@ -180,8 +180,10 @@ def region_map(model: Any, region: Region, bounds: Any = None) -> Any:
         bounds = None if not math.isfinite(bounds) else (-float(bounds), float(bounds))
     batch = model if isinstance(model, BatchEvaluation) else _PoseByPose(model)
     if region.height is None:
-        return workspace_volume(batch, *region.axes, region.rotation, motor_bounds=bounds)
-    return workspace_slice(batch, *region.axes, region.height, region.rotation, motor_bounds=bounds)
+        x, y, z = region.axes
+        return workspace_volume(batch, x, y, z, region.rotation, motor_bounds=bounds)
+    x, y = region.axes
+    return workspace_slice(batch, x, y, region.height, region.rotation, motor_bounds=bounds)
 
 
 def region_score(kind: str, wmap: Any, margin: SingularityMargin | None = None) -> float:
@@ -310,6 +312,7 @@ def _task_score(
                 f"points (asked {cert.tolerance:.3g}; {cert.check_intervals} check intervals)"
             )
         return float(traj.duration), note
+    assert score.duration is not None  # the loader reads duration_s for peak_motor_speed
     return peak_motor_speed(model, task, score.duration, bounds, path=paths.get(task.path)), ""
 
 

@@ -143,10 +143,16 @@ def _range_pair(t: TomlTable, key: str) -> tuple[float, float] | float:
 def _region(t: TomlTable, name: str) -> Region:
     if not _NAME.match(name):
         raise t.error("", "region names are letters, digits and underscores")
-    ranges = [_range_pair(t, k) for k in ("x_m", "y_m", "z_m")]
-    if not isinstance(ranges[0], tuple) or not isinstance(ranges[1], tuple):
-        raise t.error("x_m" if not isinstance(ranges[0], tuple) else "y_m", "need [low, high]")
-    dims = 3 if isinstance(ranges[2], tuple) else 2
+    x_range, y_range, z_range = (_range_pair(t, k) for k in ("x_m", "y_m", "z_m"))
+    if not isinstance(x_range, tuple) or not isinstance(y_range, tuple):
+        raise t.error("x_m" if not isinstance(x_range, tuple) else "y_m", "need [low, high]")
+    ranges = [x_range, y_range]
+    if isinstance(z_range, tuple):
+        ranges.append(z_range)
+        height = None
+    else:
+        height = float(z_range)
+    dims = len(ranges)
     raw = t.raw("points", hint=f"an integer or {dims} integers (grid points per axis)")
     pts = [raw] * dims if isinstance(raw, int) and not isinstance(raw, bool) else raw
     if not (
@@ -161,8 +167,7 @@ def _region(t: TomlTable, name: str) -> Region:
     if np.linalg.norm(rot) > 180.0 + 1e-9:
         raise t.error("rotvec_deg", "rotation angle |rotvec| must be <= 180 deg")
     t.finish()
-    axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in zip(ranges[:dims], pts, strict=True))
-    height = None if dims == 3 else float(ranges[2])
+    axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in zip(ranges, pts, strict=True))
     return Region(name, axes, height, exp_so3(np.radians(np.asarray(rot, dtype=float))))
 
 

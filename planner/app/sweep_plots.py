@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from itertools import combinations
-from typing import Any
+from typing import Any, Required, TypedDict
 
 from .plots import figure
 from .sweep_spec import SweepSpec, SweepSummary
@@ -24,7 +24,20 @@ __all__ = ["parameters_figure", "pareto_figure"]
 #: Where a non-finite value is drawn: this fraction of the finite span beyond its largest value.
 _BAND = 0.14
 
-_STYLE = {
+
+class _Style(TypedDict, total=False):
+    """Keyword arguments of ``Axes.scatter`` for one group of designs."""
+
+    color: Required[str]
+    s: float
+    marker: str
+    lw: float
+    alpha: float
+    edgecolor: str
+    zorder: int
+
+
+_STYLE: dict[str, _Style] = {
     "failed": dict(color="k", s=14, marker="v", lw=0.0, zorder=2),
     "infeasible": dict(color="0.6", s=12, marker="x", lw=0.8, zorder=1),
     "feasible": dict(color="tab:blue", s=14, alpha=0.75, zorder=2),

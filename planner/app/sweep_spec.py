@@ -102,6 +102,7 @@ import numpy as np
 
 from screwkin import Pose
 
+from ..errors import InvalidArgumentError
 from ..limits import MotorLimits, SingularityMargin
 
 __all__ = [
@@ -180,6 +181,8 @@ class Parameter:
         """The values a grid sweep takes."""
         if self.values is not None:
             return np.asarray(self.values, dtype=float)
+        if self.points is None:
+            raise InvalidArgumentError(self.name, "a grid sweep needs points (>= 2) or values")
         return np.linspace(self.low, self.high, self.points)
 
     def from_unit(self, u: np.ndarray) -> np.ndarray:

@@ -11,13 +11,21 @@ import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
 from ..errors import ScenarioError
 
-__all__ = ["MAX_LENGTH_M", "MISSING", "TomlTable", "in_unit", "is_number", "type_name"]
+__all__ = [
+    "MAX_LENGTH_M",
+    "MISSING",
+    "Interval",
+    "TomlTable",
+    "in_unit",
+    "is_number",
+    "type_name",
+]
 
 #: Lengths above this (m) are taken as a unit mistake (millimetres written as metres).
 MAX_LENGTH_M = 10.0
@@ -39,6 +47,17 @@ def type_name(x: Any) -> str:
     if isinstance(x, str):
         return f"the string {x!r}"
     return f"{type(x).__name__} {x!r}"
+
+
+class Interval(TypedDict, total=False):
+    """The admissible interval of :meth:`TomlTable.number`, as a keyword bundle
+    (``t.number(key, **interval)``): ``low``/``high`` bounds (absent = unbounded), each closed
+    unless ``low_open``/``high_open``."""
+
+    low: float
+    high: float
+    low_open: bool
+    high_open: bool
 
 
 #: Sentinel: the key is required.
