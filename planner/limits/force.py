@@ -161,7 +161,8 @@ class Dynamics:
             model, poses, tangent, tangent_rate, self.inertia, **self._opts()
         )
         n = len(tangent)
-        return tuple(np.asarray(x, dtype=float).reshape(n, -1) for x in (co.a, co.b, co.c))
+        a, b, c = (np.asarray(x, dtype=float).reshape(n, -1) for x in (co.a, co.b, co.c))
+        return a, b, c
 
 
 def dynamics_of(
@@ -270,7 +271,7 @@ class ForceLimit(Limit):
                 f"{label(self.name, i)}: holding the payload at rest needs "
                 f"{r[i] * self.bound[i]:.4g} N, more than {self.bound[i]:.4g} N",
             )
-            for i in np.flatnonzero(r > 1 + 1e-9)
+            for i in np.flatnonzero(r > 1 + 1e-9).tolist()
         ]
 
     def stretch(self, model: Any, sample: Any) -> dict[str, np.ndarray]:

@@ -59,6 +59,10 @@ class FixedPath(Protocol):
         """Poses, path twists ``xi(s) = [omega'; p']`` and ``xi'(s)``, ``(len(s), 6)``."""
         ...
 
+    def pose(self, s: np.ndarray) -> Any:
+        """The poses at ``s`` (batched :class:`~screwkin.pose.Pose`)."""
+        ...
+
 
 @dataclass(frozen=True, eq=False)
 class StageContext:

@@ -129,7 +129,8 @@ def straight_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[
     out = []
     for name in ("pose_line", "motor_line"):
         try:
-            path = pose_line(*problem.poses) if name == "pose_line" else motor_line(problem)
+            start, goal = problem.poses
+            path = pose_line(start, goal) if name == "pose_line" else motor_line(problem)
             timed = time_optimal_along_path(
                 problem.model, path, problem.limits, problem.margin, bounds=problem.bounds
             )
