@@ -15,7 +15,7 @@ import pytest
 from planner import InfeasibleProblemError
 from planner.app import pipeline as pipeline_module
 from planner.app.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
-from planner.app.scenario import scenarios_dir
+from planner.app.scenario import load_scenario, scenarios_dir
 from planner.trajectory import Trajectory
 
 # The fastest shipped scenario (a fixed path: TOPP timing, no IPOPT) drives the command tests.
@@ -460,3 +460,20 @@ def test_plan_animate_writes_a_gif(tmp_path: Path) -> None:
     with Image.open(out / "animation.gif") as gif:
         assert gif.n_frames == 3
     assert "animation.gif" in json.loads((out / "plan.json").read_text())["files"]
+
+
+def test_the_closed_loop_says_which_bounds_it_leaves_to_the_plan() -> None:
+    """The controller gets the platform speed bound; the height and tilt bounds of the 3-RPS
+    scenario are named in a note, never dropped silently."""
+    scenario = load_scenario(scenarios_dir() / "three_rps_tilt.toml")
+    assert pipeline_module.closed_loop_bounds(scenario) is None
+    (note,) = pipeline_module.closed_loop_notes(scenario)
+    assert "height/tilt" in note and "held by the plan" in note
+    from dataclasses import replace
+
+    from planner import PlatformBounds
+
+    fast = replace(scenario, bounds=PlatformBounds(z_max=0.4, speed_max=0.2))
+    assert pipeline_module.closed_loop_bounds(fast) == PlatformBounds(speed_max=0.2)
+    ctrl = pipeline_module.controller_for(fast, fast.build_model())
+    assert "platform_speed" in ctrl.limit_set.labels()

@@ -350,6 +350,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         doc["controller_statuses"] = dict(track.raw.statuses)
         dump_json(doc, staged.path("track.json"))
     _print_summary(console, [result], f"screwplan track: {scenario.name}")
+    for note in result.notes:
+        console.print(note)
     console.print(f"wrote {', '.join(result.files)} and track.json to {out}")
     code = EXIT_OK
     if track.violations:
@@ -572,7 +574,7 @@ def _bench_into(
                     )
                 error = exc
             result = result_of(scenario, plan, tr, error)
-            result.notes = notes
+            result.notes = notes + result.notes
             result.files = [f.relative_to(root).as_posix() for f in files]
             results.append(result)
             progress.advance(task)
