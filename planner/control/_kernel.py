@@ -187,7 +187,7 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
         fseg(fb, ci, F.TWIST_LO),
         fseg(fb, ci, F.TWIST_HI),
     )
-    t_mmin = fseg(fb, ci, F.TWIST_MMIN)
+    t_mmin, curv = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.CURV)
     for r in range(nt):
         s_ = src_idx[r]
         for j in range(n):
@@ -200,7 +200,8 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
                     s += C[r, k] * M[k, j]
             A[r, j] = s
         if s_ >= 0:
-            true_l[r] = -gamma * (margins[s_] - t_mmin[r]) / dt
+            # the last tick's second-order change, where it closed the margin, is held back
+            true_l[r] = (-gamma * (margins[s_] - t_mmin[r]) - min(curv[r], 0.0)) / dt
             true_u[r] = _INF
         else:
             true_l[r] = t_lo[r]

@@ -299,7 +299,7 @@ def tick_layout(
         F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
         F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
         F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
-        F.RESIDUAL: 6, F.LU: 48,
+        F.RESIDUAL: 6, F.LU: 48, F.CURV: nt,
     }  # fmt: skip
     header = {
         H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,

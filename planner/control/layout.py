@@ -74,6 +74,8 @@ class F(IntEnum):
     TWIST = 34  # (6,) its twist
     RESIDUAL = 35  # (6,) task residual
     LU = 36  # (48,) LU factors of J_x (36), right side (6), solution (6)
+    # state carried between ticks (after the work segments: the report copies stay as they are)
+    CURV = 37  # (nt,) last tick's second-order margin change per twist row (<= 0 used), margin
 
 
 class S(IntEnum):

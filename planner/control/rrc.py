@@ -84,7 +84,12 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   same at any control period. It must be small enough for the motors to follow the exponential
   approach ``m - m_min ~ exp(-gamma t / dt)`` within their acceleration limits (roughly
   ``barrier <~ a_max / v_max``); a barrier that is too stiff asks for braking the motors cannot
-  do, and then it is relaxed (see below).
+  do, and then it is relaxed (see below). The row is linear in ``u`` but the margin is not:
+  :mod:`planner.control.margin_guard` predicts the margins at the pose the command reaches
+  (Newton-corrected, to ``O(|dt u|^4)``), holds the last tick's second-order change back in the
+  row, re-solves with a secant-corrected bound when a prediction falls short, and rejects the
+  command otherwise, so no ``"solved"`` or ``"relaxed"`` tick lets a margin below its bound
+  (the guarantee and its assumptions are in that module's docstring).
 * the platform speed ``|v_P| <= v_max`` (``PlatformBounds(speed_max=...)``) as the constant twist
   rows ``|n_k . (M u)_{3:6}| <= v_max c`` of a polyhedron inscribed in the ball
   (:func:`planner.limits.qp_rows.inscribed_polyhedron`; 16 rows, ``c = 0.923`` by default):
@@ -104,7 +109,10 @@ in :attr:`StepReport.relaxed`. If the rows still conflict jointly, or the solver
 kinematics cannot be evaluated (:class:`screwkin.errors.ScrewkinError`, singular ``J_x``), the
 command is the braking fallback:
 every axis slows toward zero at the damper's deceleration ``a``, clipped into the boxes where
-that keeps tier 1 (``StepReport.status == "fallback"``). So :meth:`step` returns a
+that keeps tier 1 (``StepReport.status == "fallback"``); with the margins known, the fallback is
+the tier-1-feasible candidate with the best predicted margins (braking, or braking turned
+toward the margin's ascent), so it does not coast through a margin bound
+(:meth:`planner.control.margin_guard.MarginGuard.safest`). So :meth:`step` returns a
 finite command and does not raise for any finite state.
 
 Exactness
@@ -150,6 +158,7 @@ from .assembly import RowPlan, tick_layout
 from .backends import OsqpSettings, QPBackend, make_backend
 from .kinematics import KinematicsReader
 from .layout import F
+from .margin_guard import MarginGuard
 from .qp import DenseQP
 from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_report
 from .settings import ControllerGains, TaskWeights
@@ -303,6 +312,11 @@ class ResolvedRateController:
             self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
+        self._guard: MarginGuard | None = None
+        if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
+            self._guard = MarginGuard(
+                self._kinematics, self._layout.fb, self._layout.ci, self._qp.data
+            )
         self._init_tick_state()
 
     # ------------------------------------------------------------------ construction
@@ -395,6 +409,8 @@ class ResolvedRateController:
         self._u_prev[:] = u
         self._v_est[:] = v
         self._backend.reset()
+        if self._guard is not None:
+            self._guard.reset()
 
     # ------------------------------------------------------------------ the tick
 
@@ -478,26 +494,66 @@ class ResolvedRateController:
         if why:
             return self._fallback(why, rows=False, margins=False)
         res = self._backend.solve(self._qp)
-        x = res.x
+        x, iterations = res.x, res.iterations
         if x is None:
-            return self._fallback(f"solver: {res.status}", True, True, res.iterations)
+            return self._fallback(f"solver: {res.status}", True, True, iterations, q, pose)
+        guard = self._guard
+        if guard is not None:
+            guard.corrections = 0
+            while True:
+                viol = _k._clip_check(x, self._fb, self._qp.data, self._ci)
+                if not viol <= LIMIT_TOLERANCE:
+                    break
+                short = guard.shortfall(q, pose, x)
+                if short <= 0.0:
+                    break
+                if guard.corrections >= guard.max_corrections or not guard.correct(x):
+                    return self._fallback(
+                        f"margin: predicted {short:.2e} short of the barrier after "
+                        f"{guard.corrections} corrections",
+                        True, True, iterations, q, pose,
+                    )  # fmt: skip
+                guard.corrections += 1
+                res = self._backend.solve(self._qp)
+                iterations += max(res.iterations, 0)
+                x = res.x
+                if x is None:
+                    return self._fallback(
+                        f"solver: {res.status} (margin correction)", True, True, iterations, q,
+                        pose,
+                    )  # fmt: skip
         viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
-                f"solver: {res.status}, rows violated by {viol:.2e}", True, True, res.iterations
-            )
-        self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
+                f"solver: {res.status}, rows violated by {viol:.2e}", True, True, iterations, q,
+                pose,
+            )  # fmt: skip
+        if guard is not None:
+            guard.accept(x)
+        self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
 
     # ------------------------------------------------------------------ reports and fallback
 
-    def _fallback(self, why: str, rows: bool, margins: bool, iterations: int = -1) -> np.ndarray:
-        """The braking command (see :meth:`_braking_command`), committed and reported.
+    def _fallback(
+        self,
+        why: str,
+        rows: bool,
+        margins: bool,
+        iterations: int = -1,
+        q: np.ndarray | None = None,
+        pose: Pose | None = None,
+    ) -> np.ndarray:
+        """The braking command (:meth:`RowPlan.braking_command`), or with the rows and the
+        state known and barriers present the candidate with the best predicted margins
+        (:meth:`planner.control.margin_guard.MarginGuard.safest`), committed and reported.
 
         ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
         evaluated; ``iterations``: the solver's, if it ran."""
         lay = self._layout
         u = self.rows.braking_command(self._u_prev, self.dt, self._qp.lb, self._qp.ub)
+        if rows and margins and self._guard is not None and q is not None and pose is not None:
+            u = self._guard.safest(q, pose, u)
         self._x[:] = u
         twist, xd = lay.view(F.TWIST), lay.view(F.XD)
         if rows:

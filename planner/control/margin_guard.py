@@ -1,0 +1,409 @@
+"""The singularity margin as a hard constraint of the closed loop: predict, correct, brake.
+
+The QP's barrier rows (:mod:`planner.control.rrc`) are linear in the command,
+``m_s + dt G_s M u >= m_s - gamma (m_s - m_min,s)``, but the margin is not linear in the motor
+step: near the singular set the twist ``M`` itself changes by several per cent per millimetre of
+motor travel, so the realised margin after one tick falls short of the linear prediction by a
+second-order term ``e(u) = O(dt^2 |u|^2)`` that, at the barrier, is larger than the decrease the
+barrier allows (issue 11: every tick "solved" while the forward margin fell through its bound).
+:class:`MarginGuard` closes the loop on the prediction itself.
+
+Prediction (two evaluations per tick)
+-------------------------------------
+With ``dq`` the motor step the command produces (``dt u``, or the exact zero-order-hold step of
+the first-order lag model ``dq = dt u + tau (1 - alpha) (v - u)``), the predicted pose is the
+first-order one, ``R_1 = exp(dt [M dq / dt]_w) R``, ``p_1 = p + (M dq)_v``, corrected by one
+Newton step of the inverse kinematics: with ``q_1 = IK(x_1)`` and ``M_1`` the twist map there,
+
+.. math::  \\hat m_s = m_s(x_1) + G_s(x_1) M_1 (q + dq - q_1),
+
+the margin at the pose the motors actually reach up to ``O(|dq|^4)`` (the residual
+``q + dq - q_1`` is ``O(|dq|^2)`` and the Newton step leaves its square). It costs one packed
+kinematic evaluation with gradients and one ``6 x 6`` LU. For a
+:class:`~screwkin.manipulators.base.LowerMobility` model the first-order pose leaves the motion
+manifold at second order; it is projected back first (Gauss-Newton on
+``constraint_residuals`` with the reciprocal rows of ``constraint_wrenches``).
+Measured on the Tsai-Tahmasebi robot
+near its forward bound the error is ``5e-9`` at a 1 mm motor step and ``6e-7`` at 3 mm; where a
+predicted margin is within :data:`NEAR_BOUND` of its bound and the Newton step was larger
+than :data:`NEWTON_STEP`, a second Newton step from the corrected pose (one more evaluation)
+takes it to ``O(|dq|^8)`` (``1e-11`` at 3 mm, ``1e-16`` at 1 mm).
+
+Carried curvature
+-----------------
+The second-order part of the accepted command's predicted change, ``e_s = \\hat m_s - m_s -
+dt G_s M u`` (:func:`store_curvature`), changes little from one tick to the next, so the next
+tick's barrier row holds it back in advance where it closes the margin: its bound becomes
+``G_s M u >= (-gamma d_s - min(e_s, 0)) / dt``. The first solve then usually passes the check
+below and the correction is the exception.
+
+Acceptance and correction
+-------------------------
+With ``d_s = m_s - m_min,s`` a command is accepted when every barrier's predicted excess keeps
+
+.. math::  \\hat m_s - m_{min,s} \\ge d_s - 2 \\gamma \\max(d_s, 0),
+
+(at most the fraction ``2 gamma`` of the excess may close per tick: the barrier's own ``gamma``
+plus as much again for the linearisation; below the bound the margin may not decrease). A
+command that falls short by ``sigma_s`` on a barrier row ``r`` is corrected by a secant step: the
+row's lower bound becomes ``G_s M u + sigma_s / dt + delta`` (``delta`` a small cushion) and the
+QP is solved again, warm started; at most :attr:`MarginGuard.max_corrections` times. A command
+still short after that is rejected and the tick falls back (below).
+
+Fallback that does not coast through the bound
+----------------------------------------------
+The braking fallback slows every axis at its braking deceleration, which keeps the direction of
+motion and can carry a margin through its bound. With the margins evaluated, the fallback
+instead scores a few tier-1-feasible candidates by the same prediction and returns the one whose
+worst predicted margin excess is largest: the plain braking command ``b``, and for the barrier
+with the smallest excess the command that increases that margin fastest inside the box, ``u*_j =
+ub_j if (G_s M)_j > 0 else lb_j``, taken along the segment from ``b`` as far as the constant
+tier-1 rows (foot polygons) allow (both ends are in the box, so the segment is).
+
+Guarantee and its assumptions
+-----------------------------
+A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of at least
+``(1 - 2 gamma) d_s >= 0`` for every barrier (``gamma <= 1/2``): no margin is let below its bound
+by a tick that the controller accepted. This holds for the true motion when (i) the motors
+realise the command as modelled (exactly, or through the controller's ``motor_lag`` model),
+(ii) the measured pose and motor positions are those of the robot (no noise), and (iii) the
+Newton-corrected prediction is exact to the tolerance (see Prediction: ``O(|dq|^8)`` near a
+bound) and the forward kinematics of the robot is the branch the prediction follows (the one
+nearest the measured pose). Measurement noise and unmodelled
+lag are outside it: they move the state by more than the prediction can know. The guarantee is
+one tick ahead; that a feasible command exists at the next tick needs the motors to brake the
+approach ``d_s (1 - 2 gamma)^k`` within their acceleration limits (``barrier <~ a_max / v_max``,
+see :mod:`planner.control.rrc`); when they cannot, the tick is a fallback, which takes the
+candidate with the best predicted margin and says so in its report.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from screwkin._compiled.so3 import exp_left
+from screwkin.errors import ScrewkinError
+from screwkin.manipulators.base import LowerMobility
+from screwkin.pose import Pose
+
+from ._kernel import _twist_map
+from .kinematics import WRENCH_TO_ROW, KinematicsReader
+from .layout import CI_F, F, H, I, Q, S, fseg, iseg, kin_views, qseg
+
+__all__ = ["MarginGuard"]
+
+#: Cushion added to a corrected barrier bound, in units of the margin per second.
+CORRECTION_CUSHION = 1e-7
+#: Predicted excess (margin units) below which the prediction takes a second Newton step.
+NEAR_BOUND = 0.05
+#: Newton-step size (twist norm) above which a second Newton step is taken near a bound.
+NEWTON_STEP = 1e-6
+
+
+@njit(cache=True)
+def predict_pose(x, q, Rm, pm, fb, ci, q_next, R1, p1):  # pragma: no cover - compiled
+    """The motor position after the command ``x`` (``q_next``, with the lag model when
+    ``LAG > 0``) and the first-order pose ``R1 = exp([w]x) R``, ``p1 = p + v`` with
+    ``[w; v] = M (q_next - q)``."""
+    n = ci[H.N]
+    sc = fseg(fb, ci, F.SCALARS)
+    dt, lag, alpha = sc[S.DT], sc[S.LAG], sc[S.LAG_ALPHA]
+    v = fseg(fb, ci, F.V_EST)
+    for j in range(n):
+        step = dt * x[j]
+        if lag > 0:
+            step += lag * (1.0 - alpha) * (v[j] - x[j])
+        q_next[j] = q[j] + step
+    M = fseg(fb, ci, F.M).reshape(6, n)
+    tw = np.zeros(6)
+    for i in range(6):
+        s = 0.0
+        for j in range(n):
+            s += M[i, j] * (q_next[j] - q[j])
+        tw[i] = s
+    exp_left(tw[:3], Rm, R1)
+    for i in range(3):
+        p1[i] = pm[i] + tw[3 + i]
+
+
+@njit(cache=True)
+def corrected_margins(kin1, q_next, n, nb, lu_work, M1, out):  # pragma: no cover - compiled
+    """``out_s = m_s(x_1) + G_s(x_1) M_1 (q_next - q_1)``; returns the size ``|M_1 (q_next -
+    q_1)|`` of the Newton step, or -1 when ``J_x(x_1)`` is singular or the state is not
+    finite."""
+    Jx, Jq, margins, G = kin_views(kin1, n, nb)
+    if not _twist_map(Jx, Jq, lu_work, M1):
+        return -1.0
+    tw = np.zeros(6)
+    for i in range(6):
+        s = 0.0
+        for j in range(n):
+            s += M1[i, j] * (q_next[j] - kin1[j])
+        tw[i] = s
+    for b in range(nb):
+        s = margins[b]
+        for k in range(6):
+            s += G[b, k] * tw[k]
+        if not np.isfinite(s):
+            return -1.0
+        out[b] = s
+    size = 0.0
+    for k in range(6):
+        size += tw[k] * tw[k]
+    return math.sqrt(size)
+
+
+@njit(cache=True)
+def near_bound(pred, fb, ci, near):  # pragma: no cover - compiled
+    """True when some barrier's predicted margin is within ``near`` of its bound."""
+    src = iseg(ci, I.TWIST_SRC)
+    m_min = fseg(fb, ci, F.TWIST_MMIN)
+    found = False
+    for r in range(ci[H.NT]):
+        found = found or (src[r] >= 0 and pred[src[r]] - m_min[r] < near)
+    return found
+
+
+@njit(cache=True)
+def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
+    """``x_1 <- x_1 (+) M_1 (q_next - q_1)``: one Newton step of the inverse kinematics, in
+    place (``M_1`` as :func:`corrected_margins` left it)."""
+    tw = np.zeros(6)
+    for i in range(6):
+        s = 0.0
+        for j in range(n):
+            s += M1[i, j] * (q_next[j] - kin1[j])
+        tw[i] = s
+    R0 = R1.copy()
+    exp_left(tw[:3], R0, R1)
+    for i in range(3):
+        p1[i] += tw[3 + i]
+
+
+@njit(cache=True)
+def shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
+    """Per twist row the shortfall of the predicted margin under the acceptance threshold
+    ``m_min + d - 2 gamma max(d, 0)`` (0 on constant twist rows); returns the largest."""
+    nt = ci[H.NT]
+    gamma = fseg(fb, ci, F.SCALARS)[S.GAMMA]
+    src = iseg(ci, I.TWIST_SRC)
+    m_min, margins = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.MARGINS)
+    worst = -np.inf
+    for r in range(nt):
+        s = src[r]
+        if s < 0:
+            out[r] = 0.0
+            continue
+        d = margins[s] - m_min[r]
+        short = m_min[r] + d - 2.0 * gamma * max(d, 0.0) - pred[s]
+        out[r] = short
+        worst = max(worst, short)
+    return worst
+
+
+@njit(cache=True)
+def store_curvature(x, pred, fb, qd, ci):  # pragma: no cover - compiled
+    """Per barrier row the second-order part of the accepted command's predicted margin
+    change, ``e_r = m_hat_s - m_s - dt a_r . x`` (margin units), for the next tick's row."""
+    n, nt = ci[H.N], ci[H.NT]
+    dt = fseg(fb, ci, F.SCALARS)[S.DT]
+    src = iseg(ci, I.TWIST_SRC)
+    margins, curv = fseg(fb, ci, F.MARGINS), fseg(fb, ci, F.CURV)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    for r in range(nt):
+        s = src[r]
+        if s < 0:
+            curv[r] = 0.0
+            continue
+        ax = 0.0
+        for j in range(n):
+            ax += A[r, j] * x[j]
+        curv[r] = pred[s] - margins[s] - dt * ax
+
+
+@njit(cache=True)
+def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
+    """Secant correction: every barrier row ``r`` short by ``short_r > 0`` gets the true lower
+    bound ``a_r . x + short_r / dt + cushion`` (and its back-off); False when some corrected
+    bound is out of reach of the box."""
+    n, nt = ci[H.N], ci[H.NT]
+    sc = fseg(fb, ci, F.SCALARS)
+    dt, backoff = sc[S.DT], sc[S.BACKOFF]
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
+    true_l = fseg(fb, ci, F.TRUE_L)
+    for r in range(nt):
+        if not short[r] > 0.0:
+            continue
+        ax, rmax, norm1 = 0.0, 0.0, 0.0
+        for j in range(n):
+            a = A[r, j]
+            ax += a * x[j]
+            rmax += max(a * lb[j], a * ub[j])
+            norm1 += abs(a)
+        tl = max(true_l[r], ax + short[r] / dt + cushion)
+        bl = backoff * (1.0 + norm1 + abs(tl))
+        if tl + 2.0 * bl > rmax:
+            return False
+        true_l[r] = tl
+        l[r] = min(tl + bl, u[r])
+    return True
+
+
+@njit(cache=True)
+def ascent_candidate(b, fb, qd, ci, out):  # pragma: no cover - compiled
+    """The box vertex that raises the barrier with the smallest excess fastest, taken from the
+    braking command ``b`` toward it as far as the constant tier-1 rows allow; False when there
+    is no barrier row."""
+    n, nt, poly0, lin0 = ci[H.N], ci[H.NT], ci[H.POLY0], ci[H.LIN0]
+    src = iseg(ci, I.TWIST_SRC)
+    m_min, margins = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.MARGINS)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    true_l, true_u = fseg(fb, ci, F.TRUE_L), fseg(fb, ci, F.TRUE_U)
+    best, row = np.inf, -1
+    for r in range(nt):
+        if src[r] >= 0 and margins[src[r]] - m_min[r] < best:
+            best, row = margins[src[r]] - m_min[r], r
+    if row < 0:
+        return False
+    for j in range(n):
+        out[j] = ub[j] if A[row, j] > 0 else lb[j]
+    # largest s in [0, 1] with the constant tier-1 rows held along b + s (out - b)
+    s = 1.0
+    for r in range(poly0, lin0):
+        a0, a1 = 0.0, 0.0
+        for j in range(n):
+            a0 += A[r, j] * b[j]
+            a1 += A[r, j] * (out[j] - b[j])
+        if a1 > 1e-300 and a0 + a1 > true_u[r]:
+            s = min(s, max(0.0, (true_u[r] - a0) / a1))
+        elif a1 < -1e-300 and a0 + a1 < true_l[r]:
+            s = min(s, max(0.0, (true_l[r] - a0) / a1))
+    for j in range(n):
+        out[j] = b[j] + s * (out[j] - b[j])
+    return True
+
+
+class MarginGuard:
+    """Prediction, correction and margin-aware fallback of one controller (module docstring).
+
+    Parameters
+    ----------
+    kinematics
+        The controller's :class:`~planner.control.kinematics.KinematicsReader`.
+    fb, ci, qd
+        The controller's float buffer, integer layout and QP data
+        (:mod:`planner.control.layout`).
+    max_corrections
+        Re-solves per tick after a prediction falls short.
+    """
+
+    def __init__(
+        self,
+        kinematics: KinematicsReader,
+        fb: np.ndarray,
+        ci: np.ndarray,
+        qd: np.ndarray,
+        max_corrections: int = 3,
+    ) -> None:
+        self._kinematics = kinematics
+        model = kinematics.model
+        self._lower = model if isinstance(model, LowerMobility) else None
+        self._fb, self._ci, self._qd = fb, ci, qd
+        self.n = int(ci[H.N])
+        self.nb = int(ci[H.NB])
+        self.max_corrections = max_corrections
+        self._q_next = np.zeros(self.n)
+        self._R1 = np.zeros((3, 3))
+        self._p1 = np.zeros(3)
+        self._lu = np.zeros(48)
+        self._M1 = np.zeros((6, self.n))
+        self._pred = np.zeros(self.nb)
+        self._short = np.zeros(int(ci[H.NT]))
+        self._cand = np.zeros(self.n)
+        #: Corrections (re-solves) of the last tick.
+        self.corrections = 0
+
+    def predicted_margins(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> np.ndarray | None:
+        """``[inverse margins; forward margin]`` after the command ``x`` from ``(q, pose)``
+        (module docstring), or ``None`` when the predicted pose cannot be evaluated."""
+        predict_pose(
+            x, q, pose.rotation, pose.position, self._fb, self._ci, self._q_next, self._R1,
+            self._p1,
+        )  # fmt: skip
+        for step in range(2):
+            try:
+                if self._lower is not None:
+                    self._project(self._lower)
+                kin1 = self._kinematics(Pose(self._p1, self._R1))
+            except (ScrewkinError, ValueError, FloatingPointError):
+                return None
+            size = corrected_margins(
+                kin1, self._q_next, self.n, self.nb, self._lu, self._M1, self._pred
+            )
+            if size < 0:
+                return None
+            if (
+                step
+                or size <= NEWTON_STEP
+                or not near_bound(self._pred, self._fb, self._ci, NEAR_BOUND)
+            ):
+                break
+            # near a bound after a large step: a second Newton step from the corrected pose
+            newton_pose(kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
+        return self._pred
+
+    def _project(self, model: LowerMobility) -> None:
+        """Gauss-Newton onto the constraint manifold of a lower-mobility model, in place:
+        ``delta = -J_c^+ c`` (``J_c`` the reciprocal rows of the constraint wrenches, which are
+        the derivatives of the residuals per unit twist), twice."""
+        for _ in range(2):
+            pose = Pose(self._p1, self._R1)
+            c = np.asarray(model.constraint_residuals(pose), dtype=float).reshape(-1)
+            Jc = np.asarray(model.constraint_wrenches(pose), dtype=float)[:, WRENCH_TO_ROW]
+            delta = -np.linalg.lstsq(Jc, c, rcond=None)[0]
+            R0 = self._R1.copy()
+            exp_left(delta[:3], R0, self._R1)
+            self._p1 += delta[3:]
+
+    def shortfall(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> float:
+        """Largest shortfall of ``x``'s predicted margins under the acceptance threshold
+        (``<= 0``: accepted; ``inf`` when the prediction fails); per row in ``self._short``."""
+        pred = self.predicted_margins(q, pose, x)
+        if pred is None:
+            self._short[:] = np.inf
+            return np.inf
+        return float(shortfalls(pred, self._fb, self._ci, self._short))
+
+    def correct(self, x: np.ndarray) -> bool:
+        """Raise the short barrier rows for a re-solve (False: out of reach of the box)."""
+        if not np.all(np.isfinite(self._short)):
+            return False
+        return bool(
+            raise_barriers(x, self._short, self._fb, self._qd, self._ci, CORRECTION_CUSHION)
+        )
+
+    def accept(self, x: np.ndarray) -> None:
+        """Record the accepted command's second-order margin change (its prediction must be
+        the last one made) for the next tick's barrier rows."""
+        store_curvature(x, self._pred, self._fb, self._qd, self._ci)
+
+    def reset(self) -> None:
+        """Forget the carried second-order terms."""
+        curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]
+        curv[:] = 0.0
+
+    def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
+        """Of the braking command and the margin-ascent candidate, the one whose worst
+        predicted shortfall is smallest (the braking command when no prediction works)."""
+        best, best_short = braking, self.shortfall(q, pose, braking)
+        if ascent_candidate(braking, self._fb, self._qd, self._ci, self._cand):
+            short = self.shortfall(q, pose, self._cand)
+            if short < best_short:
+                best = self._cand.copy()
+        return best

@@ -1,0 +1,94 @@
+"""The singularity margin is a hard constraint in closed loop (issue 11).
+
+The start/goal pair of the issue made the linearised barrier let the forward margin fall
+0.069 -> 0.0023 and lose forward kinematics; the soak drives the robot toward random reachable
+targets (a new one every 0.3 s) from that start. The true margins are evaluated by the model at
+the true poses of :func:`planner.control.simulate.simulate` (forward kinematics of the motors).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import MotorLimits, ResolvedRateController, SingularityMargin
+from planner.control.simulate import simulate
+from screwkin import Pose
+from screwkin.errors import ScrewkinError
+from screwkin.manipulators import TsaiTahmasebi
+
+START = Pose.from_rotvec([-0.0405, -0.0882, 0.0456], np.radians([24.98, 50.13, 33.72]))
+GOAL = Pose.from_rotvec([-0.1264, -0.0683, 0.2027], np.radians([13.23, -7.75, -1.74]))
+MARGIN = SingularityMargin(0.2, 0.05)
+DT = 0.002
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return TsaiTahmasebi.symmetric()
+
+
+def _limits():
+    return MotorLimits(velocity=0.6, acceleration=6.0, lower=-0.4, upper=0.4)
+
+
+def _bounds_held(run):
+    inv, fwd = run.margins[:, :-1], run.margins[:, -1]
+    return float(np.min(inv)) >= MARGIN.inverse, float(np.min(fwd)) >= MARGIN.forward
+
+
+@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+def test_issue_pose_pair_never_crosses_the_forward_bound(robot, solver):
+    start = robot.evaluate(START)
+    assert start.forward_margin > MARGIN.forward  # the case is legal at the start
+    ctrl = ResolvedRateController(robot, _limits(), MARGIN, DT, solver=solver)
+    run = simulate(robot, ctrl, GOAL, duration=1.0, pose0=START)
+    assert run.failure is None
+    assert run.violations == []
+    assert _bounds_held(run) == (True, True)
+    assert run.statuses.get("fallback", 0) == 0
+
+
+def _random_target(robot, rng, around):
+    """A reachable pose within 8 cm / 0.5 rad of ``around`` with every margin above its bound."""
+    for _ in range(200):
+        p = around.position + rng.uniform(-0.08, 0.08, 3)
+        w = rng.uniform(-0.5, 0.5, 3)
+        pose = Pose.from_rotvec(p, w)
+        try:
+            st = robot.evaluate(pose)
+        except ScrewkinError:
+            continue
+        if st.forward_margin > MARGIN.forward and np.all(st.inverse_margins > MARGIN.inverse):
+            return pose
+    raise AssertionError("no reachable target found")
+
+
+class _Targets:
+    """A reference that jumps to a new random target every ``period`` seconds."""
+
+    def __init__(self, poses, period):
+        self.poses, self.period = poses, period
+        self.duration = period * len(poses)
+
+    def pose_at(self, t):
+        t = np.asarray(t, dtype=float)
+        k = np.minimum((t / self.period).astype(int), len(self.poses) - 1)
+        P = np.array([p.position for p in self.poses])[k]
+        R = np.array([p.rotation for p in self.poses])[k]
+        return Pose(P, R)
+
+    def twist_at(self, t):
+        return np.zeros((*np.shape(t), 6))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_soak_random_targets_never_cross_a_margin_bound(robot, seed):
+    rng = np.random.default_rng(seed)
+    base = Pose.from_rotvec([-0.08, -0.08, 0.12], [0.2, 0.3, 0.2])
+    targets = [_random_target(robot, rng, base) for _ in range(6)]
+    ctrl = ResolvedRateController(robot, _limits(), MARGIN, DT, solver="daqp")
+    run = simulate(robot, ctrl, _Targets(targets, 0.3), pose0=START)
+    assert run.failure is None
+    assert _bounds_held(run) == (True, True)
+    assert not [v for v in run.violations if "margin" in v]
