@@ -279,11 +279,15 @@ class DaqpBackend(QPBackend):
 
     name = "daqp"
 
-    def __init__(self, qp: DenseQP, primal_tol: float = 1e-10) -> None:
+    def __init__(self, qp: DenseQP, primal_tol: float = 1e-10, iter_limit: int = 200) -> None:
         import daqp
 
         self._daqp = daqp
         self.primal_tol = primal_tol
+        #: Active-set iterations a tick may use; past it the tick fails (the controller then
+        #: returns its hard-limit-feasible fallback and says so). The step-target workload of
+        #: issue 11 needs at most 24 (``tests/test_rrc_budget.py`` bounds it at 40).
+        self.iter_limit = iter_limit
         m = qp.n + qp.m_rows
         o = qp.offsets
         # Gather map from ``qp.data``: [ub; u] then [lb; l], clipped to +-QP_INFINITY.
@@ -311,12 +315,15 @@ class DaqpBackend(QPBackend):
                 self._bl,
                 self._sense,
                 primal_tol=self.primal_tol,
+                iter_limit=self.iter_limit,
             )
         except Exception as exc:  # DAQP raises on malformed data; report, never propagate
             return QPResult(None, f"daqp error: {exc}", -1)
         if flag < 1:
             self._sense[:] = 0
-            return QPResult(None, f"daqp exitflag {flag}", int(info.get("iterations", -1)))
+            its = int(info.get("iterations", -1))
+            budget = " (iteration budget spent)" if its >= self.iter_limit else ""
+            return QPResult(None, f"daqp exitflag {flag}{budget}", its)
         x = np.array(x, dtype=float)  # a copy: DAQP's array is a view of its own memory
         if not _all_finite(x):
             self._sense[:] = 0

@@ -115,13 +115,18 @@ toward the margin's ascent), so it does not coast through a margin bound
 (:meth:`planner.control.margin_guard.MarginGuard.safest`). So :meth:`step` returns a
 finite command and does not raise for any finite state.
 
-Exactness
----------
-OSQP runs at ``eps = 1e-7`` with polishing (see :class:`planner.control.backends.OsqpSettings`). The
-general
-rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box
-rows, so every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true
-bound by more than ``1e-9`` is replaced by the fallback).
+Exactness --------- DAQP (the default) solves to a primal tolerance of ``1e-10``; OSQP runs at
+``eps = 1e-7`` (see :class:`planner.control.backends.OsqpSettings`). The general rows are sent
+backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box rows, so
+every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true bound by more
+than ``1e-9`` is replaced by the fallback).
+
+Budget of a tick
+----------------
+Each backend has an iteration budget (DAQP ``iter_limit = 200``, OSQP ``max_iter`` plus its
+retries); a tick that spends it without an answer that passes the hard-limit check returns the
+fallback command above, which holds every tier-1 limit, with ``status == "fallback"`` and the
+reason (the solver status, "iteration budget spent" for DAQP) in :attr:`StepReport.solver_status`.
 
 Cost of a tick
 --------------
@@ -223,7 +228,10 @@ class ResolvedRateController:
     dt
         Control period, s.
     solver
-        ``"osqp"`` (persistent workspace, default), ``"daqp"`` (direct), or any installed
+        ``"daqp"`` (direct, warm-started from the last active set; the default: on the
+        step-target workload of issue 11 it needs at most 24 iterations and never falls back,
+        where OSQP reaches its 4000 + 4000 iteration cap), ``"osqp"`` (persistent workspace;
+        :class:`~planner.control.backends.OsqpSettings`), or any installed
         ``qpsolvers`` backend name (also as ``"qpsolvers:<name>"``, which forces the generic
         path for OSQP/DAQP too).
     gains, weights
@@ -259,7 +267,7 @@ class ResolvedRateController:
         limits: MotorLimits,
         margin: SingularityMargin | None,
         dt: float,
-        solver: str = "osqp",
+        solver: str = "daqp",
         gains: ControllerGains | None = None,
         weights: TaskWeights | None = None,
         *,
