@@ -7,9 +7,13 @@ Tsai-Tahmasebi robot (forward kinematics between ticks, not timed) tracking a 1 
 singularity barrier. pink's ``solve_ik`` (one ``FrameTask``, the same OSQP backend through
 qpsolvers) runs on pinocchio's six-joint sample manipulator in the same process.
 
-Run: ``python benchmarks/bench_rrc.py [--ticks N] [--repeats R]``. Prints median and 99th
-percentile per solver (medians over the repeats) and the pink / screwplan ratio. The machine
-is shared: repeat and read medians.
+A second workload is the step-target one of issue 11 (travel +-8 cm, from rest, random offsets up
+to 4 cm / 0.2 rad, retargeted twice per 0.9 s episode). Both run with the default backend, OSQP
+and DAQP; pink runs with OSQP and DAQP.
+
+Run: ``python benchmarks/bench_rrc.py [--ticks N] [--episodes E]``. Prints per workload and
+solver the median, p99, p99.9 and max tick time, the largest iteration count and the number of
+fallback ticks, and the load average (the machine is shared: read the tails with it).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ def _reference(k: int) -> tuple[Pose, np.ndarray]:
     return Pose(p, np.eye(3)), v
 
 
-def rrc_ticks(solver: str, ticks: int) -> np.ndarray:
+def _setup(solver: str | None):
     model = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
     q = np.asarray(model.inverse_kinematics(HOME), dtype=float)
     limits = MotorLimits(
@@ -49,21 +53,62 @@ def rrc_ticks(solver: str, ticks: int) -> np.ndarray:
         foot_speed=0.5,
         foot_acceleration=6.0,
     )
-    ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, solver=solver)
+    kw = {} if solver is None else {"solver": solver}
+    ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, **kw)
+    return model, q, ctrl
+
+
+def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Tick times (s), iterations and fallbacks of the gentle circle."""
+    model, q, ctrl = _setup(solver)
     refs = [_reference(k) for k in range(ticks)]
     pose = HOME
-    out = np.empty(ticks)
+    out, its, fallbacks = np.empty(ticks), np.empty(ticks), 0
     for k in range(ticks):
         target, ff = refs[k]
         t0 = time.perf_counter()
         u = ctrl.step(q, pose, target, ff)
         out[k] = time.perf_counter() - t0
+        rep = ctrl.last
+        its[k], fallbacks = rep.iterations, fallbacks + (rep.status == "fallback")
         q = q + DT * u
         pose = model.forward_kinematics(q, pose)
-    return out
+    return out, its, fallbacks
 
 
-def pink_ticks(ticks: int) -> np.ndarray:
+def rrc_steps(
+    solver: str | None, episodes: int, ticks: int = 900, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The step-target workload of issue 11: travel +-8 cm, from rest, random offsets up to
+    4 cm / 0.2 rad, retargeted twice per episode (a new controller per episode)."""
+    model = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
+    q0 = np.asarray(model.inverse_kinematics(HOME), dtype=float)
+    limits = MotorLimits(
+        velocity=0.5, acceleration=5.0, lower=q0 - 0.08, upper=q0 + 0.08,
+        foot_speed=0.5, foot_acceleration=6.0,
+    )  # fmt: skip
+    kw = {} if solver is None else {"solver": solver}
+    rng = np.random.default_rng(seed)
+    out, its, fallbacks = [], [], 0
+    for _ in range(episodes):
+        ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, **kw)
+        q, pose = q0.copy(), HOME
+        for k in range(ticks):
+            if k % (ticks // 3) == 0:
+                offset = rng.uniform(-0.04, 0.04, 3)
+                target = Pose.from_rotvec(HOME.position + offset, rng.uniform(-0.2, 0.2, 3))
+            t0 = time.perf_counter()
+            u = ctrl.step(q, pose, target)
+            out.append(time.perf_counter() - t0)
+            rep = ctrl.last
+            its.append(rep.iterations)
+            fallbacks += rep.status == "fallback"
+            q = q + DT * u
+            pose = model.forward_kinematics(q, pose)
+    return np.array(out), np.array(its), fallbacks
+
+
+def pink_ticks(ticks: int, solver: str) -> np.ndarray:
     import pink
     import pinocchio as pin
     from pink.tasks import FrameTask
@@ -80,41 +125,59 @@ def pink_ticks(ticks: int) -> np.ndarray:
         warnings.simplefilter("ignore")  # qpsolvers' dense-to-sparse conversion notice
         for k in range(ticks):
             t0 = time.perf_counter()
-            v = pink.solve_ik(conf, [task], DT, solver="osqp")
+            v = pink.solve_ik(conf, [task], DT, solver=solver)
             out[k] = time.perf_counter() - t0
             conf.integrate_inplace(v, DT)
     return out
 
 
+def _row(label: str, t: np.ndarray, its: np.ndarray | None, fallbacks: int | None) -> str:
+    us = t * 1e6
+    stats = (np.median(us), np.percentile(us, 99), np.percentile(us, 99.9), us.max())
+    text = f"  {label:34s}" + "".join(f" {v:9.1f}" for v in stats)
+    if its is not None:
+        text += f" {int(np.max(its)):8d} {fallbacks:6d}"
+    return text
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=5000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=8)
     args = ap.parse_args()
-    rrc_ticks("osqp", 200)  # compile the numba kernels and warm the caches
-    rrc_ticks("daqp", 200)
-    results: dict[str, list[tuple[float, float]]] = {"osqp": [], "daqp": [], "pink": []}
-    for _ in range(args.repeats):
-        for name in ("osqp", "daqp", "pink"):
-            t = pink_ticks(args.ticks // 5) if name == "pink" else rrc_ticks(name, args.ticks)
-            t = t[len(t) // 20 :]  # drop the first 5 % (start-up transient)
-            results[name].append((np.median(t) * 1e6, np.percentile(t, 99) * 1e6))
-    load = os.getloadavg()
-    print(f"tick times over {args.repeats} repeats (median of the repeats), microseconds")
-    print(f"  (load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores)")
-    med = {}
-    for name, label in (
-        ("osqp", "screwplan RRC, OSQP"),
-        ("daqp", "screwplan RRC, DAQP"),
-        ("pink", "pink solve_ik, OSQP (6-joint arm)"),
-    ):
-        m = float(np.median([r[0] for r in results[name]]))
-        p99 = float(np.median([r[1] for r in results[name]]))
-        med[name] = m
-        print(f"  {label:36s} median {m:8.1f}   p99 {p99:8.1f}")
-    print(f"  pink / screwplan (OSQP) ratio: {med['pink'] / med['osqp']:.1f} x")
-    print(f"  pink / screwplan (DAQP) ratio: {med['pink'] / med['daqp']:.1f} x")
-    print(f"  target: OSQP median <= 40 us: {'met' if med['osqp'] <= 40 else 'NOT met'}")
+    rrc_circle("osqp", 200)  # compile the numba kernels and warm the caches
+    rrc_circle("daqp", 200)
+    load0 = os.getloadavg()
+    rows = []
+    names = ("median", "p99", "p99.9", "max")
+    header = f"  {'':34s}" + "".join(f" {c:>9s}" for c in names) + f" {'max it':>8s} {'fallb':>6s}"
+    medians = {}
+    for workload in ("circle", "steps"):
+        rows.append(f"{workload}: tick time, microseconds")
+        rows.append(header)
+        for solver, label in (
+            (None, "RRC, default backend"),
+            ("osqp", "RRC, OSQP"),
+            ("daqp", "RRC, DAQP"),
+        ):
+            if workload == "circle":
+                t, its, fb = rrc_circle(solver, args.ticks)
+                t, its = t[len(t) // 20 :], its[len(its) // 20 :]  # drop the start-up transient
+            else:
+                t, its, fb = rrc_steps(solver, args.episodes)
+            medians[(workload, solver)] = float(np.median(t))
+            rows.append(_row(label, t, its, fb))
+    rows.append("pink solve_ik (6-joint arm, one FrameTask), microseconds")
+    for solver in ("osqp", "daqp"):
+        t = pink_ticks(max(args.ticks // 5, 200), solver)
+        medians[("pink", solver)] = float(np.median(t))
+        rows.append(_row(f"pink, {solver}", t, None, None))
+    load1 = os.getloadavg()
+    print(f"load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores")
+    print("\n".join(rows))
+    for solver in ("osqp", "daqp"):
+        ratio = medians[("pink", solver)] / medians[("circle", solver)]
+        print(f"  pink / screwplan median ratio, {solver} (circle): {ratio:.1f} x")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,17 @@
 """Resolved-rate control: the QP controller, its solver backends, closed-loop simulation."""
 
-from .rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights, braking_velocity
+from .rrc import (
+    AssemblyModeLostError,
+    ControllerGains,
+    ResolvedRateController,
+    StepReport,
+    TaskWeights,
+    braking_velocity,
+)
 from .simulate import SimulationResult, simulate
 
 __all__ = [
+    "AssemblyModeLostError",
     "ControllerGains",
     "ResolvedRateController",
     "SimulationResult",

@@ -155,7 +155,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 
-from ..errors import InvalidLimitsError, InvalidStateError
+from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.qp_rows import QPContext
 from . import _kernel as _k
@@ -169,6 +169,7 @@ from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_re
 from .settings import ControllerGains, TaskWeights
 
 __all__ = [
+    "AssemblyModeLostError",
     "ControllerGains",
     "ResolvedRateController",
     "StepReport",
@@ -178,6 +179,11 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
+
+
+class AssemblyModeLostError(PlannerError):
+    """:meth:`ResolvedRateController.step_from_motors` lost the robot's assembly mode (the
+    forward kinematics from the last pose did not converge)."""
 
 
 def braking_velocity(d: Any, a: Any, dt: float) -> Any:
@@ -250,6 +256,8 @@ class ResolvedRateController:
         (:func:`planner.limits.qp_rows.inscribed_polyhedron`).
     osqp_settings
         :class:`planner.control.backends.OsqpSettings` for the OSQP backend.
+    warmup
+        A reachable pose: :meth:`warmup` runs there at construction.
 
     Raises
     ------
@@ -277,6 +285,7 @@ class ResolvedRateController:
         foot_polygon_sides: int = 16,
         platform_speed_level: int = 1,
         osqp_settings: OsqpSettings | None = None,
+        warmup: Pose | None = None,
     ) -> None:
         self._kinematics = KinematicsReader(model)
         self._state_vector = self._kinematics.packed
@@ -326,6 +335,9 @@ class ResolvedRateController:
                 self._kinematics, self._layout.fb, self._layout.ci, self._qp.data
             )
         self._init_tick_state()
+        self._pose_est: Pose | None = None
+        if warmup is not None:
+            self.warmup(warmup)
 
     # ------------------------------------------------------------------ construction
 
@@ -540,6 +552,60 @@ class ResolvedRateController:
             guard.accept(x)
         self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
+
+    def step_from_motors(
+        self, q_measured: Any, target: Pose, feedforward: Any = None, *, guess: Pose | None = None
+    ) -> np.ndarray:
+        """One tick from motor readings alone: the pose is the forward kinematics of
+        ``q_measured`` started from the last tick's pose (or ``guess`` on the first call, or to
+        re-seed), so the assembly mode is kept from tick to tick; then :meth:`step`.
+
+        Raises
+        ------
+        AssemblyModeLostError
+            When the forward kinematics from the last pose does not converge (the motors moved
+            too far in one tick, or the robot passed a singularity): re-seed with ``guess``.
+        InvalidStateError
+            On the first call without ``guess``, or malformed inputs.
+        """
+        seed = guess if guess is not None else self._pose_est
+        if seed is None:
+            raise InvalidStateError(
+                "guess", "the first step_from_motors call needs guess=<pose near the robot's>"
+            )
+        q = self._vector(q_measured, self.n, "q_measured")
+        try:
+            pose = self.model.forward_kinematics(q, seed)
+        except ScrewkinError as exc:
+            raise AssemblyModeLostError(
+                f"forward kinematics from the last pose failed ({exc}); the assembly mode is "
+                "lost: re-seed with step_from_motors(..., guess=<pose>)"
+            ) from exc
+        self._pose_est = pose
+        return self.step(q, pose, target, feedforward)
+
+    @property
+    def pose_estimate(self) -> Pose | None:
+        """The pose :meth:`step_from_motors` computed last (``None`` before)."""
+        return self._pose_est
+
+    def warmup(self, pose: Pose) -> None:
+        """Run the one-time work (kernel compilation, the solver's first setup and
+        factorisation) on a tick at ``pose`` toward itself, then restore the fresh state, so
+        the first real tick costs what every other tick costs. Called at construction with
+        ``warmup=<pose>``."""
+        q = np.asarray(self._kinematics(pose)[: self.n], dtype=float).copy()
+        q_ref = None if self._q_ref is None else self._q_ref.copy()
+        self.step(q, pose, pose)
+        # the backend keeps its workspace (OSQP's setup is the one-time cost); the tick state
+        # goes back to rest
+        self._u_prev[:] = 0.0
+        self._v_est[:] = 0.0
+        if self._guard is not None:
+            self._guard.reset()
+        self._q_ref = q_ref
+        self._q_ref_buf[:] = 0.0 if q_ref is None else q_ref
+        self._init_tick_state()
 
     # ------------------------------------------------------------------ reports and fallback
 
