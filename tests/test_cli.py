@@ -39,6 +39,9 @@ DIMENSIONLESS = {
     "forward_margin_bound",
     "reachable_fraction",
     "free_fraction",
+    "iterations_median",
+    "iterations_max",
+    "ticks_over_period",
 }
 
 

@@ -141,3 +141,25 @@ def test_soak_random_targets_lag_and_noise(model, q_home):
     assert res.active_counts.max() > 0
     gap = np.minimum(lim.upper - res.q, res.q - lim.lower).min()
     assert gap < 1e-4
+
+
+def test_deadline_statistics_summarise_ticks_and_iterations():
+    from planner import MotorLimits, ResolvedRateController, SingularityMargin
+    from planner.control.simulate import simulate as _simulate
+    from screwkin import Pose as _Pose
+    from screwkin.manipulators import TsaiTahmasebi as Tsai
+
+    model = Tsai.symmetric(platform_radius=0.1, limb_length=0.25)
+    home = _Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
+    q = np.asarray(model.inverse_kinematics(home), dtype=float)
+    limits = MotorLimits(velocity=0.5, acceleration=5.0, lower=q - 0.05, upper=q + 0.05)
+    ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), 1e-3)
+    target = _Pose(home.position + np.array([0.01, 0.0, 0.0]), np.eye(3))
+    run = _simulate(model, ctrl, target, duration=0.2, pose0=home)
+    d = run.deadline
+    t = run.tick_times
+    assert d["tick_median"] == np.median(t) and d["tick_max"] == np.max(t)
+    assert d["tick_median"] <= d["tick_p99"] <= d["tick_p99_9"] <= d["tick_max"]
+    assert d["ticks_over_period"] == int(np.sum(t > 1e-3))
+    assert run.iterations.shape == t.shape and np.all(run.iterations >= 0)
+    assert d["iterations_max"] == int(np.max(run.iterations)) >= 1

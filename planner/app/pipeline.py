@@ -295,6 +295,13 @@ def result_of(
         if track.tick_times.size:
             r.tick_median_us = float(np.median(track.tick_times) * 1e6)
             r.tick_p99_us = float(np.percentile(track.tick_times, 99) * 1e6)
+            deadline = getattr(track.raw, "deadline", None) or {}
+            if deadline:
+                r.tick_p99_9_us = deadline["tick_p99_9"] * 1e6
+                r.tick_max_us = deadline["tick_max"] * 1e6
+                r.iterations_median = deadline["iterations_median"]
+                r.iterations_max = deadline["iterations_max"]
+                r.ticks_over_period = deadline["ticks_over_period"]
     return r
 
 

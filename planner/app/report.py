@@ -64,8 +64,10 @@ class ScenarioResult:
         Position tracking error of the closed loop, m.
     orientation_error_max_rad
         Largest orientation tracking error, rad.
-    tick_median_us, tick_p99_us
+    tick_median_us, tick_p99_us, tick_p99_9_us, tick_max_us
         Controller tick time (kinematics + QP), microseconds.
+    iterations_median, iterations_max, ticks_over_period
+        Solver iterations per tick and the ticks that took longer than the control period.
     files
         Files written for this scenario (relative to the report folder).
     """
@@ -94,6 +96,11 @@ class ScenarioResult:
     orientation_error_max_rad: float | None = None
     tick_median_us: float | None = None
     tick_p99_us: float | None = None
+    tick_p99_9_us: float | None = None
+    tick_max_us: float | None = None
+    iterations_median: float | None = None
+    iterations_max: int | None = None
+    ticks_over_period: int | None = None
     files: list[str] = field(default_factory=list)
 
     @property
@@ -164,7 +171,10 @@ def _tracking(r: ScenarioResult) -> str:
 def _tick(r: ScenarioResult) -> str:
     if r.tick_median_us is None:
         return "-"
-    return f"{r.tick_median_us:.0f}\n{_fmt(r.tick_p99_us, '.0f')}"
+    text = f"{r.tick_median_us:.0f}\n{_fmt(r.tick_p99_us, '.0f')}"
+    if r.tick_max_us is not None:
+        text += f"\n{_fmt(r.tick_p99_9_us, '.0f')}\n{r.tick_max_us:.0f}"
+    return text
 
 
 #: ``(header, key)`` of the summary columns. Two-figure cells hold one figure a line so the

@@ -359,6 +359,7 @@ class ResolvedRateController:
         self._pending: tuple[str, str, int, bool, bool] | None = None
         # What the cheap accessors ``last_status`` / ``last_n_active`` need of the last tick.
         self._status: str | None = None
+        self._iterations = -1
         self._rows_built = False
 
     # ------------------------------------------------------------------ accessors
@@ -396,6 +397,12 @@ class ResolvedRateController:
         """:attr:`StepReport.status` of the last :meth:`step` (``None`` before the first),
         without building the report."""
         return self._status
+
+    @property
+    def last_iterations(self) -> int:
+        """Solver iterations of the last :meth:`step` (all solves of the tick; -1 when the
+        solver did not run or does not count), without building the report."""
+        return self._iterations
 
     @property
     def last_n_active(self) -> int:
@@ -650,4 +657,5 @@ class ResolvedRateController:
         """Record the tick's outcome for :attr:`last` (built when read) and the accessors."""
         self._pending = (status, solver_status, iterations, rows, margins)
         self._status = status
+        self._iterations = iterations
         self._rows_built = rows

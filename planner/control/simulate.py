@@ -90,6 +90,10 @@ class SimulationResult:
         Ticks per controller status (``"solved"``, ``"relaxed"``, ``"fallback"``).
     tick_times
         Wall time of each ``controller.step`` call, ``(N,)`` s.
+    iterations
+        Solver iterations of each tick, ``(N,)``; :attr:`deadline` summarises both.
+    period
+        The control period ``dt``, s.
     violations
         Descriptions of every hard limit (travel, velocity, acceleration, foot limits) and
         margin broken by the true motion, beyond ``1e-9``; empty when all held.
@@ -111,6 +115,27 @@ class SimulationResult:
     tick_times: np.ndarray
     violations: list[str]
     failure: str | None
+    iterations: np.ndarray | None = None
+    period: float = 0.0
+
+    @property
+    def deadline(self) -> dict[str, float]:
+        """Deadline statistics of the ticks: tick time median, p99, p99.9 and max (s), solver
+        iterations median and max (-1 where the solver did not count), and the number of
+        ticks that took longer than the control period."""
+        t = self.tick_times
+        its = self.iterations if self.iterations is not None else np.full(len(t), -1)
+        if not len(t):
+            return {}
+        return {
+            "tick_median": float(np.median(t)),
+            "tick_p99": float(np.percentile(t, 99)),
+            "tick_p99_9": float(np.percentile(t, 99.9)),
+            "tick_max": float(np.max(t)),
+            "iterations_median": float(np.median(its)),
+            "iterations_max": int(np.max(its)),
+            "ticks_over_period": int(np.sum(t > self.period)) if self.period > 0 else 0,
+        }
 
     @property
     def poses(self) -> Pose:
@@ -287,6 +312,7 @@ def simulate(
     R = np.empty((n_ticks + 1, 3, 3))
     active = np.zeros(n_ticks, dtype=np.int64)
     tick = np.zeros(n_ticks)
+    iters = np.full(n_ticks, -1, dtype=np.int64)
     statuses: dict[str, int] = {}
     v = np.zeros(n)
     Q[0], V[0], P[0], R[0] = q, v, pose.position, pose.rotation
@@ -302,6 +328,7 @@ def simulate(
         u = controller.step(q, meas, target, None if is_target else ref_tw[k])
         tick[k] = time.perf_counter() - t0
         status, active[k] = controller.last_status or "", controller.last_n_active
+        iters[k] = controller.last_iterations
         statuses[status] = statuses.get(status, 0) + 1
         if lag > 0:
             q = q + dt * u + lag * (1 - alpha) * (v - u)
@@ -349,4 +376,6 @@ def simulate(
         tick_times=tick[:N],
         violations=violations,
         failure=failure,
+        iterations=iters[:N],
+        period=dt,
     )
