@@ -84,7 +84,12 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   same at any control period. It must be small enough for the motors to follow the exponential
   approach ``m - m_min ~ exp(-gamma t / dt)`` within their acceleration limits (roughly
   ``barrier <~ a_max / v_max``); a barrier that is too stiff asks for braking the motors cannot
-  do, and then it is relaxed (see below).
+  do, and then it is relaxed (see below). The row is linear in ``u`` but the margin is not:
+  :mod:`planner.control.margin_guard` predicts the margins at the pose the command reaches
+  (Newton-corrected, to ``O(|dt u|^4)``), holds the last tick's second-order change back in the
+  row, re-solves with a secant-corrected bound when a prediction falls short, and rejects the
+  command otherwise, so no ``"solved"`` or ``"relaxed"`` tick lets a margin below its bound
+  (the guarantee and its assumptions are in that module's docstring).
 * the platform speed ``|v_P| <= v_max`` (``PlatformBounds(speed_max=...)``) as the constant twist
   rows ``|n_k . (M u)_{3:6}| <= v_max c`` of a polyhedron inscribed in the ball
   (:func:`planner.limits.qp_rows.inscribed_polyhedron`; 16 rows, ``c = 0.923`` by default):
@@ -104,16 +109,24 @@ in :attr:`StepReport.relaxed`. If the rows still conflict jointly, or the solver
 kinematics cannot be evaluated (:class:`screwkin.errors.ScrewkinError`, singular ``J_x``), the
 command is the braking fallback:
 every axis slows toward zero at the damper's deceleration ``a``, clipped into the boxes where
-that keeps tier 1 (``StepReport.status == "fallback"``). So :meth:`step` returns a
+that keeps tier 1 (``StepReport.status == "fallback"``); with the margins known, the fallback is
+the tier-1-feasible candidate with the best predicted margins (braking, or braking turned
+toward the margin's ascent), so it does not coast through a margin bound
+(:meth:`planner.control.margin_guard.MarginGuard.safest`). So :meth:`step` returns a
 finite command and does not raise for any finite state.
 
-Exactness
----------
-OSQP runs at ``eps = 1e-7`` with polishing (see :class:`planner.control.backends.OsqpSettings`). The
-general
-rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box
-rows, so every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true
-bound by more than ``1e-9`` is replaced by the fallback).
+Exactness --------- DAQP (the default) solves to a primal tolerance of ``1e-10``; OSQP runs at
+``eps = 1e-7`` (see :class:`planner.control.backends.OsqpSettings`). The general rows are sent
+backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box rows, so
+every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true bound by more
+than ``1e-9`` is replaced by the fallback).
+
+Budget of a tick
+----------------
+Each backend has an iteration budget (DAQP ``iter_limit = 200``, OSQP ``max_iter`` plus its
+retries); a tick that spends it without an answer that passes the hard-limit check returns the
+fallback command above, which holds every tier-1 limit, with ``status == "fallback"`` and the
+reason (the solver status, "iteration budget spent" for DAQP) in :attr:`StepReport.solver_status`.
 
 Cost of a tick
 --------------
@@ -142,7 +155,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 
-from ..errors import InvalidLimitsError, InvalidStateError
+from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.qp_rows import QPContext
 from . import _kernel as _k
@@ -150,11 +163,13 @@ from .assembly import RowPlan, tick_layout
 from .backends import OsqpSettings, QPBackend, make_backend
 from .kinematics import KinematicsReader
 from .layout import F
+from .margin_guard import MarginGuard
 from .qp import DenseQP
 from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_report
 from .settings import ControllerGains, TaskWeights
 
 __all__ = [
+    "AssemblyModeLostError",
     "ControllerGains",
     "ResolvedRateController",
     "StepReport",
@@ -164,6 +179,11 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
+
+
+class AssemblyModeLostError(PlannerError):
+    """:meth:`ResolvedRateController.step_from_motors` lost the robot's assembly mode (the
+    forward kinematics from the last pose did not converge)."""
 
 
 def braking_velocity(d: Any, a: Any, dt: float) -> Any:
@@ -214,7 +234,10 @@ class ResolvedRateController:
     dt
         Control period, s.
     solver
-        ``"osqp"`` (persistent workspace, default), ``"daqp"`` (direct), or any installed
+        ``"daqp"`` (direct, warm-started from the last active set; the default: on the
+        step-target workload of issue 11 it needs at most 24 iterations and never falls back,
+        where OSQP reaches its 4000 + 4000 iteration cap), ``"osqp"`` (persistent workspace;
+        :class:`~planner.control.backends.OsqpSettings`), or any installed
         ``qpsolvers`` backend name (also as ``"qpsolvers:<name>"``, which forces the generic
         path for OSQP/DAQP too).
     gains, weights
@@ -233,6 +256,8 @@ class ResolvedRateController:
         (:func:`planner.limits.qp_rows.inscribed_polyhedron`).
     osqp_settings
         :class:`planner.control.backends.OsqpSettings` for the OSQP backend.
+    warmup
+        A reachable pose: :meth:`warmup` runs there at construction.
 
     Raises
     ------
@@ -250,7 +275,7 @@ class ResolvedRateController:
         limits: MotorLimits,
         margin: SingularityMargin | None,
         dt: float,
-        solver: str = "osqp",
+        solver: str = "daqp",
         gains: ControllerGains | None = None,
         weights: TaskWeights | None = None,
         *,
@@ -260,6 +285,7 @@ class ResolvedRateController:
         foot_polygon_sides: int = 16,
         platform_speed_level: int = 1,
         osqp_settings: OsqpSettings | None = None,
+        warmup: Pose | None = None,
     ) -> None:
         self._kinematics = KinematicsReader(model)
         self._state_vector = self._kinematics.packed
@@ -303,7 +329,15 @@ class ResolvedRateController:
             self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
+        self._guard: MarginGuard | None = None
+        if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
+            self._guard = MarginGuard(
+                self._kinematics, self._layout.fb, self._layout.ci, self._qp.data
+            )
         self._init_tick_state()
+        self._pose_est: Pose | None = None
+        if warmup is not None:
+            self.warmup(warmup)
 
     # ------------------------------------------------------------------ construction
 
@@ -325,6 +359,7 @@ class ResolvedRateController:
         self._pending: tuple[str, str, int, bool, bool] | None = None
         # What the cheap accessors ``last_status`` / ``last_n_active`` need of the last tick.
         self._status: str | None = None
+        self._iterations = -1
         self._rows_built = False
 
     # ------------------------------------------------------------------ accessors
@@ -364,6 +399,12 @@ class ResolvedRateController:
         return self._status
 
     @property
+    def last_iterations(self) -> int:
+        """Solver iterations of the last :meth:`step` (all solves of the tick; -1 when the
+        solver did not run or does not count), without building the report."""
+        return self._iterations
+
+    @property
     def last_n_active(self) -> int:
         """:attr:`StepReport.n_active` of the last :meth:`step` (0 before the first), counted
         on the live buffers without building the report (one compiled call, no copies)."""
@@ -395,6 +436,8 @@ class ResolvedRateController:
         self._u_prev[:] = u
         self._v_est[:] = v
         self._backend.reset()
+        if self._guard is not None:
+            self._guard.reset()
 
     # ------------------------------------------------------------------ the tick
 
@@ -478,26 +521,120 @@ class ResolvedRateController:
         if why:
             return self._fallback(why, rows=False, margins=False)
         res = self._backend.solve(self._qp)
-        x = res.x
+        x, iterations = res.x, res.iterations
         if x is None:
-            return self._fallback(f"solver: {res.status}", True, True, res.iterations)
+            return self._fallback(f"solver: {res.status}", True, True, iterations, q, pose)
+        guard = self._guard
+        if guard is not None:
+            guard.corrections = 0
+            while True:
+                viol = _k._clip_check(x, self._fb, self._qp.data, self._ci)
+                if not viol <= LIMIT_TOLERANCE:
+                    break
+                short = guard.shortfall(q, pose, x)
+                if short <= 0.0:
+                    break
+                if guard.corrections >= guard.max_corrections or not guard.correct(x):
+                    return self._fallback(
+                        f"margin: predicted {short:.2e} short of the barrier after "
+                        f"{guard.corrections} corrections",
+                        True, True, iterations, q, pose,
+                    )  # fmt: skip
+                guard.corrections += 1
+                res = self._backend.solve(self._qp)
+                iterations += max(res.iterations, 0)
+                x = res.x
+                if x is None:
+                    return self._fallback(
+                        f"solver: {res.status} (margin correction)", True, True, iterations, q,
+                        pose,
+                    )  # fmt: skip
         viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
-                f"solver: {res.status}, rows violated by {viol:.2e}", True, True, res.iterations
-            )
-        self._commit("relaxed" if code else "solved", res.status, res.iterations, True, True)
+                f"solver: {res.status}, rows violated by {viol:.2e}", True, True, iterations, q,
+                pose,
+            )  # fmt: skip
+        if guard is not None:
+            guard.accept(x)
+        self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
+
+    def step_from_motors(
+        self, q_measured: Any, target: Pose, feedforward: Any = None, *, guess: Pose | None = None
+    ) -> np.ndarray:
+        """One tick from motor readings alone: the pose is the forward kinematics of
+        ``q_measured`` started from the last tick's pose (or ``guess`` on the first call, or to
+        re-seed), so the assembly mode is kept from tick to tick; then :meth:`step`.
+
+        Raises
+        ------
+        AssemblyModeLostError
+            When the forward kinematics from the last pose does not converge (the motors moved
+            too far in one tick, or the robot passed a singularity): re-seed with ``guess``.
+        InvalidStateError
+            On the first call without ``guess``, or malformed inputs.
+        """
+        seed = guess if guess is not None else self._pose_est
+        if seed is None:
+            raise InvalidStateError(
+                "guess", "the first step_from_motors call needs guess=<pose near the robot's>"
+            )
+        q = self._vector(q_measured, self.n, "q_measured")
+        try:
+            pose = self.model.forward_kinematics(q, seed)
+        except ScrewkinError as exc:
+            raise AssemblyModeLostError(
+                f"forward kinematics from the last pose failed ({exc}); the assembly mode is "
+                "lost: re-seed with step_from_motors(..., guess=<pose>)"
+            ) from exc
+        self._pose_est = pose
+        return self.step(q, pose, target, feedforward)
+
+    @property
+    def pose_estimate(self) -> Pose | None:
+        """The pose :meth:`step_from_motors` computed last (``None`` before)."""
+        return self._pose_est
+
+    def warmup(self, pose: Pose) -> None:
+        """Run the one-time work (kernel compilation, the solver's first setup and
+        factorisation) on a tick at ``pose`` toward itself, then restore the fresh state, so
+        the first real tick costs what every other tick costs. Called at construction with
+        ``warmup=<pose>``."""
+        q = np.asarray(self._kinematics(pose)[: self.n], dtype=float).copy()
+        q_ref = None if self._q_ref is None else self._q_ref.copy()
+        self.step(q, pose, pose)
+        # the backend keeps its workspace (OSQP's setup is the one-time cost); the tick state
+        # goes back to rest
+        self._u_prev[:] = 0.0
+        self._v_est[:] = 0.0
+        if self._guard is not None:
+            self._guard.reset()
+        self._q_ref = q_ref
+        self._q_ref_buf[:] = 0.0 if q_ref is None else q_ref
+        self._init_tick_state()
 
     # ------------------------------------------------------------------ reports and fallback
 
-    def _fallback(self, why: str, rows: bool, margins: bool, iterations: int = -1) -> np.ndarray:
-        """The braking command (see :meth:`_braking_command`), committed and reported.
+    def _fallback(
+        self,
+        why: str,
+        rows: bool,
+        margins: bool,
+        iterations: int = -1,
+        q: np.ndarray | None = None,
+        pose: Pose | None = None,
+    ) -> np.ndarray:
+        """The braking command (:meth:`RowPlan.braking_command`), or with the rows and the
+        state known and barriers present the candidate with the best predicted margins
+        (:meth:`planner.control.margin_guard.MarginGuard.safest`), committed and reported.
 
         ``rows``: this tick's QP rows (and ``M``) were assembled; ``margins``: the margins were
         evaluated; ``iterations``: the solver's, if it ran."""
         lay = self._layout
         u = self.rows.braking_command(self._u_prev, self.dt, self._qp.lb, self._qp.ub)
+        if rows and margins and self._guard is not None and q is not None and pose is not None:
+            u = self._guard.safest(q, pose, u)
         self._x[:] = u
         twist, xd = lay.view(F.TWIST), lay.view(F.XD)
         if rows:
@@ -520,4 +657,5 @@ class ResolvedRateController:
         """Record the tick's outcome for :attr:`last` (built when read) and the accessors."""
         self._pending = (status, solver_status, iterations, rows, margins)
         self._status = status
+        self._iterations = iterations
         self._rows_built = rows
