@@ -316,7 +316,7 @@ class ControllerSettings:
     """
 
     rate: float = 500.0
-    solver: str = "osqp"
+    solver: str = "daqp"
     position_gain: float = 20.0
     orientation_gain: float = 20.0
     barrier_gain: float = 5.0
