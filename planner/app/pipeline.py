@@ -140,13 +140,15 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
     if task.kind == "fixed_path":
         from ..topp.toppath import time_optimal_along_path
 
+        assert task.path is not None  # the loader gives every fixed_path task its path
         poses = task.path.poses(scenario.robot.size)
         payload = scenario.payload
-        traj = time_optimal_along_path(
+        traj: Any = time_optimal_along_path(
             model,
             poses,
             scenario.limits,
             scenario.margin,
+            bounds=scenario.bounds,
             **({} if payload is None else _dynamics_keywords(payload)),
         )
     else:
@@ -406,7 +408,9 @@ def _force_peak(
     """The peak motor force (N) on the check sample against its limit: per axis with
     ``force_n``, per foot (the planar motor's ``|(tau_x, tau_y)|``) with only ``foot_force_n``,
     and without a limit the largest ``|tau_j|`` (limit and ratio ``None``)."""
-    tau = scenario.payload.on_sample(model, smp)
+    payload = scenario.payload
+    assert payload is not None  # called only for scenarios with a payload
+    tau = payload.on_sample(model, smp)
     lim = scenario.limits
     if lim.force is not None:
         return _peak(tau, lim.force)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -168,7 +169,7 @@ class OsqpBackend(QPBackend):
         is_a = np.ones(nnz, dtype=bool)
         is_a[self._a_indptr[:-1]] = False
         self._ax_slots = np.flatnonzero(is_a)
-        a_flat = np.concatenate(a_flat).astype(np.int64)
+        a_index_flat = np.concatenate(a_flat).astype(np.int64)
         # One gather map from ``qp.data`` to OSQP's vectors, which are consecutive views of
         # ``self._buf``: P's upper triangle (CSC order), A's data (identity entries fixed at 1),
         # then the bounds [lb; l] and [ub; u].
@@ -176,7 +177,7 @@ class OsqpBackend(QPBackend):
         m = n + qp.m_rows
         n_p = len(self._p_flat)
         a_index = np.full(nnz, -1, dtype=np.int64)
-        a_index[self._ax_slots] = o[4] + a_flat
+        a_index[self._ax_slots] = o[4] + a_index_flat
         index = np.concatenate(
             [
                 o[0] + self._p_flat,
@@ -342,7 +343,7 @@ class QpsolversBackend(QPBackend):
     Warm started from the previous solution where the backend supports ``initvals``.
     """
 
-    def __init__(self, name: str, **solver_options: object) -> None:
+    def __init__(self, name: str, **solver_options: Any) -> None:
         import qpsolvers
 
         self._qpsolvers = qpsolvers

@@ -37,11 +37,37 @@ from screwkin.manipulators.base import BatchEvaluation, LowerMobility, ParallelM
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InvalidStateError
-from ..limits import PlatformSpeed
+from ..limits import LimitSet, PlatformSpeed
 from ..sizes import check_simulation
-from .rrc import ResolvedRateController
 
 __all__ = ["Reference", "SimulationResult", "simulate"]
+
+
+class TickController(Protocol):
+    """What :func:`simulate` needs of a controller (a
+    :class:`~planner.control.rrc.ResolvedRateController`, or a wrapper that records its ticks)."""
+
+    dt: float
+    limit_set: LimitSet
+
+    def step(self, q: Any, pose: Pose, target: Pose, feedforward: Any = None) -> np.ndarray:
+        """One tick: the motor velocity command, ``(n,)``."""
+        ...
+
+    @property
+    def last_status(self) -> str | None:
+        """The status of the last tick."""
+        ...
+
+    @property
+    def last_n_active(self) -> int:
+        """Active constraints of the last tick."""
+        ...
+
+    @property
+    def last_iterations(self) -> int:
+        """Solver iterations of the last tick."""
+        ...
 
 
 @runtime_checkable
@@ -166,7 +192,7 @@ def _twists(model: ParallelManipulator, P: np.ndarray, R: np.ndarray, V: np.ndar
 
 def _violations(
     model: ParallelManipulator,
-    controller: ResolvedRateController,
+    controller: TickController,
     Q: np.ndarray,
     U: np.ndarray,
     P: np.ndarray,
@@ -217,7 +243,7 @@ def _noise_std(noise: Any) -> tuple[float, float]:
 
 def simulate(
     model: ParallelManipulator,
-    controller: ResolvedRateController,
+    controller: TickController,
     trajectory_or_target: Pose | Reference,
     duration: float | None = None,
     q0: Any = None,
@@ -258,22 +284,27 @@ def simulate(
         On a missing duration or start pose, or a bad ``motor_lag`` / ``noise``.
     """
     dt = float(controller.dt)
-    is_target = isinstance(trajectory_or_target, Pose)
-    if not is_target and not isinstance(trajectory_or_target, Reference):
+    fixed: Pose | None = None
+    reference: Reference | None = None
+    if isinstance(trajectory_or_target, Pose):
+        fixed = trajectory_or_target
+    elif isinstance(trajectory_or_target, Reference):
+        reference = trajectory_or_target
+    else:
         raise InvalidStateError(
             "trajectory_or_target", "expected a Pose or a trajectory (duration, pose_at, twist_at)"
         )
     if duration is None:
-        if is_target:
+        if reference is None:
             raise InvalidStateError("duration", "a fixed target needs a duration (s)")
-        duration = float(trajectory_or_target.duration)
+        duration = float(reference.duration)
     if not (math.isfinite(duration) and duration > 0):
         raise InvalidStateError("duration", f"must be positive, got {duration!r}")
     check_simulation(duration, dt)
     if pose0 is None:
-        if is_target:
+        if reference is None:
             raise InvalidStateError("pose0", "a fixed target needs a start pose")
-        pose0 = trajectory_or_target.pose_at(0.0)
+        pose0 = reference.pose_at(0.0)
     lag = 0.0 if motor_lag is None else float(motor_lag)
     if not (math.isfinite(lag) and lag >= 0):
         raise InvalidStateError("motor_lag", f"must be >= 0 s, got {motor_lag!r}")
@@ -284,16 +315,17 @@ def simulate(
     noise_draws = rng.standard_normal((n_ticks, 6)) if (sig_p > 0 or sig_r > 0) else None
     times = np.arange(n_ticks + 1) * dt
     # References, sampled once (batched calls are much cheaper than one per tick).
-    if is_target:
-        ref_p = np.broadcast_to(trajectory_or_target.position, (n_ticks + 1, 3))
-        ref_R = np.broadcast_to(trajectory_or_target.rotation, (n_ticks + 1, 3, 3))
+    if reference is None:
+        assert fixed is not None
+        ref_p = np.broadcast_to(fixed.position, (n_ticks + 1, 3))
+        ref_R = np.broadcast_to(fixed.rotation, (n_ticks + 1, 3, 3))
         ref_tw = np.zeros((n_ticks + 1, 6))
     else:
-        T = float(trajectory_or_target.duration)
+        T = float(reference.duration)
         tt = np.minimum(times, T)
-        ref = trajectory_or_target.pose_at(tt)
+        ref = reference.pose_at(tt)
         ref_p, ref_R = np.asarray(ref.position), np.asarray(ref.rotation)
-        ref_tw = np.array(trajectory_or_target.twist_at(tt), dtype=float)
+        ref_tw = np.array(reference.twist_at(tt), dtype=np.float64)
         ref_tw[times > T] = 0.0
 
     if q0 is None:
@@ -320,12 +352,12 @@ def simulate(
     k_done = 0
     for k in range(n_ticks):
         meas = pose
-        if sig_p > 0 or sig_r > 0:
+        if noise_draws is not None:
             e = noise_draws[k]
             meas = Pose(pose.position + sig_p * e[:3], exp_so3(sig_r * e[3:]) @ pose.rotation)
-        target = trajectory_or_target if is_target else Pose(ref_p[k], ref_R[k])
+        target = fixed if fixed is not None else Pose(ref_p[k], ref_R[k])
         t0 = time.perf_counter()
-        u = controller.step(q, meas, target, None if is_target else ref_tw[k])
+        u = controller.step(q, meas, target, None if reference is None else ref_tw[k])
         tick[k] = time.perf_counter() - t0
         status, active[k] = controller.last_status or "", controller.last_n_active
         iters[k] = controller.last_iterations
