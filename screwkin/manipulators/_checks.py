@@ -19,10 +19,12 @@ from ..pose import Pose
 
 __all__ = [
     "COINCIDENCE_TOL",
+    "MAX_ITERATIONS",
     "SINGULARITY_TOL",
     "characteristic_length_of",
     "check_leg_lengths",
     "check_pose",
+    "check_solver_settings",
     "finite_array",
     "positive_lengths",
     "real_number",
@@ -38,6 +40,9 @@ COINCIDENCE_TOL = 1e-9
 #: Default tolerance on the margins and on normalised singular values in ``singularity`` (leg
 #: models).
 SINGULARITY_TOL = 1e-6
+
+#: Largest ``max_iterations`` of the models' forward kinematics.
+MAX_ITERATIONS = 100_000
 
 
 def check_pose(pose: Any) -> Pose:
@@ -148,3 +153,27 @@ def unit_margins(pose: Pose, n: int) -> Any:
         kind = type(pose.position) if is_symbolic(pose.position) else type(pose.rotation)
         return kind.ones(n, 1)
     return np.ones((*pose.batch_shape, n))
+
+
+def check_solver_settings(tolerance: Any, max_iterations: Any) -> None:
+    """Refuse a forward-kinematics tolerance that is not a positive finite number (metres) and an
+    iteration count outside ``[1, MAX_ITERATIONS]``, with :class:`InvalidInputError` naming the
+    argument. A tolerance of 0 is refused here rather than left to fail as "did not converge":
+    a residual is never exactly zero in floating point."""
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)):
+        raise InvalidInputError(
+            "tolerance", f"expected a positive number in metres, got {tolerance!r}"
+        )
+    if not (math.isfinite(float(tolerance)) and float(tolerance) > 0):
+        raise InvalidInputError(
+            "tolerance",
+            f"must be a positive finite residual in metres (e.g. 1e-12), got {tolerance!r}",
+        )
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)):
+        raise InvalidInputError(
+            "max_iterations", f"expected a positive integer, got {max_iterations!r}"
+        )
+    if not 1 <= int(max_iterations) <= MAX_ITERATIONS:
+        raise InvalidInputError(
+            "max_iterations", f"must be in [1, {MAX_ITERATIONS}], got {max_iterations!r}"
+        )

@@ -38,14 +38,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ForwardKinematicsError, InvalidInputError
-from ..pose import exp_so3
+from ._trust_region import CONVERGED, solve_batch
 
 __all__ = ["LoopClosure", "NewtonResult"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class NewtonResult:
-    """Outcome of a batch of damped Newton solves.
+    """Outcome of a batch of trust-region Newton solves.
 
     Attributes
     ----------
@@ -54,9 +54,14 @@ class NewtonResult:
     residual
         Max-norm of the closure residual at the final iterate, metres, ``(N,)``.
     iterations
-        Iterations used per problem, ``(N,)``.
+        Trial steps used per problem, ``(N,)``.
     converged
         ``residual <= tolerance`` per problem, ``(N,)``.
+    status
+        Per problem :data:`~screwkin.manipulators._trust_region.CONVERGED`, ``EXHAUSTED`` (out of
+        iterations) or ``STALLED`` (the trust region shrank to nothing), ``(N,)``.
+    scale
+        The length scale of each problem, metres, ``(N,)`` (:meth:`LoopClosure.scale`).
     """
 
     position: np.ndarray
@@ -64,6 +69,8 @@ class NewtonResult:
     residual: np.ndarray
     iterations: np.ndarray
     converged: np.ndarray
+    status: np.ndarray
+    scale: np.ndarray
 
 
 class LoopClosure:
@@ -137,6 +144,12 @@ class LoopClosure:
 
     # -- solver --------------------------------------------------------------------------------
 
+    def scale(self, q: np.ndarray) -> np.ndarray:
+        """Length scale of the problems ``q`` ``(..., 2k)``, metres: the largest of ``Lc``, the
+        limb lengths and the foot coordinates (sets the rounding level of the residual)."""
+        q = np.asarray(q, dtype=float)
+        return np.maximum(max(self.Lc, float(self.L.max())), np.abs(q).max(axis=-1))
+
     def solve(
         self,
         q: np.ndarray,
@@ -146,14 +159,15 @@ class LoopClosure:
         tolerance: float = 1e-12,
         max_iterations: int = 50,
     ) -> NewtonResult:
-        """Damped (Levenberg-Marquardt) Newton on the closure equations, batched.
+        """Trust-region Newton (Powell's dogleg) on the closure equations, batched.
 
         The unknown is a platform twist applied by left increments, scaled as
-        ``xi = [Lc omega; v_P]``; each iteration solves
-        ``(J^T J + lambda I) xi = -J^T phi`` with ``J = Phi_x`` and moves
-        ``R <- exp([omega]x) R``, ``p <- p + v_P``. A step is kept only if it lowers the residual;
-        ``lambda`` starts at ``1e-10`` (plain Newton), is divided by 10 after a kept step and
-        multiplied by 10 after a rejected one, which keeps each solve in the basin of its start.
+        ``xi = [Lc omega; v_P]`` (``R <- exp([omega]x) R``, ``p <- p + v_P``); each iteration
+        tries one dogleg step between the Newton step ``-Phi_x^-1 phi`` and steepest descent,
+        inside a trust radius that starts at ``Lc`` (:func:`.._trust_region.solve_batch`). Near
+        a regular assembly the full Newton step is taken, so the convergence is quadratic even
+        when ``Phi_x`` is ill-conditioned; the trust region keeps each solve in the basin of its
+        start (its assembly mode).
 
         Parameters
         ----------
@@ -164,43 +178,18 @@ class LoopClosure:
         tolerance
             Convergence threshold on the max-norm of the residual, metres.
         max_iterations
-            Iteration budget per problem.
+            Trial steps allowed per problem.
         """
         A = self.feet(q)
-        p = np.array(position, dtype=float, copy=True)
-        R = np.array(rotation, dtype=float, copy=True)
-        n = p.shape[0]
-        lam = np.full(n, 1e-10)
-        F = self.residual(p, R, A)
-        err = np.abs(F).max(axis=-1)
-        iterations = np.zeros(n, dtype=int)
-        active = err > tolerance
-        for _ in range(max_iterations):
-            if not np.any(active):
-                break
-            idx = np.flatnonzero(active)
-            J, _ = self.jacobians(p[idx], R[idx], A[idx])
-            Fi = F[idx]
-            H = np.swapaxes(J, -1, -2) @ J + lam[idx, None, None] * np.eye(6)
-            g = np.einsum("...ji,...j->...i", J, Fi)
-            step = -np.linalg.solve(H, g[..., None])[..., 0]
-            p_new = p[idx] + step[..., 3:]
-            R_new = exp_so3(step[..., :3] / self.Lc) @ R[idx]
-            F_new = self.residual(p_new, R_new, A[idx])
-            err_new = np.abs(F_new).max(axis=-1)
-            better = np.isfinite(err_new) & (err_new < err[idx])
-            good = idx[better]
-            p[good], R[good], F[good], err[good] = (
-                p_new[better],
-                R_new[better],
-                F_new[better],
-                err_new[better],
-            )
-            lam[good] = np.maximum(lam[good] / 10, 1e-12)
-            lam[idx[~better]] = lam[idx[~better]] * 10
-            iterations[idx] += 1
-            active = (err > tolerance) & (lam < 1e8)
-        return NewtonResult(p, R, err, iterations, err <= tolerance)
+
+        def evaluate(p: np.ndarray, R: np.ndarray, rows: np.ndarray) -> tuple:
+            return self.residual(p, R, A[rows]), self.jacobians(p, R, A[rows])[0]
+
+        scale = self.scale(q)
+        p, R, err, iterations, status = solve_batch(
+            evaluate, position, rotation, self.Lc, tolerance, max_iterations, scale
+        )
+        return NewtonResult(p, R, err, iterations, status == CONVERGED, status, scale)
 
     def check_assembly_possible(self, q: np.ndarray) -> None:
         """Raise when the feet are provably too far apart for any assembly.

@@ -13,6 +13,7 @@ from numba import njit
 
 from ..._compiled import cofactors_by_minors, det, exp_left, lu, lu_solve
 from .._checks import COINCIDENCE_TOL
+from .._trust_region import ACCEPT, EXPAND, SHRINK, dogleg
 
 __all__ = ["fast_fk", "fast_gradient", "fast_state"]
 
@@ -117,44 +118,6 @@ def _fast_residual(target, p, R, A, B, L, r, J):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _dogleg(xn, newton_ok, g, gg, jgjg, delta, step):  # pragma: no cover - compiled
-    """Powell's dogleg step of length at most ``delta`` into ``step``; returns its length.
-
-    The Newton step ``xn`` when it is valid and inside the trust region; else the steepest-descent
-    step to the boundary when the Cauchy point ``-(g.g / |J g|^2) g`` lies outside it; else the
-    point where the segment from the Cauchy point to ``xn`` crosses the boundary (the Cauchy point
-    itself when there is no Newton step).
-    """
-    nn = math.sqrt(np.sum(xn * xn)) if newton_ok else math.inf
-    if nn <= delta:
-        step[:] = xn
-        return nn
-    gn = math.sqrt(gg)
-    tau = gg / jgjg if jgjg > 0.0 else math.inf
-    if tau * gn >= delta:
-        for a in range(6):
-            step[a] = -delta * g[a] / gn
-        return delta
-    for a in range(6):
-        step[a] = -tau * g[a]
-    if not newton_ok:
-        return tau * gn
-    # |c + t (xn - c)| = delta for t in [0, 1]: a t^2 + 2 b t + (|c|^2 - delta^2) = 0
-    a2 = 0.0
-    b2 = 0.0
-    c2 = 0.0
-    for a in range(6):
-        d = xn[a] - step[a]
-        a2 += d * d
-        b2 += step[a] * d
-        c2 += step[a] * step[a]
-    t = (-b2 + math.sqrt(max(b2 * b2 - a2 * (c2 - delta * delta), 0.0))) / a2
-    for a in range(6):
-        step[a] += t * (xn[a] - step[a])
-    return delta
-
-
-@njit(cache=True, error_model="numpy")
 def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - compiled
     """Trust-region Newton (Powell dogleg) of ``forward_kinematics``: (p, R, err, iterations,
     status).
@@ -221,7 +184,7 @@ def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - c
             lu_solve(W, 6, perm, neg_r, xn)
             newton_ok = np.all(np.isfinite(xn))
         while True:
-            length = _dogleg(xn, newton_ok, g, gg, jgjg, delta, step)
+            length = dogleg(xn, newton_ok, g, gg, jgjg, delta, step)
             pred = 0.0
             for i in range(6):
                 s = r[i]
@@ -236,10 +199,10 @@ def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - c
             cost_new = np.sum(r_new * r_new)
             if ok and math.isfinite(cost_new) and pred > 0.0 and cost_new < cost:
                 rho = (cost - cost_new) / pred
-                if rho > 1e-4:
-                    if rho > 0.75:
+                if rho > ACCEPT:
+                    if rho > EXPAND:
                         delta = min(max(delta, 2.0 * length), delta_max)
-                    elif rho < 0.25:
+                    elif rho < SHRINK:
                         delta = 0.25 * length
                     break
             delta = 0.25 * length

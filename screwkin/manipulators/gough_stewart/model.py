@@ -56,11 +56,13 @@ from .._checks import (
     characteristic_length_of,
     check_leg_lengths,
     check_pose,
+    check_solver_settings,
     finite_array,
     positive_lengths,
     single_numeric,
     unit_margins,
 )
+from .._trust_region import ROUNDING
 from ..base import KinematicState, SingularityReport
 from ._compiled import fast_fk, fast_gradient, fast_state
 from .geometry import joint_points, symmetric_joints
@@ -86,32 +88,6 @@ def _divide(v: Any, s: Any) -> Any:
 MAX_ASSEMBLIES = 40
 #: Largest ``n_starts`` of :meth:`GoughStewart.forward_kinematics_all` (bounds its run time).
 MAX_STARTS = 1_000_000
-#: Largest ``max_iterations`` of the forward kinematics.
-MAX_ITERATIONS = 100_000
-#: Relative rounding level of a leg-length residual (a few ulps of the longest leg).
-_ROUNDING = 64 * np.finfo(float).eps
-
-
-def _check_solver_settings(tolerance: Any, max_iterations: Any) -> None:
-    """Refuse a tolerance that is not a positive finite number and an iteration count outside
-    ``[1, MAX_ITERATIONS]`` (with :class:`InvalidInputError` naming the argument)."""
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)):
-        raise InvalidInputError(
-            "tolerance", f"expected a positive number in metres, got {tolerance!r}"
-        )
-    if not (math.isfinite(float(tolerance)) and float(tolerance) > 0):
-        raise InvalidInputError(
-            "tolerance",
-            f"must be a positive finite residual in metres (e.g. 1e-12), got {tolerance!r}",
-        )
-    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)):
-        raise InvalidInputError(
-            "max_iterations", f"expected a positive integer, got {max_iterations!r}"
-        )
-    if not 1 <= int(max_iterations) <= MAX_ITERATIONS:
-        raise InvalidInputError(
-            "max_iterations", f"must be in [1, {MAX_ITERATIONS}], got {max_iterations!r}"
-        )
 
 
 def _validated_lengths(lengths: Any) -> np.ndarray:
@@ -458,7 +434,7 @@ class GoughStewart:
             If the iteration does not converge (no assembly nearby, or a singular path).
         """
         target = _validated_lengths(lengths)
-        _check_solver_settings(tolerance, max_iterations)
+        check_solver_settings(tolerance, max_iterations)
         guess = single_numeric(guess, "forward_kinematics")
         p, R = self._solve(
             target, guess.position.copy(), guess.rotation.copy(), tolerance, max_iterations
@@ -493,11 +469,11 @@ class GoughStewart:
             "forward_kinematics_all",
             3: "forward kinematics reached a pose with a zero-length leg; try another guess",
         }[int(status)]
-        if status == 2 and err <= _ROUNDING * float(target.max()):
+        if status == 2 and err <= ROUNDING * float(target.max()):
             reason = (
                 f"forward kinematics reached the rounding level (residual {err:.3g} m) without "
                 f"meeting tolerance {tolerance:g} m; use a tolerance above "
-                f"{_ROUNDING * float(target.max()):.1g} m"
+                f"{ROUNDING * float(target.max()):.1g} m"
             )
         raise ForwardKinematicsError(reason, float(err), int(iterations))
 
@@ -534,7 +510,7 @@ class GoughStewart:
             If no start converges (the lengths probably have no assembly).
         """
         target = _validated_lengths(lengths)
-        _check_solver_settings(tolerance, max_iterations)
+        check_solver_settings(tolerance, max_iterations)
         if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
             raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
         if not 1 <= int(n_starts) <= MAX_STARTS:

@@ -35,7 +35,6 @@ inverse singularity at a positive length, so the inverse margins are ones.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import casadi as ca
@@ -54,15 +53,18 @@ from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
 from ...statics import resolve_wrench
 from .._checks import (
+    COINCIDENCE_TOL,
     SINGULARITY_TOL,
     characteristic_length_of,
     check_leg_lengths,
     check_pose,
+    check_solver_settings,
     finite_array,
     positive_lengths,
     single_numeric,
     unit_margins,
 )
+from .._trust_region import CONVERGED, failure_reason, solve_batch
 from ..base import KinematicState, SingularityReport
 from .geometry import CONSTRAINT_TOL, euler_zyx, joint_triangle, unit_axes
 
@@ -249,50 +251,85 @@ class ThreeRPS:
         tolerance: float = 1e-12,
         max_iterations: int = 50,
     ) -> Pose:
-        """The feasible pose with leg lengths ``lengths``, by Newton from ``guess``.
+        """The feasible pose with leg lengths ``lengths``, by trust-region Newton from ``guess``.
 
-        The six loop closures ``[l(pose) - lengths; c(pose)]`` have the platform-twist
-        Jacobian :meth:`full_jacobian` (its constraint rows are ``dc/dxi``), so each step solves
-        ``J_full xi = -r`` and moves the pose by the left increment ``xi``.
+        The six loop closures ``r = [l(pose) - lengths; c(pose)]`` (metres) have the
+        platform-twist Jacobian :meth:`full_jacobian` (its constraint rows are ``dc/dxi``); the
+        unknown is the scaled twist ``[Lc omega; v_P]`` applied as a left increment, and each
+        iteration tries one Powell dogleg step between the Newton step ``-J^-1 r`` and steepest
+        descent inside a trust radius that starts at ``Lc`` (:mod:`.._trust_region`). Near a
+        regular assembly the full Newton step is taken, so the convergence is quadratic even when
+        ``J`` is ill-conditioned (near a forward singularity), and the trust region keeps the
+        iterate in the assembly mode of the guess.
+
+        Parameters
+        ----------
+        lengths
+            ``(3,)`` positive leg lengths, metres.
+        guess
+            One numeric pose.
+        tolerance
+            Convergence threshold on ``max |r|``, metres; positive and finite (a tolerance below
+            the rounding level, about ``1e-14 max(Lc, lengths)``, cannot be met and says so).
+        max_iterations
+            Trial steps allowed (a rejected step counts), in ``[1, 100000]``.
 
         Raises
         ------
         InvalidInputError
-            On bad lengths (shape, NaN, non-positive).
+            On bad lengths (shape, NaN, non-positive) or bad solver settings.
         ForwardKinematicsError
-            If Newton does not converge or meets a singular ``J_full``.
+            If the iteration does not converge, stalls, or the guess has a zero-length leg.
         """
         target = finite_array(lengths, (3,), "lengths")
         if np.any(target <= 0):
             raise InvalidInputError("lengths", f"leg lengths must be positive, got {target}")
+        check_solver_settings(tolerance, max_iterations)
         pose = single_numeric(guess, "forward_kinematics")
-        p, R = pose.position.copy(), pose.rotation.copy()
-        err = math.inf
-        for it in range(max_iterations):
-            b = self.platform_points @ R.T
-            d = p + b - self.base_points
-            q = np.linalg.norm(d, axis=1)
-            r = np.concatenate([q - target, np.einsum("ij,ij->i", self.base_axes, d)])
-            err = float(np.abs(r).max())
-            if err <= tolerance:
-                return Pose(p, R)
-            s = d / q[:, None]
-            J = np.block([[np.cross(b, s), s], [np.cross(b, self.base_axes), self.base_axes]])
-            try:
-                xi = -np.linalg.solve(J, r)
-            except np.linalg.LinAlgError as exc:
-                raise ForwardKinematicsError(
-                    "forward kinematics met a singular full Jacobian; start from another guess",
-                    err,
-                    it + 1,
-                ) from exc
-            R = exp_so3(xi[:3]) @ R
-            p = p + xi[3:]
-        raise ForwardKinematicsError(
-            "forward kinematics did not converge; the lengths may have no assembly near the "
-            "guess: try a closer guess",
-            err,
+        Lc = self.characteristic_length
+        scale = max(Lc, float(target.max()))
+
+        def evaluate(p: np.ndarray, R: np.ndarray, rows: np.ndarray) -> tuple:
+            b = np.einsum("nij,kj->nki", R, self.platform_points)
+            d = p[:, None, :] + b - self.base_points
+            q = np.linalg.norm(d, axis=-1)
+            q = np.where(q > COINCIDENCE_TOL, q, np.nan)  # a zero leg: the step is refused
+            r = np.concatenate([q - target, np.einsum("kj,nkj->nk", self.base_axes, d)], axis=-1)
+            s = d / q[..., None]
+            t = np.broadcast_to(self.base_axes, s.shape)
+            J = np.concatenate(
+                [
+                    np.concatenate([np.cross(b, s) / Lc, s], axis=-1),
+                    np.concatenate([np.cross(b, t) / Lc, t], axis=-1),
+                ],
+                axis=-2,
+            )
+            return r, J
+
+        p, R, err, iterations, status = solve_batch(
+            evaluate,
+            pose.position[None],
+            pose.rotation[None],
+            Lc,
+            tolerance,
             max_iterations,
+            np.array([scale]),
+        )
+        if status[0] == CONVERGED:
+            return Pose(p[0], R[0])
+        if not np.isfinite(err[0]):
+            raise ForwardKinematicsError(
+                "forward kinematics cannot start: the guess has a zero-length leg; start from "
+                "another guess",
+                float("nan"),
+                0,
+            )
+        raise ForwardKinematicsError(
+            failure_reason(
+                int(status[0]), float(err[0]), scale, tolerance, "", "try a closer guess"
+            ),
+            float(err[0]),
+            int(iterations[0]),
         )
 
     # ------------------------------------------------------------------ wrenches and Jacobians

@@ -52,6 +52,7 @@ from numba import njit
 from ..._compiled import cofactors, det, exp_left, lu, lu_solve, rotation_error
 from ...errors import InvalidInputError, UnreachablePoseError
 from ...pose import ROTATION_TOLERANCE, Pose
+from .._trust_region import ACCEPT, CONVERGED, EXHAUSTED, EXPAND, SHRINK, STALLED, dogleg
 from ..base import BatchKinematics, KinematicState
 from .geometry import (
     NZ_FLOOR,
@@ -573,28 +574,29 @@ def _closure(q, p, R, g, F, J):
     return res
 
 
-@njit(cache=True)
-def forward_kinematics(q, p0, R0, g, tol, max_iter):
-    """Damped (Levenberg-Marquardt) Newton on the loop closure from the guess ``(p0, R0)``.
+@njit(cache=True, error_model="numpy")
+def forward_kinematics(q, p0, R0, g, tol, max_iter):  # pragma: no cover - compiled
+    """Trust-region Newton (Powell dogleg) on the loop closure from the guess ``(p0, R0)``.
 
-    The same iteration as :meth:`LoopClosure.solve
-    <screwkin.manipulators.loop_closure.LoopClosure.solve>`: the unknown is the scaled twist
-    ``xi = [Lc omega; v_P]``, each step solves ``(J^T J + lambda I) xi = -J^T phi`` and moves
-    ``R <- exp([omega]x) R``, ``p <- p + v_P``; a step is kept only if it lowers the max-norm
-    residual, ``lambda`` starts at ``1e-10``, is divided by 10 (floor ``1e-12``) after a kept
-    step and multiplied by 10 after a rejected one; the loop stops at ``residual <= tol``, at
-    ``lambda >= 1e8`` or after ``max_iter`` steps.
+    The iteration of :func:`screwkin.manipulators._trust_region.solve_batch` (the reference
+    path's), compiled for one problem: the unknown is the scaled twist ``x = [Lc omega; v_P]``
+    (``R <- exp([omega]x) R``, ``p <- p + v_P``); the first trust radius is ``Lc``, at most
+    ``4 scale`` with ``scale = max(Lc, max L_i, max |q_j|)`` (as ``LoopClosure.scale``). Each
+    iteration tries one dogleg step towards the Newton step ``-J^-1 phi`` (LU of the square
+    ``J``) and keeps it when ``rho = ared / pred > ACCEPT`` on ``|phi|^2``. The loop stops at
+    ``max |phi| <= tol``, after ``max_iter`` trials or when the radius falls below
+    ``1e-15 scale`` (stalled).
 
     Returns
     -------
-    converged : bool
-        ``residual <= tol``.
+    status : int
+        ``CONVERGED``, ``EXHAUSTED`` or ``STALLED`` (:mod:`.._trust_region`).
     p, R
         Final iterate.
     residual : float
         Max-norm of the loop-closure residual there, metres.
     iterations : int
-        Steps tried.
+        Trial steps used.
     gap : float
         ``max |IK(p, R) - q|`` with this model's branches (``inf`` if not converged or if the
         IK fails there): a large gap means the assembly found needs other branches.
@@ -611,56 +613,90 @@ def forward_kinematics(q, p0, R0, g, tol, max_iter):
     Fn = np.empty(6)
     J = np.empty((6, 6))
     Jn = np.empty((6, 6))
-    H = np.empty((6, 6))
+    W6 = np.empty((6, 6))
     perm = np.empty(6, dtype=np.int64)
     rhs = np.empty(6)
-    xi = np.empty(6)
+    xn = np.empty(6)
+    grad = np.empty(6)
+    Jg = np.empty(6)
+    step = np.empty(6)
     w = np.empty(3)
-    inv_lc = 1.0 / g[_LC]
-    lam = 1e-10
+    lc = g[_LC]
+    scale = max(lc, g[_L], g[_L + 1], g[_L + 2])
+    for k in range(6):
+        scale = max(scale, abs(q[k]))
+    delta = lc
+    delta_max = 4.0 * scale
+    delta_min = 1e-15 * scale
     err = _closure(q, p, R, g, F, J)
+    cost = np.sum(F * F)
     it = 0
-    active = err > tol
-    for _ in range(max_iter):
-        if not active:
-            break
-        for r in range(6):
+    status = CONVERGED if err <= tol else EXHAUSTED
+    while status == EXHAUSTED and it < max_iter:
+        for a in range(6):
             s = 0.0
             for k in range(6):
-                s += J[k, r] * F[k]
-            rhs[r] = -s
-            for c in range(6):
-                s = 0.0
-                for k in range(6):
-                    s += J[k, r] * J[k, c]
-                H[r, c] = s + (lam if r == c else 0.0)
-        lu(H, 6, perm)
-        lu_solve(H, 6, perm, rhs, xi)
+                s += J[k, a] * F[k]
+            grad[a] = s
+        for k in range(6):
+            s = 0.0
+            for a in range(6):
+                s += J[k, a] * grad[a]
+            Jg[k] = s
+        gg = np.sum(grad * grad)
+        if gg == 0.0:
+            status = STALLED
+            break
+        for k in range(6):
+            rhs[k] = -F[k]
+            for a in range(6):
+                W6[k, a] = J[k, a]
+        _, ratio = lu(W6, 6, perm)
+        newton_ok = ratio > 0.0
+        if newton_ok:
+            lu_solve(W6, 6, perm, rhs, xn)
+            newton_ok = np.all(np.isfinite(xn))
+        length = dogleg(xn, newton_ok, grad, gg, np.sum(Jg * Jg), delta, step)
+        pred = 0.0
+        for k in range(6):
+            s = F[k]
+            for a in range(6):
+                s += J[k, a] * step[a]
+            pred += s * s
+        pred = cost - pred
         for k in range(3):
-            w[k] = xi[k] * inv_lc
-            pn[k] = p[k] + xi[3 + k]
+            w[k] = step[k] / lc
+            pn[k] = p[k] + step[3 + k]
         exp_left(w, R, Rn)
         err_new = _closure(q, pn, Rn, g, Fn, Jn)
-        if math.isfinite(err_new) and err_new < err:
+        cost_new = np.sum(Fn * Fn)
+        it += 1
+        rho = (cost - cost_new) / pred if pred > 0.0 else 0.0
+        ok = math.isfinite(cost_new) and pred > 0.0 and cost_new < cost and rho > ACCEPT
+        if ok:
             p, pn = pn, p
             R, Rn = Rn, R
             F, Fn = Fn, F
             J, Jn = Jn, J
             err = err_new
-            lam = max(lam / 10.0, 1e-12)
-        else:
-            lam = lam * 10.0
-        it += 1
-        active = err > tol and lam < 1e8
+            cost = cost_new
+        if ok and rho > EXPAND:
+            delta = min(max(delta, 2.0 * length), delta_max)
+        elif not ok or rho < SHRINK:
+            delta = 0.25 * length
+        if ok and err <= tol:
+            status = CONVERGED
+        elif not ok and delta < delta_min:
+            status = STALLED
     gap = math.inf
-    if err <= tol:
+    if status == CONVERGED:
         W = np.empty((3, _NW))
         limb, _, _, _ = _ik(p, R, g, W)
         if limb < 0:
             gap = 0.0
             for i in range(3):
                 gap = max(gap, abs(W[i, _WA] - q[2 * i]), abs(W[i, _WA + 1] - q[2 * i + 1]))
-    return err <= tol, p, R, err, it, gap
+    return status, p, R, err, it, gap
 
 
 # ----------------------------------------------------------------------------------------------
@@ -811,9 +847,10 @@ def solve_forward(
 ) -> Pose | None:
     """Forward kinematics of one pose from a nearby guess: the model's fast path.
 
-    Runs the reference's damped Newton iteration (compiled) and accepts the result when it
+    Runs the reference's trust-region Newton iteration (compiled) and accepts the result when it
     converged and the model's own IK gives back ``q`` (the reference's branch test,
-    :func:`branch_gap_tolerance`).
+    :func:`branch_gap_tolerance`). ``tolerance`` and ``max_iterations`` are the caller's,
+    already checked.
 
     Returns
     -------
@@ -826,7 +863,7 @@ def solve_forward(
         return None
     if q.dtype != np.float64 or not np.isfinite(q).all():
         return None
-    ok, p, R, res, _, gap = forward_kinematics(
+    status, p, R, res, _, gap = forward_kinematics(
         _contiguous(q),
         _contiguous(guess.position),
         _contiguous(guess.rotation),
@@ -834,6 +871,6 @@ def solve_forward(
         float(tolerance),
         int(max_iterations),
     )
-    if not ok or gap > branch_gap_tolerance(model.characteristic_length, res):
+    if status != CONVERGED or gap > branch_gap_tolerance(model.characteristic_length, res):
         return None
     return Pose(p, R)

@@ -82,7 +82,8 @@ from ...pose import Pose, hat, log_so3
 from ...singularity import NULLITY_TOLERANCE, pencil_normaliser
 from ...singularity import report as singularity_report
 from ...statics import resolve_wrench
-from .._checks import check_pose, single_numeric
+from .._checks import check_pose, check_solver_settings, single_numeric
+from .._trust_region import CONVERGED, failure_reason
 from ..base import BatchKinematics, KinematicState, SingularityReport
 from ..loop_closure import LoopClosure
 from . import _compiled
@@ -96,7 +97,10 @@ from .geometry import (
     branch_gap_tolerance,
 )
 
-__all__ = ["LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
+__all__ = ["MAX_STARTS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
+
+#: Largest ``n_starts`` of :meth:`TsaiTahmasebi.forward_kinematics_all` (bounds its run time).
+MAX_STARTS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -727,23 +731,41 @@ class TsaiTahmasebi:
         max_iterations: int = 50,
         fast: bool = True,
     ) -> Pose:
-        """The assembly with motor coordinates ``q`` reached by damped Newton from ``guess``.
+        """The assembly with motor coordinates ``q`` reached by trust-region Newton from ``guess``.
 
-        Solves the loop-closure equations (:class:`.loop_closure.LoopClosure`) for the pose,
-        with left-increment twist updates, so the solution is the one in the basin of the guess
-        (its assembly mode). ``q`` is ``(6,)`` with a single guess, or ``(N, 6)`` with a batch of
-        ``N`` guesses. With ``fast=True`` (default) a single solve runs the same iteration compiled
-        (:func:`._compiled.solve_forward`); failures and batches take this reference path.
+        Solves the loop-closure equations (:class:`.loop_closure.LoopClosure`) for the pose with
+        left-increment twist updates and Powell's dogleg trust region
+        (:mod:`.._trust_region`): near a regular assembly the full Newton step
+        ``-Phi_x^-1 phi`` is taken, so the convergence is quadratic even when ``Phi_x`` is
+        ill-conditioned (near a forward singularity), and the trust region (first radius ``Lc``)
+        keeps the iterate in the basin of the guess (its assembly mode). ``q`` is ``(6,)`` with a
+        single guess, or ``(N, 6)`` with a batch of ``N`` guesses. With ``fast=True`` (default) a
+        single solve runs the same iteration compiled (:func:`._compiled.solve_forward`);
+        failures and batches take this reference path.
+
+        Parameters
+        ----------
+        q
+            Motor coordinates (foot positions), metres.
+        guess
+            Numeric pose(s), batch shape ``q.shape[:-1]``.
+        tolerance
+            Convergence threshold on the max-norm of the closure residual, metres; positive and
+            finite (a tolerance below the rounding level, about ``1e-14`` times the largest of
+            ``Lc``, the limb lengths and ``|q|``, cannot be met and says so).
+        max_iterations
+            Trial steps allowed (a rejected step counts), in ``[1, 100000]``.
 
         Raises
         ------
         ForwardKinematicsError
-            If Newton does not reach ``tolerance`` (metres) in ``max_iterations``, if the feet
-            are too far apart for any assembly, or if the assembly found needs other IK
+            If the iteration does not reach ``tolerance`` in ``max_iterations`` or stalls, if
+            the feet are too far apart for any assembly, or if the assembly found needs other IK
             branches than this model's (``with_branches`` gives the matching model).
         InvalidInputError
-            On a malformed ``q`` or guess.
+            On a malformed ``q`` or guess, or bad solver settings.
         """
+        check_solver_settings(tolerance, max_iterations)
         if fast:  # compiled single-pose path; anything it does not settle falls through
             sol = _compiled.solve_forward(self, q, guess, tolerance, max_iterations)
             if sol is not None:
@@ -769,9 +791,16 @@ class TsaiTahmasebi:
         if not np.all(res.converged):
             k = int(np.argmin(res.converged))
             at = "" if single else f" for problem {k} of the batch"
+            reason = failure_reason(
+                int(res.status[k]),
+                float(res.residual[k]),
+                float(res.scale[k]),
+                tolerance,
+                at,
+                "try another guess or forward_kinematics_all(q)",
+            )
             raise ForwardKinematicsError(
-                f"forward kinematics did not converge{at}; the motor positions may admit no "
-                f"assembly, or the guess is too far from one: try forward_kinematics_all(q)",
+                reason,
                 residual=float(res.residual[k]),
                 iterations=int(res.iterations[k]),
             )
@@ -821,55 +850,81 @@ class TsaiTahmasebi:
         tolerance: float = 1e-12,
         max_iterations: int = 200,
     ) -> list[Pose]:
-        """All distinct assemblies found by damped Newton from ``n_starts`` random poses.
+        """All distinct assemblies found by trust-region Newton from ``n_starts`` random poses.
 
         Starts are uniformly random rotations and positions in a box around the feet's centroid
-        (``+-max L_i`` in x, y and z). Converged solutions are deduplicated
+        (``+-max L_i`` in x, y and z); each runs the compiled iteration of
+        :meth:`forward_kinematics`. Every assembly found also gives its mirror image in the base
+        plane, ``(S p, S R S)`` with ``S = diag(1, 1, -1)``: the platform joints and axes lie in
+        the platform's ``u-v`` plane and the feet in ``z = 0``, so the mirror closes every loop
+        with the same ``q`` and the same IK branches. Converged solutions are deduplicated
         (``|dp| / Lc + |log(R_1^T R_2)| < 1e-6``) and sorted by decreasing height. By default
         only assemblies whose IK under this model's branches returns ``q`` are kept
         (``any_branch=True`` keeps every solution of the closure equations).
 
+        What it guarantees: every pose returned closes the loops to ``tolerance`` (and, by
+        default, has this model's branches), and the list comes in mirror pairs (an assembly in
+        the base plane is its own mirror). It is a multi-start search, not a
+        polynomial-continuation solver, so it cannot prove that none is missing; with the
+        defaults it finds every assembly that a dense independent multi-start (SciPy least
+        squares on a quaternion parametrisation, 600 starts) finds for the designs of
+        ``tests/test_fk_robust.py``.
+
         Raises
         ------
+        InvalidInputError
+            On a malformed ``q``, ``n_starts`` outside ``[1, MAX_STARTS]`` or bad solver
+            settings.
         ForwardKinematicsError
             If the feet are too far apart for any assembly.
         """
         q = self._check_q(q)
         if q.ndim != 1:
             raise InvalidInputError("q", f"expected shape (6,), got {q.shape}")
-        if int(n_starts) < 1:
-            raise InvalidInputError("n_starts", f"must be at least 1, got {n_starts}")
+        if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
+            raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
+        if not 1 <= int(n_starts) <= MAX_STARTS:
+            raise InvalidInputError(
+                "n_starts", f"must be an integer in [1, {MAX_STARTS}], got {n_starts!r}"
+            )
+        check_solver_settings(tolerance, max_iterations)
         self._loop.check_assembly_possible(q)
         rng = np.random.default_rng(seed)
         n = int(n_starts)
         quat = rng.normal(size=(n, 4))
         quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
-        R0 = _quat_to_matrix(quat)
+        R0 = np.ascontiguousarray(_quat_to_matrix(quat))
         centre = np.append(q.reshape(3, 2).mean(axis=0), 0.0)
         span = float(self.limb_lengths.max())
         p0 = centre + rng.uniform(-span, span, size=(n, 3))
-        res = self._loop.solve(
-            np.broadcast_to(q, (n, 6)), p0, R0, tolerance=tolerance, max_iterations=max_iterations
-        )
+        qc = np.ascontiguousarray(q, dtype=float)
+        mirror = np.array([1.0, 1.0, -1.0])
         found: list[Pose] = []
-        for k in np.flatnonzero(res.converged):
-            p, R = res.position[k], _orthonormalise(res.rotation[k])
-            if any(
-                np.linalg.norm(p - f.position) / self.characteristic_length
-                + np.linalg.norm(log_so3(f.rotation.T @ R))
-                < 1e-6
-                for f in found
-            ):
+        for k in range(n):
+            status, p, R, _, _, _ = _compiled.forward_kinematics(
+                qc, p0[k], R0[k], _compiled.geometry(self), float(tolerance), int(max_iterations)
+            )
+            if status != CONVERGED:
                 continue
-            candidate = Pose(p, R)
-            if not any_branch:
-                try:
-                    if np.abs(self.inverse_kinematics(candidate) - q).max() > 1e-8:
-                        continue
-                except UnreachablePoseError:
-                    continue
-            found.append(candidate)
+            R = _orthonormalise(R)
+            for pk, Rk in ((p, R), (mirror * p, mirror[:, None] * R * mirror)):
+                if not any(
+                    np.linalg.norm(pk - f.position) / self.characteristic_length
+                    + np.linalg.norm(log_so3(f.rotation.T @ Rk))
+                    < 1e-6
+                    for f in found
+                ):
+                    candidate = Pose(pk, Rk)
+                    if any_branch or self._same_feet(candidate, q):
+                        found.append(candidate)
         return sorted(found, key=lambda f: -f.position[2])
+
+    def _same_feet(self, pose: Pose, q: np.ndarray) -> bool:
+        """Whether this model's IK at ``pose`` gives back the feet ``q`` (to ``1e-8`` m)."""
+        try:
+            return bool(np.abs(self.inverse_kinematics(pose) - q).max() <= 1e-8)
+        except UnreachablePoseError:
+            return False
 
     # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
 
