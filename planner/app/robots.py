@@ -93,6 +93,31 @@ class PoseSpec:
     position: np.ndarray
     rotvec: np.ndarray
 
+    def __post_init__(self) -> None:
+        """Store both as read-only float64 copies, so a spec validated once cannot change.
+
+        Raises
+        ------
+        InvalidArgumentError
+            When either is not three finite real numbers.
+        """
+        for name in ("position", "rotvec"):
+            value = getattr(self, name)
+            try:
+                if np.iscomplexobj(value):
+                    raise TypeError("complex")
+                arr = np.array(value, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise InvalidArgumentError(
+                    f"PoseSpec.{name} must be three real numbers, got {value!r}"
+                ) from exc
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise InvalidArgumentError(
+                    f"PoseSpec.{name} must be three finite numbers, got {value!r}"
+                )
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
     def to_pose(self) -> Pose:
         """The :class:`~screwkin.Pose`."""
         return Pose.from_rotvec(self.position, self.rotvec)

@@ -44,6 +44,7 @@ class FootDisk:
         c = np.asarray(self.center, dtype=float)
         if c.shape != (2,) or not np.all(np.isfinite(c)):
             raise InvalidLimitsError("foot disk center", f"expected two finite numbers, got {c}")
+        object.__setattr__(self, "center", (float(c[0]), float(c[1])))  # immutable, validated
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise InvalidLimitsError("foot disk radius", f"must be positive, got {self.radius}")
 

@@ -78,6 +78,27 @@ class TrajectorySample:
     inverse_margins: np.ndarray
     forward_margin: np.ndarray
 
+    def __post_init__(self) -> None:
+        """Make every array read-only (a writeable one is copied first, as :class:`Pose` does),
+        so a sample handed to several consumers (checker, exporters, caches) cannot be changed
+        by one of them."""
+        for name in _SAMPLE_ARRAYS:
+            object.__setattr__(self, name, _read_only(getattr(self, name)))
+
+
+#: The array fields of :class:`TrajectorySample` (``poses`` is a read-only :class:`Pose`).
+_SAMPLE_ARRAYS = ("times", "q", "qdot", "qddot", "twists", "inverse_margins", "forward_margin")
+
+
+def _read_only(a: Any) -> np.ndarray:
+    """``a`` as a read-only float64 array: a writeable one is copied first, so neither the
+    caller's array nor the stored one can change the other; a read-only one is kept."""
+    arr = np.asarray(a, dtype=float)
+    if arr.flags.writeable:
+        arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
 
 class Trajectory(ABC):
     """A timed motion of the platform with its motor setpoints.
@@ -339,10 +360,10 @@ class KnotTrajectory(Trajectory):
         rates = None if twist_rates is None else self._knot_array(twist_rates, K, "twist_rates")
         self.model = model
         self.knot_poses = poses
-        self.knot_twists = tw
-        self.knot_twist_rates = rates
-        self._t = t - t[0]
-        h = np.diff(self._t)
+        self.knot_twists = _read_only(tw)
+        self.knot_twist_rates = None if rates is None else _read_only(rates)
+        self._t = _read_only(t - t[0])
+        h = _read_only(np.diff(self._t))
         self._h = h
         R = poses.rotation
         Rk, Rn = R[:-1], R[1:]
@@ -362,8 +383,8 @@ class KnotTrajectory(Trajectory):
             rot_start, rot_end = [zeros, d0, dd0], [Phi, d1, dd1]
             pos_start = [p[:-1], tw[:-1, 3:], rates[:-1, 3:]]
             pos_end = [p[1:], tw[1:, 3:], rates[1:, 3:]]
-        self._rot = hermite_coefficients(rot_start, rot_end, h)
-        self._pos = hermite_coefficients(pos_start, pos_end, h)
+        self._rot = _read_only(hermite_coefficients(rot_start, rot_end, h))
+        self._pos = _read_only(hermite_coefficients(pos_start, pos_end, h))
 
     @staticmethod
     def _knot_array(x: Any, K: int, name: str) -> np.ndarray:
