@@ -86,6 +86,57 @@ def test_scenario_pose_specs_and_limits_are_read_only() -> None:
         s.limits.velocity[0] = np.nan
 
 
+def test_pose_spec_arrays_are_read_only_copies() -> None:
+    from planner.app.robots import PoseSpec
+
+    s = load_scenario(P2P)
+    goal = s.task.goal
+    assert isinstance(goal, PoseSpec)
+    for arr in (goal.position, goal.rotvec):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = np.nan
+    p = np.array([0.0, 0.0, 0.2])
+    spec = PoseSpec(p, np.zeros(3))
+    p[2] = np.nan  # the caller's array is not the spec's
+    assert spec.position[2] == 0.2 and spec.to_pose().position[2] == 0.2
+    for bad in ([0.0, 0.0], [0.0, np.nan, 0.2], [1j, 0.0, 0.0], "abc"):
+        with pytest.raises(InvalidArgumentError, match=r"PoseSpec\.position"):
+            PoseSpec(bad, np.zeros(3))
+
+
+def test_foot_disk_center_cannot_change_after_validation() -> None:
+    from planner.limits import FootDisk
+
+    c = np.array([0.01, 0.02])
+    disk = FootDisk(c, 0.05)
+    c[0] = np.nan
+    assert disk.center == (0.01, 0.02)
+    assert float(disk.excess(np.array([0.01, 0.02]))) == -1.0
+
+
+def test_trajectory_arrays_are_read_only() -> None:
+    from planner.trajectory.result import KnotTrajectory
+    from screwkin.manipulators import TsaiTahmasebi
+
+    model = TsaiTahmasebi.symmetric()
+    poses = Pose(np.array([[0.0, 0.0, 0.17], [0.01, 0.0, 0.18]]), np.stack([np.eye(3)] * 2))
+    twists = np.zeros((2, 6))
+    traj = KnotTrajectory(model, [0.0, 1.0], poses, twists, np.zeros((2, 6)))
+    twists[0, 3] = 5.0  # the caller's array is not the trajectory's
+    assert traj.knot_twists[0, 3] == 0.0
+    for arr in (traj.knot_twists, traj.knot_twist_rates, traj.knot_poses.position):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0, 0] = np.nan
+    before = traj.sample([0.5]).q.copy()
+    smp = traj.sample([0.0, 0.5, 1.0])
+    for name in ("times", "q", "qdot", "qddot", "twists", "inverse_margins", "forward_margin"):
+        arr = getattr(smp, name)
+        with pytest.raises(ValueError, match="read-only"):
+            arr[(0,) * arr.ndim] = np.nan
+    np.testing.assert_array_equal(traj.sample([0.5]).q, before)
+    assert traj.knot_times.flags.writeable  # a copy, the caller's to change
+
+
 def test_complex_positions_are_refused_not_truncated() -> None:
     with pytest.raises(InvalidInputError, match="complex"):
         Pose(np.array([0.0, 0.0, 0.2 + 1e-3j]), np.eye(3))

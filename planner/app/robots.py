@@ -109,11 +109,11 @@ class PoseSpec:
                 arr = np.array(value, dtype=float)
             except (TypeError, ValueError) as exc:
                 raise InvalidArgumentError(
-                    f"PoseSpec.{name} must be three real numbers, got {value!r}"
+                    f"PoseSpec.{name}", f"must be three real numbers, got {value!r}"
                 ) from exc
             if arr.shape != (3,) or not np.all(np.isfinite(arr)):
                 raise InvalidArgumentError(
-                    f"PoseSpec.{name} must be three finite numbers, got {value!r}"
+                    f"PoseSpec.{name}", f"must be three finite numbers, got {value!r}"
                 )
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
