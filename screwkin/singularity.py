@@ -40,6 +40,7 @@ __all__ = [
     "SingularityKind",
     "SingularityReport",
     "classify",
+    "classify_nullities",
     "nullity",
     "pencil_margin",
     "pencil_normaliser",
@@ -62,10 +63,14 @@ class SingularityReport:
     forward_margin
         Dimensionless distance to a forward (direct, ``J_x`` singular) singularity, in ``[0, 1]``.
     kind
-        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), judged from
-        the margins alone (:func:`classify`: a margin at most ``tolerance`` counts as singular).
-        The nullities are computed independently and are not consulted; the tests check that
-        both agree at the singular configurations of section 4 of the reference.
+        ``"regular"``, ``"inverse"``, ``"forward"`` or ``"combined"`` (both at once), from the
+        same singular values as the nullities: inverse when ``jq_nullity > 0``, forward when
+        ``jx_nullity > 0`` (:func:`classify_nullities`), so ``kind`` and the nullities never
+        disagree. The margins are smooth distances on another scale (a product of singular-value
+        ratios, not the smallest one): away from singularities both say "regular", at one both
+        are zero, but within a factor of order one of ``tolerance`` a margin may lie on the other
+        side of ``tolerance`` than the smallest singular value (:func:`classify` judges from the
+        margins alone).
     jq_nullity
         Number of independent motor velocities that leave the platform still.
     jx_nullity
@@ -194,6 +199,17 @@ def classify(inverse_margin: float, forward_margin: float, tolerance: float) -> 
     return "forward" if forward else "regular"
 
 
+def classify_nullities(jq_nullity: int, jx_nullity: int) -> SingularityKind:
+    """Kind of a pose from its nullities: inverse when ``jq_nullity > 0``, forward when
+    ``jx_nullity > 0`` (the kind :func:`report` gives)."""
+    inverse, forward = jq_nullity > 0, jx_nullity > 0
+    if inverse and forward:
+        return "combined"
+    if inverse:
+        return "inverse"
+    return "forward" if forward else "regular"
+
+
 def report(
     inverse_margins: np.ndarray,
     forward_margin: float,
@@ -214,16 +230,17 @@ def report(
         and the motor coordinates; ``jx_nullity = nullity(phi_x)`` (motors locked) and
         ``jq_nullity = nullity(phi_q)`` (platform held).
     tolerance
-        Threshold for :func:`classify` and :func:`nullity`.
+        Threshold of :func:`nullity` (``kind`` follows the nullities).
     """
     inv = np.asarray(inverse_margins, dtype=float)
     fwd = float(forward_margin)
+    jq, jx = int(nullity(phi_q, tolerance)), int(nullity(phi_x, tolerance))
     return SingularityReport(
         inverse_margin=float(inv.min()),
         forward_margin=fwd,
-        kind=classify(float(inv.min()), fwd, tolerance),
-        jq_nullity=int(nullity(phi_q, tolerance)),
-        jx_nullity=int(nullity(phi_x, tolerance)),
+        kind=classify_nullities(jq, jx),
+        jq_nullity=jq,
+        jx_nullity=jx,
         inverse_margins=inv,
         tolerance=tolerance,
     )

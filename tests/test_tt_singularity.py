@@ -220,3 +220,43 @@ def test_pencil_fallback_when_n_is_along_y_or_x(yaw: float, fallback_row: int, e
             assert abs(reciprocal_product(rs, screws[j])) < 1e-12
         assert reciprocal_product(rs, screws[k]) == pytest.approx(Jq[k, k], abs=1e-12)
     assert SYM.singularity(pose).jq_nullity == 3
+
+
+# -- kind and nullities at the threshold --------------------------------------------------------
+
+
+def _boundary_models():
+    from screwkin.manipulators import GoughStewart, ThreeRPS
+
+    rps = ThreeRPS.symmetric()
+    gs = GoughStewart.symmetric()
+    near_forward = Pose.from_rotvec([-0.075, 0.0718, 0.0391], [0.9928, -0.9871, 0.0941])
+    near_inverse = Pose(np.array([0.0, 0.0, 0.2]), exp_so3([0.0, 0.0, YAW]))
+    return [
+        (SYM, near_forward, lambda p: SYM.loop_closure_jacobians(p)),
+        (SYM, near_inverse, lambda p: SYM.loop_closure_jacobians(p)),
+        (rps, rps.complete_pose(0.1879, -0.8817, -0.9849), rps.loop_closure_derivatives),
+        (gs, gs.home, gs.loop_closure_derivatives),
+    ]
+
+
+@pytest.mark.parametrize("case", range(4))
+@pytest.mark.parametrize("side", [1 - 1e-9, 1 + 1e-9])
+def test_kind_follows_the_nullities_on_the_threshold(case: int, side: float) -> None:
+    """With the tolerance a hair above or below a smallest normalised singular value (the
+    boundary case), ``kind`` says exactly what the nullities say."""
+    from screwkin.singularity import singular_values
+
+    model, pose, closure = _boundary_models()[case]
+    Phi_x, Phi_q = closure(pose)
+    for sigma in (singular_values(Phi_x)[-1], singular_values(Phi_q)[-1]):
+        rep = model.singularity(pose, tolerance=float(sigma * side))
+        inverse = rep.kind in ("inverse", "combined")
+        forward = rep.kind in ("forward", "combined")
+        assert inverse == (rep.jq_nullity > 0), rep
+        assert forward == (rep.jx_nullity > 0), rep
+    if model is not SYM:  # the leg models scale the closure matrices before counting
+        return
+    # just above the smallest singular value of Phi_x the pose counts as forward-singular
+    rep = model.singularity(pose, tolerance=float(singular_values(Phi_x)[-1] * (1 + 1e-9)))
+    assert rep.jx_nullity >= 1 and rep.kind in ("forward", "combined")

@@ -349,9 +349,9 @@ class GoughStewart:
         legs locked the platform twists satisfy ``F_x xdot = 0``, with the platform held the leg
         rates satisfy ``F_q ldot = 0``. Their ranks are counted on the matrices with angular
         columns multiplied by ``1/L``, by :func:`screwkin.singularity.nullity` (singular values
-        of the row-normalised matrix at most ``tolerance``). ``kind`` is judged from the
-        margins: forward when ``forward_margin <= tolerance``, inverse when
-        ``inverse_margin <= tolerance``.
+        of the row-normalised matrix at most ``tolerance``). ``kind`` follows the nullities
+        (forward when ``jx_nullity > 0``, inverse when ``jq_nullity > 0``), so the two never
+        disagree; see :class:`~screwkin.singularity.SingularityReport`.
         """
         pose = single_numeric(pose, "singularity")
         inv = self.inverse_margins(pose)

@@ -443,7 +443,8 @@ class ThreeRPS:
 
         ``jx_nullity`` counts the platform twists allowed with the motors locked (six loop
         closures, angular columns over L); ``jq_nullity`` the leg rates that leave the platform
-        still. ``kind`` is judged from the margins with ``tolerance``.
+        still. ``kind`` follows the nullities (forward when ``jx_nullity > 0``, inverse when
+        ``jq_nullity > 0``), so the two never disagree.
         """
         pose = single_numeric(pose, "singularity")
         inv = self.inverse_margins(pose)

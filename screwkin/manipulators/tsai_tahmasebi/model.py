@@ -654,11 +654,13 @@ class TsaiTahmasebi:
     def singularity(self, pose: Pose, tolerance: float = NULLITY_TOLERANCE) -> SingularityReport:
         """Margins, kind and nullities at one numeric pose.
 
-        ``kind`` is ``"inverse"`` when ``inverse_margin <= tolerance``, ``"forward"`` when
-        ``forward_margin <= tolerance``, ``"combined"`` when both, else ``"regular"``. The
-        nullities come from the singular values (threshold ``tolerance``) of the row-normalised
-        loop-closure Jacobians ``Phi_q`` (motor velocities that leave the platform still) and
-        ``Phi_x`` (platform twists allowed with the motors locked); no screw basis is involved.
+        The nullities come from the singular values (threshold ``tolerance``) of the
+        row-normalised loop-closure Jacobians ``Phi_q`` (motor velocities that leave the platform
+        still) and ``Phi_x`` (platform twists allowed with the motors locked); no screw basis is
+        involved. ``kind`` follows them: ``"inverse"`` when ``jq_nullity > 0``, ``"forward"``
+        when ``jx_nullity > 0``, ``"combined"`` when both, else ``"regular"``, so ``kind`` and
+        the nullities never disagree (the margins are smooth distances on another scale; see
+        :class:`~screwkin.singularity.SingularityReport`).
         """
         pose = single_numeric(pose, "singularity()")
         g = self.limb_geometry(pose)
