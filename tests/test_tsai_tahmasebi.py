@@ -625,3 +625,28 @@ def test_random_reachable_poses_round_trip_and_velocity(xy, z, rotvec, branches,
     np.testing.assert_allclose(
         np.linalg.solve(Jq, Jx @ twist), ik_velocity_fd(model, pose, twist), atol=1e-6
     )
+
+
+@pytest.mark.parametrize("value", [1e-300, 1e-7, 1e7, 1e300])
+@pytest.mark.parametrize("name", ["platform_radius", "limb_length"])
+def test_design_scale_is_checked_first_with_a_clear_message(name: str, value: float) -> None:
+    with pytest.raises(InvalidInputError, match=rf"{name}: .* is outside \[1e-06, 1e\+06\] m"):
+        TsaiTahmasebi.symmetric(**{name: value})
+    b = SYM.platform_points * (value / 0.1 if name == "platform_radius" else 1.0)
+    L = SYM.limb_lengths * (value / 0.25 if name == "limb_length" else 1.0)
+    field = "platform_points" if name == "platform_radius" else "limb_lengths"
+    with pytest.raises(InvalidInputError, match=rf"{field}: .*outside \[1e-06, 1e\+06\] m") as info:
+        TsaiTahmasebi(b, SYM.revolute_axes, L)
+    assert "u-v plane" not in str(info.value) and "collinear" not in str(info.value)
+
+
+def test_design_at_the_ends_of_the_scale_range_is_accepted() -> None:
+    for r in (1e-6, 4e5):
+        model = TsaiTahmasebi.symmetric(platform_radius=r, limb_length=2.5 * r)
+        pose = Pose([0.0, 0.0, 2 * r], np.eye(3))
+        np.testing.assert_allclose(
+            model.inverse_kinematics(pose),
+            SYM.inverse_kinematics(Pose([0, 0, 0.2], np.eye(3))) * r / 0.1,
+            rtol=1e-9,
+            atol=1e-15 * r,
+        )

@@ -299,3 +299,39 @@ def test_fast_rotation_check_rejects_non_finite() -> None:
         Pose(np.array([np.nan, 0, 0]), R)
     with pytest.raises(InvalidInputError, match="rotation"):
         Pose(np.zeros(3), R2)
+
+
+# -- agreement at the reach limit ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("back", [0.0, 1e-15, 1e-12, 1e-9, 1e-6])
+def test_compiled_and_reference_feet_at_the_reach_limit(back: float) -> None:
+    """``cos(phi) = sqrt(1 - sin^2 phi)`` has an infinite slope where a limb is fully stretched
+    (``cos phi = 0``): a rounding difference of a few ulps in ``sin phi`` between the two paths
+    becomes ``L sqrt(eps) ~ 4e-9 L`` in the feet there, and ``L eps / cos(phi)`` near it. The
+    documented bound, ``|dq| <= 1e-14 + 4 L eps / max(cos phi, sqrt(eps))``, is checked on poses
+    at the limit of one limb (``B_iz = L_i |z x s6_i|``) and ``back`` metres inside it."""
+    eps = np.finfo(float).eps
+    rng = np.random.default_rng(0)
+    checked = 0
+    for model in MODELS:
+        for _ in range(60):
+            R = exp_so3(rng.uniform(-0.3, 0.3, 3))
+            i = int(rng.integers(3))
+            s6 = R @ model.revolute_axes[i]
+            L = float(model.limb_lengths[i])
+            z = L * np.hypot(s6[0], s6[1]) - (R @ model.platform_points[i])[2] - back
+            pose = Pose(np.r_[rng.uniform(-0.03, 0.03, 2), z], R)
+            try:
+                q_ref = model.inverse_kinematics(pose)
+            except UnreachablePoseError:  # another limb cannot reach this pose
+                continue
+            cos_phi = np.sqrt(np.maximum(model.reach_arguments(pose), 0.0))
+            bound = 1e-14 + 4 * model.limb_lengths * eps / np.maximum(cos_phi, np.sqrt(eps))
+            q_fast = model.evaluate(pose).q
+            q_batch = model.evaluate_batch(pose.position[None], pose.rotation[None]).q[0]
+            for q in (q_fast, q_batch):
+                dq = np.abs(q - q_ref).reshape(3, 2).max(axis=1)
+                assert np.all(dq <= bound), (dq, bound)
+            checked += 1
+    assert checked > 50

@@ -3,7 +3,9 @@
 This module is private: :class:`~screwkin.manipulators.tsai_tahmasebi.model.TsaiTahmasebi` calls it
 from ``evaluate``, ``evaluate_batch`` and ``forward_kinematics``. It implements the same
 mathematics as the reference (numpy/CasADi) model, written as scalar loops so that numba compiles
-it to straight-line code; the tests check the two agree to ``1e-12``. The dense LU, the cofactors
+it to straight-line code; the tests check the two agree to ``1e-12`` (and, at the reach limit
+where ``cos phi = sqrt(1 - sin^2 phi)`` amplifies rounding, to ``4 L eps / max(cos phi, sqrt(eps))``
+in the feet: see ``TsaiTahmasebi.evaluate``). The dense LU, the cofactors
 and the SO(3) increment are the shared kernels of :mod:`screwkin._compiled`.
 
 Geometry is passed as one packed float64 vector (see :func:`pack_geometry`), so a call unboxes

@@ -51,6 +51,12 @@ COS_PHI_FLOOR = 1e-12
 #: ``|s5 x x|`` below which ``limbs`` replaces ``s3 = x`` by ``s3 = y`` (spherical triple).
 SPHERICAL_SWITCH = 1e-2
 
+#: Range of design lengths (metres) the model accepts: the size of the platform triangle
+#: (``max |b_i|``) and each limb length. Far outside it the squares and cross products of the
+#: geometry checks and kinematics under- or overflow (``1e-300 ** 2 == 0``), so the constructor
+#: refuses such a design by its scale before any other check.
+SIZE_RANGE = (1e-6, 1e6)
+
 #: Tolerance of the constructor's geometry checks: attachment points in the plane ``w = 0`` and
 #: horizontal revolute axes (relative to the design's size), a non-degenerate triangle, non-zero
 #: axes.

@@ -92,6 +92,7 @@ from .geometry import (
     GEOMETRY_TOL,
     PENCIL_EPS,
     REACH_ROUNDING,
+    SIZE_RANGE,
     SPHERICAL_SWITCH,
     VERTICAL_AXIS_EPS,
     branch_gap_tolerance,
@@ -171,6 +172,25 @@ def _positive_length(value: Any, name: str) -> float:
     return x
 
 
+def _check_scale(b: np.ndarray, L: np.ndarray) -> None:
+    """Refuse a platform triangle or a limb length outside :data:`.geometry.SIZE_RANGE` metres
+    (checked first: the later checks would under- or overflow and blame the shape)."""
+    lo, hi = SIZE_RANGE
+    size = float(np.max(np.abs(b)))
+    if not lo <= size <= hi:
+        raise InvalidInputError(
+            "platform_points",
+            f"the platform size max |b_i| = {size:.3g} m is outside [{lo:g}, {hi:g}] m; give the "
+            "joint positions in metres",
+        )
+    if np.any(lo > L) or np.any(hi < L):
+        raise InvalidInputError(
+            "limb_lengths",
+            f"{L} m is outside [{lo:g}, {hi:g}] m (the range of every limb length); give "
+            "them in metres",
+        )
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     """A read-only float64 copy of ``a``."""
     out = np.array(a, dtype=float)
@@ -231,6 +251,7 @@ class TsaiTahmasebi:
             raise InvalidInputError("limb_lengths", f"expected 3 numbers, got {limb_lengths!r}")
         if np.any(L <= 0):
             raise InvalidInputError("limb_lengths", f"must be positive, got {L}")
+        _check_scale(b, L)
         size = float(np.max(np.linalg.norm(b, axis=-1)))
         if size == 0 or np.any(np.abs(b[:, 2]) > GEOMETRY_TOL * size):
             raise InvalidInputError(
@@ -306,6 +327,13 @@ class TsaiTahmasebi:
         """
         r = _positive_length(platform_radius, "platform_radius")
         length = _positive_length(limb_length, "limb_length")
+        for name, value in (("platform_radius", r), ("limb_length", length)):
+            if not SIZE_RANGE[0] <= value <= SIZE_RANGE[1]:
+                raise InvalidInputError(
+                    name,
+                    f"{value:.3g} m is outside [{SIZE_RANGE[0]:g}, {SIZE_RANGE[1]:g}] m; give it "
+                    "in metres",
+                )
         try:
             a = float(axis_angle)
         except (TypeError, ValueError) as exc:
@@ -674,8 +702,13 @@ class TsaiTahmasebi:
     def evaluate(self, pose: Pose, gradients: bool = False, *, fast: bool = True) -> KinematicState:
         """IK, Jacobians and margins (and optionally margin gradients) at one numeric pose.
 
-        ``fast=True`` (default) runs the compiled kernel of :mod:`._compiled` (same values to
-        ~1e-15, analytic gradients); ``fast=False`` this reference implementation.
+        ``fast=True`` (default) runs the compiled kernel of :mod:`._compiled` (analytic
+        gradients); ``fast=False`` this reference implementation. The two agree to ``~1e-15``
+        relative where every limb is well inside its reach, and to
+        ``|dq_i| <= 1e-14 + 4 L_i eps / max(cos phi_i, sqrt(eps))`` metres in general: at the
+        reach limit (``cos phi_i = 0``, the limb fully stretched in its plane) the square root
+        ``cos phi = sqrt(1 - sin^2 phi)`` turns a few ulps of rounding in ``sin phi`` into
+        ``~L sqrt(eps) ~ 4e-9 L`` in the foot position (``tests/test_tt_fast.py``).
         """
         if fast and (state := _compiled.state(self, pose, gradients)) is not None:
             return state
