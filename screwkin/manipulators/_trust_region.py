@@ -134,10 +134,15 @@ def dogleg_batch(
 
 
 def next_radius(
-    accepted: np.ndarray, rho: np.ndarray, length: np.ndarray, delta: np.ndarray, delta_max: float
+    accepted: np.ndarray,
+    rho: np.ndarray,
+    length: np.ndarray,
+    delta: np.ndarray,
+    delta_max: float | np.ndarray,
 ) -> np.ndarray:
     """Trust radii after a trial step (batched): doubled after a very good kept step, a quarter
-    of the step after a poor or rejected one, else unchanged."""
+    of the step after a poor or rejected one, else unchanged; never above ``delta_max`` (one
+    radius or one per solve)."""
     grown = np.minimum(np.maximum(delta, 2.0 * length), delta_max)
     return np.where(
         accepted & (rho > EXPAND),
