@@ -30,10 +30,10 @@ def grid_pose(s, m, i: int, j: int) -> Pose:
     (``R = R_z(gamma) R_y(beta) R_x(alpha)`` = intrinsic ZYX), for a six-dof robot."""
     start = s.task.start
     c = dict(zip(m.axes, (m.u[j], m.v[i]), strict=True))
-    yaw, beta0, alpha0 = Rotation.from_rotvec(start.rotvec).as_euler("ZYX")
+    yaw, beta0, alpha0 = Rotation.from_rotvec(np.array(start.rotvec)).as_euler("ZYX")
     alpha, beta = c.get("tilt_x", alpha0), c.get("tilt_y", beta0)
     if m.name == "xy":
-        R = Rotation.from_rotvec(start.rotvec).as_matrix()
+        R = Rotation.from_rotvec(np.array(start.rotvec)).as_matrix()
     else:
         R = Rotation.from_euler("ZYX", [yaw, beta, alpha]).as_matrix()
     p = [c.get("x", start.position[0]), c.get("y", start.position[1])]

@@ -47,7 +47,7 @@ def test_step_from_motors_needs_a_seed_and_reports_a_lost_mode(model):
         ctrl.step_from_motors(q, HOME)
     ctrl.step_from_motors(q, HOME, guess=HOME)
     with pytest.raises(AssemblyModeLostError):
-        ctrl.step_from_motors(q + 5.0, HOME)  # no assembly near the last pose
+        ctrl.step_from_motors(5.0 * q, HOME)  # feet spread beyond reach: no assembly at all
 
 
 def test_warmup_leaves_the_controller_as_constructed(model):
