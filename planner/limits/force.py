@@ -38,7 +38,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from screwkin.dynamics import GRAVITY, PlatformInertia, path_force_coefficients
+from screwkin.dynamics import (
+    GRAVITY,
+    PlatformInertia,
+    acceleration_force_map,
+    path_force_coefficients,
+)
 from screwkin.errors import ScrewkinError, SingularConfigurationError
 from screwkin.manipulators.base import PlanarFeet
 from screwkin.pose import Pose
@@ -46,6 +51,8 @@ from screwkin.pose import Pose
 from ..errors import InvalidArgumentError, InvalidLimitsError, LimitViolationError
 from .base import Formulation, Limit, Violation, label, model_name
 from .feet import inscribed_polygon
+from .nlp_rows import KnotContext, KnotRows, pair_norms2
+from .qp_rows import ForceRows, QPContext
 from .topp_rows import StageContext, StageRows
 
 __all__ = ["Dynamics", "FootForce", "ForceLimit", "MotorForce", "dynamics_of"]
@@ -108,6 +115,63 @@ class Dynamics:
 
     def _opts(self) -> dict[str, Any]:
         return dict(gravity=self.gravity, external=self.external, carriage_mass=self.carriage_mass)
+
+    @property
+    def key(self) -> tuple:
+        """Hashable value of every number the forces depend on (the NLP cache key part)."""
+        i = self.inertia
+
+        def flat(x: Any) -> tuple[float, ...] | None:
+            return None if x is None else tuple(np.asarray(x, dtype=float).reshape(-1).tolist())
+
+        return (
+            i.mass,
+            flat(i.inertia_about_P),
+            flat(i.com_offset),
+            flat(self.gravity),
+            flat(self.carriage_mass),
+            flat(self.external),
+        )
+
+    def expression(self, model: Any, pose: Pose, twist: Any, twist_rate: Any) -> Any:
+        """The motor forces as a CasADi ``n_motors x 1`` expression of a symbolic pose, twist
+        and twist rate (the free-path planner's knot function, :meth:`ForceLimit.knot_rows`):
+        ``model.inverse_dynamics`` on symbols, ``J_F`` solved symbolically (no singularity
+        check: the forward margin keeps the knots away from it)."""
+        return model.inverse_dynamics(pose, twist, twist_rate, self.inertia, **self._opts())
+
+    def linearised(
+        self, model: Any, pose: Pose, twist_prev: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tau_prev, D, K)``: the motor forces of a motion through ``pose`` with twist
+        ``xi`` and twist rate ``xi_dot`` to first order about ``(twist_prev, 0)``,
+
+        .. math:: \\tau \\approx \\tau_{prev} + D (\\xi - \\xi_{prev}) + K \\dot\\xi ,
+
+        ``tau_prev = tau(pose, xi_prev, 0)`` (N), ``D`` the derivative of the velocity products
+        (``tau`` is quadratic in ``xi``, so the central differences of unit steps that give
+        ``D`` are exact) and ``K`` the :func:`screwkin.dynamics.acceleration_force_map`, each
+        ``(n_motors, 6)``. The remainder is ``tau_2(xi - xi_prev)``, the velocity products of
+        the twist change (second order in it).
+
+        Raises
+        ------
+        SingularConfigurationError
+            Near a forward singularity.
+        """
+        xi = np.asarray(twist_prev, dtype=float).reshape(6)
+        steps = np.vstack([xi, xi + np.eye(6), xi - np.eye(6)])
+        n = len(steps)
+        poses = Pose(
+            np.broadcast_to(pose.position, (n, 3)), np.broadcast_to(pose.rotation, (n, 3, 3))
+        )
+        tau = np.asarray(
+            model.inverse_dynamics(poses, steps, np.zeros((n, 6)), self.inertia, **self._opts()),
+            dtype=float,
+        ).reshape(n, -1)
+        D = (tau[1:7] - tau[7:13]).T / 2
+        K = acceleration_force_map(model, pose, self.inertia, self.carriage_mass)
+        return tau[0], D, np.asarray(K, dtype=float).reshape(-1, 6)
 
     def forces(self, model: Any, poses: Pose, twists: Any, twist_rates: Any) -> np.ndarray:
         """Motor forces ``(N, n_motors)``, N, of the motions at ``poses`` (inverse dynamics).
@@ -293,6 +357,27 @@ class ForceLimit(Limit):
     def _largest_weight(self, dyn: np.ndarray, static: np.ndarray) -> np.ndarray:
         """``(N, k)`` the largest ``w >= 0`` with ``|dyn w + static| <= F`` (``0``: none)."""
 
+    def _force_rows(self, ctx: QPContext, faces: np.ndarray, bound: np.ndarray) -> ForceRows:
+        """The tier-2 twist rows ``|faces_r . tau(u)| <= bound_r`` of the controller, with
+        ``tau(u)`` linear in the twist ``M u`` (:meth:`ForceRows.at`); ``faces (m, n_motors)``."""
+        d = self._dynamics(ctx.model)
+        model, dt = ctx.model, ctx.dt
+        labels = tuple(self._face_labels(faces))
+        m = len(faces)
+
+        def at(pose: Pose, twist_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            tau0, D, K = d.linearised(model, pose, twist_prev)
+            # tau(u) = tau0 + D (xi - xi_prev) + K (xi - xi_prev) / dt, xi = M u, per face
+            C = faces @ (D + K / dt)
+            rest = faces @ tau0 - C @ twist_prev
+            return C, -bound - rest, bound - rest
+
+        return ForceRows(labels, np.zeros((m, 6)), -bound, bound, at)
+
+    @abstractmethod
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        """The label of each face row (the component it bounds)."""
+
     def _coefficients(self, ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``a, b, c`` ``(T, N, n_motors)`` at the check points of ``ctx``."""
         d = self._dynamics(ctx.model)
@@ -338,6 +423,24 @@ class MotorForce(ForceLimit):
         w = np.where(dyn == 0, np.inf, room)
         return np.where(np.abs(static) > F, 0.0, np.maximum(w, 0.0))
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``-F_j <= tau_j <= F_j`` at every knot, ``tau`` the knot's inverse dynamics
+        (:attr:`KnotContext.force`); tightened by scaling (the relative excess ``|tau_j| / F_j
+        - 1`` of :meth:`excess`)."""
+        b = np.asarray(self.bound, float)
+        expr = ctx.at(ctx.force, "every")
+        key = (self._dynamics(ctx.model).key,)
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "every", -b, b, key=key)]
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ForceRows, ...]:
+        """Tier 2: ``|tau_j(u)| <= F_j`` with the forces linear in the command
+        (:meth:`Dynamics.linearised`: the twist rate ``(M u - xi_prev) / dt``)."""
+        n = len(self.bound)
+        return (self._force_rows(ctx, np.eye(n), np.asarray(self.bound, dtype=float)),)
+
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        return [label(self.name, j) for j in range(len(faces))]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """``+-(a_j + l b_j) u + b_j x <= F_j -+ c_j`` at every check point (lever ``l``),
         divided by ``F_j``; held at the check points only (module docstring)."""
@@ -375,6 +478,30 @@ class FootForce(ForceLimit):
         with np.errstate(divide="ignore", invalid="ignore"):
             w = np.where(dd > 0, (-ds + np.sqrt(disc)) / dd, np.inf)
         return np.where(ss > F**2, 0.0, np.maximum(w, 0.0))
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|tau_i|^2 <= foot_force_i^2`` at every knot for each foot's force vector
+        (squared, exact: no polygon)."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.force, "every"))
+        key = (self._dynamics(ctx.model).key,)
+        labels = self.labels(ctx.model)
+        return [KnotRows(self.name, labels, expr, "every", -np.inf, b2, "square", key=key)]
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ForceRows, ...]:
+        """Tier 2: each foot's force disk replaced by its inscribed ``K``-gon
+        (:func:`~planner.limits.inscribed_polygon`), ``|n_k . tau_i(u)| <= F_i cos(pi/K)``."""
+        normals, cos = ctx.polygon
+        k, feet = len(normals), len(self.bound)
+        faces = np.zeros((feet * k, 2 * feet))
+        for i in range(feet):
+            faces[i * k : (i + 1) * k, 2 * i : 2 * i + 2] = normals
+        bound = np.repeat(np.asarray(self.bound, dtype=float) * cos, k)
+        return (self._force_rows(ctx, faces, bound),)
+
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        k = len(faces) // len(self.bound)
+        return [label(self.name, r // k) for r in range(len(faces))]
 
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """The disk ``|a_i u + b_i x + c_i| <= foot_force_i`` replaced by its inscribed polygon

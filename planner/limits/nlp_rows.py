@@ -95,6 +95,10 @@ class KnotContext:
         Interval durations, ``1 x (N - 1)``, s.
     mu
         The margin levels ``(mu_inv, mu_fwd)`` (decision variables, ``2 x 1``).
+    force
+        Motor forces of each knot's motion, N, ``n_motors x N``: the inverse dynamics of the
+        problem's :class:`~planner.limits.force.Dynamics` at the knot's pose, twist and twist
+        rate; empty (0 rows) when the problem has no force limit.
     """
 
     model: Any
@@ -114,6 +118,7 @@ class KnotContext:
     twist_rate: Any
     h: Any
     mu: Any
+    force: Any
 
     def at(self, expr: Any, where: KnotSet) -> Any:
         """The columns of ``expr`` (one per knot) at the knots of ``where``."""

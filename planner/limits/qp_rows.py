@@ -21,6 +21,8 @@ kind                    tier  constraint
 :class:`MarginBarriers` 2     ``G_s M u >= -gamma (m_s - bound) / dt``: linearised barrier on
                               the model's margin ``s`` (``G`` its gradient per unit twist)
 :class:`TwistRows`      2     ``lower_r <= c_r . (M u) <= upper_r``: constant rows on the twist
+:class:`ForceRows`      2     twist rows whose ``c_r`` and bounds the controller recomputes each
+                              tick from the pose and the last command's twist (motor forces)
 ======================  ====  ===========================================================
 
 ``beta(d) = sign(d)(sqrt(a^2 dt^2 + 2 a |d|) - a dt)`` is the braking-consistent bound
@@ -37,6 +39,7 @@ and the braking decelerations the tier-1 rate limits leave every axis.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -48,6 +51,7 @@ __all__ = [
     "AxisBox",
     "AxisDamper",
     "ConstantRows",
+    "ForceRows",
     "LinearDampers",
     "MarginBarriers",
     "QPContext",
@@ -149,6 +153,19 @@ class TwistRows(QPRows):
     lower: np.ndarray
     upper: np.ndarray
     tier: ClassVar[int] = 2
+
+
+@dataclass(frozen=True)
+class ForceRows(TwistRows):
+    """Tier-2 twist rows ``lower_r <= c_r . (M u) <= upper_r`` that change every tick.
+
+    ``at(pose, twist_prev) -> (coefficients (m, 6), lower (m,), upper (m,))`` gives them at the
+    measured pose with ``twist_prev`` the twist of the last command (rad/s, m/s); the
+    ``coefficients``, ``lower`` and ``upper`` attributes are placeholders until the first tick.
+    Used by the motor force limits (:meth:`planner.limits.force.ForceLimit.qp_rows`).
+    """
+
+    at: Callable[[Any, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
 
 def inscribed_polyhedron(level: int = 1) -> tuple[np.ndarray, float]:

@@ -26,6 +26,10 @@ reaches iff it is non-negative, so the optimiser keeps it above a margin), the c
 limb and the base normal (``SphericalJointCones``, the spherical joint's cone) and the constraint
 residuals ``c(pose)`` of a lower-mobility robot (``LowerMobility``, zero on its motion manifold).
 Which of them the NLP uses is the limits' choice (:meth:`planner.limits.Limit.knot_rows`).
+With the motor force limits' :class:`~planner.limits.force.Dynamics` the knot function also
+returns the motor forces of the knot's motion (the inverse dynamics, with ``J_F`` solved
+symbolically); it is built once per model and payload, and the problems without forces keep the
+function without them.
 
 The outputs' common subexpressions (the limb geometry, which every model method recomputes)
 are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
@@ -51,6 +55,8 @@ from screwkin.manipulators.base import (
 )
 from screwkin.pose import Pose, exp_so3
 
+from ..limits.force import Dynamics
+
 __all__ = ["OUTPUTS", "KnotFunction", "knot_function"]
 
 #: The knot function's outputs, in order (:class:`KnotFunction`).
@@ -64,6 +70,7 @@ OUTPUTS = (
     "limb_cos",
     "constraint",
     "Rzz",
+    "force",
 )
 
 
@@ -72,11 +79,14 @@ class KnotFunction:
     """A CasADi Function of the knot quantities and the sizes of its outputs.
 
     ``function(x 18x1, R_ref 3x3) -> (q, qdot, qddot, inverse_margins, forward_margin, reach,
-    limb_cos, constraint, R_zz)`` (:data:`OUTPUTS`) with the knot state ``x = [p; r; xi; xi_dot]``
-    and the pose ``(p, exp([r]x) R_ref)``; ``reach``, ``limb_cos`` and ``constraint`` are empty
-    (0x1) for models without the capability (:class:`~screwkin.manipulators.base.LimbReach`,
+    limb_cos, constraint, R_zz, force)`` (:data:`OUTPUTS`) with the knot state
+    ``x = [p; r; xi; xi_dot]`` and the pose ``(p, exp([r]x) R_ref)``; ``reach``, ``limb_cos``
+    and ``constraint`` are empty (0x1) for models without the capability
+    (:class:`~screwkin.manipulators.base.LimbReach`,
     :class:`~screwkin.manipulators.base.SphericalJointCones`,
-    :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt.
+    :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt;
+    ``force`` the motor forces of the knot's motion (the inverse dynamics of
+    :class:`~planner.limits.force.Dynamics`), empty for a knot function without dynamics.
 
     ``stacked(x, R_ref) -> o`` returns the same outputs stacked into one column ``o``
     (``n_out`` rows, in the order above), ``jacobian(x, R_ref) -> do/dx`` (``n_out x 18``,
@@ -99,7 +109,10 @@ class KnotFunction:
         return int(self.stacked.size1_out(0))
 
 
-_CACHE: weakref.WeakKeyDictionary[ParallelManipulator, KnotFunction] = weakref.WeakKeyDictionary()
+#: Per model, per dynamics key (``None``: without forces) its knot function.
+_CACHE: weakref.WeakKeyDictionary[ParallelManipulator, dict[tuple | None, KnotFunction]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 def _reach_and_cone(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any]:
@@ -118,12 +131,16 @@ def _constraint(model: ParallelManipulator, pose: Pose) -> Any:
     return ca.SX(0, 1)
 
 
-def knot_function(model: ParallelManipulator) -> KnotFunction:
-    """The (cached, per model) :class:`KnotFunction` of ``model``."""
-    try:
-        return _CACHE[model]
-    except (KeyError, TypeError):
-        pass
+def knot_function(model: ParallelManipulator, dynamics: Dynamics | None = None) -> KnotFunction:
+    """The (cached, per model and dynamics) :class:`KnotFunction` of ``model``.
+
+    With ``dynamics`` its ``force`` output is the inverse dynamics of the knot's motion,
+    ``tau(p, R, xi, xi_dot)`` (:meth:`planner.limits.force.Dynamics.expression`), for the force
+    limits' rows; without, ``force`` is empty and the function is the same for every problem.
+    """
+    key = None if dynamics is None else dynamics.key
+    with contextlib.suppress(KeyError, TypeError):
+        return _CACHE[model][key]
     p = ca.SX.sym("p", 3)
     R = ca.SX.sym("R", 3, 3)
     xi = ca.SX.sym("xi", 6)
@@ -142,15 +159,17 @@ def knot_function(model: ParallelManipulator) -> KnotFunction:
     forward = model.forward_margin(pose)
     reach, cone = _reach_and_cone(model, pose)
     constraint = _constraint(model, pose)
+    force = ca.SX(0, 1) if dynamics is None else dynamics.expression(model, pose, xi, xi_dot)
     inner = ca.Function(
         "knot_inner",
         [p, R, xi, xi_dot],
-        [q, qdot, qddot, inverse, forward, reach, cone, constraint],
+        [q, qdot, qddot, inverse, forward, reach, cone, constraint, force],
     )
     x = ca.SX.sym("x", 18)
     R_ref = ca.SX.sym("R_ref", 3, 3)
     R_x = ca.mtimes(exp_so3(x[3:6]), R_ref)
-    outs = [*inner(x[0:3], R_x, x[6:12], x[12:18]), R_x[2, 2]]
+    *kin, tau = inner(x[0:3], R_x, x[6:12], x[12:18])
+    outs = [*kin, R_x[2, 2], tau]
     sizes = [int(o.shape[0]) for o in outs]
     raw = ca.vertcat(*outs)
     # Derivatives of the expression before merging: CSE hides structural zeros from the AD.
@@ -178,5 +197,5 @@ def knot_function(model: ParallelManipulator) -> KnotFunction:
         ca.Function("knot_hessian", [x, R_ref, w], [hess], ["x", "R_ref", "w"], ["H"]),
     )
     with contextlib.suppress(TypeError):
-        _CACHE[model] = result
+        _CACHE.setdefault(model, {})[key] = result
     return result

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..limits import Limit
+from ..limits.force import Dynamics, ForceLimit
 from ..limits.nlp_rows import KnotContext, KnotRows, collect_rows
 from .knot_kinematics import OUTPUTS, knot_function
 
@@ -27,6 +28,7 @@ __all__ = [
     "RowBlock",
     "Rows",
     "knot_context",
+    "knot_dynamics",
     "knot_sets",
     "row_specs",
 ]
@@ -144,9 +146,17 @@ def knot_context(
     )
 
 
+def knot_dynamics(limits: Sequence[Limit]) -> Dynamics | None:
+    """The :class:`~planner.limits.force.Dynamics` the knot function needs for the force
+    limits among ``limits`` (``None`` without them: the knot function has no force output)."""
+    return next(
+        (i.dynamics for i in limits if isinstance(i, ForceLimit) and i.dynamics is not None), None
+    )
+
+
 def row_specs(model: Any, limits: Sequence[Limit], phase_knots: int = 1) -> list[KnotRows]:
     """The limits' row blocks on a probe grid: their bounds, rules and signature."""
-    kf = knot_function(model)
+    kf = knot_function(model, knot_dynamics(limits))
     n_ph = max(int(phase_knots), 1)
     n = 2 * n_ph + 1
     ctx = knot_context(model, kf.sizes, n, tuple(range(0, n, 2)))

@@ -41,11 +41,13 @@ from typing import Any
 
 import numpy as np
 
+from screwkin.dynamics import GRAVITY, PlatformInertia
 from screwkin.manipulators.base import LowerMobility, ParallelManipulator
 from screwkin.pose import Pose, exp_so3
 
 from ..errors import InfeasibleProblemError, InvalidArgumentError
 from ..limits import MotorLimits, PlatformBounds, SingularityMargin
+from ..limits.force import dynamics_of
 from ..sizes import check_knots
 from ..trajectory.result import KnotTrajectory
 from ..trajectory.verification import LimitCheck
@@ -89,6 +91,10 @@ def plan_trajectory(
     bounds: PlatformBounds | None = None,
     warm_start: PlannedTrajectory | None = None,
     options: PlanOptions | None = None,
+    *,
+    inertia: PlatformInertia | None = None,
+    gravity: Any = GRAVITY,
+    carriage_mass: Any = None,
 ) -> PlannedTrajectory:
     """Plan a rest-to-rest motion from ``start`` to ``goal`` (through ``waypoints``).
 
@@ -125,6 +131,17 @@ def plan_trajectory(
         the same), e.g. when replanning to a moved goal.
     options
         :class:`PlanOptions`.
+    inertia
+        The platform with its payload (:class:`screwkin.PlatformInertia`), for the motor force
+        limits (``MotorLimits(force=..., foot_force=...)``): at every knot the inverse dynamics
+        of the knot's pose, twist and twist rate is bounded, checked between the knots like
+        the other limits, and the final stretch uses the forces' own time scaling
+        (:meth:`planner.limits.force.ForceLimit.stretch`). A force limit without it is refused
+        (:class:`~planner.errors.UnsupportedLimitError` naming the limit).
+    gravity
+        Gravity in the base frame, m/s^2 (default ``(0, 0, -9.81)``).
+    carriage_mass
+        Point masses moving with the motor coordinates, kg (one, or one per axis), or ``None``.
 
     Returns
     -------
@@ -150,9 +167,11 @@ def plan_trajectory(
         options = PlanOptions()
     if not isinstance(options, PlanOptions):
         raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
+    dynamics = dynamics_of(inertia, gravity, carriage_mass)
     problem = state_problem(
-        model, start, goal, limits, margin, waypoints, objective, duration, bounds, options
-    )
+        model, start, goal, limits, margin, waypoints, objective, duration, bounds, options,
+        dynamics,
+    )  # fmt: skip
     check_fixed_poses(problem)
     specs = problem.rows()
     structure = grid_structure(problem, options, initial_knots(knots, problem.n_phases), specs)

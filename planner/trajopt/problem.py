@@ -25,6 +25,7 @@ from screwkin.pose import Pose, log_so3
 
 from ..errors import InvalidArgumentError, LimitViolationError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits.force import Dynamics
 from ..limits.nlp_rows import KnotRows, signature
 from ._compiled import compiler
 from .model_rows import model_rows
@@ -230,9 +231,11 @@ def state_problem(
     duration: float | None,
     bounds: PlatformBounds | None,
     options: PlanOptions | None = None,
+    dynamics: Dynamics | None = None,
 ) -> TrajectoryProblem:
     """The validated :class:`TrajectoryProblem` (see
-    :func:`~planner.trajopt.plan.plan_trajectory` for the arguments).
+    :func:`~planner.trajopt.plan.plan_trajectory` for the arguments; ``dynamics`` is its
+    ``inertia=``, ``gravity=`` and ``carriage_mass=``, :func:`planner.limits.force.dynamics_of`).
 
     Raises
     ------
@@ -293,6 +296,7 @@ def state_problem(
         bounds,
         extra=model_rows(model, options.reach_margin),
         formulation="plan",
+        dynamics=dynamics,
     )
     return TrajectoryProblem(model, poses, limits, margin, bounds, w, duration, limit_set)
 

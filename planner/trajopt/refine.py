@@ -12,7 +12,8 @@ After each solve the trajectory is sampled at ``options.check_rate`` (1 kHz by d
    limit (:func:`split_grid`) and starts the rounds again on the finer grid;
 3. finally **stretches** time uniformly (:func:`stretch_to_rate_limits`) by the least factor
    that removes the rate limits' remaining excess exactly (rates scale by ``k^-r``,
-   :attr:`planner.limits.Limit.rate_order`).
+   :attr:`planner.limits.Limit.rate_order`; motor forces by their own rule,
+   ``tau = tau_dyn / k^2 + tau_static``, :meth:`planner.limits.force.ForceLimit.stretch`).
 
 :func:`binding` names the rows that bind or are violated at a solution, by the limits' labels.
 """
@@ -29,6 +30,7 @@ import numpy as np
 from screwkin.errors import ScrewkinError
 
 from ..limits import LimitSet
+from ..limits.force import ForceLimit
 from ..limits.nlp_rows import KnotRows
 from ..trajectory.result import KnotTrajectory
 from ..trajectory.verification import LimitCheck, check_trajectory
@@ -67,6 +69,7 @@ def verify(traj: KnotTrajectory, problem: TrajectoryProblem, options: PlanOption
             options.check_rate,
             options.check_tolerance,
             extra=extra,
+            dynamics=problem.limit_set.dynamics,
         )
     except ScrewkinError:
         n = max(int(np.ceil(traj.duration * options.check_rate)) + 1, 2)
@@ -281,6 +284,11 @@ def stretch_to_rate_limits(
     plus the chord bound of the segment's own curvature), so the limit holds between the
     samples too; corners of the profile at the knots (bang-bang motor accelerations) are
     measured at the knots, not charged as curvature.
+    A motor force limit is not homogeneous in time (gravity does not scale): per sample its
+    least stretch ``k_s`` is :meth:`planner.limits.force.ForceLimit.stretch`, and ``k_s^2 - 1``
+    (the excess the dynamic part alone would have at rate order 2) is bounded between the
+    samples the same way. Where gravity alone breaks the limit no stretch helps and none is
+    taken for it (the check then reports it).
     The knot times scale by ``k``, twists by ``1/k`` and twist rates by ``1/k^2``; the Hermite
     segments are written in normalised time, so the path is unchanged point for point.
     """
@@ -291,7 +299,8 @@ def stretch_to_rate_limits(
         for lab, series in check.excess.items()
         if limit_set.rate_order(lab) is not None and len(series) >= 3
     ]
-    if not rated:
+    forces = [i for i in limit_set if isinstance(i, ForceLimit)] if len(check.times) >= 3 else []
+    if not rated and not forces:
         return traj, 1.0
     knot_excess = limit_set.excess(traj.sample(kt))
     for lab in rated:
@@ -300,6 +309,8 @@ def stretch_to_rate_limits(
         e = _rate_excess_bound(check.excess[lab], check.times, kt, knot_excess[lab])
         if e > 0:
             k = max(k, (1.0 + e) ** (1.0 / order))
+    for item in forces:
+        k = max(k, _force_stretch(item, traj, check.times))
     if k == 1.0:
         return traj, 1.0
     rates = None if traj.knot_twist_rates is None else traj.knot_twist_rates / k**2
@@ -307,6 +318,23 @@ def stretch_to_rate_limits(
         traj.model, traj.knot_times * k, traj.knot_poses, traj.knot_twists / k, rates
     )
     return stretched, k
+
+
+def _force_stretch(item: ForceLimit, traj: KnotTrajectory, times: np.ndarray) -> float:
+    """The least uniform stretch that brings the force limit ``item`` within its bound, from
+    its per-sample stretch at ``times`` and at the knots (1 when none is needed or none helps:
+    a static force beyond the bound)."""
+    model, kt = traj.model, traj.knot_times
+    per = item.stretch(model, traj.sample(times))
+    at_knots = item.stretch(model, traj.sample(kt))
+    k = 1.0
+    for lab, series in per.items():
+        if not (np.all(np.isfinite(series)) and np.all(np.isfinite(at_knots[lab]))):
+            continue
+        e = _rate_excess_bound(series**2 - 1, times, kt, at_knots[lab] ** 2 - 1)
+        if e > 0:
+            k = max(k, float(np.sqrt(1.0 + e)))
+    return k
 
 
 def binding(

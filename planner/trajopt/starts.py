@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from screwkin.dynamics import GRAVITY
 from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, exp_so3, log_so3
 
@@ -131,9 +132,13 @@ def straight_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[
         try:
             start, goal = problem.poses
             path = pose_line(start, goal) if name == "pose_line" else motor_line(problem)
+            d = problem.limit_set.dynamics
             timed = time_optimal_along_path(
-                problem.model, path, problem.limits, problem.margin, bounds=problem.bounds
-            )
+                problem.model, path, problem.limits, problem.margin, bounds=problem.bounds,
+                inertia=None if d is None else d.inertia,
+                gravity=GRAVITY if d is None else d.gravity,
+                carriage_mass=None if d is None else d.carriage_mass,
+            )  # fmt: skip
         except (PlannerError, ScrewkinError, ValueError):
             continue
         extra = [i for i in problem.limit_set.items if isinstance(i, (Reach, ManifoldConstraint))]

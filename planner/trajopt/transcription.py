@@ -88,7 +88,15 @@ from .blocks import (
     used_rows,
 )
 from .knot_kinematics import knot_function
-from .layout import NLP_STATE_SIZE, RowBlock, Rows, knot_context, knot_sets, row_specs
+from .layout import (
+    NLP_STATE_SIZE,
+    RowBlock,
+    Rows,
+    knot_context,
+    knot_dynamics,
+    knot_sets,
+    row_specs,
+)
 
 __all__ = [
     "NLP_STATE_SIZE",
@@ -195,7 +203,7 @@ class Transcription:
         t0 = time.perf_counter()
         self.model = model
         self.structure = structure
-        kf = knot_function(model)
+        kf = knot_function(model, knot_dynamics(limits))
         self.n_motors, self.n_limbs, self.n_reach = kf.n_motors, kf.n_limbs, kf.n_reach
         N = structure.n_knots
         n_ph = structure.n_phases
