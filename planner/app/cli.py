@@ -528,7 +528,7 @@ def _bench_into(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from . import outputs
-    from .pipeline import closed_loop_gap, is_failure, plan_scenario, result_of, track_scenario
+    from .pipeline import is_failure, plan_scenario, result_of, track_scenario
     from .report import write_json, write_markdown
 
     root = staged.root
@@ -550,16 +550,12 @@ def _bench_into(
             sub.mkdir(exist_ok=True)
             plan = tr = error = None
             files: list[Path] = []
-            notes: list[str] = []
             try:
                 progress.update(task, description=f"{scenario.name}: planning")
                 plan = plan_scenario(scenario)
                 if not args.no_plots:
                     files += outputs.plan_plots(sub, scenario, plan)
-                gap = closed_loop_gap(scenario, plan.trajectory.model) if track else None
-                if gap is not None:
-                    notes.append(f"closed loop not run: {gap}")
-                elif track:
+                if track:
                     progress.update(task, description=f"{scenario.name}: tracking")
                     tr = track_scenario(scenario, plan)
                     if not args.no_plots:
@@ -574,7 +570,6 @@ def _bench_into(
                     )
                 error = exc
             result = result_of(scenario, plan, tr, error)
-            result.notes = notes + result.notes
             result.files = [f.relative_to(root).as_posix() for f in files]
             results.append(result)
             progress.advance(task)

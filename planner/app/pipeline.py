@@ -137,12 +137,12 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
     task = scenario.task
     t0 = time.perf_counter()
     active: tuple[str, ...] = ()
+    payload = scenario.payload
     if task.kind == "fixed_path":
         from ..topp.toppath import time_optimal_along_path
 
         assert task.path is not None  # the loader gives every fixed_path task its path
         poses = task.path.poses(scenario.robot.size)
-        payload = scenario.payload
         traj: Any = time_optimal_along_path(
             model,
             poses,
@@ -154,7 +154,6 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
     else:
         from ..trajopt.plan import plan_trajectory
 
-        _refuse_forces(scenario, model, "plan")
         p = scenario.planner
         traj = plan_trajectory(
             model,
@@ -167,6 +166,7 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
             objective=p.weights(),
             duration=p.duration,
             bounds=scenario.bounds,
+            **({} if payload is None else _dynamics_keywords(payload)),
         )
         active = tuple(getattr(getattr(traj, "stats", None), "active_constraints", ()))
     solve_time = time.perf_counter() - t0
@@ -193,35 +193,6 @@ def _dynamics_keywords(payload: Any) -> dict[str, Any]:
     return dict(
         inertia=payload.inertia, gravity=payload.gravity, carriage_mass=payload.carriage_mass
     )
-
-
-def _refuse_forces(scenario: Scenario, model: Any, formulation: Any) -> None:
-    """Raise :class:`~planner.errors.UnsupportedLimitError` for a force limit that
-    ``formulation`` does not lower (the free-path planner and the controller do not yet): it
-    is never dropped silently."""
-    if not scenario.limits.has_force:
-        return
-    from ..limits import ForceLimit, LimitSet
-
-    limits = LimitSet.build(
-        model, scenario.limits, scenario.margin, scenario.bounds, dynamics=scenario.payload
-    )
-    for item in limits:
-        if isinstance(item, ForceLimit):
-            item.ensure_supported(model, formulation)
-
-
-def closed_loop_gap(scenario: Scenario, model: Any) -> str | None:
-    """Why the controller cannot hold one of the scenario's limits (it lowers no force rows
-    yet), or ``None`` when the closed loop can run. ``screwplan bench`` then skips the closed
-    loop of that scenario and says so; ``track`` fails with the same reason."""
-    from ..errors import UnsupportedLimitError
-
-    try:
-        _refuse_forces(scenario, model, "control")
-    except UnsupportedLimitError as exc:
-        return str(exc)
-    return None
 
 
 def closed_loop_bounds(scenario: Scenario) -> Any:
@@ -266,8 +237,8 @@ def controller_for(scenario: Scenario, model: Any) -> Any:
     ``[controller]``."""
     from ..control.rrc import ControllerGains, ResolvedRateController
 
-    _refuse_forces(scenario, model, "control")
     c = scenario.controller
+    payload = scenario.payload
     return ResolvedRateController(
         model,
         scenario.limits,
@@ -279,6 +250,7 @@ def controller_for(scenario: Scenario, model: Any) -> Any:
             position=c.position_gain, orientation=c.orientation_gain, barrier=c.barrier_gain
         ),
         motor_lag=c.motor_lag,
+        **({} if payload is None else _dynamics_keywords(payload)),
     )
 
 
@@ -382,6 +354,9 @@ def result_of(
         o = track.orientation_error
         r.orientation_error_max_rad = float(np.max(o)) if o.size else 0.0
         r.violations += [f"tracking: {v}" for v in track.violations]
+        if scenario.payload is not None and track.raw is not None:
+            loop = _closed_loop_force(scenario, track.raw)
+            r.closed_loop_peak_force_n, _, r.closed_loop_force_ratio = loop
         if track.tick_times.size:
             r.tick_median_us = float(np.median(track.tick_times) * 1e6)
             r.tick_p99_us = float(np.percentile(track.tick_times, 99) * 1e6)
@@ -417,6 +392,19 @@ def _force_peak(
     if lim.foot_force is not None:
         return _peak(np.linalg.norm(tau.reshape(len(tau), -1, 2), axis=-1), lim.foot_force)
     return float(np.max(np.abs(tau))), None, None
+
+
+def _closed_loop_force(scenario: Scenario, raw: Any) -> tuple[float, float | None, float | None]:
+    """The peak motor force of the closed loop's commands (the inverse dynamics of the command
+    twists and their rates at the true poses, :func:`planner.control.simulate.command_sample`)
+    against the limit, as :func:`_force_peak`."""
+    from ..control.simulate import command_sample
+
+    model = scenario.build_model()
+    smp = command_sample(
+        model, raw.q, raw.qdot, raw.positions, raw.rotations, raw.margins, raw.period, True
+    )
+    return _force_peak(scenario, model, smp)
 
 
 def is_failure(exc: BaseException) -> bool:

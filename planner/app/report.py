@@ -61,6 +61,9 @@ class ScenarioResult:
         With a payload: the largest motor force over its limit (``force_ratio``, per axis, or
         per foot with only a foot force limit) and the force and limit on that axis, N; without
         a force limit the largest ``|tau_j|`` and no limit or ratio. ``None`` without a payload.
+    closed_loop_peak_force_n, closed_loop_force_ratio
+        The same of the closed loop's commands (inverse dynamics of the command twists and
+        their rates at the true poses), when it was tracked.
     min_inverse_margin, inverse_margin_bound, min_forward_margin, forward_margin_bound
         Smallest margins along the trajectory and their bounds (dimensionless).
     violations
@@ -97,6 +100,8 @@ class ScenarioResult:
     peak_force_n: float | None = None
     force_limit_n: float | None = None
     force_ratio: float | None = None
+    closed_loop_peak_force_n: float | None = None
+    closed_loop_force_ratio: float | None = None
     min_inverse_margin: float | None = None
     inverse_margin_bound: float | None = None
     min_forward_margin: float | None = None
@@ -171,7 +176,10 @@ def _force(r: ScenarioResult) -> str:
         return "-"
     if r.force_limit_n is None or r.force_ratio is None:
         return f"{r.peak_force_n:.0f}/-"
-    return f"{r.peak_force_n:.0f}/{r.force_limit_n:.0f}\n{100 * r.force_ratio:.0f}%"
+    cell = f"{r.peak_force_n:.0f}/{r.force_limit_n:.0f}\n{100 * r.force_ratio:.0f}%"
+    if r.closed_loop_force_ratio is not None:
+        cell += f", loop {100 * r.closed_loop_force_ratio:.0f}%"
+    return cell
 
 
 def _margins(r: ScenarioResult) -> str:

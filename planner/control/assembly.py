@@ -7,7 +7,8 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
 * the box: per axis the tightest order-1 and order-2 :class:`~planner.limits.qp_rows.AxisBox`
   bound and the :class:`~planner.limits.qp_rows.AxisDamper` travel (``inf`` where none);
 * rows ``[0, nt)``: twist rows, :class:`~planner.limits.qp_rows.MarginBarriers` (state-dependent
-  ``G_s``) then :class:`~planner.limits.qp_rows.TwistRows` (constant), in the limits' order;
+  ``G_s``) then :class:`~planner.limits.qp_rows.TwistRows` (constant, or
+  :class:`~planner.limits.qp_rows.ForceRows` rewritten every tick), in the limits' order;
 * rows ``[poly0, lin0)``: :class:`~planner.limits.qp_rows.ConstantRows`, rows that are equal
   across limits merged into one row with an order-1 and an order-2 bound (a foot's speed and
   acceleration polygons share their rows);
@@ -28,6 +29,7 @@ from ..limits.qp_rows import (
     AxisBox,
     AxisDamper,
     ConstantRows,
+    ForceRows,
     LinearDampers,
     MarginBarriers,
     QPContext,
@@ -70,6 +72,9 @@ class RowPlan:
         Radial dampers.
     labels
         One label per general row, in row order.
+    force_rows
+        The twist rows the controller rewrites every tick: per
+        :class:`~planner.limits.qp_rows.ForceRows` its first row in the twist block.
     """
 
     velocity: np.ndarray
@@ -95,6 +100,7 @@ class RowPlan:
     disk_radius: np.ndarray
     disk_decel: np.ndarray
     labels: tuple[str, ...]
+    force_rows: tuple[tuple[int, ForceRows], ...] = ()
 
     # -- sizes and row ranges -------------------------------------------------------------------
 
@@ -241,6 +247,10 @@ class RowPlan:
         labels += [lab for d in lins for lab in d.labels]
         labels += [lab for d in disks for lab in d.labels]
         nb, nc = sum(len(b.index) for b in barriers), sum(len(t.labels) for t in twists)
+        starts = nb + np.cumsum([0] + [len(t.labels) for t in twists])
+        force_rows = tuple(
+            (int(starts[i]), t) for i, t in enumerate(twists) if isinstance(t, ForceRows)
+        )
 
         def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
             return np.concatenate([np.asarray(x, dtype=dtype).reshape(-1, *shape) for x in parts])
@@ -272,6 +282,7 @@ class RowPlan:
             disk_radius=cat([d.radius for d in disks] or empty, ()),
             disk_decel=cat([d.decel for d in disks] or empty, ()),
             labels=tuple(labels),
+            force_rows=force_rows,
         )
 
 

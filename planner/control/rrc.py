@@ -151,12 +151,15 @@ from typing import Any
 import numpy as np
 
 from screwkin._compiled.braking import braking_into
+from screwkin.dynamics import GRAVITY, PlatformInertia
 from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
+from screwkin.screw import DELTA
 
 from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
+from ..limits.force import dynamics_of
 from ..limits.qp_rows import QPContext
 from . import _kernel as _k
 from .assembly import RowPlan, tick_layout
@@ -258,6 +261,11 @@ class ResolvedRateController:
         :class:`planner.control.backends.OsqpSettings` for the OSQP backend.
     warmup
         A reachable pose: :meth:`warmup` runs there at construction.
+    inertia, gravity, carriage_mass
+        The platform with its payload (:class:`screwkin.PlatformInertia`), gravity (m/s^2)
+        and carriage masses (kg) for the motor force limits, held as tier-2 twist rows
+        linear in ``u`` (:meth:`planner.limits.force.ForceLimit.qp_rows`); a force limit
+        without ``inertia`` is refused by name.
 
     Raises
     ------
@@ -286,6 +294,9 @@ class ResolvedRateController:
         platform_speed_level: int = 1,
         osqp_settings: OsqpSettings | None = None,
         warmup: Pose | None = None,
+        inertia: PlatformInertia | None = None,
+        gravity: Any = GRAVITY,
+        carriage_mass: Any = None,
     ) -> None:
         self._kinematics = KinematicsReader(model)
         self._state_vector = self._kinematics.packed
@@ -296,7 +307,10 @@ class ResolvedRateController:
             raise InvalidLimitsError("foot_polygon_sides", "must be an even integer >= 4")
         if foot_polygon_sides % 2:
             raise InvalidLimitsError("foot_polygon_sides", "must be even (symmetric polygon)")
-        self.limit_set = LimitSet.build(model, limits, margin, bounds, formulation="control")
+        self.limit_set = LimitSet.build(
+            model, limits, margin, bounds, formulation="control",
+            dynamics=dynamics_of(inertia, gravity, carriage_mass),
+        )  # fmt: skip
         self.model = model
         self.limits = self.limit_set.motor
         self.margin = margin
@@ -503,6 +517,8 @@ class ResolvedRateController:
                     raise ValueError(f"state_vector returned the wrong shape, need {kin.shape}")
             else:
                 kin = self._kinematics(pose)
+            if self.rows.force_rows:
+                self._force_rows(pose, kin)
         except (ScrewkinError, ValueError, FloatingPointError) as exc:
             why = f"kinematics failed: {exc}"
             kin = self._kin
@@ -559,6 +575,23 @@ class ResolvedRateController:
             guard.accept(x)
         self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
+
+    def _force_rows(self, pose: Pose, kin: np.ndarray) -> None:
+        """Rewrite the force limits' twist rows for this tick
+        (:class:`~planner.limits.qp_rows.ForceRows`) at ``pose``, about the last command's
+        twist, with the statics map ``J_q^T J_F^{-T} Delta`` of the tick's square velocity
+        system ``J_F xdot = [J_q u; 0]`` (its constraint rows give the reactions, which need
+        no motor force)."""
+        lay = self._layout
+        C, lo, hi = lay.view(F.TWIST_C).reshape(-1, 6), lay.view(F.TWIST_LO), lay.view(F.TWIST_HI)
+        prev = lay.view(F.TWIST).copy()
+        Jx, Jq, _, _ = self._kinematics.layout.views(kin)
+        T = Jq.T @ np.linalg.solve(Jx.T, DELTA)
+        for r0, rows in self.rows.force_rows:
+            assert rows.at is not None
+            c, lower, upper = rows.at(pose, prev, T)
+            r1 = r0 + len(lower)
+            C[r0:r1], lo[r0:r1], hi[r0:r1] = c, lower, upper
 
     def step_from_motors(
         self, q_measured: Any, target: Pose, feedforward: Any = None, *, guess: Pose | None = None

@@ -38,9 +38,10 @@ from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import InvalidStateError
 from ..limits import LimitSet, PlatformSpeed
+from ..limits.force import ForceLimit
 from ..sizes import check_simulation
 
-__all__ = ["Reference", "SimulationResult", "simulate"]
+__all__ = ["Reference", "SimulationResult", "command_sample", "simulate"]
 
 
 class TickController(Protocol):
@@ -87,6 +88,10 @@ class Reference(Protocol):
 
 #: Relative excess below which a limit counts as held (:meth:`planner.limits.Limit.excess`).
 VIOLATION_TOLERANCE = 1e-9
+#: The same for the motor forces: the controller's force rows are exact in the twist rate and
+#: linearise the velocity products about the last command's twist, so the realised force may
+#: exceed the row by the velocity products of one tick's twist change (second order in it).
+FORCE_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -190,6 +195,41 @@ def _twists(model: ParallelManipulator, P: np.ndarray, R: np.ndarray, V: np.ndar
     return out
 
 
+def command_sample(
+    model: ParallelManipulator,
+    Q: np.ndarray,
+    U: np.ndarray,
+    P: np.ndarray,
+    R: np.ndarray,
+    margins: np.ndarray,
+    dt: float,
+    twists: bool = False,
+) -> SimpleNamespace:
+    """The closed-loop run as a sample the limits' checkers read, one entry per tick.
+
+    Positions and margins at the ticks, the commands ``u_k`` as ``qdot`` (the last held) and
+    their change ``(u_k - u_{k-1}) / dt`` from rest as ``qddot``; with ``twists`` also the twist
+    ``M u_k`` of the command at each pose (:func:`_twists`) and its rate
+    ``(xi_k - xi_{k-1}) / dt`` from rest (what the controller's force rows bound).
+    """
+    n = Q.shape[1]
+    qdot = np.vstack([U, U[-1:]]) if len(U) else np.zeros_like(Q)
+    qddot = np.diff(np.vstack([np.zeros((1, n)), qdot]), axis=0) / dt
+    sample = SimpleNamespace(
+        times=np.arange(len(Q)) * dt,
+        poses=Pose(P, R),
+        q=Q,
+        qdot=qdot,
+        qddot=qddot,
+        inverse_margins=margins[:, :-1],
+        forward_margin=margins[:, -1],
+    )
+    if twists:
+        sample.twists = _twists(model, P, R, qdot)
+        sample.twist_rates = np.diff(np.vstack([np.zeros((1, 6)), sample.twists]), axis=0) / dt
+    return sample
+
+
 def _violations(
     model: ParallelManipulator,
     controller: TickController,
@@ -205,28 +245,20 @@ def _violations(
     Positions, commands and margins are judged at the ticks; the acceleration is that of the
     command, ``(u_k - u_{k-1}) / dt`` from rest (the controller's bound is ``|u_k - u_{k-1}|
     <= a dt``); the platform speed (when limited) that of the twist ``M u_k`` of the command at
-    each pose (what the controller bounds). Relative excesses within
+    each pose (what the controller bounds); the motor forces (when limited) the inverse
+    dynamics at each pose of that twist and its rate ``(xi_k - xi_{k-1}) / dt`` from rest
+    (:func:`command_sample`), within :data:`FORCE_TOLERANCE`. Other relative excesses within
     :data:`VIOLATION_TOLERANCE` (scaled to each limit's normalisation) count as held.
     """
     limits = controller.limit_set
-    n = Q.shape[1]
-    qdot = np.vstack([U, U[-1:]]) if len(U) else np.zeros_like(Q)
-    qddot = np.diff(np.vstack([np.zeros((1, n)), qdot]), axis=0) / dt
-    sample = SimpleNamespace(
-        times=np.arange(len(Q)) * dt,
-        poses=Pose(P, R),
-        q=Q,
-        qdot=qdot,
-        qddot=qddot,
-        inverse_margins=margins[:, :-1],
-        forward_margin=margins[:, -1],
-    )
-    if limits.get(PlatformSpeed) is not None:
-        sample.twists = _twists(model, P, R, qdot)
+    forces = [i for i in limits if isinstance(i, ForceLimit)]
+    twists = limits.get(PlatformSpeed) is not None or bool(forces)
+    sample = command_sample(model, Q, U, P, R, margins, dt, twists)
+    force_labels = {lab for i in forces for lab in i.labels(model)}
     out = []
     for lab, excess in limits.excess(sample).items():
         worst = float(np.max(excess, initial=-np.inf))
-        if worst > VIOLATION_TOLERANCE:
+        if worst > (FORCE_TOLERANCE if lab in force_labels else VIOLATION_TOLERANCE):
             k = int(np.argmax(excess))
             out.append((worst, f"{lab} exceeded by {100 * worst:.3g}% at t = {k * dt:.4g} s"))
     return [text for _, text in sorted(out, reverse=True)]

@@ -141,7 +141,11 @@ class Dynamics:
         return model.inverse_dynamics(pose, twist, twist_rate, self.inertia, **self._opts())
 
     def linearised(
-        self, model: Any, pose: Pose, twist_prev: np.ndarray
+        self,
+        model: Any,
+        pose: Pose,
+        twist_prev: np.ndarray,
+        force_map: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(tau_prev, D, K)``: the motor forces of a motion through ``pose`` with twist
         ``xi`` and twist rate ``xi_dot`` to first order about ``(twist_prev, 0)``,
@@ -149,10 +153,16 @@ class Dynamics:
         .. math:: \\tau \\approx \\tau_{prev} + D (\\xi - \\xi_{prev}) + K \\dot\\xi ,
 
         ``tau_prev = tau(pose, xi_prev, 0)`` (N), ``D`` the derivative of the velocity products
-        (``tau`` is quadratic in ``xi``, so the central differences of unit steps that give
-        ``D`` are exact) and ``K`` the :func:`screwkin.dynamics.acceleration_force_map`, each
-        ``(n_motors, 6)``. The remainder is ``tau_2(xi - xi_prev)``, the velocity products of
-        the twist change (second order in it).
+        (the platform wrench is quadratic in ``xi``, so the central differences of unit steps
+        that give ``D`` are exact) and ``K`` the
+        :func:`screwkin.dynamics.acceleration_force_map`, each ``(n_motors, 6)``. The remainder
+        is the velocity products of the twist change ``xi - xi_prev`` (second order in it).
+
+        ``force_map`` is the statics map ``T = J_q^T [J_F^{-T} Delta]`` at ``pose``
+        (``(n_motors, 6)``, :func:`screwkin.statics.force_maps`) when the caller has it (the
+        controller, from its own Jacobians): then only the platform's Newton-Euler terms are
+        evaluated. Without it, or with carriage masses (whose ``qddot`` has velocity products
+        of its own), the model's inverse dynamics is called.
 
         Raises
         ------
@@ -162,15 +172,22 @@ class Dynamics:
         xi = np.asarray(twist_prev, dtype=float).reshape(6)
         steps = np.vstack([xi, xi + np.eye(6), xi - np.eye(6)])
         n = len(steps)
-        poses = Pose(
-            np.broadcast_to(pose.position, (n, 3)), np.broadcast_to(pose.rotation, (n, 3, 3))
-        )
-        tau = np.asarray(
-            model.inverse_dynamics(poses, steps, np.zeros((n, 6)), self.inertia, **self._opts()),
-            dtype=float,
-        ).reshape(n, -1)
+        rest = np.zeros((n, 6))
+        carriages = self.carriage_mass is not None and bool(np.any(self.carriage_mass))
+        if force_map is not None and not carriages:
+            T = np.asarray(force_map, dtype=float)
+            w0, Dw, MP = _wrench_linearisation(pose, xi, self.inertia, self.gravity, self.external)
+            return T @ w0, T @ Dw, T @ MP
+        else:
+            poses = Pose(
+                np.broadcast_to(pose.position, (n, 3)), np.broadcast_to(pose.rotation, (n, 3, 3))
+            )
+            tau = np.asarray(
+                model.inverse_dynamics(poses, steps, rest, self.inertia, **self._opts()),
+                dtype=float,
+            ).reshape(n, -1)
+            K = acceleration_force_map(model, pose, self.inertia, self.carriage_mass)
         D = (tau[1:7] - tau[7:13]).T / 2
-        K = acceleration_force_map(model, pose, self.inertia, self.carriage_mass)
         return tau[0], D, np.asarray(K, dtype=float).reshape(-1, 6)
 
     def forces(self, model: Any, poses: Pose, twists: Any, twist_rates: Any) -> np.ndarray:
@@ -227,6 +244,44 @@ class Dynamics:
         n = len(tangent)
         a, b, c = (np.asarray(x, dtype=float).reshape(n, -1) for x in (co.a, co.b, co.c))
         return a, b, c
+
+
+def _hat(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _wrench_linearisation(
+    pose: Pose, xi: np.ndarray, inertia: PlatformInertia, gravity: np.ndarray, external: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(w0, D, M_P)`` of :func:`screwkin.dynamics.platform_wrench` at one numeric pose:
+    ``w(xi', xi_dot) = w0 + D (xi' - xi) + M_P xi_dot + O(|xi' - xi|^2)``, closed form.
+
+    With ``r = R c``, ``I = R I_P R^T`` and ``omega`` the angular part of ``xi``, the velocity
+    products are ``f = m omega x (omega x r)`` and ``m_P = omega x I omega`` (``v_P`` enters
+    none: ``a_P`` is the acceleration of ``P`` itself), so ``D = [[m (omega r^T + (omega . r)
+    I_3 - 2 r omega^T), 0], [[omega]x I - [I omega]x, 0]]``; ``M_P`` is
+    :func:`screwkin.dynamics.spatial_inertia`.
+    """
+    R = np.asarray(pose.rotation, dtype=float)
+    m = inertia.mass
+    r = R @ inertia.com_offset
+    Ib = R @ inertia.inertia_about_P @ R.T
+    w = xi[0:3]
+    g = np.asarray(gravity, dtype=float)
+    Iw = Ib @ w
+    W, H = _hat(w), _hat(r)
+    f = m * (W @ (W @ r)) - m * g
+    mom = W @ Iw - m * (H @ g)
+    w0 = np.concatenate([f, mom])
+    if external is not None:
+        w0 = w0 - np.asarray(external, dtype=float)
+    D = np.zeros((6, 6))
+    D[0:3, 0:3] = m * (np.outer(w, r) + float(w @ r) * np.eye(3) - 2 * np.outer(r, w))
+    D[3:6, 0:3] = W @ Ib - _hat(Iw)
+    MP = np.zeros((6, 6))
+    MP[0:3, 0:3], MP[0:3, 3:6] = -m * H, m * np.eye(3)
+    MP[3:6, 0:3], MP[3:6, 3:6] = Ib, m * H
+    return w0, D, MP
 
 
 def dynamics_of(
@@ -365,8 +420,10 @@ class ForceLimit(Limit):
         labels = tuple(self._face_labels(faces))
         m = len(faces)
 
-        def at(pose: Pose, twist_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            tau0, D, K = d.linearised(model, pose, twist_prev)
+        def at(
+            pose: Pose, twist_prev: np.ndarray, force_map: np.ndarray | None = None
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            tau0, D, K = d.linearised(model, pose, twist_prev, force_map)
             # tau(u) = tau0 + D (xi - xi_prev) + K (xi - xi_prev) / dt, xi = M u, per face
             C = faces @ (D + K / dt)
             rest = faces @ tau0 - C @ twist_prev

@@ -159,13 +159,14 @@ class TwistRows(QPRows):
 class ForceRows(TwistRows):
     """Tier-2 twist rows ``lower_r <= c_r . (M u) <= upper_r`` that change every tick.
 
-    ``at(pose, twist_prev) -> (coefficients (m, 6), lower (m,), upper (m,))`` gives them at the
-    measured pose with ``twist_prev`` the twist of the last command (rad/s, m/s); the
+    ``at(pose, twist_prev, force_map) -> (coefficients (m, 6), lower (m,), upper (m,))`` gives
+    them at the measured pose with ``twist_prev`` the twist of the last command (rad/s, m/s)
+    and ``force_map`` the statics map ``J_q^T [J_F^{-T} Delta]`` there (or ``None``); the
     ``coefficients``, ``lower`` and ``upper`` attributes are placeholders until the first tick.
     Used by the motor force limits (:meth:`planner.limits.force.ForceLimit.qp_rows`).
     """
 
-    at: Callable[[Any, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+    at: Callable[[Any, np.ndarray, Any], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
 
 def inscribed_polyhedron(level: int = 1) -> tuple[np.ndarray, float]:
