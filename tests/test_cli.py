@@ -263,25 +263,21 @@ def test_bench_on_one_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str
         assert (out / f).is_file(), f
 
 
-def test_bench_notes_a_closed_loop_the_controller_cannot_run(
+def test_bench_tracks_the_payload_scenario_and_reports_its_forces(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The payload scenario's force limit has no controller rows yet: bench plans and times it,
-    says in the table, the report and the JSON that its closed loop was not run and why, and
-    exits 0; track refuses it by name and exits 1."""
+    """The payload scenario's force limit is held by the plan and by the controller: bench
+    plans, times and tracks it and reports the peak forces of both against the limit."""
     payload = scenarios_dir() / "payload_lift.toml"
     out = tmp_path / "bench"
     assert main(["bench", str(payload), "-o", str(out), "--no-plots"]) == EXIT_OK
     printed = capsys.readouterr().out
-    assert "closed loop not run" in printed and "force" in printed
+    assert "closed loop not run" not in printed and "loop" in printed
     (result,) = json.loads((out / "report.json").read_text())["scenarios"]
-    assert result["status"] == "ok" and result["tracking_error_max_m"] is None
+    assert result["status"] == "ok" and result["tracking_error_max_m"] is not None
     assert result["peak_force_n"] is not None and result["force_ratio"] > 0.99
-    assert any("not supported by the resolved-rate controller" in n for n in result["notes"])
-    assert "## Notes" in (out / "report.md").read_text()
-    assert main(["track", str(payload), "-o", str(tmp_path / "t"), "--no-plots"]) == EXIT_FAILED
-    err = capsys.readouterr().err
-    assert "force" in err and "Traceback" not in err
+    assert 0.99 < result["closed_loop_force_ratio"] <= 1 + 1e-6
+    assert not result["violations"]
 
 
 def test_planning_failure_exits_1_with_the_reason(

@@ -89,10 +89,11 @@ def test_a_force_limit_without_inertia_is_refused_by_name_before_any_work() -> N
     smp = time_optimal_along_path(TT, POSES, FAST).sample_at_rate(200)
     with pytest.raises(InvalidLimitsError, match="force"):
         LimitSet.build(TT, lim).excess(smp)
-    # The controller has no force rows yet: refused by name, not dropped.
+    # Every formulation lowers it once the dynamics are given.
     item = LimitSet.build(TT, lim, dynamics=Dynamics(PAYLOAD)).get(MotorForce)
-    with pytest.raises(UnsupportedLimitError, match="force is not supported by the resolved"):
-        item.ensure_supported(TT, "control")
+    for formulation in ("plan", "topp", "control"):
+        assert item.unsupported(TT, formulation) is None
+    assert LimitSet.build(TT, lim).get(MotorForce).unsupported(TT, "control") is not None
 
 
 # -- the checker --------------------------------------------------------------------------------
@@ -280,8 +281,8 @@ def test_payload_lift_scenario_is_force_limited_and_reports_it() -> None:
     assert r.speed_ratio < 0.9 and r.acceleration_ratio < 0.9  # the force decides
     free = plan_scenario(replace(s, limits=replace(s.limits, force=None)))
     assert free.trajectory.duration < 0.5 * plan.trajectory.duration
-    with pytest.raises(UnsupportedLimitError, match="force is not supported by the resolved"):
-        track_scenario(s, plan)
+    tracked = result_of(s, plan, track_scenario(s, plan))
+    assert not tracked.violations and tracked.closed_loop_force_ratio is not None
 
 
 def _variant(tmp_path: Path, old: str, new: str) -> Path:
