@@ -29,7 +29,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import BatchEvaluation, BatchKinematics, ParallelManipulator
 
 from ..errors import InfeasibleProblemError, LimitViolationError, PlannerError
-from ..limits import MotorLimits, SingularityMargin
+from ..limits import Dynamics, MotorLimits, SingularityMargin
 from .sweep_load import load_sweep, robot_spec
 from .sweep_spec import (
     MOTOR_PARAMETERS,
@@ -62,6 +62,7 @@ __all__ = [
     "evaluate_design",
     "failure_reason",
     "free_volume",
+    "holding_force",
     "load_sweep",
     "min_margins",
     "motor_range",
@@ -213,6 +214,25 @@ def region_score(kind: str, wmap: Any, margin: SingularityMargin | None = None) 
     raise PlannerError(f"region_score: {kind!r} is not a region score (one of {region_kinds})")
 
 
+def holding_force(model: Any, wmap: Any, payload: Dynamics) -> float:
+    """Force transmission: the largest motor force ``max_j |tau_j|`` (N) that holds
+    ``payload`` at rest at the reachable grid points of ``wmap``
+    (:meth:`planner.limits.Dynamics.static`: gravity through ``J_q^T J_F^{-T} Delta``).
+
+    ``inf`` when a reachable grid point is at a forward singularity (the limbs cannot balance
+    the load there) or none is reachable.
+    """
+    grid = np.meshgrid(*wmap.axes, indexing="ij")
+    if wmap.height is not None:
+        grid.append(np.full(grid[0].shape, float(wmap.height)))
+    positions = np.stack([g[wmap.reachable] for g in grid], axis=-1)
+    if not len(positions):
+        return math.inf
+    rotations = np.broadcast_to(wmap.rotation, (len(positions), 3, 3))
+    tau = payload.static(model, Pose(positions, rotations))
+    return float(np.max(np.abs(tau)))
+
+
 def reachable_volume(model: Any, region: Region, bounds: Any = None) -> float:
     """Volume (m^3; m^2 on a slice) of the reachable part of ``region`` with motors in range."""
     return region_score("reachable_volume", region_map(model, region, bounds))
@@ -328,7 +348,12 @@ def _scores(spec: SweepSpec, values: Mapping[str, float]) -> tuple[dict, dict, l
         if score.region is not None:
             if score.region.name not in maps:
                 maps[score.region.name] = region_map(model, score.region, bounds)
-            value = region_score(score.kind, maps[score.region.name], score.margin)
+            wmap = maps[score.region.name]
+            if score.kind == "holding_force":
+                assert score.payload is not None  # the loader reads it for this kind
+                value = holding_force(model, wmap, score.payload)
+            else:
+                value = region_score(score.kind, wmap, score.margin)
         else:
             try:
                 value, note = _task_score(score, model, bounds, paths, bound_of)

@@ -20,11 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from screwkin import Pose
+from screwkin import PlatformInertia, Pose
+from screwkin.dynamics import GRAVITY
 from screwkin.pose import exp_so3
 
 from ..errors import ScenarioError
-from ..limits import SingularityMargin
+from ..limits import Dynamics, SingularityMargin
 from .robots import RobotSpec, robot_entry, robot_names
 from .scenario import FixedPath, Scenario, load_scenario, scenarios_dir
 from .sweep_spec import (
@@ -283,6 +284,7 @@ _SCORE_KEYS = {
     "free_volume": ("region", "margin"),
     "min_inverse_margin": ("region",),
     "min_forward_margin": ("region",),
+    "holding_force": ("region", "payload"),
     "duration": ("scenario", "samples"),
     "peak_motor_speed": ("scenario", "samples", "duration_s"),
 }
@@ -302,7 +304,7 @@ def _score(
     if not _NAME.match(name):
         raise t.error("name", f"score names are letters, digits and underscores, got {name!r}")
     sense = t.string("sense", default_sense, choices=("min", "max"))
-    region = margin = task = duration = None
+    region = margin = task = duration = payload = None
     if needs == "region":
         ref = t.string("region")
         if ref not in regions:
@@ -317,6 +319,8 @@ def _score(
                 forward=m.number("forward", d.forward, low=0.0, high=1.0, high_open=True),
             )
             m.finish()
+        if kind == "holding_force":
+            payload = _holding_payload(t.table("payload"))
     else:
         task = _load_task(t, sweep_path, cache, model)
         if kind == "duration" and task.limits.jerk is not None:
@@ -329,7 +333,17 @@ def _score(
         if kind == "peak_motor_speed":
             duration = t.number("duration_s", low=0.0, low_open=True, unit="s")
     t.finish()
-    return Score(name, kind, sense, region, margin, task, duration)
+    return Score(name, kind, sense, region, margin, task, duration, payload)
+
+
+def _holding_payload(t: TomlTable) -> Dynamics:
+    """A ``holding_force`` score's ``payload``: ``mass_kg``, ``com_offset_m``,
+    ``gravity_m_per_s2`` (the statics needs no inertia tensor)."""
+    mass = t.number("mass_kg", low=0.0, low_open=True, high=1e5, unit="kg")
+    com = t.array("com_offset_m", (3,), np.zeros(3), unit="m")
+    gravity = t.array("gravity_m_per_s2", (3,), np.asarray(GRAVITY), unit="m/s^2")
+    t.finish()
+    return Dynamics(PlatformInertia.point_mass(mass, com), gravity)
 
 
 def _fingerprint(files: Sequence[Path]) -> str:

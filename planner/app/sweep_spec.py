@@ -73,6 +73,13 @@ Scores (finite floats, ``inf`` for a task the design cannot perform; never NaN)
 * ``free_volume``: measure of its singularity-free part for ``margin``;
 * ``min_inverse_margin`` / ``min_forward_margin``: the smallest margin over the region's grid, an
   unreachable grid point counting as 0 (a design that cannot reach the whole region scores 0);
+* ``holding_force``: force transmission, the largest motor force ``max |tau_j|`` (N) needed to
+  hold a payload at rest at the region's reachable grid points (statics through the
+  reciprocal screws, :meth:`planner.limits.Dynamics.static`; ``inf`` when one of them is at a
+  forward singularity, where the limbs cannot balance the load). The score's ``payload`` table
+  gives ``mass_kg``, ``com_offset_m`` (platform frame, default 0) and ``gravity_m_per_s2``
+  (default ``[0, 0, -9.81]``); a design that reaches no grid point scores ``inf``. A
+  ``[[constraints]] max`` on it is the motor force the design must not need;
 * ``duration``: time-optimal duration (s) of a scenario's task under the scenario's motor limits
   and margin, with the design's motor range (:func:`planner.time_optimal_along_path`), along
   the scenario's fixed path or, for point-to-point and waypoint tasks, along the geodesic
@@ -103,7 +110,7 @@ import numpy as np
 from screwkin import Pose
 
 from ..errors import InvalidArgumentError
-from ..limits import MotorLimits, SingularityMargin
+from ..limits import Dynamics, MotorLimits, SingularityMargin
 
 __all__ = [
     "AUTO",
@@ -146,6 +153,7 @@ SCORE_KINDS: dict[str, tuple[str, str]] = {
     "free_volume": ("region", "max"),
     "min_inverse_margin": ("region", "max"),
     "min_forward_margin": ("region", "max"),
+    "holding_force": ("region", "min"),
     "duration": ("scenario", "min"),
     "peak_motor_speed": ("scenario", "min"),
 }
@@ -244,6 +252,8 @@ class Score:
         The scenario task (``duration``, ``peak_motor_speed``).
     duration
         Fixed duration of ``peak_motor_speed``, s.
+    payload
+        The payload of ``holding_force`` (mass, centre of mass and gravity).
     """
 
     name: str
@@ -253,6 +263,7 @@ class Score:
     margin: SingularityMargin | None = None
     task: ScenarioTask | None = None
     duration: float | None = None
+    payload: Dynamics | None = None
 
 
 @dataclass(frozen=True)
