@@ -20,7 +20,7 @@ from planner.control.rrc import ResolvedRateController
 from planner.control.simulate import command_sample, simulate
 from planner.errors import UnsupportedLimitError
 from planner.limits import Dynamics
-from planner.limits.force import _wrench_linearisation
+from planner.limits.force_dynamics import _wrench_linearisation
 from planner.trajopt.knot_kinematics import knot_function
 from screwkin import PlatformInertia
 from screwkin.dynamics import platform_wrench

@@ -71,8 +71,9 @@ the centre of mass, platform frame: a 3x3 tensor or its diagonal of 3; default 0
 mass), ``com_offset_m`` (the centre of mass from ``P``, platform frame; default 0),
 ``gravity_m_per_s2`` (base frame; default ``[0, 0, -9.81]``) and ``carriage_mass_kg`` (point
 masses moving with the motor coordinates, one or one per axis; default none). A force key
-without ``[payload]`` is refused, naming it. Only the fixed-path timing holds force limits so
-far; the free-path planner and the controller refuse them by name.
+without ``[payload]`` is refused, naming it. The payload reaches the fixed-path timing, the
+free-path planner and the controller (``inertia=``, ``gravity=``, ``carriage_mass=``), which all
+hold the force limits.
 
 A limit the robot cannot hold at all (foot limits on a robot without planar feet, a cone on a
 robot without spherical-joint cones) is refused at load, naming its key, with the limit's own
