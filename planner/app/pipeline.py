@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from screwkin import Pose
 from screwkin.manipulators.base import ParallelManipulator
 
 from ..errors import PlannerError
@@ -232,9 +233,10 @@ def closed_loop_notes(scenario: Scenario) -> list[str]:
     ]
 
 
-def controller_for(scenario: Scenario, model: Any) -> Any:
+def controller_for(scenario: Scenario, model: Any, warmup: Pose | None = None) -> Any:
     """The :class:`~planner.control.rrc.ResolvedRateController` of the scenario's
-    ``[controller]``."""
+    ``[controller]``, warmed up at ``warmup`` (its one-time compilation and first solver set-up
+    done there, so the closed loop's first tick costs what the others cost) when given."""
     from ..control.rrc import ControllerGains, ResolvedRateController
 
     c = scenario.controller
@@ -250,6 +252,7 @@ def controller_for(scenario: Scenario, model: Any) -> Any:
             position=c.position_gain, orientation=c.orientation_gain, barrier=c.barrier_gain
         ),
         motor_lag=c.motor_lag,
+        warmup=warmup,
         **({} if payload is None else _dynamics_keywords(payload)),
     )
 
@@ -261,7 +264,8 @@ def track_scenario(scenario: Scenario, plan: PlanOutcome, model: Any = None) -> 
 
     model = scenario.build_model() if model is None else model
     c = scenario.controller
-    controller = TickRecorder(controller_for(scenario, model))
+    warm = plan.trajectory.pose_at(0.0)
+    controller = TickRecorder(controller_for(scenario, model, warmup=warm))
     result = simulate(
         model,
         controller,
