@@ -56,8 +56,37 @@ def _segment_duration(problem: TrajectoryProblem, a: Pose, b: Pose) -> float:
     return float(max(1.1 * T, 1e-2))
 
 
+def _start_blend(problem: TrajectoryProblem, tau: np.ndarray, T: float) -> np.ndarray:
+    """The state offsets ``(len(tau), 18)`` that take a first phase from the start's twist
+    ``xi_0`` and twist rate ``a_0`` (zero when free) to the rest-to-rest segment.
+
+    The offset ``d(t) = T xi_0 H_1(tau) + T^2 a_0 H_2(tau)``, ``tau = t / T``, with the quintic
+    Hermite bases ``H_1 = tau (1 - tau)^3 (1 + 3 tau)`` (unit slope at 0) and
+    ``H_2 = tau^2 (1 - tau)^3 / 2`` (unit curvature at 0), vanishes with its first two
+    derivatives at the phase's end, so the blended guess brakes from the moving start; the
+    rotation offset is added to the exponential coordinates (first order in the rotation).
+    """
+    xi0 = problem.start_twist
+    a0 = problem.fixed_start_rate
+    a0 = np.zeros(6) if a0 is None else a0
+    u = 1.0 - tau
+    h1, h2 = tau * u**3 * (1 + 3 * tau), tau**2 * u**3 / 2
+    dh1 = 1 - 18 * tau**2 + 32 * tau**3 - 15 * tau**4
+    ddh1 = -36 * tau + 96 * tau**2 - 60 * tau**3
+    dh2 = tau * u**2 * (2 - 5 * tau) / 2
+    ddh2 = (2 - 18 * tau + 36 * tau**2 - 20 * tau**3) / 2
+    d = T * np.outer(h1, xi0) + T**2 * np.outer(h2, a0)
+    dd = np.outer(dh1, xi0) + T * np.outer(dh2, a0)
+    ddd = np.outer(ddh1, xi0) / T + np.outer(ddh2, a0)
+    out = np.zeros((len(tau), 18))
+    out[:, 0:3], out[:, 3:6] = d[:, 3:6], d[:, 0:3]
+    out[:, 6:12], out[:, 12:18] = dd, ddd
+    return out
+
+
 def straight_guess(tr: Transcription, problem: TrajectoryProblem, fractions: np.ndarray):
-    """Rest-to-rest min-jerk straight segments between consecutive poses (stops at waypoints)."""
+    """Min-jerk straight segments between consecutive poses (rest at the waypoints), the first
+    blended from a moving start (:func:`_start_blend`)."""
     st = tr.structure
     states = np.zeros((st.n_knots, 18))
     durations = np.array(
@@ -85,6 +114,8 @@ def straight_guess(tr: Transcription, problem: TrajectoryProblem, fractions: np.
         direction = np.concatenate([delta, dp])
         states[rows, 6:12] = (ds / T)[:, None] * direction
         states[rows, 12:18] = (dds / T**2)[:, None] * direction
+        if j == 0 and problem.moving_start:
+            states[rows] += _start_blend(problem, tau, T)
     mu = np.array([problem.margin.inverse, problem.margin.forward])
     return tr.pack(states, durations, mu)
 

@@ -25,17 +25,18 @@ Problem
     \\min_{x(\\cdot), T}\\ w_t T + w_e \\int_0^T |\\ddot q / \\ddot q_{\\max}|^2 dt
         - w_m (\\mu_{inv} + \\mu_{fwd})
 
-subject to the platform kinematics (``dR/dt = [omega]x R``, ``dp/dt = v_P``), rest at start and
-goal (zero twist), the waypoints reached in order (timing free), and at every time every limit of
-the problem's :class:`~planner.limits.LimitSet` (motor travel, velocity, acceleration, optional
-jerk, per-foot and platform limits, every per-limb inverse margin ``>= max(mu_inv,
-margin.inverse)``, the forward margin ``>= max(mu_fwd, margin.forward)``, the model's reach and
-manifold rows).
+subject to the platform kinematics (``dR/dt = [omega]x R``, ``dp/dt = v_P``), the start's twist
+(zero, or ``start_twist``; its twist rate too when given or with ``smooth_ends``), rest at the
+goal (zero twist; zero twist rate with ``smooth_ends``), the waypoints reached in order (timing
+free), and at every time every limit of the problem's :class:`~planner.limits.LimitSet` (motor
+travel, velocity, acceleration, optional jerk, per-foot and platform limits, every per-limb
+inverse margin ``>= max(mu_inv, margin.inverse)``, the forward margin ``>= max(mu_fwd,
+margin.forward)``, the model's reach and manifold rows).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -56,6 +57,7 @@ from .problem import (
     PlanOptions,
     TrajectoryProblem,
     check_fixed_poses,
+    check_start_state,
     grid_structure,
     initial_knots,
     state_problem,
@@ -71,6 +73,7 @@ __all__ = [
     "PlannedTrajectory",
     "TrajectoryProblem",
     "plan_trajectory",
+    "solve_problem",
 ]
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -89,8 +92,12 @@ def plan_trajectory(
     bounds: PlatformBounds | None = None,
     warm_start: PlannedTrajectory | None = None,
     options: PlanOptions | None = None,
+    *,
+    start_twist: Any = None,
+    start_twist_rate: Any = None,
+    smooth_ends: bool = False,
 ) -> PlannedTrajectory:
-    """Plan a rest-to-rest motion from ``start`` to ``goal`` (through ``waypoints``).
+    """Plan a motion from ``start`` to ``goal`` (through ``waypoints``), ending at rest.
 
     Parameters
     ----------
@@ -125,6 +132,22 @@ def plan_trajectory(
         the same), e.g. when replanning to a moved goal.
     options
         :class:`PlanOptions`.
+    start_twist
+        Platform twist ``[omega; v_P]`` at the start, 6 numbers (rad/s, m/s; default: at rest).
+        The first knot's twist is fixed to it; it must hold the rate limits at the start
+        (motor velocity, foot and platform speed), else :class:`InvalidArgumentError`. With a
+        moving start the TOPP line starts (which start at rest) are skipped (``stats.notes``)
+        and the final uniform time stretch is not applied (it would change the start's twist):
+        the rate limits then hold to ``options.check_tolerance`` by the refinement.
+    start_twist_rate
+        Twist rate at the start, 6 numbers (rad/s^2, m/s^2); the first knot's twist rate is
+        fixed to it and checked against the acceleration limits at the start. Default: free
+        (zero with ``smooth_ends``). See :func:`planner.trajopt.replan.replan` to plan from the
+        state of a running plan.
+    smooth_ends
+        Zero platform twist rate at the goal and at the start (unless ``start_twist_rate``
+        gives it), so the motor accelerations start and end at zero instead of stepping
+        there (the plan's own jerk rows and the time objective then ramp them).
 
     Returns
     -------
@@ -151,17 +174,51 @@ def plan_trajectory(
     if not isinstance(options, PlanOptions):
         raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
     problem = state_problem(
-        model, start, goal, limits, margin, waypoints, objective, duration, bounds, options
+        model,
+        start,
+        goal,
+        limits,
+        margin,
+        waypoints,
+        objective,
+        duration,
+        bounds,
+        options,
+        start_twist=start_twist,
+        start_twist_rate=start_twist_rate,
+        smooth_ends=smooth_ends,
     )
     check_fixed_poses(problem)
+    check_start_state(problem, options.check_tolerance)
+    return solve_problem(problem, initial_knots(knots, problem.n_phases), options, warm_start)
+
+
+def solve_problem(
+    problem: TrajectoryProblem,
+    knots: int,
+    options: PlanOptions,
+    warm_start: PlannedTrajectory | None = None,
+    initial: Callable[[Transcription, np.ndarray], Any] | None = None,
+) -> PlannedTrajectory:
+    """Solve a validated ``problem`` on a first grid of ``knots`` uniform knots.
+
+    ``initial(tr, fractions)`` (used by :func:`planner.trajopt.replan.replan`) gives the first
+    iterate and multipliers ``(x0, (lam_x, lam_g) | None)`` in place of the min-jerk guess or
+    ``warm_start``'s solution.
+    """
     specs = problem.rows()
-    structure = grid_structure(problem, options, initial_knots(knots, problem.n_phases), specs)
+    structure = grid_structure(problem, options, knots, specs)
     fractions = uniform_fractions(structure)
-    tr = transcription(model, structure, problem.limit_set.items)
+    tr = transcription(problem.model, structure, problem.limit_set.items)
     build_time = tr.take_build_time()
-    x0, lam = initial_point(tr, problem, fractions, warm_start)
-    first = "warm_start" if warm_start is not None else "min_jerk"
+    if initial is not None:
+        x0, lam = initial(tr, fractions)
+    else:
+        x0, lam = initial_point(tr, problem, fractions, warm_start)
+    warm = warm_start is not None or initial is not None
+    first = "warm_start" if warm else "min_jerk"
     grid = (tr, structure, fractions)
+    notes: list[str] = []
     outcomes: list[_Outcome] = []
     failures: list[_StartFailedError] = []
 
@@ -173,8 +230,11 @@ def plan_trajectory(
 
     attempt(first, x0, lam, options)
     lines = []
-    if options.line_starts and warm_start is None and rest_to_rest(problem):
-        lines = straight_lines(problem, options.check_tolerance)
+    if options.line_starts and not warm and rest_to_rest(problem):
+        if problem.moving_start:
+            notes.append("line starts skipped: the start is moving (TOPP's lines start at rest)")
+        else:
+            lines = straight_lines(problem, options.check_tolerance)
     best_line = min((line.duration for line in lines), default=np.inf)
     slack = 1.0 + options.regularisation
     if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
@@ -209,6 +269,7 @@ def plan_trajectory(
         bound,
         {line.name: line.duration for line in lines},
         [o.start for o in outcomes] + [f.start for f in failures],
+        notes,
     )
 
 
@@ -312,6 +373,7 @@ class _Outcome:
         bound: float | None,
         lines: dict[str, float],
         starts: list[str],
+        notes: list[str],
     ) -> PlannedTrajectory:
         active, where = refine.binding(self.tr, self.sol, self.nlp_bounds, options, violated=False)
         stats = PlanStats(
@@ -332,6 +394,7 @@ class _Outcome:
             bound=bound,
             bound_ratio=None if bound is None else self.traj.duration / bound,
             line_durations=lines,
+            notes=tuple(notes),
         )
         return PlannedTrajectory(
             self.traj, stats, problem, (self.structure, self.fractions, self.sol)
@@ -408,7 +471,7 @@ def _run(
         backoff = refine.carry_backoff(backoff, old_tr, tr, traj, fractions)
         lam, rounds_on_grid, splits, refinements = None, 0, splits + 1, refinements + 1
     time_scale = 1.0
-    if check.ok:
+    if check.ok and not problem.moving_start:
         traj, time_scale = refine.stretch_to_rate_limits(traj, check, problem.limit_set)
         if time_scale > 1.0:
             check = refine.verify(traj, problem, options)

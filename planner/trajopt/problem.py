@@ -20,13 +20,15 @@ from typing import Any
 import numpy as np
 
 from screwkin.errors import ScrewkinError
-from screwkin.manipulators.base import ParallelManipulator
+from screwkin.manipulators.base import LowerMobility, ParallelManipulator
 from screwkin.pose import Pose, log_so3
 
 from ..errors import InvalidArgumentError, LimitViolationError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.nlp_rows import KnotRows, signature
+from ..trajectory.result import TrajectorySample, motor_rates
 from ._compiled import compiler
+from .model_rows import _manifold_function as manifold_function
 from .model_rows import model_rows
 from .transcription import GridStructure, row_specs
 
@@ -35,6 +37,7 @@ __all__ = [
     "PlanOptions",
     "TrajectoryProblem",
     "check_fixed_poses",
+    "check_start_state",
     "grid_structure",
     "initial_knots",
     "rotvec",
@@ -156,6 +159,13 @@ class TrajectoryProblem:
         Every limit of the problem (:class:`~planner.limits.LimitSet`): the user's and the
         model's own (:func:`~planner.trajopt.model_rows.model_rows`), checked for support by the
         planner.
+    start_twist
+        Platform twist ``[omega; v_P]`` at the start, ``(6,)`` rad/s and m/s (zeros: at rest).
+    start_twist_rate
+        Twist rate at the start, ``(6,)`` rad/s^2 and m/s^2, or ``None`` (free; zero with
+        ``smooth_ends``).
+    smooth_ends
+        Zero twist rate at the goal, and at the start unless ``start_twist_rate`` gives it.
     """
 
     model: ParallelManipulator
@@ -166,6 +176,22 @@ class TrajectoryProblem:
     weights: tuple[float, float, float]
     duration: float | None
     limit_set: LimitSet = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+    start_twist: np.ndarray = field(default_factory=lambda: np.zeros(6), compare=False)
+    start_twist_rate: np.ndarray | None = field(default=None, compare=False)
+    smooth_ends: bool = False
+
+    @property
+    def moving_start(self) -> bool:
+        """True when the start is not at rest (a twist or twist rate other than zero)."""
+        rate = self.start_twist_rate
+        return bool(np.any(self.start_twist != 0) or (rate is not None and np.any(rate != 0)))
+
+    @property
+    def fixed_start_rate(self) -> np.ndarray | None:
+        """The twist rate the first knot is fixed to, or ``None`` when it is free."""
+        if self.start_twist_rate is not None:
+            return self.start_twist_rate
+        return np.zeros(6) if self.smooth_ends else None
 
     def __post_init__(self) -> None:
         if self.limit_set is None:
@@ -230,6 +256,10 @@ def state_problem(
     duration: float | None,
     bounds: PlatformBounds | None,
     options: PlanOptions | None = None,
+    *,
+    start_twist: Any = None,
+    start_twist_rate: Any = None,
+    smooth_ends: bool = False,
 ) -> TrajectoryProblem:
     """The validated :class:`TrajectoryProblem` (see
     :func:`~planner.trajopt.plan.plan_trajectory` for the arguments).
@@ -294,7 +324,36 @@ def state_problem(
         extra=model_rows(model, options.reach_margin),
         formulation="plan",
     )
-    return TrajectoryProblem(model, poses, limits, margin, bounds, w, duration, limit_set)
+    if not isinstance(smooth_ends, bool):
+        raise InvalidArgumentError("smooth_ends", f"expected True or False, got {smooth_ends!r}")
+    xi0 = np.zeros(6) if start_twist is None else _six(start_twist, "start_twist")
+    a0 = None if start_twist_rate is None else _six(start_twist_rate, "start_twist_rate")
+    return TrajectoryProblem(
+        model,
+        poses,
+        limits,
+        margin,
+        bounds,
+        w,
+        duration,
+        limit_set,
+        start_twist=xi0,
+        start_twist_rate=a0,
+        smooth_ends=smooth_ends,
+    )
+
+
+def _six(x: Any, name: str) -> np.ndarray:
+    """A finite 6-vector ``[angular; linear]`` (a twist or twist rate) or an error naming it."""
+    try:
+        arr = np.array(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidArgumentError(name, "expected 6 numbers [omega; v_P]") from exc
+    if arr.shape != (6,) or not np.all(np.isfinite(arr)):
+        raise InvalidArgumentError(
+            name, f"expected 6 finite numbers [angular; linear] (rad, m per s^k), got {x!r}"
+        )
+    return arr
 
 
 def describe(k: int, n: int) -> str:
@@ -315,6 +374,69 @@ def check_fixed_poses(problem: TrajectoryProblem) -> None:
             raise LimitViolationError(what, [f"unreachable: {exc}"]) from exc
         if bad:
             raise LimitViolationError(what, bad)
+
+
+def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> None:
+    """Raise :class:`~planner.errors.InvalidArgumentError` when a moving start already breaks
+    a rate limit or leaves the robot's motion.
+
+    The start's twist (and twist rate, when fixed) are mapped to the motors
+    (:func:`~planner.trajectory.result.motor_rates`) and checked by every limit of the problem
+    on that one state (velocity, foot and platform speed; with a fixed twist rate also
+    acceleration and foot acceleration), to ``tolerance`` relative (the between-knot check's,
+    ``PlanOptions.check_tolerance``, so the state of a returned plan is always accepted). For a
+    lower-mobility robot the twist must be tangent to its motion manifold (``J_c xi = 0``, and
+    ``cddot = 0`` for a fixed twist rate).
+    """
+    if not problem.moving_start and problem.fixed_start_rate is None:
+        return
+    model, pose = problem.model, problem.poses[0]
+    xi = problem.start_twist
+    rate = problem.fixed_start_rate
+    if isinstance(model, LowerMobility):
+        fn = manifold_function(model)
+        _, J, cdd = (
+            np.asarray(v)
+            for v in fn(pose.position, pose.rotation, xi, np.zeros(6) if rate is None else rate)
+        )
+        scale = 1.0 + np.linalg.norm(xi)
+        if np.linalg.norm(J @ xi) > 1e-8 * scale:
+            raise InvalidArgumentError(
+                "start_twist",
+                f"is not a motion of the robot at the start (constraint rate |J_c xi| = "
+                f"{np.linalg.norm(J @ xi):.3g}); project it onto the motion manifold",
+            )
+        if rate is not None and np.linalg.norm(cdd) > 1e-8 * (1.0 + np.linalg.norm(rate)):
+            raise InvalidArgumentError(
+                "start_twist_rate",
+                f"leaves the motion manifold at the start (|cddot| = {np.linalg.norm(cdd):.3g})",
+            )
+    batch = Pose(pose.position[None], pose.rotation[None])
+    q = np.asarray(model.inverse_kinematics(batch), dtype=float).reshape(1, -1)
+    qdot, qddot = motor_rates(
+        model, batch, xi[None], np.zeros((1, 6)) if rate is None else rate[None]
+    )
+    inv = np.asarray(model.inverse_margins(batch), dtype=float).reshape(1, -1)
+    fwd = np.asarray(model.forward_margin(batch), dtype=float).reshape(1)
+    sample = TrajectorySample(
+        np.zeros(1), batch, q, qdot, qddot, xi[None], inv, fwd, None if rate is None else rate[None]
+    )
+    bad: dict[int, list[str]] = {1: [], 2: []}
+    for item in problem.limit_set.items:
+        order = item.rate_order
+        if order not in bad or (order == 2 and rate is None):
+            continue
+        for lab, e in item.excess(model, sample).items():
+            worst = float(np.max(e))
+            if worst > tolerance:
+                bad[order].append(f"{lab} (by {100 * worst:.3g}%)")
+    if bad[1] or bad[2]:
+        which = "start_twist" if bad[1] else "start_twist_rate"
+        raise InvalidArgumentError(
+            which,
+            f"the start state already breaks {', '.join(bad[1] + bad[2])}; start from a state "
+            "within the limits (e.g. the state of a planned trajectory, planner.trajopt.replan)",
+        )
 
 
 def initial_knots(knots: int, n_phases: int) -> int:

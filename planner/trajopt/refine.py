@@ -89,7 +89,8 @@ def bounds(
     specs: list[KnotRows],
     backoff: Mapping[int, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(lbx, ubx, lbg, ubg)`` of the NLP: fixed poses and rest as variable bounds, the
+    """``(lbx, ubx, lbg, ubg)`` of the NLP: fixed poses, the start's twist (and twist rate when
+    fixed), rest at the goal (and zero twist rate with smooth ends) as variable bounds, the
     limits' rows from their specifications ``specs`` tightened by ``backoff``."""
     st = tr.structure
     N = st.n_knots
@@ -103,9 +104,17 @@ def bounds(
         ip, ir = tr.state_index(k, slice(0, 3)), tr.state_index(k, slice(3, 6))
         lbx[ip] = ubx[ip] = pose.position
         lbx[ir] = ubx[ir] = rotvec(problem, pose)
-    for k in (0, N - 1):
+    for k, xi in ((0, problem.start_twist), (N - 1, np.zeros(6))):
         ixi = tr.state_index(k, slice(6, 12))
-        lbx[ixi] = ubx[ixi] = 0.0
+        lbx[ixi] = ubx[ixi] = xi
+    end_rates = (
+        (0, problem.fixed_start_rate),
+        (N - 1, np.zeros(6) if problem.smooth_ends else None),
+    )
+    for k, rate in end_rates:
+        if rate is not None:
+            ia = tr.state_index(k, slice(12, 18))
+            lbx[ia] = ubx[ia] = rate
     it = tr.time_index
     lbx[it], ubx[it] = 1e-3, options.max_duration
     im = tr.margin_index
@@ -116,6 +125,7 @@ def bounds(
     lbg = np.full(tr.n_g, -np.inf)
     ubg = np.full(tr.n_g, np.inf)
     backoff = backoff or {}
+    fixed_start = problem.moving_start and problem.fixed_start_rate is not None
     for block in tr.rows.blocks:
         if block.equality:
             if block.name.startswith("dynamics"):
@@ -128,6 +138,11 @@ def bounds(
         lo, hi = spec.bounds(np.ones(block.index.shape) if s is None else s)
         lbg[block.index] = lo
         ubg[block.index] = hi
+        if fixed_start and block.where == "every":
+            # Rows of the fully fixed first knot are constants, checked before the solve
+            # (planner.trajopt.problem.check_start_state, to the check's tolerance).
+            first = block.index[block.knots == 0]
+            lbg[first], ubg[first] = -np.inf, np.inf
     return lbx, ubx, lbg, ubg
 
 

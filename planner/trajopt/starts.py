@@ -32,12 +32,18 @@ from screwkin.pose import Pose, exp_so3, log_so3
 from ..errors import PlannerError
 from ..topp import time_optimal_along_path
 from ..trajectory.path import stack_poses
-from ..trajectory.result import Trajectory
+from ..trajectory.result import Trajectory, motor_rates
 from .model_rows import ManifoldConstraint, Reach
 from .problem import TrajectoryProblem
 from .transcription import Transcription
 
-__all__ = ["TimedLine", "bang_bang_bound", "straight_lines", "timed_guess"]
+__all__ = [
+    "TimedLine",
+    "bang_bang_bound",
+    "double_integrator_time",
+    "straight_lines",
+    "timed_guess",
+]
 
 #: Path samples of the straight lines (uniform in ``s``).
 LINE_SAMPLES = 101
@@ -70,16 +76,47 @@ def rest_to_rest(problem: TrajectoryProblem) -> bool:
 
 
 def bang_bang_bound(problem: TrajectoryProblem) -> float | None:
-    """``max_j T_j`` (s) of a single rest-to-rest phase, or ``None`` with waypoints."""
+    """``max_j T_j`` (s) of a single phase ending at rest, or ``None`` with waypoints.
+
+    From rest ``T_j`` is the formula of the module docstring; from a moving start (motor
+    velocities ``qdot_0 = M xi_0``) it is :func:`double_integrator_time`.
+    """
     if problem.n_phases != 1:
         return None
     model, lim = problem.model, problem.limits
-    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
+    start = problem.poses[0]
+    q0 = np.asarray(model.inverse_kinematics(start), dtype=float).reshape(-1)
     q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
-    d = np.abs(q1 - q0)
     v, a = np.asarray(lim.velocity, dtype=float), np.asarray(lim.acceleration, dtype=float)
+    if problem.moving_start:
+        batch = Pose(start.position[None], start.rotation[None])
+        qd0, _ = motor_rates(model, batch, problem.start_twist[None], np.zeros((1, 6)))
+        return float(double_integrator_time(q1 - q0, qd0.reshape(-1), v, a).max())
+    d = np.abs(q1 - q0)
     T = np.where(d <= v**2 / a, 2.0 * np.sqrt(d / a), d / v + v / a)
     return float(T.max())
+
+
+def double_integrator_time(
+    d: np.ndarray, v0: np.ndarray, v_max: np.ndarray, a_max: np.ndarray
+) -> np.ndarray:
+    """Least time to move ``x'' = u``, ``|u| <= a_max``, ``|x'| <= v_max`` by ``d`` from
+    velocity ``v0`` (``|v0| <= v_max``) to rest, per component (s).
+
+    The optimum is bang-bang: accelerate with sign ``sigma = sign(d - v0 |v0| / (2 a))`` (the
+    target lies beyond the stopping point), then brake at ``-sigma a``; its peak speed is
+    ``w = sqrt(sigma a d + v0^2 / 2)``, ``T = (2 w - sigma v0) / a``; when ``w > v_max`` a cruise
+    at ``v_max`` covers the rest: ``T = (2 v_max - sigma v0) / a + (sigma d - (2 v_max^2 -
+    v0^2) / (2 a)) / v_max``.
+    """
+    d, v0 = np.asarray(d, dtype=float), np.asarray(v0, dtype=float)
+    v, a = np.broadcast_to(v_max, d.shape), np.broadcast_to(a_max, d.shape)
+    sigma = np.sign(d - v0 * np.abs(v0) / (2 * a))
+    sigma = np.where(sigma == 0, 1.0, sigma)
+    w = np.sqrt(np.maximum(sigma * a * d + v0**2 / 2, 0.0))
+    bang = (2 * w - sigma * v0) / a
+    cruise = (2 * v - sigma * v0) / a + (sigma * d - (2 * v**2 - v0**2) / (2 * a)) / v
+    return np.where(w <= v, bang, cruise)
 
 
 def pose_line(a: Pose, b: Pose, n: int = LINE_SAMPLES) -> Pose:

@@ -61,7 +61,10 @@ class PlanStats:
         every path limit).
     line_durations
         Durations of the TOPP-timed straight lines that keep every path limit, by name
-        (s; empty when they were not computed: waypoints, a warm start, a jerk limit).
+        (s; empty when they were not computed: waypoints, a warm start, a jerk limit, a
+        moving start).
+    notes
+        What the planner left out and why (e.g. the line starts of a moving start).
     """
 
     status: str
@@ -81,6 +84,7 @@ class PlanStats:
     bound: float | None = None
     bound_ratio: float | None = None
     line_durations: Mapping[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 class PlannedTrajectory(KnotTrajectory):

@@ -1,0 +1,286 @@
+"""Replanning from motion: a new plan from the state of a running one, and the splice of both.
+
+:func:`replan` takes a :class:`~planner.trajopt.stats.PlannedTrajectory` and a time ``t`` of it
+and plans from its state there -- pose, twist ``xi(t)`` and twist rate ``xi_dot(t)``, the
+first knot fixed to all three (:func:`~planner.trajopt.plan.plan_trajectory`'s
+``start_twist``/``start_twist_rate``) -- to a new goal, at rest. The returned plan's time 0 is
+time ``t`` of the old one: it is continuous with the old plan at the switch in pose, twist and
+twist rate (to the solver's tolerance on the fixed variables, i.e. exactly), and
+:func:`splice` joins the two into one :class:`~planner.trajectory.result.KnotTrajectory` (the
+old one up to ``t``, the new one after it, on the old plan's clock).
+
+Warm start
+----------
+The NLP of the same grid is cached (:func:`~planner.trajopt.transcription.transcription`; the
+start, the goal and their rates enter only as variable bounds, so nothing is rebuilt). The
+first iterate is the remainder of the old plan on the new grid: the knots of the new grid
+spread uniformly over the old plan's ``[t, T]``, each sampled from it (pose, twist, twist rate),
+and the goal's displacement blended in linearly in time (``tau (goal - old goal)`` in position
+and in exponential coordinates). The multipliers are carried the same way: per row block of
+the NLP, each new knot takes those of the old knot nearest in normalised time, and the limit
+rows' inequality multipliers are scaled by the ratio of the interval lengths (they are
+quadrature weights of the continuous multipliers), so IPOPT starts primal and dual from the
+running plan.
+
+Cost
+----
+A replan skips the line starts (a moving start), the final uniform stretch (it would change the
+start's twist) and the start's own pose check (it lies on the running plan, which holds every
+limit by its own dense check); it keeps the goal check, the start state's rate check and the
+final dense check of the new plan at ``options.check_rate``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from screwkin.errors import ScrewkinError
+from screwkin.pose import Pose, log_so3
+
+from ..errors import InvalidArgumentError, LimitViolationError
+from ..trajectory.result import KnotTrajectory
+from .guess import _min_jerk, straight_guess
+from .plan import solve_problem
+from .problem import (
+    PlanOptions,
+    TrajectoryProblem,
+    check_start_state,
+    describe,
+    rotvec,
+    state_problem,
+)
+from .starts import bang_bang_bound
+from .stats import PlannedTrajectory
+from .transcription import NLP_STATE_SIZE, Transcription, transcription
+
+__all__ = ["REPLAN_IPOPT", "replan", "splice"]
+
+#: IPOPT settings of a replan (under ``options.ipopt``, which overrides them): stop at the
+#: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
+#: of a plan) while keeping primal feasibility at ``1e-8``. From the running plan's primal and
+#: dual this saves the last three to five iterations, which only polish the optimality
+#: conditions (measured: the duration changes by less than ``1e-5`` relative).
+REPLAN_IPOPT: dict[str, float | int] = {
+    "acceptable_tol": 1e-4,
+    "acceptable_iter": 1,
+    "acceptable_constr_viol_tol": 1e-8,
+}
+
+
+def replan(
+    trajectory: PlannedTrajectory,
+    t: float,
+    goal: Pose,
+    *,
+    waypoints: Sequence[Pose] = (),
+    knots: int | None = None,
+    smooth_ends: bool | None = None,
+    options: PlanOptions | None = None,
+) -> PlannedTrajectory:
+    """Plan from the state of ``trajectory`` at time ``t`` to ``goal`` (at rest).
+
+    Parameters
+    ----------
+    trajectory
+        A result of :func:`~planner.trajopt.plan.plan_trajectory` (or of this function): its
+        problem's model, limits, margin, bounds and objective are kept.
+    t
+        Time of ``trajectory`` to switch at, s, in ``[0, trajectory.duration]``.
+    goal
+        The new goal pose (at rest there).
+    waypoints
+        Poses to pass on the way (the old plan's waypoints are not kept).
+    knots
+        Knots of the new grid (default: those of ``trajectory``'s final grid, whose NLP is
+        cached).
+    smooth_ends
+        Zero twist rate at the new goal (default: as ``trajectory``'s problem). The start's
+        twist rate is always the old plan's at ``t``.
+    options
+        :class:`~planner.trajopt.problem.PlanOptions` (default ``PlanOptions()``).
+
+    Returns
+    -------
+    PlannedTrajectory
+        The new plan. Its time 0 is time ``t`` of ``trajectory``: at time ``s`` it is at the
+        old plan's time ``t + s``; :func:`splice` gives both as one trajectory. A plan with a
+        fixed duration keeps the old plan's end time (the new duration is ``T - t``).
+
+    Raises
+    ------
+    InvalidArgumentError
+        On malformed arguments, or ``t`` outside the trajectory.
+    LimitViolationError
+        When the goal or a waypoint breaks a limit.
+    InfeasibleProblemError
+        When no motion from the moving state reaches the goal within the limits (e.g. it
+        cannot brake in time before a margin).
+    """
+    if not isinstance(trajectory, PlannedTrajectory):
+        raise InvalidArgumentError("trajectory", "expected a result of plan_trajectory")
+    options = PlanOptions() if options is None else options
+    if not isinstance(options, PlanOptions):
+        raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
+    options = replace(options, ipopt={**REPLAN_IPOPT, **options.ipopt})
+    T = trajectory.duration
+    if not (isinstance(t, (int, float, np.floating)) and np.isfinite(t) and 0.0 <= t <= T):
+        raise InvalidArgumentError("t", f"must be a time in [0, {T:.6g}] s, got {t!r}")
+    t = float(t)
+    old = trajectory.problem
+    pose = trajectory.pose_at(t)
+    xi, rate = trajectory.twist_at(t), trajectory.twist_rate_at(t)
+    if t >= T:
+        xi, rate = np.zeros(6), np.zeros(6)
+    duration = None if old.duration is None else T - t
+    if duration is not None and duration <= 0:
+        raise InvalidArgumentError("t", "a fixed-duration plan has no time left at its end")
+    problem = state_problem(
+        old.model,
+        pose,
+        goal,
+        old.limits,
+        old.margin,
+        waypoints,
+        dict(zip(("time", "effort", "margin"), old.weights, strict=True)),
+        duration,
+        old.bounds,
+        options,
+        start_twist=xi,
+        start_twist_rate=rate,
+        smooth_ends=old.smooth_ends if smooth_ends is None else smooth_ends,
+    )
+    _check_targets(problem)
+    check_start_state(problem, options.check_tolerance)
+    n = trajectory.stats.n_knots if knots is None else knots
+    if not isinstance(n, (int, np.integer)) or n < 3 * problem.n_phases + 1:
+        raise InvalidArgumentError(
+            "knots", f"need an integer >= {3 * problem.n_phases + 1}, got {knots!r}"
+        )
+
+    def initial(tr: Transcription, fractions: np.ndarray):
+        return shifted_guess(tr, problem, fractions, trajectory, t)
+
+    return solve_problem(problem, int(n), options, initial=initial)
+
+
+def _check_targets(problem: TrajectoryProblem) -> None:
+    """The fixed-pose check of the waypoints and the goal (the start lies on the old plan)."""
+    n = len(problem.poses)
+    for k in range(1, n):
+        try:
+            bad = problem.limit_set.pose_violations(problem.poses[k])
+        except ScrewkinError as exc:
+            raise LimitViolationError(describe(k, n), [f"unreachable: {exc}"]) from exc
+        if bad:
+            raise LimitViolationError(describe(k, n), bad)
+
+
+def shifted_guess(
+    tr: Transcription,
+    problem: TrajectoryProblem,
+    fractions: np.ndarray,
+    old: PlannedTrajectory,
+    t: float,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """The first iterate and multipliers of a replan from ``old`` at ``t`` (module docstring).
+
+    Falls back to the min-jerk guess (no multipliers) with waypoints or when less than one
+    old interval is left.
+    """
+    T = old.duration
+    left = T - t
+    st = tr.structure
+    if st.n_phases != 1 or left < T / max(len(old.knot_times) - 1, 1):
+        return straight_guess(tr, problem, fractions), None
+    tau = np.concatenate([[0.0], np.cumsum(fractions)])
+    tau[-1] = 1.0
+    times = t + left * tau
+    poses = old.pose_at(times)
+    states = np.zeros((st.n_knots, NLP_STATE_SIZE))
+    states[:, 0:3] = poses.position
+    states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
+    states[:, 6:12] = old.twist_at(times)
+    states[:, 12:18] = old.twist_rate_at(times)
+    old_goal = old.problem.poses[-1]
+    goal = problem.poses[-1]
+    # A goal the platform must brake and turn back for needs more time than is left: the
+    # remainder is slowed to the motors' double-integrator bound from the moving start
+    # (planner.trajopt.starts.bang_bang_bound) when that is longer, the first knot kept at
+    # the start's state.
+    bound = bang_bang_bound(problem)
+    k = 1.0 if bound is None else max(1.0, 1.05 * bound / left)
+    states[1:, 6:12] /= k
+    states[1:, 12:18] /= k**2
+    T_new = k * left
+    # The goal's displacement, blended in by the min-jerk law s(tau) (zero rate and
+    # curvature at both ends, so the start's state and the rest at the goal are kept).
+    s, ds, dds = _min_jerk(tau)
+    shift = np.concatenate(
+        [rotvec(problem, goal) - rotvec(problem, old_goal), goal.position - old_goal.position]
+    )
+    states[:, 0:3] += s[:, None] * shift[3:6]
+    states[:, 3:6] += s[:, None] * shift[0:3]
+    states[:, 6:12] += (ds / T_new)[:, None] * shift
+    states[:, 12:18] += (dds / T_new**2)[:, None] * shift
+    states[0, 6:12] = problem.start_twist
+    if problem.fixed_start_rate is not None:
+        states[0, 12:18] = problem.fixed_start_rate
+    structure, old_fractions, sol = old._raw
+    old_tr = transcription(problem.model, structure, problem.limit_set.items)
+    _, old_durations, mu = old_tr.unpack(sol.x)
+    scale = old.stats.time_scale
+    x0 = tr.pack(states, np.array([T_new]), mu)
+    if old_tr.rows.count == 0 or [b.name for b in old_tr.rows.blocks] != [
+        b.name for b in tr.rows.blocks
+    ]:
+        return x0, None
+    # Normalised time of the old knots and of the new ones on the old plan.
+    old_tau = np.concatenate([[0.0], np.cumsum(old_fractions)])
+    old_tau /= old_tau[-1]
+    near = np.clip(np.rint(np.interp(times / T, old_tau, np.arange(len(old_tau)))), 0, None)
+    near = near.astype(int)
+    h_ratio = left / (old_durations.sum() * scale)
+    lam_g = np.zeros(tr.n_g)
+    for new_b, old_b in zip(tr.rows.blocks, old_tr.rows.blocks, strict=True):
+        lut = {int(k): i for i, k in enumerate(old_b.knots)}
+        for i, k in enumerate(new_b.knots):
+            j = lut.get(-1 if k < 0 else int(near[k]))
+            if j is None:
+                continue
+            w = 1.0 if new_b.equality else h_ratio
+            lam_g[new_b.index[i]] = w * sol.lam_g[old_b.index[j]]
+    lam_x = np.zeros(tr.n_x)
+    for k in range(st.n_knots):
+        lam_x[tr.state_index(k, slice(None))] = sol.lam_x[
+            old_tr.state_index(int(near[k]), slice(None))
+        ]
+    lam_x[tr.margin_index] = sol.lam_x[old_tr.margin_index]
+    return x0, (lam_x, lam_g)
+
+
+def splice(old: KnotTrajectory, new: KnotTrajectory, t: float) -> KnotTrajectory:
+    """``old`` up to its time ``t`` followed by ``new`` (planned from there by :func:`replan`),
+    as one :class:`~planner.trajectory.result.KnotTrajectory` on ``old``'s clock.
+
+    The knots are ``old``'s before ``t``, the switch state (``new``'s first knot) and ``new``'s
+    after it shifted by ``t``. The quintic segment of ``old`` that holds ``t`` is cut there: the
+    Hermite segment through its start knot and the switch state is the same polynomial (a
+    quintic is its own interpolant), so the splice is ``old`` exactly before ``t`` and ``new``
+    after it. Both need twist rates at their knots (planned trajectories have them).
+    """
+    for name, traj in (("old", old), ("new", new)):
+        if not isinstance(traj, KnotTrajectory) or traj.knot_twist_rates is None:
+            raise InvalidArgumentError(name, "expected a KnotTrajectory with twist rates")
+    if not (np.isfinite(t) and 0.0 <= t <= old.duration):
+        raise InvalidArgumentError("t", f"must lie in [0, {old.duration:.6g}] s, got {t!r}")
+    kt = old.knot_times
+    keep = np.flatnonzero(kt < t - 1e-9 * max(1.0, old.duration))
+    times = np.concatenate([kt[keep], t + new.knot_times])
+    a, b = old.knot_poses[keep], new.knot_poses
+    poses = Pose(np.concatenate([a.position, b.position]), np.concatenate([a.rotation, b.rotation]))
+    twists = np.concatenate([old.knot_twists[keep], new.knot_twists])
+    rates = np.concatenate([old.knot_twist_rates[keep], new.knot_twist_rates])
+    return KnotTrajectory(old.model, times, poses, twists, rates)
