@@ -14,6 +14,7 @@ from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, Singular
 from .topp.toppath import time_optimal_along_path
 from .trajectory.result import Trajectory, TrajectorySample
 from .trajopt.plan import PlannedTrajectory, PlanOptions, PlanStats, plan_trajectory
+from .trajopt.replan import replan, splice
 
 __all__ = [
     "ControllerGains",
@@ -38,6 +39,8 @@ __all__ = [
     "Trajectory",
     "TrajectorySample",
     "plan_trajectory",
+    "replan",
     "simulate",
+    "splice",
     "time_optimal_along_path",
 ]

@@ -1,0 +1,227 @@
+"""Tests of planning from a moving start, replanning, smooth ends and jerk limits.
+
+The checks are independent of the planner: continuity at the switch compares the states of the
+old and the new plan (and of their splice from both sides), every limit is measured afresh on a
+plain resampled copy of the plan (not the planner's cached check), motor velocities by finite
+differences of the inverse kinematics of the sampled poses, jerks by third divided differences
+of the same (a divided difference is a B-spline average of the third derivative, so it bounds
+it from below and never exceeds its sup), and the double-integrator time by brute force.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import (
+    MotorLimits,
+    PlannedTrajectory,
+    SingularityMargin,
+    plan_trajectory,
+    replan,
+    splice,
+    time_optimal_along_path,
+)
+from planner.errors import InvalidArgumentError, UnsupportedLimitError
+from planner.trajectory.result import KnotTrajectory
+from planner.trajectory.verification import check_trajectory
+from planner.trajopt.starts import double_integrator_time, pose_line
+from screwkin import Pose
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
+
+KNOTS = 25
+TOL = 1e-3
+MODEL = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
+LIMITS = MotorLimits(velocity=0.5, acceleration=5.0)
+MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
+HOME = Pose(np.array([0.0, 0.0, 0.18]), np.eye(3))
+GOAL = Pose.from_rotvec(np.array([0.05, 0.03, 0.2]), np.array([0.1, 0.0, 0.2]))
+
+
+def fresh_check(traj: KnotTrajectory, limits: MotorLimits = LIMITS):
+    """Every limit at 1 kHz on a plain copy (no planner statistics to reuse)."""
+    plain = KnotTrajectory(
+        traj.model, traj.knot_times, traj.knot_poses, traj.knot_twists, traj.knot_twist_rates
+    )
+    return check_trajectory(plain, limits, MARGIN, rate=1000.0, tolerance=TOL)
+
+
+def fd_motors(traj: KnotTrajectory, dt: float = 1e-3) -> tuple[np.ndarray, float]:
+    """Motor coordinates by inverse kinematics on a uniform grid, and its step."""
+    n = int(np.floor(traj.duration / dt))
+    t = np.arange(n + 1) * dt
+    return np.asarray(MODEL.inverse_kinematics(traj.pose_at(t)), dtype=float), dt
+
+
+@pytest.fixture(scope="module")
+def base() -> PlannedTrajectory:
+    return plan_trajectory(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS)
+
+
+@pytest.fixture(scope="module")
+def replans(base):
+    rng = np.random.default_rng(3)
+    out = []
+    for frac in (0.3, 0.55):
+        t = frac * base.duration
+        goal = Pose(GOAL.position + rng.normal(0.0, 0.004, 3), GOAL.rotation)
+        out.append((t, goal, replan(base, t, goal)))
+    return out
+
+
+def test_replan_is_continuous_at_the_switch(base, replans):
+    for t, goal, new in replans:
+        assert new.pose_at(0.0).position == pytest.approx(base.pose_at(t).position, abs=1e-12)
+        assert new.pose_at(0.0).rotation == pytest.approx(base.pose_at(t).rotation, abs=1e-12)
+        assert new.twist_at(0.0) == pytest.approx(base.twist_at(t), abs=1e-9)
+        assert new.twist_rate_at(0.0) == pytest.approx(base.twist_rate_at(t), abs=1e-9)
+        assert new.pose_at(new.duration).position == pytest.approx(goal.position, abs=1e-9)
+        assert np.abs(new.twist_at(new.duration)).max() < 1e-9
+        assert new.stats.warm_started and new.stats.start == "warm_start"
+        # The splice is the old plan before t and the new one after it.
+        joined = splice(base, new, t)
+        assert joined.duration == pytest.approx(t + new.duration)
+        for s in (0.3 * t, 0.999 * t):
+            assert joined.pose_at(s).position == pytest.approx(base.pose_at(s).position, abs=1e-9)
+            assert joined.twist_at(s) == pytest.approx(base.twist_at(s), abs=1e-7)
+        for s in (1e-4, 0.5 * new.duration):
+            assert joined.twist_at(t + s) == pytest.approx(new.twist_at(s), abs=1e-7)
+            assert joined.twist_rate_at(t + s) == pytest.approx(new.twist_rate_at(s), abs=1e-6)
+
+
+def test_replan_holds_every_limit(replans):
+    for _, _, new in replans:
+        check = fresh_check(new)
+        assert check.ok, check.broken
+        q, dt = fd_motors(new)
+        qdot = np.diff(q, axis=0) / dt
+        assert np.abs(qdot).max() <= 0.5 * (1 + TOL)
+        inv = np.asarray(MODEL.inverse_margins(new.pose_at(np.linspace(0, new.duration, 200))))
+        assert inv.min() >= MARGIN.inverse * (1 - TOL)
+
+
+def test_spliced_motion_holds_every_limit(base, replans):
+    t, _, new = replans[0]
+    check = fresh_check(splice(base, new, t))
+    assert check.ok, check.broken
+
+
+def test_moving_start_plan(base):
+    t = 0.4 * base.duration
+    xi0, a0 = base.twist_at(t), base.twist_rate_at(t)
+    moving = plan_trajectory(
+        MODEL,
+        base.pose_at(t),
+        GOAL,
+        LIMITS,
+        MARGIN,
+        knots=KNOTS,
+        start_twist=xi0,
+        start_twist_rate=a0,
+    )
+    assert moving.twist_at(0.0) == pytest.approx(xi0, abs=1e-9)
+    assert moving.twist_rate_at(0.0) == pytest.approx(a0, abs=1e-9)
+    assert fresh_check(moving).ok
+    assert any("line starts skipped" in note for note in moving.stats.notes)
+    assert moving.stats.start == "min_jerk"
+    # No motion reaches the goal faster than the motors' double-integrator bound; by the
+    # principle of optimality the rest of the old plan is a candidate, so about as fast.
+    assert moving.stats.bound <= moving.duration
+    assert moving.duration <= (base.duration - t) * (1 + 5e-3)
+
+
+def test_start_twist_validation():
+    with pytest.raises(InvalidArgumentError, match="start_twist"):
+        plan_trajectory(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, start_twist=[0.0, 1.0])
+    with pytest.raises(InvalidArgumentError, match="start_twist_rate"):
+        plan_trajectory(
+            MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, start_twist_rate=[np.nan] * 6
+        )
+    # 2 m/s of platform speed drives some motor far beyond 0.5 m/s.
+    with pytest.raises(InvalidArgumentError, match=r"start_twist.*velocity\["):
+        plan_trajectory(
+            MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, start_twist=[0, 0, 0, 2.0, 0, 0]
+        )
+    with pytest.raises(InvalidArgumentError, match=r"start_twist_rate.*acceleration\["):
+        plan_trajectory(
+            MODEL,
+            HOME,
+            GOAL,
+            LIMITS,
+            MARGIN,
+            knots=KNOTS,
+            start_twist=[0, 0, 0, 0.01, 0, 0],
+            start_twist_rate=[0, 0, 0, 50.0, 0, 0],
+        )
+    with pytest.raises(InvalidArgumentError, match="smooth_ends"):
+        plan_trajectory(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, smooth_ends="yes")
+
+
+def test_replan_arguments(base):
+    with pytest.raises(InvalidArgumentError, match="t"):
+        replan(base, -0.1, GOAL)
+    with pytest.raises(InvalidArgumentError, match="t"):
+        replan(base, base.duration + 1.0, GOAL)
+    with pytest.raises(InvalidArgumentError, match="trajectory"):
+        replan(object(), 0.1, GOAL)  # type: ignore[arg-type]
+
+
+def test_smooth_ends(base):
+    smooth = plan_trajectory(MODEL, HOME, GOAL, LIMITS, MARGIN, knots=KNOTS, smooth_ends=True)
+    T = smooth.duration
+    for s in (0.0, T):
+        assert np.abs(smooth.twist_rate_at(s)).max() < 1e-9
+        assert np.abs(smooth.twist_at(s)).max() < 1e-9
+    # The motor accelerations vanish at the ends (independently: second differences of the
+    # IK 1 ms from each end are O(dt * jerk)); the plain plan's do not.
+    for traj, small in ((smooth, True), (base, False)):
+        tt = np.array([0.0, 1e-3, 2e-3, traj.duration - 2e-3, traj.duration - 1e-3, traj.duration])
+        q = np.asarray(MODEL.inverse_kinematics(traj.pose_at(tt)))
+        acc = np.abs(np.array([q[0] - 2 * q[1] + q[2], q[3] - 2 * q[4] + q[5]]) / 1e-6).max()
+        assert (acc < 0.5) if small else (acc > 2.0)
+    assert fresh_check(smooth).ok
+    assert smooth.duration >= base.duration * (1 - 1e-3)
+
+
+def test_jerk_held_on_dense_check():
+    jerk = 150.0
+    limits = MotorLimits(velocity=0.5, acceleration=5.0, jerk=jerk)
+    traj = plan_trajectory(MODEL, HOME, GOAL, limits, MARGIN, knots=KNOTS, smooth_ends=True)
+    assert fresh_check(traj, limits).ok
+    q, dt = fd_motors(traj, 2e-3)
+    third = (q[4:] - 2 * q[3:-1] + 2 * q[1:-3] - q[:-4]) / (2 * dt**3)
+    assert np.abs(third).max() <= jerk * (1 + TOL)
+    # ... and it binds (the limit is not vacuous here).
+    assert np.abs(third).max() >= 0.5 * jerk
+
+
+def test_topp_refuses_jerk_by_name():
+    limits = MotorLimits(velocity=0.5, acceleration=5.0, jerk=150.0)
+    with pytest.raises(UnsupportedLimitError, match="jerk"):
+        time_optimal_along_path(MODEL, pose_line(HOME, GOAL), limits, MARGIN)
+
+
+def brute_double_integrator(d: float, v0: float, v: float, a: float) -> float:
+    """Least time over accelerate(-cruise)-brake profiles on a fine grid of switch times."""
+    best = np.inf
+    for sign in (1.0, -1.0):
+        for t1 in np.linspace(0.0, 2.0, 8001):
+            vp = v0 + sign * a * t1
+            if abs(vp) > v + 1e-12:
+                break
+            x1 = v0 * t1 + 0.5 * sign * a * t1**2
+            t3 = abs(vp) / a
+            rest = d - x1 - vp * t3 / 2
+            if abs(abs(vp) - v) < 1e-9 and rest * vp >= 0:
+                best = min(best, t1 + t3 + abs(rest) / v)
+            elif abs(rest) < 1e-4:
+                best = min(best, t1 + t3)
+    return best
+
+
+@pytest.mark.parametrize(
+    "d, v0", [(0.05, 0.3), (0.05, -0.3), (-0.02, 0.4), (0.3, 0.2), (0.0, 0.3), (0.1, 0.0)]
+)
+def test_double_integrator_time(d, v0):
+    got = double_integrator_time(np.array([d]), np.array([v0]), 0.5, 2.0)[0]
+    assert got == pytest.approx(brute_double_integrator(d, v0, 0.5, 2.0), abs=2e-3)
