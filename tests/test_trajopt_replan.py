@@ -225,3 +225,42 @@ def brute_double_integrator(d: float, v0: float, v: float, a: float) -> float:
 def test_double_integrator_time(d, v0):
     got = double_integrator_time(np.array([d]), np.array([v0]), 0.5, 2.0)[0]
     assert got == pytest.approx(brute_double_integrator(d, v0, 0.5, 2.0), abs=2e-3)
+
+
+def test_scenario_smooth_ends_key(tmp_path):
+    from planner.app.scenario import load_scenario
+    from planner.errors import ScenarioError
+
+    text = """\
+[scenario]
+name = "smooth"
+
+[robot]
+model = "tsai_tahmasebi"
+platform_radius_m = 0.10
+limb_length_m = 0.25
+branches = [1, 1, 1]
+
+[limits]
+velocity_m_per_s = 0.5
+acceleration_m_per_s2 = 5.0
+
+[margin]
+inverse = 0.2
+forward = 0.05
+
+[task]
+kind = "point_to_point"
+start = { position_m = [0.0, 0.0, 0.17], rotvec_deg = [0.0, 0.0, 0.0] }
+goal = { position_m = [0.05, 0.02, 0.17], rotvec_deg = [0.0, 0.0, 20.0] }
+
+[planner]
+knots = 20
+smooth_ends = VALUE
+"""
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace("VALUE", "true"))
+    assert load_scenario(path).planner.smooth_ends is True
+    path.write_text(text.replace("VALUE", "1"))
+    with pytest.raises(ScenarioError, match="smooth_ends"):
+        load_scenario(path)

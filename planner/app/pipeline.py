@@ -167,6 +167,7 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
             objective=p.weights(),
             duration=p.duration,
             bounds=scenario.bounds,
+            smooth_ends=p.smooth_ends,
         )
         active = tuple(getattr(getattr(traj, "stats", None), "active_constraints", ()))
     solve_time = time.perf_counter() - t0

@@ -286,7 +286,9 @@ class PlannerSettings:
     ``knots``: knots of the first grid; ``objective``: the main term, ``"time"``, ``"effort"``
     or ``"margin"`` (weight 1); ``effort_weight`` and ``margin_weight``: extra weights of the
     effort and margin terms (dimensionless, >= 0); ``duration``: a fixed duration (s), required
-    when the objective has no time term.
+    when the objective has no time term; ``smooth_ends``: zero platform twist rate at start and
+    goal, so the motor accelerations ramp from and to zero instead of stepping there (TOML key
+    ``smooth_ends``, a boolean).
     """
 
     knots: int = 30
@@ -294,6 +296,7 @@ class PlannerSettings:
     duration: float | None = None
     effort_weight: float = 0.0
     margin_weight: float = 0.0
+    smooth_ends: bool = False
 
     def weights(self) -> dict[str, float]:
         """The objective as the planner's weight mapping."""
@@ -636,6 +639,13 @@ def _task(t: TomlTable, entry: RobotEntry, robot: RobotSpec) -> Task:
     return Task(kind=kind, start=start, goal=goal, waypoints=waypoints)
 
 
+def _boolean(t: TomlTable, key: str, default: bool) -> bool:
+    value = t.raw(key, default)
+    if not isinstance(value, bool):
+        raise t.error(key, f"expected true or false, got {value!r}")
+    return value
+
+
 def _planner(t: TomlTable | None) -> PlannerSettings:
     if t is None:
         return PlannerSettings()
@@ -648,6 +658,7 @@ def _planner(t: TomlTable | None) -> PlannerSettings:
         ),
         effort_weight=t.number("effort_weight", d.effort_weight, low=0.0),
         margin_weight=t.number("margin_weight", d.margin_weight, low=0.0),
+        smooth_ends=_boolean(t, "smooth_ends", d.smooth_ends),
     )
     if s.objective != "time" and s.duration is None:
         raise t.error("duration_s", f"objective {s.objective!r} needs a fixed duration in s")
