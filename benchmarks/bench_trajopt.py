@@ -9,6 +9,10 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
   300 ms target, and warm replanning to a goal moved by 5 mm against the 50 ms target;
 * the duration ratio to `time_optimal_along_path` on the straight path between the same poses;
 * solve time against knots (25, 50, 100, 200), with the NLP construction time per grid;
+* replanning from motion at 50 knots (`planner.replan`): from the plan to the benchmark's goal,
+  ``--replans`` (default 20) replans at random times in [10 %, 80 %] of its duration to goals
+  moved by N(0, 3 mm) per axis; median and max of the wall time of `replan`, of its IPOPT time
+  and its iterations, against the 10 ms target (on a quiet machine);
 * for rest-to-rest cases under |qdot| <= 0.5 m/s, |qddot| <= 2 m/s^2 (the issue's lift-and-tilt
   and cross-over, and this benchmark's own start and goal), the planned duration over the
   bang-bang bound max_j T_j, over TOPP on the straight pose path and over TOPP on the
@@ -32,6 +36,7 @@ from planner import (
     PlanOptions,
     SingularityMargin,
     plan_trajectory,
+    replan,
     time_optimal_along_path,
 )
 from planner.trajopt.problem import grid_structure, state_problem
@@ -103,12 +108,35 @@ def optimum_table(options: PlanOptions, knots: int = 50) -> None:
         )
 
 
+def replan_table(options: PlanOptions, n: int, knots: int = 50) -> None:
+    base = plan_trajectory(MODEL, START, GOAL, LIMITS, MARGIN, knots=knots, options=options)
+    rng = np.random.default_rng(12)
+    walls, solves, iters, broken = [], [], [], 0
+    replan(base, 0.5 * base.duration, GOAL, options=options)  # the replan solver's first build
+    for _ in range(n):
+        t = rng.uniform(0.1, 0.8) * base.duration
+        goal = Pose(GOAL.position + rng.normal(0.0, 0.003, 3), GOAL.rotation)
+        t0 = time.perf_counter()
+        new = replan(base, t, goal, options=options)
+        walls.append(time.perf_counter() - t0)
+        solves.append(new.stats.solve_time)
+        iters.append(new.stats.iterations)
+        broken += not new.stats.check.ok
+    print()
+    print(f"replanning from motion at {knots} knots, {n} replans (random t, goal moved ~3 mm):")
+    print(f"{'':>10} {'wall ms':>8} {'ipopt ms':>9} {'iters':>6}")
+    for name, f in (("median", np.median), ("max", np.max)):
+        print(f"{name:>10} {1e3 * f(walls):>8.1f} {1e3 * f(solves):>9.1f} {f(iters):>6.0f}")
+    print(f"  dense check broken in {broken} of {n}; target: wall <= 10 ms on a quiet machine")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hessian", default="exact", choices=["limited-memory", "exact"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--knots", type=int, nargs="*", default=[25, 50, 100, 200])
     ap.add_argument("--interpreted", action="store_true", help="do not compile to C")
+    ap.add_argument("--replans", type=int, default=20, help="replans from motion (0: skip)")
     args = ap.parse_args()
     options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
@@ -153,6 +181,8 @@ def main() -> None:
     if 50 in results:
         print()
         print("targets at 50 knots: cold solve <= 300 ms, warm replanning <= 50 ms (see table)")
+    if args.replans > 0:
+        replan_table(options, args.replans)
     optimum_table(options)
 
 

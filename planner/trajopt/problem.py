@@ -186,6 +186,22 @@ class TrajectoryProblem:
         rate = self.start_twist_rate
         return bool(np.any(self.start_twist != 0) or (rate is not None and np.any(rate != 0)))
 
+    @cached_property
+    def start_sample(self) -> TrajectorySample:
+        """The start state as a one-sample :class:`~planner.trajectory.result.TrajectorySample`
+        (motor coordinates, velocities ``M xi_0`` and accelerations, margins; the twist rate
+        zero where it is free), computed once per problem."""
+        model, pose = self.model, self.poses[0]
+        xi = self.start_twist
+        rate = self.fixed_start_rate
+        a0 = np.zeros(6) if rate is None else rate
+        batch = Pose(pose.position[None], pose.rotation[None])
+        q = np.asarray(model.inverse_kinematics(batch), dtype=float).reshape(1, -1)
+        qdot, qddot = motor_rates(model, batch, xi[None], a0[None])
+        inv = np.asarray(model.inverse_margins(batch), dtype=float).reshape(1, -1)
+        fwd = np.asarray(model.forward_margin(batch), dtype=float).reshape(1)
+        return TrajectorySample(np.zeros(1), batch, q, qdot, qddot, xi[None], inv, fwd, a0[None])
+
     @property
     def fixed_start_rate(self) -> np.ndarray | None:
         """The twist rate the first knot is fixed to, or ``None`` when it is free."""
@@ -411,16 +427,7 @@ def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> No
                 "start_twist_rate",
                 f"leaves the motion manifold at the start (|cddot| = {np.linalg.norm(cdd):.3g})",
             )
-    batch = Pose(pose.position[None], pose.rotation[None])
-    q = np.asarray(model.inverse_kinematics(batch), dtype=float).reshape(1, -1)
-    qdot, qddot = motor_rates(
-        model, batch, xi[None], np.zeros((1, 6)) if rate is None else rate[None]
-    )
-    inv = np.asarray(model.inverse_margins(batch), dtype=float).reshape(1, -1)
-    fwd = np.asarray(model.forward_margin(batch), dtype=float).reshape(1)
-    sample = TrajectorySample(
-        np.zeros(1), batch, q, qdot, qddot, xi[None], inv, fwd, None if rate is None else rate[None]
-    )
+    sample = problem.start_sample
     bad: dict[int, list[str]] = {1: [], 2: []}
     for item in problem.limit_set.items:
         order = item.rate_order

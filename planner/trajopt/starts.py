@@ -32,7 +32,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 from ..errors import PlannerError
 from ..topp import time_optimal_along_path
 from ..trajectory.path import stack_poses
-from ..trajectory.result import Trajectory, motor_rates
+from ..trajectory.result import Trajectory
 from .model_rows import ManifoldConstraint, Reach
 from .problem import TrajectoryProblem
 from .transcription import Transcription
@@ -84,14 +84,13 @@ def bang_bang_bound(problem: TrajectoryProblem) -> float | None:
     if problem.n_phases != 1:
         return None
     model, lim = problem.model, problem.limits
-    start = problem.poses[0]
-    q0 = np.asarray(model.inverse_kinematics(start), dtype=float).reshape(-1)
     q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
     v, a = np.asarray(lim.velocity, dtype=float), np.asarray(lim.acceleration, dtype=float)
     if problem.moving_start:
-        batch = Pose(start.position[None], start.rotation[None])
-        qd0, _ = motor_rates(model, batch, problem.start_twist[None], np.zeros((1, 6)))
-        return float(double_integrator_time(q1 - q0, qd0.reshape(-1), v, a).max())
+        start = problem.start_sample
+        d = q1 - start.q[0]
+        return float(double_integrator_time(d, start.qdot[0], v, a).max())
+    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
     d = np.abs(q1 - q0)
     T = np.where(d <= v**2 / a, 2.0 * np.sqrt(d / a), d / v + v / a)
     return float(T.max())
