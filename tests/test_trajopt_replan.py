@@ -188,6 +188,7 @@ def test_jerk_held_on_dense_check():
     limits = MotorLimits(velocity=0.5, acceleration=5.0, jerk=jerk)
     traj = plan_trajectory(MODEL, HOME, GOAL, limits, MARGIN, knots=KNOTS, smooth_ends=True)
     assert fresh_check(traj, limits).ok
+    assert any("jerk" in note for note in traj.stats.notes)
     q, dt = fd_motors(traj, 2e-3)
     third = (q[4:] - 2 * q[3:-1] + 2 * q[1:-3] - q[:-4]) / (2 * dt**3)
     assert np.abs(third).max() <= jerk * (1 + TOL)

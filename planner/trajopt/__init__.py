@@ -1,14 +1,5 @@
 """Free-path trajectory optimisation: problem statement, transcription, refinement."""
 
 from .plan import PlannedTrajectory, PlanOptions, PlanStats, TrajectoryProblem, plan_trajectory
-from .replan import replan, splice
 
-__all__ = [
-    "PlanOptions",
-    "PlanStats",
-    "PlannedTrajectory",
-    "TrajectoryProblem",
-    "plan_trajectory",
-    "replan",
-    "splice",
-]
+__all__ = ["PlanOptions", "PlanStats", "PlannedTrajectory", "TrajectoryProblem", "plan_trajectory"]

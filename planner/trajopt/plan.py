@@ -233,6 +233,8 @@ def solve_problem(
     if options.line_starts and not warm and rest_to_rest(problem):
         if problem.moving_start:
             notes.append("line starts skipped: the start is moving (TOPP's lines start at rest)")
+        elif problem.limits.jerk is not None:
+            notes.append("line starts skipped: TOPP cannot hold the jerk limit (second order)")
         else:
             lines = straight_lines(problem, options.check_tolerance)
     best_line = min((line.duration for line in lines), default=np.inf)

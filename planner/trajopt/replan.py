@@ -197,24 +197,31 @@ def shifted_guess(
         return straight_guess(tr, problem, fractions), None
     tau = np.concatenate([[0.0], np.cumsum(fractions)])
     tau[-1] = 1.0
-    times = t + left * tau
-    poses = old.pose_at(times)
-    states = np.zeros((st.n_knots, NLP_STATE_SIZE))
-    states[:, 0:3] = poses.position
-    states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
-    states[:, 6:12] = old.twist_at(times)
-    states[:, 12:18] = old.twist_rate_at(times)
     old_goal = old.problem.poses[-1]
     goal = problem.poses[-1]
     # A goal the platform must brake and turn back for needs more time than is left: the
     # remainder is slowed to the motors' double-integrator bound from the moving start
-    # (planner.trajopt.starts.bang_bang_bound) when that is longer, the first knot kept at
-    # the start's state.
+    # (planner.trajopt.starts.bang_bang_bound) when that is longer, by the time warp
+    # sigma(s) = left * u(s / T_new), u = tau + (k - 1) H_1(tau) (k = T_new / left, H_1 the
+    # Hermite basis of planner.trajopt.guess._start_blend: u' = k, u'' = 0 at the start, so
+    # the start's twist and twist rate are kept; monotone for k <= 3).
     bound = bang_bang_bound(problem)
-    k = 1.0 if bound is None else max(1.0, 1.05 * bound / left)
-    states[1:, 6:12] /= k
-    states[1:, 12:18] /= k**2
+    k = 1.0 if bound is None else min(max(1.0, 1.05 * bound / left), 3.0)
     T_new = k * left
+    om = 1.0 - tau
+    u = tau + (k - 1) * tau * om**3 * (1 + 3 * tau)
+    du = 1 + (k - 1) * (1 - 18 * tau**2 + 32 * tau**3 - 15 * tau**4)
+    ddu = (k - 1) * (-36 * tau + 96 * tau**2 - 60 * tau**3)
+    times = t + left * np.clip(u, 0.0, 1.0)
+    rate_1 = du / k  # d sigma / ds
+    rate_2 = ddu / (k * T_new)  # d^2 sigma / ds^2
+    poses = old.pose_at(times)
+    twists = old.twist_at(times)
+    states = np.zeros((st.n_knots, NLP_STATE_SIZE))
+    states[:, 0:3] = poses.position
+    states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
+    states[:, 6:12] = twists * rate_1[:, None]
+    states[:, 12:18] = old.twist_rate_at(times) * rate_1[:, None] ** 2 + twists * rate_2[:, None]
     # The goal's displacement, blended in by the min-jerk law s(tau) (zero rate and
     # curvature at both ends, so the start's state and the rest at the goal are kept).
     s, ds, dds = _min_jerk(tau)
@@ -242,7 +249,7 @@ def shifted_guess(
     old_tau /= old_tau[-1]
     near = np.clip(np.rint(np.interp(times / T, old_tau, np.arange(len(old_tau)))), 0, None)
     near = near.astype(int)
-    h_ratio = left / (old_durations.sum() * scale)
+    h_ratio = T_new / (old_durations.sum() * scale)
     lam_g = np.zeros(tr.n_g)
     for new_b, old_b in zip(tr.rows.blocks, old_tr.rows.blocks, strict=True):
         lut = {int(k): i for i, k in enumerate(old_b.knots)}
