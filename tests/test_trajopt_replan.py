@@ -265,3 +265,29 @@ smooth_ends = VALUE
     path.write_text(text.replace("VALUE", "1"))
     with pytest.raises(ScenarioError, match="smooth_ends"):
         load_scenario(path)
+
+
+def test_replan_on_a_lower_mobility_robot():
+    """ThreeRPS: the replan stays on the motion manifold (revolute constraints to 1e-9 m) and
+    is continuous at the switch to the manifold projection of the first knot (the old plan's
+    state between knots leaves the manifold by its interpolation error only)."""
+    from planner import PlatformBounds
+    from screwkin.manipulators.three_rps.model import ThreeRPS
+
+    rps = ThreeRPS.symmetric()
+    limits = MotorLimits(velocity=0.2, acceleration=2.0)
+    margin = SingularityMargin(inverse=0.0, forward=0.05)
+    bounds = PlatformBounds(speed_max=0.12)
+    start, goal = rps.complete_pose(0.25, 0.0, 0.0), rps.complete_pose(0.28, 0.15, -0.1)
+    old = plan_trajectory(rps, start, goal, limits, margin, knots=30, bounds=bounds)
+    t = 0.4 * old.duration
+    new = replan(old, t, rps.complete_pose(0.275, 0.13, -0.08))
+    assert new.pose_at(0.0).position == pytest.approx(old.pose_at(t).position, abs=1e-12)
+    assert new.twist_at(0.0) == pytest.approx(old.twist_at(t), abs=1e-8)
+    assert new.twist_rate_at(0.0) == pytest.approx(old.twist_rate_at(t), abs=1e-6)
+    plain = KnotTrajectory(
+        rps, new.knot_times, new.knot_poses, new.knot_twists, new.knot_twist_rates
+    )
+    assert check_trajectory(plain, limits, margin, bounds, tolerance=TOL).ok
+    c = np.asarray(rps.constraint_residuals(new.pose_at(np.linspace(0, new.duration, 2000))))
+    assert np.abs(c).max() <= 1e-9

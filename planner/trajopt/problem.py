@@ -392,6 +392,13 @@ def check_fixed_poses(problem: TrajectoryProblem) -> None:
             raise LimitViolationError(what, bad)
 
 
+#: Relative tolerance of a moving start's tangency to a lower-mobility robot's motion manifold
+#: (``|J_c xi| / (1 + |xi|)``, ``|cddot| / (1 + |xi_dot| + |xi|^2)``): the state of a planned
+#: trajectory between its knots leaves the manifold by the Hermite interpolation error
+#: (measured about 1e-7 for the twist rate of ThreeRPS at 30 knots).
+MANIFOLD_TOLERANCE = 1e-5
+
+
 def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> None:
     """Raise :class:`~planner.errors.InvalidArgumentError` when a moving start already breaks
     a rate limit or leaves the robot's motion.
@@ -402,7 +409,7 @@ def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> No
     acceleration and foot acceleration), to ``tolerance`` relative (the between-knot check's,
     ``PlanOptions.check_tolerance``, so the state of a returned plan is always accepted). For a
     lower-mobility robot the twist must be tangent to its motion manifold (``J_c xi = 0``, and
-    ``cddot = 0`` for a fixed twist rate).
+    ``cddot = 0`` for a fixed twist rate, to :data:`MANIFOLD_TOLERANCE`).
     """
     if not problem.moving_start and problem.fixed_start_rate is None:
         return
@@ -416,13 +423,14 @@ def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> No
             for v in fn(pose.position, pose.rotation, xi, np.zeros(6) if rate is None else rate)
         )
         scale = 1.0 + np.linalg.norm(xi)
-        if np.linalg.norm(J @ xi) > 1e-8 * scale:
+        if np.linalg.norm(J @ xi) > MANIFOLD_TOLERANCE * scale:
             raise InvalidArgumentError(
                 "start_twist",
                 f"is not a motion of the robot at the start (constraint rate |J_c xi| = "
                 f"{np.linalg.norm(J @ xi):.3g}); project it onto the motion manifold",
             )
-        if rate is not None and np.linalg.norm(cdd) > 1e-8 * (1.0 + np.linalg.norm(rate)):
+        scale = 1.0 + np.linalg.norm(rate) + np.linalg.norm(xi) ** 2 if rate is not None else 1.0
+        if rate is not None and np.linalg.norm(cdd) > MANIFOLD_TOLERANCE * scale:
             raise InvalidArgumentError(
                 "start_twist_rate",
                 f"leaves the motion manifold at the start (|cddot| = {np.linalg.norm(cdd):.3g})",
