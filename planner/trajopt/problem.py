@@ -202,6 +202,17 @@ class TrajectoryProblem:
         fwd = np.asarray(model.forward_margin(batch), dtype=float).reshape(1)
         return TrajectorySample(np.zeros(1), batch, q, qdot, qddot, xi[None], inv, fwd, a0[None])
 
+    @cached_property
+    def start_motors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Motor coordinates and velocities ``qdot_0 = J_q^-1 J_x xi_0`` at the start, m and
+        m/s (one Jacobian evaluation; computed once per problem)."""
+        pose = self.poses[0]
+        q = np.asarray(self.model.inverse_kinematics(pose), dtype=float).reshape(-1)
+        if not self.moving_start:
+            return q, np.zeros_like(q)
+        Jx, Jq = (np.asarray(J, dtype=float) for J in self.model.jacobians(pose))
+        return q, np.linalg.solve(Jq, Jx @ self.start_twist)
+
     @property
     def fixed_start_rate(self) -> np.ndarray | None:
         """The twist rate the first knot is fixed to, or ``None`` when it is free."""

@@ -25,9 +25,10 @@ running plan.
 Cost
 ----
 A replan skips the line starts (a moving start), the final uniform stretch (it would change the
-start's twist) and the start's own pose check (it lies on the running plan, which holds every
-limit by its own dense check); it keeps the goal check, the start state's rate check and the
-final dense check of the new plan at ``options.check_rate``.
+start's twist) and the start's own pose and rate checks (its state is the running plan's, which
+holds every limit to ``options.check_tolerance`` by its own dense check; the first knot's
+constant rows are left out of the NLP, see :func:`planner.trajopt.refine.bounds`); it keeps
+the goal check and the final dense check of the new plan at ``options.check_rate``.
 """
 
 from __future__ import annotations
@@ -47,7 +48,6 @@ from .plan import solve_problem
 from .problem import (
     PlanOptions,
     TrajectoryProblem,
-    check_start_state,
     describe,
     rotvec,
     state_problem,
@@ -62,11 +62,16 @@ __all__ = ["REPLAN_IPOPT", "replan", "splice"]
 #: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
 #: of a plan) while keeping primal feasibility at ``1e-8``. From the running plan's primal and
 #: dual this saves the last three to five iterations, which only polish the optimality
-#: conditions (measured: the duration changes by less than ``1e-5`` relative).
+#: conditions (measured: the duration changes by less than ``1e-5`` relative). The warm start's
+#: bound pushes are ``1e-4`` instead of the plan's ``1e-6`` (the shifted remainder is near,
+#: not at, the new optimum; measured on 8 replans: 62 iterations against 71).
 REPLAN_IPOPT: dict[str, float | int] = {
     "acceptable_tol": 1e-4,
     "acceptable_iter": 1,
     "acceptable_constr_viol_tol": 1e-8,
+    "warm_start_bound_push": 1e-4,
+    "warm_start_slack_bound_push": 1e-4,
+    "warm_start_mult_bound_push": 1e-4,
 }
 
 
@@ -153,7 +158,6 @@ def replan(
         smooth_ends=old.smooth_ends if smooth_ends is None else smooth_ends,
     )
     _check_targets(problem)
-    check_start_state(problem, options.check_tolerance)
     n = trajectory.stats.n_knots if knots is None else knots
     if not isinstance(n, (int, np.integer)) or n < 3 * problem.n_phases + 1:
         raise InvalidArgumentError(

@@ -86,11 +86,9 @@ def bang_bang_bound(problem: TrajectoryProblem) -> float | None:
     model, lim = problem.model, problem.limits
     q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
     v, a = np.asarray(lim.velocity, dtype=float), np.asarray(lim.acceleration, dtype=float)
+    q0, qd0 = problem.start_motors
     if problem.moving_start:
-        start = problem.start_sample
-        d = q1 - start.q[0]
-        return float(double_integrator_time(d, start.qdot[0], v, a).max())
-    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
+        return float(double_integrator_time(q1 - q0, qd0, v, a).max())
     d = np.abs(q1 - q0)
     T = np.where(d <= v**2 / a, 2.0 * np.sqrt(d / a), d / v + v / a)
     return float(T.max())
