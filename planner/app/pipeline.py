@@ -168,6 +168,7 @@ def plan_scenario(scenario: Scenario, model: Any = None) -> PlanOutcome:
             duration=p.duration,
             bounds=scenario.bounds,
             **({} if payload is None else _dynamics_keywords(payload)),
+            smooth_ends=p.smooth_ends,
         )
         active = tuple(getattr(getattr(traj, "stats", None), "active_constraints", ()))
     solve_time = time.perf_counter() - t0
