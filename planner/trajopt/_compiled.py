@@ -8,11 +8,18 @@ in parallel into a cache directory (``$SCREWPLAN_CACHE``, else ``$XDG_CACHE_HOME
 version, so a library is built once per machine) and loads them with ``casadi.external``.
 Without a compiler, or when anything fails, it returns ``None`` and the caller keeps the
 interpreted Functions: the results agree to rounding either way.
+
+The planner's knot Functions take the design's geometry as an input
+(:mod:`planner.trajopt.knot_kinematics`), so their C source, hence the cached library, is the
+same for every design of a model class: a compilation runs once per model class and machine (and
+CasADi version). When one does run, a one-time notice goes to the ``"screwplan"`` logger at
+WARNING level (so it reaches stderr without any logging set up), with the expected duration.
 """
 
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -33,6 +40,11 @@ FLAGS = ("-shared", "-fPIC")
 OPTIMISE_UP_TO = 60_000
 #: Seconds allowed for compiling one batch of Functions.
 TIMEOUT = 300.0
+#: Rough compile time per SX instruction at ``-O1`` and ``-O0`` (s; measured on the 2-core
+#: development machine, for the notice only).
+SECONDS_PER_INSTRUCTION = {"-O1": 1.7e-4, "-O0": 3.0e-5}
+
+_LOG = logging.getLogger("screwplan")
 
 
 def compiler() -> str | None:
@@ -67,13 +79,31 @@ def _source(fn: ca.Function) -> str:
     return cg.dump()
 
 
-def compiled(functions: Sequence[ca.Function]) -> list[ca.Function] | None:
-    """``functions`` compiled to C and loaded (same signatures), or ``None`` if not possible."""
+def _notice(label: str, sizes: list[tuple[str, int]]) -> None:
+    """Log that a compilation starts, with its expected duration (the jobs run in parallel)."""
+    seconds = [SECONDS_PER_INSTRUCTION[flag] * n for flag, n in sizes]
+    cores = max(os.cpu_count() or 1, 1)
+    estimate = max(max(seconds), sum(seconds) / cores)
+    what = f" for {label}" if label else ""
+    _LOG.warning(
+        "compiling the planner's derivatives%s (one time, ~%.0f s; cached for every later "
+        "design of this model)",
+        what,
+        max(estimate, 1.0),
+    )
+
+
+def compiled(functions: Sequence[ca.Function], label: str = "") -> list[ca.Function] | None:
+    """``functions`` compiled to C and loaded (same signatures), or ``None`` if not possible.
+
+    ``label`` (e.g. the model class) names what is compiled in the one-time notice.
+    """
     cc = compiler()
     where = _cache_dir()
     if cc is None or where is None:
         return None
     targets, jobs = [], []
+    sizes: list[tuple[str, int]] = []
     try:
         for fn in functions:
             src = _source(fn)
@@ -85,13 +115,19 @@ def compiled(functions: Sequence[ca.Function]) -> list[ca.Function] | None:
             targets.append((fn.name(), lib))
             if lib.exists():
                 continue
-            tmp = where / f"{fn.name()}_{key}.{os.getpid()}"
+            sizes.append((flags[0], int(fn.n_instructions())))
+            jobs.append((flags, lib, src))
+        if jobs:
+            _notice(label, sizes)
+        running = []
+        for flags, lib, src in jobs:
+            tmp = where / f"{lib.stem}.{os.getpid()}"
             Path(f"{tmp}.c").write_text(src)
             cmd = [cc, *flags, "-o", f"{tmp}.so", f"{tmp}.c"]
             proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            jobs.append((proc, tmp, lib))
+            running.append((proc, tmp, lib))
         ok = True
-        for proc, tmp, lib in jobs:
+        for proc, tmp, lib in running:
             try:
                 ok = proc.wait(timeout=TIMEOUT) == 0 and ok
             except subprocess.TimeoutExpired:

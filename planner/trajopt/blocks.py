@@ -1,8 +1,9 @@
 """The per-knot and per-interval block Functions of the NLP and their assembly helpers.
 
-One knot's outputs (:mod:`planner.trajopt.knot_kinematics`) and one interval's dynamics
-residuals are SX Functions with their Jacobians and weighted Hessians, generated once (per
-model) and compiled to C when possible (:mod:`planner.trajopt._compiled`);
+One knot's outputs (:mod:`planner.trajopt.knot_kinematics`, with the model's geometry vector
+as an input) and one interval's dynamics residuals are SX Functions with their Jacobians and
+weighted Hessians, generated once (per model class) and compiled to C when possible
+(:mod:`planner.trajopt._compiled`);
 :class:`~planner.trajopt.transcription.Transcription` maps them over a grid and assembles the
 NLP's derivatives from them by the chain rule.
 """
@@ -18,6 +19,7 @@ import numpy as np
 from screwkin.pose import exp_so3
 
 from ._compiled import compiled
+from .knot_kinematics import KnotFunction
 from .layout import NLP_STATE_SIZE, STATE_PARTS
 
 __all__ = [
@@ -97,26 +99,29 @@ _INTERVAL: tuple[ca.Function, ...] = ()
 _BLOCKS: dict[tuple, tuple[Any, Blocks]] = {}
 
 
-def block_functions(kf: Any, f_rows: list[int], compile_: bool) -> Blocks:
+def block_functions(kf: KnotFunction, f_rows: list[int], compile_: bool, label: str = "") -> Blocks:
     """The block Functions of a model's :class:`~planner.trajopt.knot_kinematics.KnotFunction`.
 
-    With ``compile_`` they are compiled to C when possible (:mod:`planner.trajopt._compiled`); the
-    result is cached per knot function.
+    With ``compile_`` they are compiled to C when possible (:mod:`planner.trajopt._compiled`;
+    ``label`` names the model in the one-time notice of a compilation). The knot blocks take the
+    geometry vector as their last input, so the result is cached per shared knot Function: every
+    design of a model class with the
+    :class:`~screwkin.manipulators.base.GeometryParameters` capability uses the same blocks.
     """
     global _INTERVAL
-    key = (id(kf), tuple(f_rows), compile_)
+    key = (id(kf.stacked), tuple(f_rows), compile_)
     hit = _BLOCKS.get(key)
-    if hit is not None and hit[0] is kf:
+    if hit is not None and hit[0] is kf.stacked:
         return hit[1]
     if not _INTERVAL:
         _INTERVAL = _interval_functions()
     fns = [kf.stacked, kf.jacobian, _row_subset(kf.jacobian, f_rows), kf.hessian, *_INTERVAL]
-    done = compiled(fns) if compile_ else None
+    done = compiled(fns, label) if compile_ else None
     knot, jac, jac_f, hess, interval, interval_jac, interval_hess = done or fns
     blocks = Blocks(
         knot, jac, jac_f, hess, interval, interval_jac, interval_hess, compiled=done is not None
     )
-    _BLOCKS[key] = (kf, blocks)
+    _BLOCKS[key] = (kf.stacked, blocks)
     return blocks
 
 

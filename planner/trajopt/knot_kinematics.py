@@ -29,8 +29,15 @@ Which of them the NLP uses is the limits' choice (:meth:`planner.limits.Limit.kn
 
 The outputs' common subexpressions (the limb geometry, which every model method recomputes)
 are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
-outputs are generated once per model as SX Functions of one knot (see
-:mod:`planner.trajopt.transcription`, which maps them over the knots).
+outputs are generated as SX Functions of one knot (see :mod:`planner.trajopt.transcription`,
+which maps them over the knots).
+
+The geometry is an input of those Functions, not a constant in them: a model with the
+:class:`~screwkin.manipulators.base.GeometryParameters` capability gives its design as a flat
+vector ``g`` and a twin of itself built on a symbolic ``g``, so the Functions (and the C code
+compiled from them, :mod:`planner.trajopt._compiled`) are generated once per model class and
+serve every design of it; each design only feeds its numeric ``g``. Any other model bakes its
+geometry in (an empty ``g``) and gets its own Functions.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ import casadi as ca
 import numpy as np
 
 from screwkin.manipulators.base import (
+    GeometryParameters,
     LimbReach,
     LowerMobility,
     ParallelManipulator,
@@ -69,19 +77,21 @@ OUTPUTS = (
 
 @dataclass(frozen=True)
 class KnotFunction:
-    """A CasADi Function of the knot quantities and the sizes of its outputs.
+    """The knot Functions of one model and the sizes of their outputs.
 
     ``function(x 18x1, R_ref 3x3) -> (q, qdot, qddot, inverse_margins, forward_margin, reach,
     limb_cos, constraint, R_zz)`` (:data:`OUTPUTS`) with the knot state ``x = [p; r; xi; xi_dot]``
-    and the pose ``(p, exp([r]x) R_ref)``; ``reach``, ``limb_cos`` and ``constraint`` are empty
-    (0x1) for models without the capability (:class:`~screwkin.manipulators.base.LimbReach`,
+    and the pose ``(p, exp([r]x) R_ref)``, for this model's geometry; ``reach``, ``limb_cos`` and
+    ``constraint`` are empty (0x1) for models without the capability
+    (:class:`~screwkin.manipulators.base.LimbReach`,
     :class:`~screwkin.manipulators.base.SphericalJointCones`,
     :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt.
 
-    ``stacked(x, R_ref) -> o`` returns the same outputs stacked into one column ``o``
-    (``n_out`` rows, in the order above), ``jacobian(x, R_ref) -> do/dx`` (``n_out x 18``,
-    sparse) and ``hessian(x, R_ref, w) -> triu(d^2 (w . o) / dx^2)`` (``18 x 18``, upper
-    triangle) its derivatives.
+    ``stacked(x, R_ref, g) -> o`` returns the same outputs stacked into one column ``o``
+    (``n_out`` rows, in the order above), ``jacobian(x, R_ref, g) -> do/dx`` (``n_out x 18``,
+    sparse) and ``hessian(x, R_ref, w, g) -> triu(d^2 (w . o) / dx^2)`` (``18 x 18``, upper
+    triangle) its derivatives, for the geometry vector ``g`` (give :attr:`geometry`). These three
+    are shared by every design of the model class.
     """
 
     function: ca.Function
@@ -92,14 +102,41 @@ class KnotFunction:
     stacked: ca.Function
     jacobian: ca.Function
     hessian: ca.Function
+    geometry: np.ndarray
 
     @property
     def n_out(self) -> int:
         """Rows of the stacked output ``o``."""
         return int(self.stacked.size1_out(0))
 
+    @property
+    def geometry_dm(self) -> ca.DM:
+        """:attr:`geometry` as a CasADi column (``0 x 1`` when the geometry is baked in)."""
+        return _column(self.geometry)
+
+
+def _column(v: np.ndarray) -> ca.DM:
+    """``v`` as a CasADi column, ``0 x 1`` when empty."""
+    return ca.DM(v.reshape(-1, 1)) if v.size else ca.DM(0, 1)
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """The geometry-parameterised part of :class:`KnotFunction`."""
+
+    n_motors: int
+    n_limbs: int
+    n_reach: int
+    sizes: tuple[int, ...]
+    function: ca.Function
+    stacked: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+
 
 _CACHE: weakref.WeakKeyDictionary[ParallelManipulator, KnotFunction] = weakref.WeakKeyDictionary()
+#: Shared Functions per ``(model class, geometry size)``.
+_SHARED: dict[tuple[type, int], _Shared] = {}
 
 
 def _reach_and_cone(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any]:
@@ -118,12 +155,12 @@ def _constraint(model: ParallelManipulator, pose: Pose) -> Any:
     return ca.SX(0, 1)
 
 
-def knot_function(model: ParallelManipulator) -> KnotFunction:
-    """The (cached, per model) :class:`KnotFunction` of ``model``."""
-    try:
-        return _CACHE[model]
-    except (KeyError, TypeError):
-        pass
+def knot_outputs(model: ParallelManipulator, g: ca.SX) -> tuple[ca.SX, ca.SX, list[Any]]:
+    """``(x, R_ref, outputs)``: the knot state and reference symbols and the :data:`OUTPUTS`.
+
+    ``model`` is a numeric model (its geometry baked in, ``g`` empty) or a symbolic twin
+    built on ``g`` (:meth:`~screwkin.manipulators.base.GeometryParameters.symbolic_twin`).
+    """
     p = ca.SX.sym("p", 3)
     R = ca.SX.sym("R", 3, 3)
     xi = ca.SX.sym("xi", 6)
@@ -144,38 +181,78 @@ def knot_function(model: ParallelManipulator) -> KnotFunction:
     constraint = _constraint(model, pose)
     inner = ca.Function(
         "knot_inner",
-        [p, R, xi, xi_dot],
+        [p, R, xi, xi_dot, g],
         [q, qdot, qddot, inverse, forward, reach, cone, constraint],
     )
     x = ca.SX.sym("x", 18)
     R_ref = ca.SX.sym("R_ref", 3, 3)
     R_x = ca.mtimes(exp_so3(x[3:6]), R_ref)
-    outs = [*inner(x[0:3], R_x, x[6:12], x[12:18]), R_x[2, 2]]
+    return x, R_ref, [*inner(x[0:3], R_x, x[6:12], x[12:18], g), R_x[2, 2]]
+
+
+def _shared(model: ParallelManipulator, g: ca.SX) -> _Shared:
+    """The Functions of :class:`KnotFunction` with the geometry input ``g``."""
+    x, R_ref, outs = knot_outputs(model, g)
     sizes = [int(o.shape[0]) for o in outs]
     raw = ca.vertcat(*outs)
     # Derivatives of the expression before merging: CSE hides structural zeros from the AD.
     o = ca.cse(raw)
     parts = ca.vertsplit(o, [int(v) for v in np.cumsum([0, *sizes])])
-    fn = ca.Function(
-        "knot_kinematics",
-        [x, R_ref],
-        parts,
-        ["x", "R_ref"],
-        list(OUTPUTS),
-    )
+    ins, names = [x, R_ref, g], ["x", "R_ref", "g"]
     w = ca.SX.sym("w", o.shape[0])
     hess = ca.cse(ca.triu(ca.hessian(ca.dot(w, raw), x)[0]))
-    result = KnotFunction(
-        fn,
-        int(q.shape[0]),
-        int(inverse.shape[0]),
-        int(reach.shape[0]),
-        tuple(sizes),
-        ca.Function("knot_stacked", [x, R_ref], [o], ["x", "R_ref"], ["o"]),
-        ca.Function(
-            "knot_jacobian", [x, R_ref], [ca.cse(ca.jacobian(raw, x))], ["x", "R_ref"], ["J"]
+    return _Shared(
+        n_motors=sizes[0],
+        n_limbs=sizes[3],
+        n_reach=sizes[5],
+        sizes=tuple(sizes),
+        function=ca.Function("knot_kinematics", ins, parts, names, list(OUTPUTS)),
+        stacked=ca.Function("knot_stacked", ins, [o], names, ["o"]),
+        jacobian=ca.Function("knot_jacobian", ins, [ca.cse(ca.jacobian(raw, x))], names, ["J"]),
+        hessian=ca.Function(
+            "knot_hessian", [x, R_ref, w, g], [hess], ["x", "R_ref", "w", "g"], ["H"]
         ),
-        ca.Function("knot_hessian", [x, R_ref, w], [hess], ["x", "R_ref", "w"], ["H"]),
+    )
+
+
+def _bound(fn: ca.Function, geometry: ca.DM) -> ca.Function:
+    """``fn(x, R_ref, g)`` with ``g`` fixed: ``(x, R_ref) -> outputs``."""
+    x = ca.MX.sym("x", 18)
+    R_ref = ca.MX.sym("R_ref", 3, 3)
+    outs = fn(x, R_ref, geometry)
+    return ca.Function(fn.name(), [x, R_ref], outs, ["x", "R_ref"], fn.name_out())
+
+
+def knot_function(model: ParallelManipulator) -> KnotFunction:
+    """The (cached, per model) :class:`KnotFunction` of ``model``.
+
+    Its derivative Functions are shared by every model of the class when the model has the
+    :class:`~screwkin.manipulators.base.GeometryParameters` capability.
+    """
+    try:
+        return _CACHE[model]
+    except (KeyError, TypeError):
+        pass
+    if isinstance(model, GeometryParameters):
+        geometry = np.asarray(model.geometry_vector(), dtype=float).reshape(-1)
+        key = (type(model), int(geometry.size))
+        shared = _SHARED.get(key)
+        if shared is None:
+            g = ca.SX.sym("g", geometry.size)
+            shared = _SHARED[key] = _shared(model.symbolic_twin(g), g)
+    else:
+        geometry = np.zeros(0)
+        shared = _shared(model, ca.SX(0, 1))
+    result = KnotFunction(
+        function=_bound(shared.function, _column(geometry)),
+        n_motors=shared.n_motors,
+        n_limbs=shared.n_limbs,
+        n_reach=shared.n_reach,
+        sizes=shared.sizes,
+        stacked=shared.stacked,
+        jacobian=shared.jacobian,
+        hessian=shared.hessian,
+        geometry=geometry,
     )
     with contextlib.suppress(TypeError):
         _CACHE[model] = result

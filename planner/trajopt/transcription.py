@@ -56,10 +56,12 @@ Evaluation and cost
 The per-knot kinematics is one SX Function of one knot (:mod:`planner.trajopt.knot_kinematics`) and
 the
 dynamics one SX Function of one interval; both, with their Jacobians and the Hessians of their
-weighted outputs, are generated once (per model) and mapped over the grid, and IPOPT gets the
+weighted outputs, are generated once (per model class: the knot blocks take the design's
+geometry vector as an input, fed here as a constant) and mapped over the grid, and IPOPT gets the
 gradient, Jacobian and Hessian of the NLP by the chain rule through them (see
 :class:`Transcription`), so a grid of any size builds in a fraction of a second. When a C
-compiler is found they are compiled once per model and machine (:mod:`planner.trajopt._compiled`).
+compiler is found they are compiled once per model class and machine
+(:mod:`planner.trajopt._compiled`), not per design.
 Measured (Tsai-Tahmasebi, 50 knots, shared 2-core machine, ``benchmarks/bench_trajopt.py``):
 one knot's exact Hessian is 4.8e4 SX instructions (0.2 ms interpreted, 16 us compiled), an
 IPOPT iteration costs about 8 ms compiled (half of it IPOPT's own linear algebra) and 30 ms
@@ -290,7 +292,7 @@ class Transcription:
         # The objective depends on a few of the knot outputs (the motor accelerations): only
         # their rows of the knot Jacobian are evaluated for its gradient.
         f_rows = used_rows(assemble_jac.sparsity_out(1), m)
-        blocks = block_functions(kf, f_rows, structure.compiled)
+        blocks = block_functions(kf, f_rows, structure.compiled, type(model).__name__)
         self.compiled = blocks.compiled
         L_OO = ca.jacobian(omega, vO)
         assemble_hess = ca.Function(
@@ -315,9 +317,10 @@ class Transcription:
         X = ca.reshape(x_mx[: NLP_STATE_SIZE * N], NLP_STATE_SIZE, N)
         T_mx = x_mx[NLP_STATE_SIZE * N : NLP_STATE_SIZE * N + n_ph]
         R_ref = ca.reshape(p_mx[0:9], 3, 3)
+        geo = kf.geometry_dm
         frac_mx = p_mx[9 : 9 + N - 1].T
         Y = ca.vertcat(X[:, :-1], X[:, 1:], ca.mtimes(T_mx.T, ca.DM(onehot)))  # 37 x (N-1)
-        O_mx = blocks.knot.map(N)(X, R_ref)
+        O_mx = blocks.knot.map(N)(X, R_ref, geo)
         Q_mx = blocks.interval.map(N - 1)(Y, frac_mx)
         vO_mx, vQ_mx = ca.vec(O_mx), ca.vec(Q_mx)
         f_mx, g_mx = assemble(x_mx, vO_mx, vQ_mx, p_mx)
@@ -328,22 +331,22 @@ class Transcription:
             plain = block_functions(kf, f_rows, False)
             f_nlp, g_nlp = assemble(
                 x_mx,
-                ca.vec(plain.knot.map(N)(X, R_ref)),
+                ca.vec(plain.knot.map(N)(X, R_ref, geo)),
                 ca.vec(plain.interval.map(N - 1)(Y, frac_mx)),
                 p_mx,
             )
         else:
             f_nlp, g_nlp = f_mx, g_mx
         select = interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
-        J_O = block_diagonal(blocks.knot_jac, [X, R_ref], N, n_z)
+        J_O = block_diagonal(blocks.knot_jac, [X, R_ref, geo], N, n_z)
         J_Q = ca.mtimes(block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
         f_z, f_O, f_Q, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
         jac_g = g_z + ca.mtimes(g_O, J_O) + ca.mtimes(g_Q, J_Q)
-        J_Of = block_diagonal(blocks.knot_jac_f, [X, R_ref], N, n_z)
+        J_Of = block_diagonal(blocks.knot_jac_f, [X, R_ref, geo], N, n_z)
         f_Of = ca.vec(ca.reshape(f_O, m, N)[f_rows, :])
         grad_f = f_z + ca.mtimes(J_Of.T, f_Of) + ca.mtimes(J_Q.T, f_Q)
         om, nu_mx, L_zz, L_zO, L_OO_mx = assemble_hess(x_mx, vO_mx, vQ_mx, p_mx, lf_mx, lg_mx)
-        H_knots = block_diagonal(blocks.knot_hess, [X, R_ref, om], N, n_z, square=True)
+        H_knots = block_diagonal(blocks.knot_hess, [X, R_ref, om, geo], N, n_z, square=True)
         H_int = block_diagonal(blocks.interval_hess, [Y, frac_mx, nu_mx], N - 1)
         S = ca.mtimes(L_zO, J_O)
         hess = L_zz + H_knots + ca.mtimes(select.T, ca.mtimes(H_int, select))

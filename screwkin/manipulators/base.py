@@ -21,6 +21,8 @@ capability                  what it adds
                             joint (the spherical-joint cone limit)
 :class:`LowerMobility`      fewer than six dof: constraint residuals ``c(pose) = 0`` and
                             constraint wrenches ``J_c xdot = 0`` (the motion manifold)
+:class:`GeometryParameters`  the design as one flat vector and a twin of the model whose
+                            geometry is symbolic (compiled planner blocks shared by every design)
 ==========================  ======================================================================
 
 A limit names the capabilities it needs (:attr:`planner.limits.Limit.requires`); a model without
@@ -40,6 +42,7 @@ from ..singularity import SingularityKind, SingularityReport
 __all__ = [
     "BatchEvaluation",
     "BatchKinematics",
+    "GeometryParameters",
     "KinematicState",
     "LimbReach",
     "LowerMobility",
@@ -222,4 +225,26 @@ class LowerMobility(Protocol):
 
     def constraint_wrenches(self, pose: Pose) -> Any:
         """Constraint wrenches ``(..., 6 - n_dof, 6)``, moments about P."""
+        ...
+
+
+@runtime_checkable
+class GeometryParameters(Protocol):
+    """The model's numeric geometry as one flat vector, and a twin built on a symbolic one.
+
+    Every CasADi expression of the model (inverse kinematics, Jacobians, margins, reach, cones,
+    constraints) reads its geometry only through the attributes the twin replaces, so the
+    expressions of ``symbolic_twin(g)`` at a pose are those of the model with ``g`` in place of
+    ``geometry_vector()``. The twin depends on ``self`` only through the vector's layout, which
+    is the same for every design of the class: planners build (and compile) their derivative
+    blocks once per class and feed each design's vector as a parameter.
+    """
+
+    def geometry_vector(self) -> np.ndarray:
+        """The geometry (lengths in metres, unit directions, signs), ``(n_geometry,)``."""
+        ...
+
+    def symbolic_twin(self, geometry: Any) -> Any:
+        """A model of the same class for symbolic poses only, with ``geometry`` (CasADi SX,
+        ``n_geometry x 1``) in place of the numeric geometry; no validation is done."""
         ...

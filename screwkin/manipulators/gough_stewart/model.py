@@ -184,6 +184,30 @@ class GoughStewart:
 
     # ------------------------------------------------------------------ geometry
 
+    def geometry_vector(self) -> np.ndarray:
+        """``[a_i (18, rows); b^P_i (18, rows); L]``, metres (37,).
+
+        See :class:`~screwkin.manipulators.base.GeometryParameters`.
+        """
+        return np.concatenate(
+            [
+                self.base_points.reshape(-1),
+                self.platform_points.reshape(-1),
+                [self.characteristic_length],
+            ]
+        )
+
+    def symbolic_twin(self, geometry: Any) -> GoughStewart:
+        """A twin for symbolic poses whose geometry is the 37-vector ``geometry`` (SX),
+        laid out as :meth:`geometry_vector`; its numeric paths are not available."""
+        g = geometry
+        twin = object.__new__(GoughStewart)
+        twin.base_points = [g[3 * i : 3 * i + 3] for i in range(6)]
+        twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(6)]
+        twin.characteristic_length = g[36]
+        twin.home = None
+        return twin
+
     def _legs(self, pose: Pose) -> tuple[Any, Any]:
         """``b_i = R b^P_i`` and ``d_i = p + b_i - a_i`` for the six legs.
 

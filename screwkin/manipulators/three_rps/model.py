@@ -141,6 +141,33 @@ class ThreeRPS:
 
     # ------------------------------------------------------------------ geometry
 
+    def geometry_vector(self) -> np.ndarray:
+        """``[a_i (9, rows); t_i (9, rows); b^P_i (9, rows); L]`` (28,), lengths in metres.
+
+        See :class:`~screwkin.manipulators.base.GeometryParameters`.
+        """
+        return np.concatenate(
+            [
+                self.base_points.reshape(-1),
+                self.base_axes.reshape(-1),
+                self.platform_points.reshape(-1),
+                [self.characteristic_length],
+            ]
+        )
+
+    def symbolic_twin(self, geometry: Any) -> ThreeRPS:
+        """A twin for symbolic poses whose geometry is the 28-vector ``geometry`` (SX),
+        laid out as :meth:`geometry_vector`; its numeric paths are not available."""
+        g = geometry
+        twin = object.__new__(ThreeRPS)
+        twin.base_points = [g[3 * i : 3 * i + 3] for i in range(3)]
+        twin.base_axes = [g[9 + 3 * i : 9 + 3 * i + 3] for i in range(3)]
+        twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(3)]
+        twin.characteristic_length = g[27]
+        twin.home = None
+        twin._gradient_function = None
+        return twin
+
     def _legs(self, pose: Pose) -> tuple[list[Any], list[Any]]:
         p, R = pose.position, pose.rotation
         bs, ds = [], []

@@ -356,6 +356,42 @@ class TsaiTahmasebi:
             self._explicit_lc,
         )
 
+    def geometry_vector(self) -> np.ndarray:
+        """``[b_ix, b_iy (6); e_ix, e_iy (6); L_i (3); sigma_i (3); kappa_i (3); Lc]`` (22,).
+
+        Lengths in metres; the third components of ``b_i`` and ``e_i`` are zero by construction
+        and not part of the vector (:class:`~screwkin.manipulators.base.GeometryParameters`).
+        """
+        return np.concatenate(
+            [
+                self.platform_points[:, :2].reshape(-1),
+                self.revolute_axes[:, :2].reshape(-1),
+                self.limb_lengths,
+                self.sigma,
+                self.kappa,
+                [self.characteristic_length],
+            ]
+        )
+
+    def symbolic_twin(self, geometry: Any) -> TsaiTahmasebi:
+        """A twin for symbolic poses whose geometry is the 22-vector ``geometry`` (SX).
+
+        The layout is that of :meth:`geometry_vector`; the twin's numeric paths (forward
+        kinematics, batch evaluation) are not available.
+        """
+        g = geometry
+        twin = object.__new__(TsaiTahmasebi)
+        twin.platform_points = [ca.vertcat(g[2 * i], g[2 * i + 1], 0) for i in range(3)]
+        twin.revolute_axes = [ca.vertcat(g[6 + 2 * i], g[7 + 2 * i], 0) for i in range(3)]
+        twin.limb_lengths = [g[12 + i] for i in range(3)]
+        twin.sigma = [g[15 + i] for i in range(3)]
+        twin.kappa = [g[18 + i] for i in range(3)]
+        twin.characteristic_length = g[21]
+        twin.branches = self.branches
+        twin._explicit_lc = None
+        twin._margin_functions = None
+        return twin
+
     def __repr__(self) -> str:
         return (
             f"TsaiTahmasebi(limb_lengths={self.limb_lengths.tolist()}, branches={self.branches}, "
@@ -466,7 +502,7 @@ class TsaiTahmasebi:
             Bz = bk.component(p + bk.matvec(R, self.platform_points[i]), 2)
             s6 = bk.matvec(R, self.revolute_axes[i])
             h2 = bk.component(s6, 0) ** 2 + bk.component(s6, 1) ** 2
-            L2 = float(self.limb_lengths[i]) ** 2
+            L2 = self.limb_lengths[i] ** 2
             if pose.is_symbolic:
                 out.append(1 - Bz**2 / (L2 * h2))
             else:
