@@ -12,17 +12,27 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
 * for rest-to-rest cases under |qdot| <= 0.5 m/s, |qddot| <= 2 m/s^2 (the issue's lift-and-tilt
   and cross-over, and this benchmark's own start and goal), the planned duration over the
   bang-bang bound max_j T_j, over TOPP on the straight pose path and over TOPP on the
-  motor-space line, the start that won, and cold and warm (goal moved by 5 mm) solve times.
+  motor-space line, the start that won, and cold and warm (goal moved by 5 mm) solve times;
+* new geometry: the wall time of the first plan on each of a few new designs (other platform
+  radius, limb length and axis angle) against a plan on the known design (the knot blocks take
+  the geometry as an input, so a new design compiles nothing: target at most 2x), with the
+  number of C compiler runs; with ``--cold-cache`` also the first plan in a fresh process with an
+  empty compile cache (the one-time compilation).
 
 Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]
-[--interpreted]`` (``--interpreted``: CasADi's virtual machine, as on a machine without a C
-compiler). Times are wall-clock medians; the machine is shared, so repeat runs vary.
+[--interpreted] [--cold-cache]`` (``--interpreted``: CasADi's virtual machine, as on a machine
+without a C compiler). Times are wall-clock medians; the machine is shared, so repeat runs vary.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -34,6 +44,7 @@ from planner import (
     plan_trajectory,
     time_optimal_along_path,
 )
+from planner.trajopt import _compiled
 from planner.trajopt.problem import grid_structure, state_problem
 from planner.trajopt.transcription import transcription
 from screwkin import Pose
@@ -103,12 +114,92 @@ def optimum_table(options: PlanOptions, knots: int = 50) -> None:
         )
 
 
+NEW_DESIGNS = ((0.105, 0.26, 0.0), (0.095, 0.24, 0.1), (0.11, 0.27, -0.15))
+
+_COLD = """
+import time, numpy as np
+t0 = time.perf_counter()
+from planner import MotorLimits, PlanOptions, SingularityMargin, plan_trajectory
+from screwkin import Pose
+from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
+a = Pose(np.array([0.0, 0.0, 0.18]), np.eye(3))
+b = Pose.from_rotvec(np.array([0.05, 0.03, 0.2]), np.array([0.1, 0.0, 0.2]))
+lim, mar = MotorLimits(velocity=0.5, acceleration=5.0), SingularityMargin(inverse=0.2, forward=0.05)
+t1 = time.perf_counter()
+for r in (0.1, 0.105):
+    plan_trajectory(TsaiTahmasebi.symmetric(r, 0.25), a, b, lim, mar, knots=50)
+    t2 = time.perf_counter()
+    print(f"{t2 - t1:.2f}")
+    t1 = t2
+"""
+
+
+class _CountingPopen:
+    """``subprocess.Popen`` counting the compiler runs of :mod:`planner.trajopt._compiled`."""
+
+    def __init__(self) -> None:
+        self.real, self.calls = subprocess.Popen, 0
+
+    def __call__(self, *args, **kwargs):
+        self.calls += 1
+        return self.real(*args, **kwargs)
+
+
+def new_geometry(options: PlanOptions, repeats: int, cold_cache: bool, knots: int = 50) -> None:
+    """First plans on new designs against plans on the known one (wall time, s)."""
+    known = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan_trajectory(MODEL, START, GOAL, LIMITS, MARGIN, knots=knots, options=options)
+        known.append(time.perf_counter() - t0)
+    counter = _CountingPopen()
+    _compiled.subprocess.Popen = counter
+    firsts = []
+    try:
+        for r, length, angle in NEW_DESIGNS:
+            model = TsaiTahmasebi.symmetric(r, length, axis_angle=angle)
+            t0 = time.perf_counter()
+            plan_trajectory(model, START, GOAL, LIMITS, MARGIN, knots=knots, options=options)
+            firsts.append(time.perf_counter() - t0)
+    finally:
+        _compiled.subprocess.Popen = counter.real
+    base = float(np.median(known))
+    print()
+    print(f"new geometry at {knots} knots (warm compile cache, {os.getloadavg()[0]:.2f} load):")
+    print(f"  plan on the known design: {base:.3f} s (median of {repeats})")
+    for (r, length, angle), t in zip(NEW_DESIGNS, firsts, strict=True):
+        print(
+            f"  first plan, r = {r} m, L = {length} m, axis angle {angle} rad: {t:.3f} s "
+            f"= {t / base:.2f}x the known design"
+        )
+    print(f"  C compiler runs for the new designs: {counter.calls} (target: 0; plan <= 2x)")
+    if cold_cache:
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "SCREWPLAN_CACHE": cache}
+            t0 = time.perf_counter()
+            out = subprocess.run(
+                [sys.executable, "-c", _COLD],
+                env=env,
+                cwd=Path(__file__).resolve().parent.parent,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            total = time.perf_counter() - t0
+        first, second = (float(v) for v in out.stdout.split())
+        print(
+            f"  fresh process, empty cache: first plan {first:.1f} s (SX generation and the "
+            f"one-time C compilation), then a new design {second:.2f} s; {total:.1f} s in all"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hessian", default="exact", choices=["limited-memory", "exact"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--knots", type=int, nargs="*", default=[25, 50, 100, 200])
     ap.add_argument("--interpreted", action="store_true", help="do not compile to C")
+    ap.add_argument("--cold-cache", action="store_true", help="also time an empty compile cache")
     args = ap.parse_args()
     options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
@@ -154,6 +245,7 @@ def main() -> None:
         print()
         print("targets at 50 knots: cold solve <= 300 ms, warm replanning <= 50 ms (see table)")
     optimum_table(options)
+    new_geometry(options, args.repeats, args.cold_cache)
 
 
 if __name__ == "__main__":

@@ -83,7 +83,13 @@ def _notice(label: str, sizes: list[tuple[str, int]]) -> None:
     """Log that a compilation starts, with its expected duration (the jobs run in parallel)."""
     seconds = [SECONDS_PER_INSTRUCTION[flag] * n for flag, n in sizes]
     cores = max(os.cpu_count() or 1, 1)
-    estimate = max(max(seconds), sum(seconds) / cores)
+    # Other work on the machine slows the compiler down in proportion.
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    busy = max(1.0, (load + len(sizes)) / cores)
+    estimate = max(max(seconds), sum(seconds) / cores) * busy
     what = f" for {label}" if label else ""
     _LOG.warning(
         "compiling the planner's derivatives%s (one time, ~%.0f s; cached for every later "
