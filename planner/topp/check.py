@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from screwkin.manipulators.base import LowerMobility
+from screwkin.manipulators.base import BatchEvaluation, LowerMobility
 
 from ..errors import LimitViolationError
 from ..limits import (
@@ -59,13 +59,31 @@ def path_sample(path: SplinePath, limits: LimitSet, s: np.ndarray) -> Trajectory
     """The path at ``s`` as a :class:`TrajectorySample` for the path limits' ``excess``.
 
     ``times`` holds ``s``; the rates are zero; margins are evaluated only when a margin limit
-    is set (otherwise NaN, which no other limit reads).
+    is set (otherwise NaN, which no other limit reads), in one batch call for a
+    :class:`~screwkin.manipulators.base.BatchEvaluation` model.
     """
     model = path.model
     poses = path.pose(s)
     q = path.q(s)
     n = len(s)
     zeros = np.zeros_like(q)
+    if isinstance(model, BatchEvaluation) and (
+        limits.get(InverseMargin) is not None or limits.get(ForwardMargin) is not None
+    ):
+        # One compiled call for both margins; an unreachable sample goes the reference way,
+        # which names the limb.
+        batch = model.evaluate_batch(poses.position, poses.rotation)
+        if np.all(batch.reachable):
+            return TrajectorySample(
+                s,
+                poses,
+                q,
+                zeros,
+                zeros,
+                np.zeros((n, 6)),
+                batch.inverse_margins,
+                batch.forward_margin,
+            )
     inv = (
         np.asarray(model.inverse_margins(poses), dtype=float).reshape(n, -1)
         if limits.get(InverseMargin) is not None

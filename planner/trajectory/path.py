@@ -25,6 +25,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from screwkin.errors import InvalidInputError, ScrewkinError
+from screwkin.manipulators.base import BatchEvaluation
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import LimitViolationError
@@ -48,15 +49,23 @@ def stack_poses(poses: Pose | Sequence[Pose], name: str = "poses") -> Pose:
 
 
 def _unwrap_rotvecs(w: np.ndarray) -> np.ndarray:
-    """Rotation vectors made continuous: ``w + 2 pi n w/|w|`` nearest the previous one."""
+    """Rotation vectors made continuous: ``w + 2 pi n w/|w|`` nearest the previous one.
+
+    With every ``|w_k| < pi / 2`` (the usual path) nothing moves: a candidate with ``n != 0``
+    is at least ``2 pi - |w_k| - |w_{k-1}| > pi`` from ``w_{k-1}``, ``w_k`` itself closer than
+    ``|w_k| + |w_{k-1}| < pi``; the copy is returned without the per-pose search.
+    """
     out = w.copy()
+    norms = np.linalg.norm(w, axis=-1)
+    if len(w) == 0 or norms.max() < np.pi / 2:
+        return out
+    steps = 2 * np.pi * np.arange(-2, 3)[:, None]
     for k in range(1, len(w)):
-        t = np.linalg.norm(w[k])
+        t = norms[k]
         if t < 1e-12:
             continue
-        axis = w[k] / t
-        cands = [w[k] + 2 * np.pi * n * axis for n in range(-2, 3)]
-        out[k] = min(cands, key=lambda c: float(np.linalg.norm(c - out[k - 1])))
+        cands = w[k] + steps * (w[k] / t)
+        out[k] = cands[int(np.argmin(np.linalg.norm(cands - out[k - 1], axis=-1)))]
     return out
 
 
@@ -141,6 +150,12 @@ class SplinePath:
 
 
 def _path_inverse_kinematics(model: Any, poses: Pose, s: np.ndarray) -> np.ndarray:
+    """IK of the path poses (one compiled batch call when the model has one and every pose is
+    reachable); an unreachable pose raises :class:`LimitViolationError` naming it."""
+    if isinstance(model, BatchEvaluation):
+        batch = model.evaluate_batch(poses.position, poses.rotation)
+        if np.all(batch.reachable):
+            return np.asarray(batch.q, dtype=float)
     try:
         return np.asarray(model.inverse_kinematics(poses), dtype=float)
     except ScrewkinError:
