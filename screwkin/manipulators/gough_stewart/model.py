@@ -201,7 +201,7 @@ class GoughStewart:
         """A twin for symbolic poses whose geometry is the 37-vector ``geometry`` (SX),
         laid out as :meth:`geometry_vector`; its numeric paths are not available."""
         g = geometry
-        twin = object.__new__(GoughStewart)
+        twin = object.__new__(type(self))
         twin.base_points = [g[3 * i : 3 * i + 3] for i in range(6)]
         twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(6)]
         twin.characteristic_length = g[36]

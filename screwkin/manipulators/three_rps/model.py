@@ -159,7 +159,7 @@ class ThreeRPS:
         """A twin for symbolic poses whose geometry is the 28-vector ``geometry`` (SX),
         laid out as :meth:`geometry_vector`; its numeric paths are not available."""
         g = geometry
-        twin = object.__new__(ThreeRPS)
+        twin = object.__new__(type(self))
         twin.base_points = [g[3 * i : 3 * i + 3] for i in range(3)]
         twin.base_axes = [g[9 + 3 * i : 9 + 3 * i + 3] for i in range(3)]
         twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(3)]

@@ -380,7 +380,7 @@ class TsaiTahmasebi:
         kinematics, batch evaluation) are not available.
         """
         g = geometry
-        twin = object.__new__(TsaiTahmasebi)
+        twin = object.__new__(type(self))
         twin.platform_points = [ca.vertcat(g[2 * i], g[2 * i + 1], 0) for i in range(3)]
         twin.revolute_axes = [ca.vertcat(g[6 + 2 * i], g[7 + 2 * i], 0) for i in range(3)]
         twin.limb_lengths = [g[12 + i] for i in range(3)]
