@@ -219,7 +219,7 @@ def _bound(fn: ca.Function, geometry: ca.DM) -> ca.Function:
     """``fn(x, R_ref, g)`` with ``g`` fixed: ``(x, R_ref) -> outputs``."""
     x = ca.MX.sym("x", 18)
     R_ref = ca.MX.sym("R_ref", 3, 3)
-    outs = fn(x, R_ref, geometry)
+    outs = fn.call([x, R_ref, geometry])
     return ca.Function(fn.name(), [x, R_ref], outs, ["x", "R_ref"], fn.name_out())
 
 

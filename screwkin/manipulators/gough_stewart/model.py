@@ -202,10 +202,13 @@ class GoughStewart:
         laid out as :meth:`geometry_vector`; its numeric paths are not available."""
         g = geometry
         twin = object.__new__(type(self))
-        twin.base_points = [g[3 * i : 3 * i + 3] for i in range(6)]
-        twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(6)]
-        twin.characteristic_length = g[36]
-        twin.home = None
+        # Per-leg CasADi columns where the model holds (6, 3) arrays (iterated alike).
+        vars(twin).update(
+            base_points=[g[3 * i : 3 * i + 3] for i in range(6)],
+            platform_points=[g[18 + 3 * i : 18 + 3 * i + 3] for i in range(6)],
+            characteristic_length=g[36],
+            home=None,
+        )
         return twin
 
     def _legs(self, pose: Pose) -> tuple[Any, Any]:

@@ -160,12 +160,15 @@ class ThreeRPS:
         laid out as :meth:`geometry_vector`; its numeric paths are not available."""
         g = geometry
         twin = object.__new__(type(self))
-        twin.base_points = [g[3 * i : 3 * i + 3] for i in range(3)]
-        twin.base_axes = [g[9 + 3 * i : 9 + 3 * i + 3] for i in range(3)]
-        twin.platform_points = [g[18 + 3 * i : 18 + 3 * i + 3] for i in range(3)]
-        twin.characteristic_length = g[27]
-        twin.home = None
-        twin._gradient_function = None
+        # Per-leg CasADi columns where the model holds (3, 3) arrays (iterated alike).
+        vars(twin).update(
+            base_points=[g[3 * i : 3 * i + 3] for i in range(3)],
+            base_axes=[g[9 + 3 * i : 9 + 3 * i + 3] for i in range(3)],
+            platform_points=[g[18 + 3 * i : 18 + 3 * i + 3] for i in range(3)],
+            characteristic_length=g[27],
+            home=None,
+            _gradient_function=None,
+        )
         return twin
 
     def _legs(self, pose: Pose) -> tuple[list[Any], list[Any]]:

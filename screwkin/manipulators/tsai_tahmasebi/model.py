@@ -381,15 +381,18 @@ class TsaiTahmasebi:
         """
         g = geometry
         twin = object.__new__(type(self))
-        twin.platform_points = [ca.vertcat(g[2 * i], g[2 * i + 1], 0) for i in range(3)]
-        twin.revolute_axes = [ca.vertcat(g[6 + 2 * i], g[7 + 2 * i], 0) for i in range(3)]
-        twin.limb_lengths = [g[12 + i] for i in range(3)]
-        twin.sigma = [g[15 + i] for i in range(3)]
-        twin.kappa = [g[18 + i] for i in range(3)]
-        twin.characteristic_length = g[21]
-        twin.branches = self.branches
-        twin._explicit_lc = None
-        twin._margin_functions = None
+        # Per-limb CasADi columns and scalars where the model holds arrays (indexed alike).
+        vars(twin).update(
+            platform_points=[ca.vertcat(g[2 * i], g[2 * i + 1], 0) for i in range(3)],
+            revolute_axes=[ca.vertcat(g[6 + 2 * i], g[7 + 2 * i], 0) for i in range(3)],
+            limb_lengths=[g[12 + i] for i in range(3)],
+            sigma=[g[15 + i] for i in range(3)],
+            kappa=[g[18 + i] for i in range(3)],
+            characteristic_length=g[21],
+            branches=self.branches,
+            _explicit_lc=None,
+            _margin_functions=None,
+        )
         return twin
 
     def __repr__(self) -> str:
