@@ -59,7 +59,7 @@ from screwkin.manipulators.base import (
 )
 from screwkin.pose import Pose, exp_so3
 
-__all__ = ["OUTPUTS", "KnotFunction", "knot_function"]
+__all__ = ["OUTPUTS", "KnotFunction", "knot_function", "knot_outputs"]
 
 #: The knot function's outputs, in order (:class:`KnotFunction`).
 OUTPUTS = (
