@@ -28,6 +28,17 @@ joint-torque constraint: ``-F - c <= a u + b x <= F - c`` per axis, and for a di
 does not cover a force limit: it is enforced at the check points and *sampled* at the midpoints
 between them by the adaptive loop (:func:`planner.topp.solve.solve_timing_adaptive`), which adds
 check points until the sampled excess is within the tolerance; not a certificate.
+
+Free-path planning (:meth:`MotorForce.knot_rows`, :meth:`FootForce.knot_rows`). The knot
+function returns the inverse dynamics of each knot's pose, twist and twist rate
+(:meth:`Dynamics.expression`, :attr:`~planner.limits.nlp_rows.KnotContext.force`); the rows
+bound it per axis (tightened by scaling) or per foot as a squared norm, at every knot, and the
+final stretch of the planner uses :meth:`ForceLimit.stretch`.
+
+Control (:meth:`MotorForce.qp_rows`, :meth:`FootForce.qp_rows`). With ``xi = M u`` and the twist
+rate ``(xi - xi_prev) / dt``, ``tau`` is linear in ``u`` up to the velocity products of one
+tick's twist change (:meth:`Dynamics.linearised`): tier-2 twist rows
+(:class:`~planner.limits.qp_rows.ForceRows`) the controller rewrites every tick.
 """
 
 from __future__ import annotations
@@ -38,162 +49,19 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from screwkin.dynamics import GRAVITY, PlatformInertia, path_force_coefficients
 from screwkin.errors import ScrewkinError, SingularConfigurationError
 from screwkin.manipulators.base import PlanarFeet
 from screwkin.pose import Pose
 
-from ..errors import InvalidArgumentError, InvalidLimitsError, LimitViolationError
+from ..errors import InvalidLimitsError, LimitViolationError
 from .base import Formulation, Limit, Violation, label, model_name
 from .feet import inscribed_polygon
+from .force_dynamics import Dynamics, dynamics_of
+from .nlp_rows import KnotContext, KnotRows, pair_norms2
+from .qp_rows import ForceRows, QPContext
 from .topp_rows import StageContext, StageRows
 
 __all__ = ["Dynamics", "FootForce", "ForceLimit", "MotorForce", "dynamics_of"]
-
-
-def _vector(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidArgumentError(name, f"expected numbers of shape {shape}") from exc
-    if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise InvalidArgumentError(name, f"expected finite numbers of shape {shape}, got {arr!r}")
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True, eq=False)
-class Dynamics:
-    """What a force limit needs to compute the motor forces of a motion.
-
-    Parameters
-    ----------
-    inertia
-        The platform with its payload (:class:`screwkin.PlatformInertia`).
-    gravity
-        ``(3,)`` gravity in the base frame, m/s^2 (default ``(0, 0, -9.81)``).
-    carriage_mass
-        ``None``, one mass or one per motor axis, kg: point masses moving with the motor
-        coordinates (their inertia ``m_j qddot_j`` adds to the motor forces).
-    external
-        ``None`` or a constant external wrench ``[f; m_P]`` on the platform (N, N m about P).
-
-    Raises
-    ------
-    InvalidArgumentError
-        When ``inertia`` is not a :class:`~screwkin.PlatformInertia` or a vector is malformed.
-    """
-
-    inertia: PlatformInertia
-    gravity: Any = GRAVITY
-    carriage_mass: Any = None
-    external: Any = None
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.inertia, PlatformInertia):
-            raise InvalidArgumentError(
-                "inertia",
-                f"expected screwkin.PlatformInertia(mass, inertia_about_P, com_offset), got "
-                f"{type(self.inertia).__name__}",
-            )
-        object.__setattr__(self, "gravity", _vector(self.gravity, "gravity", (3,)))
-        if self.external is not None:
-            object.__setattr__(self, "external", _vector(self.external, "external", (6,)))
-        if self.carriage_mass is not None:
-            m = np.asarray(self.carriage_mass, dtype=float)
-            if m.ndim > 1 or not np.all(np.isfinite(m)) or np.any(m < 0):
-                raise InvalidArgumentError(
-                    "carriage_mass", f"expected one mass or one per axis, >= 0 kg, got {m!r}"
-                )
-
-    def _opts(self) -> dict[str, Any]:
-        return dict(gravity=self.gravity, external=self.external, carriage_mass=self.carriage_mass)
-
-    def forces(self, model: Any, poses: Pose, twists: Any, twist_rates: Any) -> np.ndarray:
-        """Motor forces ``(N, n_motors)``, N, of the motions at ``poses`` (inverse dynamics).
-
-        A pose near a forward singularity (where the limbs cannot balance the load) gets
-        ``inf`` in every component instead of an error.
-        """
-        twists = np.asarray(twists, dtype=float).reshape(-1, 6)
-        rates = np.asarray(twist_rates, dtype=float).reshape(-1, 6)
-        n = len(twists)
-        try:
-            tau = model.inverse_dynamics(poses, twists, rates, self.inertia, **self._opts())
-            return np.asarray(tau, dtype=float).reshape(n, -1)
-        except SingularConfigurationError:
-            pass
-        out = np.full((n, int(model.n_motors)), np.inf)
-        for k in range(n):
-            try:
-                tau = model.inverse_dynamics(
-                    poses[k], twists[k], rates[k], self.inertia, **self._opts()
-                )
-            except SingularConfigurationError:
-                continue
-            out[k] = np.asarray(tau, dtype=float).reshape(-1)
-        return out
-
-    def on_sample(self, model: Any, sample: Any) -> np.ndarray:
-        """The motor forces ``(N, n_motors)`` on a :class:`~planner.trajectory.TrajectorySample`
-        (its poses, twists and twist rates; without twist rates, the time derivative of its
-        twists), ``inf`` near a forward singularity."""
-        return self.forces(model, sample.poses, sample.twists, _twist_rates(sample))
-
-    def static(self, model: Any, poses: Pose) -> np.ndarray:
-        """The forces at rest, ``(N, n_motors)``: gravity and the external wrench only."""
-        n = int(np.prod(poses.batch_shape)) if poses.batch_shape else 1
-        zero = np.zeros((n, 6))
-        return self.forces(model, poses, zero, zero)
-
-    def path_coefficients(
-        self, model: Any, poses: Pose, tangent: np.ndarray, tangent_rate: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(a, b, c)``, each ``(N, n_motors)``: ``tau = a sddot + b sdot^2 + c`` along a path
-        (:func:`screwkin.dynamics.path_force_coefficients`).
-
-        Raises
-        ------
-        SingularConfigurationError
-            At a forward singularity (the caller names where).
-        """
-        co = path_force_coefficients(
-            model, poses, tangent, tangent_rate, self.inertia, **self._opts()
-        )
-        n = len(tangent)
-        a, b, c = (np.asarray(x, dtype=float).reshape(n, -1) for x in (co.a, co.b, co.c))
-        return a, b, c
-
-
-def dynamics_of(
-    inertia: PlatformInertia | None, gravity: Any = GRAVITY, carriage_mass: Any = None
-) -> Dynamics | None:
-    """The planners' ``inertia=``, ``gravity=``, ``carriage_mass=`` keywords as a
-    :class:`Dynamics` (``None`` without ``inertia``).
-
-    Raises
-    ------
-    InvalidArgumentError
-        On ``carriage_mass`` without ``inertia``, or malformed values.
-    """
-    if inertia is None:
-        if carriage_mass is not None:
-            raise InvalidArgumentError(
-                "carriage_mass", "carriage masses need the platform's inertia=PlatformInertia(...)"
-            )
-        return None
-    return Dynamics(inertia, gravity, carriage_mass)
-
-
-def _twist_rates(sample: Any) -> np.ndarray:
-    """The sample's twist rates, or the time derivative of its twists when it has none."""
-    rates = getattr(sample, "twist_rates", None)
-    if rates is not None:
-        return np.asarray(rates, dtype=float)
-    tw = np.asarray(sample.twists, dtype=float)
-    if len(tw) < 2:
-        return np.zeros_like(tw)
-    return np.gradient(tw, np.asarray(sample.times, dtype=float), axis=0)
 
 
 _NEEDS = {
@@ -293,6 +161,29 @@ class ForceLimit(Limit):
     def _largest_weight(self, dyn: np.ndarray, static: np.ndarray) -> np.ndarray:
         """``(N, k)`` the largest ``w >= 0`` with ``|dyn w + static| <= F`` (``0``: none)."""
 
+    def _force_rows(self, ctx: QPContext, faces: np.ndarray, bound: np.ndarray) -> ForceRows:
+        """The tier-2 twist rows ``|faces_r . tau(u)| <= bound_r`` of the controller, with
+        ``tau(u)`` linear in the twist ``M u`` (:meth:`ForceRows.at`); ``faces (m, n_motors)``."""
+        d = self._dynamics(ctx.model)
+        model, dt = ctx.model, ctx.dt
+        labels = tuple(self._face_labels(faces))
+        m = len(faces)
+
+        def at(
+            pose: Pose, twist_prev: np.ndarray, force_map: np.ndarray | None = None
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            tau0, D, K = d.linearised(model, pose, twist_prev, force_map)
+            # tau(u) = tau0 + D (xi - xi_prev) + K (xi - xi_prev) / dt, xi = M u, per face
+            C = faces @ (D + K / dt)
+            rest = faces @ tau0 - C @ twist_prev
+            return C, -bound - rest, bound - rest
+
+        return ForceRows(labels, np.zeros((m, 6)), -bound, bound, at)
+
+    @abstractmethod
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        """The label of each face row (the component it bounds)."""
+
     def _coefficients(self, ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``a, b, c`` ``(T, N, n_motors)`` at the check points of ``ctx``."""
         d = self._dynamics(ctx.model)
@@ -338,6 +229,24 @@ class MotorForce(ForceLimit):
         w = np.where(dyn == 0, np.inf, room)
         return np.where(np.abs(static) > F, 0.0, np.maximum(w, 0.0))
 
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``-F_j <= tau_j <= F_j`` at every knot, ``tau`` the knot's inverse dynamics
+        (:attr:`KnotContext.force`); tightened by scaling (the relative excess ``|tau_j| / F_j
+        - 1`` of :meth:`excess`)."""
+        b = np.asarray(self.bound, float)
+        expr = ctx.at(ctx.force, "every")
+        key = (self._dynamics(ctx.model).key,)
+        return [KnotRows(self.name, self.labels(ctx.model), expr, "every", -b, b, key=key)]
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ForceRows, ...]:
+        """Tier 2: ``|tau_j(u)| <= F_j`` with the forces linear in the command
+        (:meth:`Dynamics.linearised`: the twist rate ``(M u - xi_prev) / dt``)."""
+        n = len(self.bound)
+        return (self._force_rows(ctx, np.eye(n), np.asarray(self.bound, dtype=float)),)
+
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        return [label(self.name, j) for j in range(len(faces))]
+
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """``+-(a_j + l b_j) u + b_j x <= F_j -+ c_j`` at every check point (lever ``l``),
         divided by ``F_j``; held at the check points only (module docstring)."""
@@ -375,6 +284,30 @@ class FootForce(ForceLimit):
         with np.errstate(divide="ignore", invalid="ignore"):
             w = np.where(dd > 0, (-ds + np.sqrt(disc)) / dd, np.inf)
         return np.where(ss > F**2, 0.0, np.maximum(w, 0.0))
+
+    def knot_rows(self, ctx: KnotContext) -> list[KnotRows]:
+        """``|tau_i|^2 <= foot_force_i^2`` at every knot for each foot's force vector
+        (squared, exact: no polygon)."""
+        b2 = np.asarray(self.bound, float) ** 2
+        expr = pair_norms2(ctx.at(ctx.force, "every"))
+        key = (self._dynamics(ctx.model).key,)
+        labels = self.labels(ctx.model)
+        return [KnotRows(self.name, labels, expr, "every", -np.inf, b2, "square", key=key)]
+
+    def qp_rows(self, ctx: QPContext) -> tuple[ForceRows, ...]:
+        """Tier 2: each foot's force disk replaced by its inscribed ``K``-gon
+        (:func:`~planner.limits.inscribed_polygon`), ``|n_k . tau_i(u)| <= F_i cos(pi/K)``."""
+        normals, cos = ctx.polygon
+        k, feet = len(normals), len(self.bound)
+        faces = np.zeros((feet * k, 2 * feet))
+        for i in range(feet):
+            faces[i * k : (i + 1) * k, 2 * i : 2 * i + 2] = normals
+        bound = np.repeat(np.asarray(self.bound, dtype=float) * cos, k)
+        return (self._force_rows(ctx, faces, bound),)
+
+    def _face_labels(self, faces: np.ndarray) -> list[str]:
+        k = len(faces) // len(self.bound)
+        return [label(self.name, r // k) for r in range(len(faces))]
 
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """The disk ``|a_i u + b_i x + c_i| <= foot_force_i`` replaced by its inscribed polygon

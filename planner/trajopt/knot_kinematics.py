@@ -26,6 +26,10 @@ reaches iff it is non-negative, so the optimiser keeps it above a margin), the c
 limb and the base normal (``SphericalJointCones``, the spherical joint's cone) and the constraint
 residuals ``c(pose)`` of a lower-mobility robot (``LowerMobility``, zero on its motion manifold).
 Which of them the NLP uses is the limits' choice (:meth:`planner.limits.Limit.knot_rows`).
+With the motor force limits' :class:`~planner.limits.force.Dynamics` the knot function also
+returns the motor forces of the knot's motion (the inverse dynamics, with ``J_F`` solved
+symbolically); it is built once per model class and payload, and the problems without forces
+keep the function without them.
 
 The outputs' common subexpressions (the limb geometry, which every model method recomputes)
 are merged (``casadi.cse``), and the knot's Jacobian and the Hessian of any weighted sum of its
@@ -59,6 +63,8 @@ from screwkin.manipulators.base import (
 )
 from screwkin.pose import Pose, exp_so3
 
+from ..limits.force import Dynamics
+
 __all__ = ["OUTPUTS", "KnotFunction", "knot_function", "knot_outputs"]
 
 #: The knot function's outputs, in order (:class:`KnotFunction`).
@@ -72,6 +78,7 @@ OUTPUTS = (
     "limb_cos",
     "constraint",
     "Rzz",
+    "force",
 )
 
 
@@ -80,12 +87,14 @@ class KnotFunction:
     """The knot Functions of one model and the sizes of their outputs.
 
     ``function(x 18x1, R_ref 3x3) -> (q, qdot, qddot, inverse_margins, forward_margin, reach,
-    limb_cos, constraint, R_zz)`` (:data:`OUTPUTS`) with the knot state ``x = [p; r; xi; xi_dot]``
-    and the pose ``(p, exp([r]x) R_ref)``, for this model's geometry; ``reach``, ``limb_cos`` and
-    ``constraint`` are empty (0x1) for models without the capability
+    limb_cos, constraint, R_zz, force)`` (:data:`OUTPUTS`) with the knot state
+    ``x = [p; r; xi; xi_dot]`` and the pose ``(p, exp([r]x) R_ref)``, for this model's geometry;
+    ``reach``, ``limb_cos`` and ``constraint`` are empty (0x1) for models without the capability
     (:class:`~screwkin.manipulators.base.LimbReach`,
     :class:`~screwkin.manipulators.base.SphericalJointCones`,
-    :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt.
+    :class:`~screwkin.manipulators.base.LowerMobility`); ``R_zz`` is the cosine of the tilt;
+    ``force`` the motor forces of the knot's motion (the inverse dynamics of
+    :class:`~planner.limits.force.Dynamics`), empty for a knot function without dynamics.
 
     ``stacked(x, R_ref, g) -> o`` returns the same outputs stacked into one column ``o``
     (``n_out`` rows, in the order above), ``jacobian(x, R_ref, g) -> do/dx`` (``n_out x 18``,
@@ -134,9 +143,12 @@ class _Shared:
     hessian: ca.Function
 
 
-_CACHE: weakref.WeakKeyDictionary[ParallelManipulator, KnotFunction] = weakref.WeakKeyDictionary()
-#: Shared Functions per ``(model class, geometry size)``.
-_SHARED: dict[tuple[type, int], _Shared] = {}
+#: Per model, per dynamics key (``None``: without forces) its knot function.
+_CACHE: weakref.WeakKeyDictionary[ParallelManipulator, dict[tuple | None, KnotFunction]] = (
+    weakref.WeakKeyDictionary()
+)
+#: Shared Functions per ``(model class, geometry size, dynamics key)``.
+_SHARED: dict[tuple[type, int, tuple | None], _Shared] = {}
 
 
 def _reach_and_cone(model: ParallelManipulator, pose: Pose) -> tuple[Any, Any]:
@@ -155,11 +167,14 @@ def _constraint(model: ParallelManipulator, pose: Pose) -> Any:
     return ca.SX(0, 1)
 
 
-def knot_outputs(model: ParallelManipulator, g: ca.SX) -> tuple[ca.SX, ca.SX, list[Any]]:
+def knot_outputs(
+    model: ParallelManipulator, g: ca.SX, dynamics: Dynamics | None = None
+) -> tuple[ca.SX, ca.SX, list[Any]]:
     """``(x, R_ref, outputs)``: the knot state and reference symbols and the :data:`OUTPUTS`.
 
     ``model`` is a numeric model (its geometry baked in, ``g`` empty) or a symbolic twin
-    built on ``g`` (:meth:`~screwkin.manipulators.base.GeometryParameters.symbolic_twin`).
+    built on ``g`` (:meth:`~screwkin.manipulators.base.GeometryParameters.symbolic_twin`);
+    ``dynamics`` adds the motor forces (:meth:`planner.limits.force.Dynamics.expression`).
     """
     p = ca.SX.sym("p", 3)
     R = ca.SX.sym("R", 3, 3)
@@ -179,20 +194,22 @@ def knot_outputs(model: ParallelManipulator, g: ca.SX) -> tuple[ca.SX, ca.SX, li
     forward = model.forward_margin(pose)
     reach, cone = _reach_and_cone(model, pose)
     constraint = _constraint(model, pose)
+    force = ca.SX(0, 1) if dynamics is None else dynamics.expression(model, pose, xi, xi_dot)
     inner = ca.Function(
         "knot_inner",
         [p, R, xi, xi_dot, g],
-        [q, qdot, qddot, inverse, forward, reach, cone, constraint],
+        [q, qdot, qddot, inverse, forward, reach, cone, constraint, force],
     )
     x = ca.SX.sym("x", 18)
     R_ref = ca.SX.sym("R_ref", 3, 3)
     R_x = ca.mtimes(exp_so3(x[3:6]), R_ref)
-    return x, R_ref, [*inner(x[0:3], R_x, x[6:12], x[12:18], g), R_x[2, 2]]
+    *kin, tau = inner(x[0:3], R_x, x[6:12], x[12:18], g)
+    return x, R_ref, [*kin, R_x[2, 2], tau]
 
 
-def _shared(model: ParallelManipulator, g: ca.SX) -> _Shared:
+def _shared(model: ParallelManipulator, g: ca.SX, dynamics: Dynamics | None) -> _Shared:
     """The Functions of :class:`KnotFunction` with the geometry input ``g``."""
-    x, R_ref, outs = knot_outputs(model, g)
+    x, R_ref, outs = knot_outputs(model, g, dynamics)
     sizes = [int(o.shape[0]) for o in outs]
     raw = ca.vertcat(*outs)
     # Derivatives of the expression before merging: CSE hides structural zeros from the AD.
@@ -223,26 +240,28 @@ def _bound(fn: ca.Function, geometry: ca.DM) -> ca.Function:
     return ca.Function(fn.name(), [x, R_ref], outs, ["x", "R_ref"], fn.name_out())
 
 
-def knot_function(model: ParallelManipulator) -> KnotFunction:
-    """The (cached, per model) :class:`KnotFunction` of ``model``.
+def knot_function(model: ParallelManipulator, dynamics: Dynamics | None = None) -> KnotFunction:
+    """The (cached, per model and dynamics) :class:`KnotFunction` of ``model``.
 
-    Its derivative Functions are shared by every model of the class when the model has the
+    With ``dynamics`` its ``force`` output is the inverse dynamics of the knot's motion,
+    ``tau(p, R, xi, xi_dot)`` (:meth:`planner.limits.force.Dynamics.expression`), for the force
+    limits' rows; without, ``force`` is empty. The derivative Functions are shared by every
+    model of the class (with the same dynamics) when the model has the
     :class:`~screwkin.manipulators.base.GeometryParameters` capability.
     """
-    try:
-        return _CACHE[model]
-    except (KeyError, TypeError):
-        pass
+    dkey = None if dynamics is None else dynamics.key
+    with contextlib.suppress(KeyError, TypeError):
+        return _CACHE[model][dkey]
     if isinstance(model, GeometryParameters):
         geometry = np.asarray(model.geometry_vector(), dtype=float).reshape(-1)
-        key = (type(model), int(geometry.size))
+        key = (type(model), int(geometry.size), dkey)
         shared = _SHARED.get(key)
         if shared is None:
             g = ca.SX.sym("g", geometry.size)
-            shared = _SHARED[key] = _shared(model.symbolic_twin(g), g)
+            shared = _SHARED[key] = _shared(model.symbolic_twin(g), g, dynamics)
     else:
         geometry = np.zeros(0)
-        shared = _shared(model, ca.SX(0, 1))
+        shared = _shared(model, ca.SX(0, 1), dynamics)
     result = KnotFunction(
         function=_bound(shared.function, _column(geometry)),
         n_motors=shared.n_motors,
@@ -255,5 +274,5 @@ def knot_function(model: ParallelManipulator) -> KnotFunction:
         geometry=geometry,
     )
     with contextlib.suppress(TypeError):
-        _CACHE[model] = result
+        _CACHE.setdefault(model, {})[dkey] = result
     return result
