@@ -106,33 +106,35 @@ def test_parquet_has_typed_columns_and_the_spec_in_its_metadata(example, tmp_pat
     assert table.to_pylist() == out.table
 
 
-def test_a_certificate_that_falls_short_is_scored_with_the_bound_it_reached(example):
-    """Design 0 of the example: the 1 % certificate on the tour needs more than MAX_GRIDPOINTS
-    check intervals; the duration is scored, its bound is the one the timing really has
-    (recomputed), a note says so, and a dense check of the timing stays within that bound."""
-    from planner.app.sweep import scenario_timing
+def test_a_timing_the_chord_certificate_cannot_reach_is_scored_certified_and_feasible(example):
+    """Design 0 of the example: the 1 % chord certificate on the tour needs more than
+    MAX_GRIDPOINTS check intervals (its bound stays above 100 %, and the timing it left exceeded
+    the acceleration limit by 10 % at 4 kHz). The duration is scored with the local bound, which
+    is within 1 % (recomputed independently), and a dense check of the timing holds every rate
+    limit to within that bound."""
+    from planner.app.sweep import design_limits, scenario_timing
     from planner.topp.certificate import discretisation_bound
+    from planner.topp.local_bound import local_bound
+    from planner.topp.rows import stage_constraints, topp_limits
     from planner.trajectory.verification import check_trajectory
 
     design = sample_designs(example)[0]
     result = evaluate_design(example, design)
     assert result.status == "ok"
     bound = result.bounds["tour_time_s"]
-    assert np.isfinite(result.scores["tour_time_s"]) and bound > 0.01
-    assert any(n.startswith("tour_time_s: limits certified to within") for n in result.notes)
+    assert np.isfinite(result.scores["tour_time_s"]) and 0 < bound <= 0.01
     assert result.row(example)["tour_time_s_bound"] == bound
 
     task = next(s.task for s in example.scores if s.name == "tour_time_s")
     model = build_model(design.values, example.model, example.robot)
     traj = scenario_timing(model, task, motor_range(design.values))
     assert traj.duration == result.scores["tour_time_s"]
-    limits = traj.certificate.bound
-    assert not traj.certificate.met and traj.warning
-    from planner.app.sweep import design_limits
-
+    cert = traj.certificate
+    assert cert.met and traj.warning == "" and cert.bound.method == "local"
     lim = design_limits(task.limits, motor_range(design.values))
-    again = discretisation_bound(traj.path, lim, traj.timing)
-    assert again.excess == pytest.approx(bound, rel=1e-9) and limits.excess == bound
+    assert discretisation_bound(traj.path, lim, traj.timing).excess > 1.0
+    terms = stage_constraints(traj.path, topp_limits(model, lim), traj.timing.s[[0, -1]], 0).terms
+    assert local_bound(traj.path, traj.timing, terms).excess == pytest.approx(bound, rel=1e-9)
     check = check_trajectory(traj, lim, rate=4000.0)
     rates = ("velocity", "acceleration", "foot_speed", "foot_acceleration")
     worst = max(v for k, v in check.families.items() if k.startswith(rates))

@@ -287,22 +287,21 @@ def test_bad_tolerance():
             time_optimal_along_path(ToyLegs(), poses, limits, tolerance=bad)
 
 
-def test_unreachable_tolerance_returns_the_timing_with_the_bound_it_reached():
-    """A tolerance beyond MAX_GRIDPOINTS: the timing comes back certified to the bound reached
-    (recomputed independently), holding the limits at its knots, with a warning."""
+def test_a_tolerance_the_chord_bound_cannot_reach_is_certified_locally():
+    """A tolerance beyond MAX_GRIDPOINTS for the chord bound: the timing comes back certified
+    by the local bound (planner.topp.local_bound), stretched to reach it, and says so."""
     poses, limits = toy_path(), MotorLimits(0.2, 1.5)
     traj = time_optimal_along_path(ToyLegs(), poses, limits, tolerance=1e-12)
     cert = traj.certificate
-    assert not cert.met and cert.tolerance == 1e-12
-    assert cert.excess > 1e-12
-    assert "certified to within" in traj.warning and "1e-12" in traj.warning
+    assert cert.met and cert.tolerance == 1e-12 and traj.warning == ""
+    assert cert.excess <= 1e-12 and cert.bound.method == "local" and cert.stretch > 1
+    assert "stretched by" in cert.note
     assert cert.check_intervals == len(traj.timing.s) - 1 <= MAX_GRIDPOINTS
-    again = discretisation_bound(traj.path, limits, traj.timing)
-    assert again.excess == pytest.approx(cert.excess, rel=1e-9)
-    smp = traj.sample(traj.knot_times)
-    assert np.abs(smp.qdot / limits.velocity).max() <= 1 + 1e-6
+    qdot, qddot = dense_motor_rates(traj)
+    assert np.abs(qdot / limits.velocity).max() <= 1 + 1e-12
+    assert np.abs(qddot / limits.acceleration).max() <= 1 + 1e-12
     reached = time_optimal_along_path(ToyLegs(), poses, limits, tolerance=0.01)
-    assert reached.certificate.met and reached.warning == ""
+    assert reached.certificate.met and reached.warning == "" and reached.certificate.note == ""
     assert reached.certificate.excess <= 0.01
     assert traj.duration == pytest.approx(reached.duration, rel=1e-2)
 

@@ -311,6 +311,8 @@ def _task_score(
                 f"{score.name}: limits certified to within {cert.excess:.3g} between check "
                 f"points (asked {cert.tolerance:.3g}; {cert.check_intervals} check intervals)"
             )
+        elif cert.stretch > 1:
+            note = f"{score.name}: {cert.note}"
         return float(traj.duration), note
     assert score.duration is not None  # the loader reads duration_s for peak_motor_speed
     return peak_motor_speed(model, task, score.duration, bounds, path=paths.get(task.path)), ""

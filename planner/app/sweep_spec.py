@@ -79,8 +79,10 @@ Scores (finite floats, ``inf`` for a task the design cannot perform; never NaN)
   polyline through its start, waypoints and goal; ``inf`` when the design cannot follow the
   path. The column ``<name>_bound`` holds the relative excess of the rate limits between check
   points that the timing is certified to (:class:`planner.topp.toppath.TimingCertificate`):
-  at most the 1 % tolerance, or the bound reached when certifying 1 % would need more than
-  :data:`planner.topp.solve.MAX_GRIDPOINTS` check intervals (then also noted);
+  at most the 1 % tolerance. Where the chord certificate would need more than
+  :data:`planner.topp.solve.MAX_GRIDPOINTS` check intervals the local one
+  (:mod:`planner.topp.local_bound`) certifies it, after a uniform stretch of the timing where
+  needed (then noted, with the stretch); a sampled force limit that falls short is noted too;
 * ``peak_motor_speed``: ``max_{t, j} |qdot_j|`` (m/s) when the same path is run in ``duration_s``
   with the minimum-jerk time law ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``, ``tau = t / duration_s``:
   ``qdot = q'(s) sdot``; ``inf`` when the design cannot follow the path.

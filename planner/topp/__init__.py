@@ -8,6 +8,7 @@ module                         step
 :mod:`._core`                  backward (controllable sets) and forward passes, compiled
 :mod:`.solve`                  one solve, and the adaptive loop that certifies the limits
 :mod:`.certificate`            the discretisation bound between check points
+:mod:`.local_bound`            the segment-by-segment bound, and the stretch that meets it
 :mod:`.toppath`                :func:`time_optimal_along_path`, the entry point
 =============================  ===========================================================
 """

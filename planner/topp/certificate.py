@@ -60,6 +60,13 @@ class DiscretisationBound:
         :func:`planner.topp.solve.solve_timing_adaptive`: a sample, not a certificate; not part
         of :attr:`excess`. Empty when there is no such limit (or the bound was not made by the
         adaptive solve).
+    method
+        ``"chord"`` (this module's bound, from the chord terms) or ``"local"`` (the segment by
+        segment bound of :func:`planner.topp.local_bound.local_bound`, which has no chord
+        terms: ``speed_terms`` and ``accel_terms`` are empty).
+    stretch
+        The uniform time stretch ``k >= 1`` (``t -> k t``) applied to the solved timing so that
+        it holds this bound (1 for none; :func:`planner.topp.solve.solve_timing_adaptive`).
     """
 
     spacing: float
@@ -67,6 +74,8 @@ class DiscretisationBound:
     speed_terms: np.ndarray
     accel_terms: np.ndarray
     sampled: dict[str, float] = field(default_factory=dict)
+    method: str = "chord"
+    stretch: float = 1.0
 
     def factor(self, name: str) -> np.ndarray | None:
         """The factors of family ``name``, or ``None`` when that limit is not set."""
@@ -82,7 +91,8 @@ class DiscretisationBound:
     def spacing_for(self, tolerance: float) -> float:
         """The largest check spacing at which every factor is ``<= 1 + tolerance``.
 
-        Keeps ``|u|`` and ``x`` of this timing; ``inf`` when no limit can be exceeded.
+        Keeps ``|u|`` and ``x`` of this timing; ``inf`` when no limit can be exceeded (and for a
+        ``"local"`` bound, which has no chord terms).
         """
         h = np.inf
         gamma = self.speed_terms[self.speed_terms > 0]

@@ -19,7 +19,7 @@ halves that interval's check spacing and solves again. The sampled excess is rep
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from ..limits import LimitSet, MotorLimits
 from ..trajectory.path import PathTiming, SplinePath
 from ._core import backward_pass, forward_pass
 from .certificate import DiscretisationBound, discretisation_bound
+from .local_bound import local_bound, segment_bounds, stretch_factor, stretched
 from .rows import StageConstraints, stage_constraints, stage_context, topp_limits
 
 __all__ = [
@@ -167,16 +168,17 @@ def solve_timing_adaptive(
     every split point, and its bound is that of ``interior_checks`` checks per knot interval.
     With ``tolerance=None`` solves once.
 
-    When the tolerance would need more than :data:`MAX_GRIDPOINTS` check intervals (or more
-    than the refinement rounds allow), the last timing is returned with the bound it reached:
-    the caller sees the shortfall as ``bound.excess > tolerance`` (a valid timing of the given
-    grid's problem, certified only to within ``bound.excess``).
+    When the chord bound would need more than :data:`MAX_GRIDPOINTS` check intervals (or more
+    than the refinement rounds allow), the timing is certified by the local bound
+    (:mod:`planner.topp.local_bound`) instead: check points are added where it exceeds
+    ``tolerance``, and what remains is removed by a uniform stretch of the timing, so the
+    returned bound (``method = "local"``, ``stretch >= 1``) is within ``tolerance``.
 
     Returns
     -------
     timing, bound
         The timing and its :class:`DiscretisationBound` (``interior_checks`` checks per knot
-        interval).
+        interval; ``bound.stretch`` the stretch applied, 1 for none).
 
     Raises
     ------
@@ -188,6 +190,7 @@ def solve_timing_adaptive(
     splits = np.ones(len(d), dtype=np.int64)
     for _ in range(_MAX_ROUNDS):
         timing, rows, x, u = _solve(path, limits, grid, interior_checks, foot_polygon_sides, splits)
+        solved_splits = splits
         bound = discretisation_bound(
             path, limits, timing, interior_checks, foot_polygon_sides, rows.terms
         )
@@ -215,4 +218,70 @@ def solve_timing_adaptive(
         if more.sum() + 1 > MAX_GRIDPOINTS:
             break
         splits = more
-    return timing, bound
+    if bound.excess <= tolerance:
+        return timing, bound  # only the sampled (force) limits fell short
+    solved = _Solved(timing, rows, x, u, solved_splits)
+    return _certify_locally(
+        path, limits, grid, interior_checks, foot_polygon_sides, tolerance, solved
+    )
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """One solve: its timing, stage constraints, ``x`` at the grid, ``u`` per interval and the
+    check parts of every grid interval."""
+
+    timing: PathTiming
+    rows: StageConstraints
+    x: np.ndarray
+    u: np.ndarray
+    splits: np.ndarray
+
+
+def _certify_locally(
+    path: SplinePath,
+    limits: LimitSet,
+    grid: np.ndarray,
+    interior_checks: int,
+    foot_polygon_sides: int,
+    tolerance: float,
+    last: _Solved,
+) -> tuple[PathTiming, DiscretisationBound]:
+    """The timing certified by :func:`~planner.topp.local_bound.local_bound` where the chord
+    bound cannot reach ``tolerance``: check points are added (twice the parts) to the grid
+    intervals whose local bound exceeds it, for at most :data:`_MAX_ROUNDS` more solves within
+    :data:`MAX_GRIDPOINTS`, and what remains is removed by a uniform stretch of the timing
+    (:func:`~planner.topp.local_bound.stretch_factor`), so the returned timing holds every
+    rate limit within ``tolerance`` everywhere. The sampled (force) limits are sampled again
+    on the stretched timing."""
+    for round_ in range(_MAX_ROUNDS + 1):
+        local, worst, mids = segment_bounds(path, last.timing, last.rows.terms, foot_polygon_sides)
+        if local.excess <= tolerance or round_ == _MAX_ROUNDS:
+            break
+        where = np.clip(np.searchsorted(grid, mids, side="right") - 1, 0, len(grid) - 2)
+        bad = np.zeros(len(grid) - 1, dtype=bool)
+        bad[where[worst > tolerance]] = True
+        more = np.where(bad, 2 * last.splits, last.splits)
+        if more.sum() + 1 > MAX_GRIDPOINTS:
+            break
+        last = _Solved(*_solve(path, limits, grid, interior_checks, foot_polygon_sides, more), more)
+    terms = last.rows.terms
+    k = stretch_factor(local, terms, tolerance)
+    timing = last.timing
+    if k > 1.0:
+        timing = stretched(timing, k)
+        local = local_bound(path, timing, terms, foot_polygon_sides)
+    sampled: dict[str, float] = {}
+    if last.rows.sampled:
+        sampled, _ = sampled_excess(
+            path,
+            limits,
+            last.rows.sampled,
+            grid,
+            last.x / k**2,
+            last.u / k**2,
+            interior_checks,
+            foot_polygon_sides,
+            last.splits,
+        )
+    return timing, replace(local, sampled=sampled, stretch=k)

@@ -30,10 +30,14 @@ set of half-planes in ``(u, x)``. The pipeline, one module per step:
    error; :func:`discretisation_bound` bounds it from the limits' chord terms, and by default
    the solve is repeated with more check points until every limit is certified to within
    ``tolerance`` (1 %) everywhere along the path. Where that would need more than
-   :data:`MAX_GRIDPOINTS` check intervals, the timing comes back with the bound it reached
-   (``traj.certificate``, ``traj.warning``) instead of an error. The default grid holds the
-   path knots, and one interior check per interval keeps the actual excess at 1 kHz to about
-   1e-4 of the limit on the shipped examples.
+   :data:`MAX_GRIDPOINTS` check intervals (a sharply bending path: the chord bound charges the
+   whole path's largest kink to every interval), :mod:`planner.topp.local_bound` certifies the
+   timing segment by segment instead, adds check points where that bound exceeds the
+   tolerance and removes the rest by a uniform stretch of the timing, so the returned timing
+   holds every rate limit within ``tolerance`` everywhere either way (``traj.certificate``:
+   its ``bound.method``, ``stretch`` and ``note``). The default grid holds the path knots,
+   and one interior check per interval keeps the actual excess at 1 kHz to about 1e-4 of the
+   limit on the shipped examples.
 
 Motor forces (``MotorLimits(force=..., foot_force=...)``, with ``inertia=`` and ``gravity=``)
 are linear in ``(u, x)`` too, ``tau = a(s) u + b(s) x + c(s)`` as TOPP-RA's joint-torque
@@ -101,6 +105,11 @@ class TimingCertificate:
         everywhere along the path to within ``1 + bound.excess`` times itself.
     check_intervals
         Check intervals along the path of the last solve (gridpoint intervals and their parts).
+
+    Where the chord bound (:func:`discretisation_bound`) cannot reach ``tolerance`` within
+    :data:`MAX_GRIDPOINTS` check intervals, the timing is certified by the local bound of
+    :mod:`planner.topp.local_bound` (``bound.method == "local"``), after a uniform stretch
+    (:attr:`stretch`) where that was needed; :attr:`note` says so.
     """
 
     tolerance: float | None
@@ -125,6 +134,29 @@ class TimingCertificate:
         if self.tolerance is None:
             return True
         return self.bound.excess <= self.tolerance and self.sampled_excess <= self.tolerance
+
+    @property
+    def stretch(self) -> float:
+        """The uniform time stretch ``k >= 1`` applied to the solved timing to hold the bound
+        (1 for none): every speed was divided by ``k``, every acceleration by ``k^2``."""
+        return self.bound.stretch
+
+    @property
+    def note(self) -> str:
+        """How the bound was reached when the chord certificate could not reach it: by the
+        local bound, with the stretch; ``""`` for the chord certificate."""
+        if self.bound.method == "chord":
+            return ""
+        how = (
+            f", the timing stretched by {self.stretch:.4g} (durations {self.stretch - 1:.2%} "
+            "longer than the solve) to hold it"
+            if self.stretch > 1
+            else ""
+        )
+        return (
+            f"the chord bound needed more than {MAX_GRIDPOINTS} check intervals; certified to "
+            f"within {self.excess:.3g} by the local bound{how}"
+        )
 
     @property
     def warning(self) -> str:
@@ -279,10 +311,12 @@ def time_optimal_along_path(
     -------
     TimedPathTrajectory
         The timed path; its knots are the (possibly refined) gridpoints, ``traj.timing.s``.
-        ``traj.certificate`` holds the bound reached: when ``tolerance`` would need more than
-        :data:`MAX_GRIDPOINTS` check intervals the timing is returned with the bound of its
-        last refinement, ``traj.certificate.met`` False and ``traj.warning`` saying so (not an
-        error: the timing holds the limits at every check point).
+        ``traj.certificate`` holds the bound reached: when the chord bound would need more
+        than :data:`MAX_GRIDPOINTS` check intervals, the local bound certifies the timing,
+        stretched uniformly where needed (``certificate.stretch``, ``certificate.note``).
+        Only a force limit (sampled, not certified) can leave ``traj.certificate.met`` False,
+        with ``traj.warning`` saying so (not an error: the timing holds the limits at every
+        check point).
 
     Raises
     ------
