@@ -14,6 +14,7 @@ from planner import MotorLimits, PlatformBounds, time_optimal_along_path
 from planner.topp.local_bound import local_bound, stretch_factor, stretched
 from planner.topp.rows import stage_constraints, topp_limits
 from planner.topp.toppath import MAX_GRIDPOINTS, discretisation_bound
+from planner.trajectory.path import PosePath, _unwrap_rotvecs
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
 
@@ -135,3 +136,39 @@ def test_a_sharply_bending_path_is_certified_locally_and_holds_its_limits_densel
     assert np.abs(smp.qdot / limits.velocity).max() <= 1.01
     # Certified, not slowed down for nothing: within a few percent of the unchecked timing.
     assert coarse.duration < traj.duration < 1.05 * coarse.duration
+
+
+def _unwrap_by_search(w):
+    """The definition: each rotation vector moved by 2 pi n along its axis, n in -2..2, to the
+    candidate nearest the previous unwrapped one."""
+    out = w.copy()
+    for k in range(1, len(w)):
+        t = np.linalg.norm(w[k])
+        if t < 1e-12:
+            continue
+        cands = [w[k] + 2 * np.pi * n * w[k] / t for n in range(-2, 3)]
+        out[k] = min(cands, key=lambda c: float(np.linalg.norm(c - out[k - 1])))
+    return out
+
+
+def test_rotation_vectors_unwrap_as_the_nearest_candidate():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        w = rng.normal(size=(40, 3)) * rng.uniform(0.1, 3.0)
+        w[rng.random(40) < 0.1] = 0.0
+        np.testing.assert_allclose(_unwrap_rotvecs(w), _unwrap_by_search(w), rtol=0, atol=1e-12)
+
+
+def test_a_shared_pose_curve_gives_the_same_path_and_timing():
+    """A PosePath built once (a sweep's task) times like the poses themselves."""
+    poses, limits = polyline_path(), MotorLimits(velocity=0.6, acceleration=6.0)
+    curve = PosePath(poses)
+    for model in (TT, TsaiTahmasebi.symmetric(platform_radius=0.12, limb_length=0.26)):
+        a = time_optimal_along_path(model, poses, limits)
+        b = time_optimal_along_path(model, curve, limits)
+        assert b.path.curve is curve
+        assert a.duration == b.duration
+        np.testing.assert_array_equal(a.timing.s, b.timing.s)
+        s = np.linspace(0, 1, 333)
+        np.testing.assert_array_equal(a.path.pose(s).rotation, b.path.pose(s).rotation)
+        np.testing.assert_array_equal(a.path.q(s), b.path.q(s))

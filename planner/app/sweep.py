@@ -235,7 +235,7 @@ def _task_path(model: Any, task: ScenarioTask, bounds: Any) -> Any:
     from ..trajectory.path import SplinePath
 
     limits = design_limits(task.limits, bounds)
-    path = SplinePath(model, task.poses)
+    path = SplinePath(model, task.curve)
     check_path(path, limits, task.margin, np.linspace(0.0, 1.0, 201))
     return path
 
@@ -254,7 +254,7 @@ def scenario_timing(model: Any, task: ScenarioTask, bounds: Any = None) -> Any:
     from ..topp.toppath import time_optimal_along_path
 
     limits = design_limits(task.limits, bounds)
-    return time_optimal_along_path(model, task.poses, limits, task.margin)
+    return time_optimal_along_path(model, task.curve, limits, task.margin)
 
 
 def scenario_duration(model: Any, task: ScenarioTask, bounds: Any = None) -> float:

@@ -94,6 +94,7 @@ its sense (``min`` or ``max``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -106,6 +107,7 @@ from screwkin import Pose
 
 from ..errors import InvalidArgumentError
 from ..limits import MotorLimits, SingularityMargin
+from ..trajectory.path import PosePath
 
 __all__ = [
     "AUTO",
@@ -224,6 +226,12 @@ class ScenarioTask:
     poses: Pose
     limits: MotorLimits
     margin: SingularityMargin
+
+    @functools.cached_property
+    def curve(self) -> PosePath:
+        """The pose curve of :attr:`poses` (:class:`~planner.trajectory.path.PosePath`), built
+        once per process: it does not depend on the design."""
+        return PosePath(self.poses)
 
 
 @dataclass(frozen=True)

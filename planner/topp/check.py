@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from screwkin.manipulators.base import LowerMobility
+from screwkin.manipulators.base import BatchEvaluation, LowerMobility
 
 from ..errors import LimitViolationError
 from ..limits import (
@@ -59,23 +59,33 @@ def path_sample(path: SplinePath, limits: LimitSet, s: np.ndarray) -> Trajectory
     """The path at ``s`` as a :class:`TrajectorySample` for the path limits' ``excess``.
 
     ``times`` holds ``s``; the rates are zero; margins are evaluated only when a margin limit
-    is set (otherwise NaN, which no other limit reads).
+    is set (otherwise NaN, which no other limit reads): by the model's compiled
+    :class:`~screwkin.manipulators.base.BatchEvaluation` where it has one and every sample is
+    reachable, else by its reference ``inverse_margins`` / ``forward_margin``.
     """
     model = path.model
     poses = path.pose(s)
     q = path.q(s)
     n = len(s)
     zeros = np.zeros_like(q)
-    inv = (
-        np.asarray(model.inverse_margins(poses), dtype=float).reshape(n, -1)
-        if limits.get(InverseMargin) is not None
-        else np.full((n, model.n_limbs), np.nan)
+    want_inv = limits.get(InverseMargin) is not None
+    want_fwd = limits.get(ForwardMargin) is not None
+    inv = np.full((n, model.n_limbs), np.nan)
+    fwd = np.full(n, np.nan)
+    batch = (
+        model.evaluate_batch(poses.position, poses.rotation)
+        if (want_inv or want_fwd) and isinstance(model, BatchEvaluation)
+        else None
     )
-    fwd = (
-        np.asarray(model.forward_margin(poses), dtype=float).reshape(n)
-        if limits.get(ForwardMargin) is not None
-        else np.full(n, np.nan)
-    )
+    if batch is not None and bool(np.all(batch.reachable)):
+        # the compiled twin of the margins (the same values to its parity tolerance, ~1e-12)
+        inv = np.asarray(batch.inverse_margins, dtype=float).reshape(n, -1) if want_inv else inv
+        fwd = np.asarray(batch.forward_margin, dtype=float).reshape(n) if want_fwd else fwd
+    else:
+        if want_inv:
+            inv = np.asarray(model.inverse_margins(poses), dtype=float).reshape(n, -1)
+        if want_fwd:
+            fwd = np.asarray(model.forward_margin(poses), dtype=float).reshape(n)
     return TrajectorySample(s, poses, q, zeros, zeros, np.zeros((n, 6)), inv, fwd)
 
 

@@ -51,6 +51,11 @@ _MAX_ROUNDS = 8
 #: The refined spacing is this fraction of the one the bound asks for (u and x move on re-solve).
 _SPACING_SAFETY = 0.9
 
+#: Local refinement: an interval whose worst segment exceeds the tolerance ``r`` times gets
+#: ``ceil(1.2 sqrt(r))`` times the parts (the excess is quadratic in the spacing), 2 to 16.
+_SPLIT_SAFETY = 1.2
+_MAX_SPLIT = 16
+
 
 def _solve(
     path: SplinePath,
@@ -248,8 +253,8 @@ def _certify_locally(
     last: _Solved,
 ) -> tuple[PathTiming, DiscretisationBound]:
     """The timing certified by :func:`~planner.topp.local_bound.local_bound` where the chord
-    bound cannot reach ``tolerance``: check points are added (twice the parts) to the grid
-    intervals whose local bound exceeds it, for at most :data:`_MAX_ROUNDS` more solves within
+    bound cannot reach ``tolerance``: check points are added to the grid intervals whose local
+    bound exceeds it (:data:`_SPLIT_SAFETY`), for at most :data:`_MAX_ROUNDS` more solves within
     :data:`MAX_GRIDPOINTS`, and what remains is removed by a uniform stretch of the timing
     (:func:`~planner.topp.local_bound.stretch_factor`), so the returned timing holds every
     rate limit within ``tolerance`` everywhere. The sampled (force) limits are sampled again
@@ -259,9 +264,12 @@ def _certify_locally(
         if local.excess <= tolerance or round_ == _MAX_ROUNDS:
             break
         where = np.clip(np.searchsorted(grid, mids, side="right") - 1, 0, len(grid) - 2)
-        bad = np.zeros(len(grid) - 1, dtype=bool)
-        bad[where[worst > tolerance]] = True
-        more = np.where(bad, 2 * last.splits, last.splits)
+        # the excess between check points falls with the square of their spacing: split each
+        # interval by the factor that would bring its worst segment within the tolerance
+        ratio = np.zeros(len(grid) - 1)
+        np.maximum.at(ratio, where, np.maximum(worst, 0.0) / tolerance)
+        factor = np.clip(np.ceil(_SPLIT_SAFETY * np.sqrt(ratio)), 2, _MAX_SPLIT).astype(np.int64)
+        more = np.where(ratio > 1, factor * last.splits, last.splits)
         if more.sum() + 1 > MAX_GRIDPOINTS:
             break
         last = _Solved(*_solve(path, limits, grid, interior_checks, foot_polygon_sides, more), more)

@@ -64,7 +64,7 @@ from ..errors import InvalidArgumentError
 from ..limits import MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.force import dynamics_of
 from ..sizes import check_gridpoints
-from ..trajectory.path import SplinePath
+from ..trajectory.path import PosePath, SplinePath
 from ..trajectory.result import PathTrajectory
 from .certificate import DiscretisationBound, discretisation_bound
 from .check import check_path
@@ -249,7 +249,7 @@ def _check_options(interior_checks: Any, foot_polygon_sides: Any, tolerance: Any
 
 def time_optimal_along_path(
     model: ParallelManipulator,
-    poses: Pose | Sequence[Pose],
+    poses: Pose | Sequence[Pose] | PosePath,
     limits: MotorLimits,
     margin: SingularityMargin | None = None,
     gridpoints: Any = None,
@@ -271,7 +271,9 @@ def time_optimal_along_path(
         takes poses on its motion manifold (e.g. from ``ThreeRPS.complete_pose``); the
         interpolated path must stay within :data:`planner.topp.check.MANIFOLD_TOL` of it.
     poses
-        At least two platform poses at uniform ``s in [0, 1]`` (a batched Pose or a list).
+        At least two platform poses at uniform ``s in [0, 1]`` (a batched Pose or a list), or
+        their :class:`~planner.trajectory.path.PosePath` (the pose curve built once for a path
+        that many robots follow, as a design sweep does).
     limits
         Motor limits: per-axis velocity and acceleration, foot speed and acceleration (the
         latter conservatively, by the inscribed polygon), motor forces per axis and per foot
@@ -335,7 +337,7 @@ def time_optimal_along_path(
         No timing holds the limits (an empty controllable set), naming the stage.
     """
     _check_options(interior_checks, foot_polygon_sides, tolerance)
-    check_gridpoints(gridpoints, poses)
+    check_gridpoints(gridpoints, poses.poses if isinstance(poses, PosePath) else poses)
     dynamics = dynamics_of(inertia, gravity, carriage_mass)
     limit_set = topp_limits(model, limits, margin, bounds, dynamics)
     try:

@@ -30,7 +30,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 from ..errors import LimitViolationError
 from ._interp import left_jacobian, left_jacobian_derivative
 
-__all__ = ["PathTiming", "SplinePath", "stack_poses"]
+__all__ = ["PathTiming", "PosePath", "SplinePath", "stack_poses"]
 
 
 def stack_poses(poses: Pose | Sequence[Pose], name: str = "poses") -> Pose:
@@ -48,25 +48,35 @@ def stack_poses(poses: Pose | Sequence[Pose], name: str = "poses") -> Pose:
 
 
 def _unwrap_rotvecs(w: np.ndarray) -> np.ndarray:
-    """Rotation vectors made continuous: ``w + 2 pi n w/|w|`` nearest the previous one."""
-    out = w.copy()
-    for k in range(1, len(w)):
-        t = np.linalg.norm(w[k])
-        if t < 1e-12:
-            continue
-        axis = w[k] / t
-        cands = [w[k] + 2 * np.pi * n * axis for n in range(-2, 3)]
-        out[k] = min(cands, key=lambda c: float(np.linalg.norm(c - out[k - 1])))
+    """Rotation vectors made continuous: ``w + 2 pi n w/|w|`` nearest the previous one.
+
+    ``|w_k + 2 pi n a_k - p|^2`` (``a_k`` the unit axis, ``p`` the previous unwrapped vector) is
+    a quadratic in ``n`` with its minimum at ``a_k . (p - w_k) / (2 pi)``: the nearest integer,
+    within ``-2 .. 2``, is the best ``n``.
+    """
+    out = np.array(w, dtype=float, copy=True)
+    t = np.linalg.norm(out, axis=1)
+    axes = np.divide(out, t[:, None], out=np.zeros_like(out), where=t[:, None] >= 1e-12)
+    prev = out[0]
+    for k in range(1, len(out)):
+        if t[k] >= 1e-12:
+            n = min(2.0, max(-2.0, float(np.rint(axes[k] @ (prev - out[k]) / (2 * np.pi)))))
+            if n:
+                out[k] += 2 * np.pi * n * axes[k]
+        prev = out[k]
     return out
 
 
-class SplinePath:
-    """The path ``s in [0, 1] -> (pose, q)`` through poses at uniform ``s``.
+class PosePath:
+    """The platform pose curve ``s in [0, 1] -> (p(s), R(s))`` through poses at uniform ``s``.
+
+    It depends on the poses only, not on a robot: build it once for a path that many robots
+    follow (a design sweep) and pass it to :class:`SplinePath` in place of the poses. The
+    poses of the last ``s`` asked for are kept, so checking many robots at the same ``s``
+    evaluates the curve once.
 
     Parameters
     ----------
-    model
-        A :class:`~screwkin.manipulators.base.ParallelManipulator`.
     poses
         ``N >= 2`` poses at ``s_k = k / (N - 1)`` (a batched Pose or a list of Poses).
 
@@ -74,24 +84,17 @@ class SplinePath:
     ------
     InvalidInputError
         Fewer than two poses, or poses that are not numeric.
-    LimitViolationError
-        A path pose the model cannot reach; the message names its index and ``s``.
     """
 
-    def __init__(self, model: Any, poses: Pose | Sequence[Pose]) -> None:
+    def __init__(self, poses: Pose | Sequence[Pose]) -> None:
         poses = stack_poses(poses)
         n = len(poses)
         if n < 2:
             raise InvalidInputError(
                 "poses", f"a path needs at least 2 poses at uniform s in [0, 1], got {n}"
             )
-        self.model = model
         self.poses = poses
         self.s = np.linspace(0.0, 1.0, n)
-        self.q_knots = _path_inverse_kinematics(model, poses, self.s)
-        self.q = CubicSpline(self.s, self.q_knots, bc_type="not-a-knot")
-        self.dq = self.q.derivative(1)
-        self.ddq = self.q.derivative(2)
         self._R0 = poses.rotation[0]
         rel = poses.rotation @ np.swapaxes(self._R0, -1, -2)
         self._phi = CubicSpline(self.s, _unwrap_rotvecs(log_so3(rel)), bc_type="not-a-knot")
@@ -100,26 +103,22 @@ class SplinePath:
         self._p = CubicSpline(self.s, poses.position, bc_type="not-a-knot")
         self._dp = self._p.derivative(1)
         self._ddp = self._p.derivative(2)
-
-    @property
-    def n_motors(self) -> int:
-        """Number of motor axes."""
-        return self.q_knots.shape[1]
+        self._last: tuple[np.ndarray, Pose] | None = None
 
     @property
     def position_spline(self) -> CubicSpline:
         """The platform position ``p(s)``, a cubic spline ``(3,)`` per ``s``, m."""
         return self._p
 
-    def motor_derivatives(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``q(s)``, ``q'(s)``, ``q''(s)``, each ``(len(s), n_motors)``."""
-        s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
-        return self.q(s), self.dq(s), self.ddq(s)
-
     def pose(self, s: np.ndarray) -> Pose:
         """Interpolated platform poses at ``s`` (batched)."""
         s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
-        return Pose(self._p(s), exp_so3(self._phi(s)) @ self._R0)
+        last = self._last
+        if last is not None and last[0].shape == s.shape and np.array_equal(last[0], s):
+            return last[1]
+        pose = Pose(self._p(s), exp_so3(self._phi(s)) @ self._R0)
+        self._last = (s.copy(), pose)
+        return pose
 
     def pose_derivatives(self, s: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray]:
         """Poses, path twists ``xi(s)`` and their ``s``-derivatives ``xi'(s)``, ``(N, 6)``.
@@ -138,6 +137,60 @@ class SplinePath:
         xi = np.concatenate([omega, self._dp(s)], axis=-1)
         dxi = np.concatenate([domega, self._ddp(s)], axis=-1)
         return pose, xi, dxi
+
+
+class SplinePath:
+    """The path ``s in [0, 1] -> (pose, q)`` through poses at uniform ``s``.
+
+    Parameters
+    ----------
+    model
+        A :class:`~screwkin.manipulators.base.ParallelManipulator`.
+    poses
+        ``N >= 2`` poses at ``s_k = k / (N - 1)`` (a batched Pose or a list of Poses), or their
+        :class:`PosePath` (built once for many robots; its pose curve is shared).
+
+    Raises
+    ------
+    InvalidInputError
+        Fewer than two poses, or poses that are not numeric.
+    LimitViolationError
+        A path pose the model cannot reach; the message names its index and ``s``.
+    """
+
+    def __init__(self, model: Any, poses: Pose | Sequence[Pose] | PosePath) -> None:
+        curve = poses if isinstance(poses, PosePath) else PosePath(poses)
+        self.model = model
+        self.curve = curve
+        self.poses = curve.poses
+        self.s = curve.s
+        self.q_knots = _path_inverse_kinematics(model, curve.poses, self.s)
+        self.q = CubicSpline(self.s, self.q_knots, bc_type="not-a-knot")
+        self.dq = self.q.derivative(1)
+        self.ddq = self.q.derivative(2)
+
+    @property
+    def n_motors(self) -> int:
+        """Number of motor axes."""
+        return self.q_knots.shape[1]
+
+    @property
+    def position_spline(self) -> CubicSpline:
+        """The platform position ``p(s)``, a cubic spline ``(3,)`` per ``s``, m."""
+        return self.curve.position_spline
+
+    def motor_derivatives(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``q(s)``, ``q'(s)``, ``q''(s)``, each ``(len(s), n_motors)``."""
+        s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+        return self.q(s), self.dq(s), self.ddq(s)
+
+    def pose(self, s: np.ndarray) -> Pose:
+        """Interpolated platform poses at ``s`` (batched)."""
+        return self.curve.pose(s)
+
+    def pose_derivatives(self, s: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray]:
+        """Poses, path twists and their ``s``-derivatives (:meth:`PosePath.pose_derivatives`)."""
+        return self.curve.pose_derivatives(s)
 
 
 def _path_inverse_kinematics(model: Any, poses: Pose, s: np.ndarray) -> np.ndarray:
