@@ -142,7 +142,9 @@ def check_path(
     k = first
     labels = [lab for lab, e in broken.items() if e[k] > PATH_TOL]
     pose, q = sample.poses[k], sample.q[k]
-    records = [v for item in items for v in item.pose_violations(path.model, pose, q)]
+    # only the limits broken there are asked for their messages (a margin's costs a solve)
+    culprits = [item for item in items if set(item.labels(path.model)) & set(labels)]
+    records = [v for item in culprits for v in item.pose_violations(path.model, pose, q)]
     named = [
         v if v.message.startswith(v.label) else replace(v, message=f"{v.label}: {v.message}")
         for v in records

@@ -4,8 +4,8 @@ The path is given as poses at uniform ``s in [0, 1]``. Its one representation, u
 time-optimal solver and the resulting trajectory, is
 
 * motor coordinates ``q(s)``: a C2 cubic spline (scipy ``CubicSpline``, not-a-knot ends) through
-  the inverse kinematics of the path poses, so ``q'(s)`` and ``q''(s)`` are exact derivatives
-  of the setpoints that are sent to the motors;
+  the inverse kinematics of the path poses (compiled where the model has a batch evaluation),
+  so ``q'(s)`` and ``q''(s)`` are exact derivatives of the setpoints that are sent to the motors;
 * the platform pose ``(p(s), R(s))``: a cubic spline of the position and, for the orientation,
   ``R(s) = exp([phi(s)]x) R_0`` with ``phi`` a cubic spline through the (continuously unwrapped)
   rotation vectors ``log(R_k R_0^T)``. This pose curve and ``q(s)`` interpolate the same data;
@@ -25,6 +25,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from screwkin.errors import InvalidInputError, ScrewkinError
+from screwkin.manipulators.base import BatchEvaluation
 from screwkin.pose import Pose, exp_so3, log_so3
 
 from ..errors import LimitViolationError
@@ -194,6 +195,14 @@ class SplinePath:
 
 
 def _path_inverse_kinematics(model: Any, poses: Pose, s: np.ndarray) -> np.ndarray:
+    """Motor coordinates of the path poses ``(N, n_motors)``: by the model's compiled
+    :class:`~screwkin.manipulators.base.BatchEvaluation` where it has one and every pose is
+    reachable (the reference inverse kinematics to its parity tolerance), else by the
+    reference, which names the first unreachable pose."""
+    if isinstance(model, BatchEvaluation):
+        batch = model.evaluate_batch(poses.position, poses.rotation)
+        if bool(np.all(batch.reachable)):
+            return np.array(batch.q, dtype=float)
     try:
         return np.asarray(model.inverse_kinematics(poses), dtype=float)
     except ScrewkinError:
