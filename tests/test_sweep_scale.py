@@ -247,6 +247,9 @@ def test_batch_sizer_follows_the_measured_cost():
     assert sizer.cost == pytest.approx(0.1)
     assert sizer.next_size(1000) == 20  # TARGET_TASK_S / cost
     assert sizer.next_size(40) == 5  # four tasks per thread of what is left
+    assert sizer.next_size(3) == 2  # but at least MIN_TASK_S (0.15 s) of compute per task
+    sizer.record(1, 1.0)
+    sizer.record(1, 1.0)
     assert sizer.next_size(3) == 1
     assert BatchSizer(7, threads=2).next_size(3) == 7
     for bad in (0, -1, "big", True, 2.5):

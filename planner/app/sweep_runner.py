@@ -15,7 +15,8 @@ Batch size: a fixed number of designs per task (``batch_size``), or ``"auto"`` (
 the first round of tasks holds one design each; every task reports its compute time, and later
 batches hold ``TARGET_TASK_S / c`` designs (``c`` the median per-design cost so far), at most
 what keeps :data:`MIN_TASKS_PER_THREAD` tasks per worker thread in the remaining work (so the
-workers finish together), at least one.
+workers finish together), but at least ``MIN_TASK_S / c`` (so a task's scheduling overhead stays
+small against its compute) and at least one.
 
 A design that fails (an invalid geometry, a numerical error) is recorded with its error and the
 sweep goes on; a task lost with its worker records every design of its batch as failed.
@@ -38,6 +39,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import statistics
 import time
@@ -65,6 +67,7 @@ __all__ = [
     "IN_FLIGHT_PER_THREAD",
     "LOCAL_CLUSTER_CONFIG",
     "MIN_TASKS_PER_THREAD",
+    "MIN_TASK_S",
     "RESULTS_CSV",
     "TARGET_TASK_S",
     "BatchSizer",
@@ -86,6 +89,12 @@ TARGET_TASK_S = 2.0
 
 #: Automatically sized batches leave at least this many tasks per thread of the remaining work.
 MIN_TASKS_PER_THREAD = 4
+
+#: ... but hold at least this much compute, s: a task costs the scheduler and this process about
+#: 15 ms of CPU (measured: 96 one-design tasks of the example, dask 2024), which a tail of
+#: one-design tasks (30 ms each) would double; tasks of >= 0.15 s keep that near 10 % while
+#: the workers still finish within about one such task of each other.
+MIN_TASK_S = 0.15
 
 #: Dask settings of the local cluster :func:`run_sweep` starts: no statistical profiler, no GIL
 #: monitor, slower system and memory monitors and event-loop ticks. An idle 2-worker cluster then
@@ -197,8 +206,9 @@ class BatchSizer:
         if cost is None:
             return 1
         by_cost = max(1, round(TARGET_TASK_S / max(cost, 1e-9)))
-        balance = max(1, remaining // (MIN_TASKS_PER_THREAD * self.threads))
-        return int(min(by_cost, balance))
+        balance = remaining // (MIN_TASKS_PER_THREAD * self.threads)
+        floor = math.ceil(MIN_TASK_S / max(cost, 1e-9))
+        return int(max(1, min(by_cost, max(balance, floor))))
 
 
 # --------------------------------------------------------------------------------------------
