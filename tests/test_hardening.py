@@ -350,6 +350,10 @@ def _consistent_plan_folder(out: Path) -> None:
     assert not [p for p in out.iterdir() if p.name.startswith(".screwplan")]
 
 
+#: The outputs of ``plan`` that differ between a ``--rate 50`` run and a default one.
+_RUN_DEPENDENT = frozenset({"plan.json", "trajectory.csv", "trajectory.npz"})
+
+
 @pytest.mark.parametrize("delay", [0.0, 0.3, 1.0, 3.0])
 def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: float) -> None:
     out = tmp_path / "out"
@@ -370,10 +374,16 @@ def test_sigint_during_plan_leaves_a_consistent_folder(tmp_path: Path, delay: fl
     assert proc.returncode in INTERRUPTED_OR_DONE
     _consistent_plan_folder(out)
     now = _snapshot(out)
-    if proc.returncode == 130:
-        assert now == old
-    else:
-        assert now != old  # the new set (another rate) replaced the old one
+    changed = {name for name in now if now[name] != old.get(name)}
+    if proc.returncode == 0:
+        assert changed  # the new set (another rate) replaced the old one
+    # Exit 130 says the run was interrupted, not that nothing was written: a SIGINT that lands
+    # during the commit is held back until the set is in place (planner.app.atomic) and then
+    # ends the run, so either set may be there (under load that window is seconds long). What
+    # may never be there is a mix: either nothing changed, or every file that differs between
+    # the two runs (the rate-50 CSV and NPZ, and plan.json with its solve time) changed, and
+    # the CSV matches the NPZ (_consistent_plan_folder).
+    assert not changed or changed >= _RUN_DEPENDENT, changed
 
 
 @pytest.mark.parametrize("delay", [0.0, 2.0])
