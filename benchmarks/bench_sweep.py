@@ -99,7 +99,7 @@ def main() -> None:
     serial, cost, cpu = median_rate(spec, failures, executor="serial")
     print(
         f"serial                          {serial:6.2f} designs/s ({cost:.3f} s wall, "
-        f"{cpu:.3f} s CPU per design)"
+        f"{cpu:.3f} s CPU per design) | load {load()}"
     )
 
     distributed = require_distributed()
@@ -127,7 +127,7 @@ def main() -> None:
                 print(
                     f"cluster (2 workers, warm), batch {size!s:>4}: {warm[size]:6.2f} designs/s "
                     f"({per:.3f} s wall on a worker, {cpu_c:.3f} s CPU per design in all), "
-                    f"speed-up {warm[size] / serial:.2f}x"
+                    f"speed-up {warm[size] / serial:.2f}x | load {load()}"
                 )
             mem = worker_memory(client)
         print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
@@ -136,7 +136,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     print(
         f"cluster (2 workers, cold start) {cold:6.2f} designs/s including start-up "
-        f"({wall:.1f} s wall for {n} designs), speed-up {cold / serial:.2f}x"
+        f"({wall:.1f} s wall for {n} designs), speed-up {cold / serial:.2f}x | load {load()}"
     )
     best = max(warm, key=warm.get)
     print(f"speed-up, warm cluster at batch {best} vs serial: {warm[best] / serial:.2f}x")
