@@ -255,7 +255,7 @@ def _task_path(model: Any, task: ScenarioTask, bounds: Any) -> Any:
     from ..trajectory.path import SplinePath
 
     limits = design_limits(task.limits, bounds)
-    path = SplinePath(model, task.poses)
+    path = SplinePath(model, task.curve)
     check_path(path, limits, task.margin, np.linspace(0.0, 1.0, 201))
     return path
 
@@ -274,7 +274,7 @@ def scenario_timing(model: Any, task: ScenarioTask, bounds: Any = None) -> Any:
     from ..topp.toppath import time_optimal_along_path
 
     limits = design_limits(task.limits, bounds)
-    return time_optimal_along_path(model, task.poses, limits, task.margin)
+    return time_optimal_along_path(model, task.curve, limits, task.margin)
 
 
 def scenario_duration(model: Any, task: ScenarioTask, bounds: Any = None) -> float:
@@ -331,6 +331,8 @@ def _task_score(
                 f"{score.name}: limits certified to within {cert.excess:.3g} between check "
                 f"points (asked {cert.tolerance:.3g}; {cert.check_intervals} check intervals)"
             )
+        elif cert.stretch > 1:
+            note = f"{score.name}: {cert.note}"
         return float(traj.duration), note
     assert score.duration is not None  # the loader reads duration_s for peak_motor_speed
     return peak_motor_speed(model, task, score.duration, bounds, path=paths.get(task.path)), ""

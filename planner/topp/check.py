@@ -59,41 +59,33 @@ def path_sample(path: SplinePath, limits: LimitSet, s: np.ndarray) -> Trajectory
     """The path at ``s`` as a :class:`TrajectorySample` for the path limits' ``excess``.
 
     ``times`` holds ``s``; the rates are zero; margins are evaluated only when a margin limit
-    is set (otherwise NaN, which no other limit reads), in one batch call for a
-    :class:`~screwkin.manipulators.base.BatchEvaluation` model.
+    is set (otherwise NaN, which no other limit reads): by the model's compiled
+    :class:`~screwkin.manipulators.base.BatchEvaluation` where it has one and every sample is
+    reachable, else by its reference ``inverse_margins`` / ``forward_margin``.
     """
     model = path.model
     poses = path.pose(s)
     q = path.q(s)
     n = len(s)
     zeros = np.zeros_like(q)
-    if isinstance(model, BatchEvaluation) and (
-        limits.get(InverseMargin) is not None or limits.get(ForwardMargin) is not None
-    ):
-        # One compiled call for both margins; an unreachable sample goes the reference way,
-        # which names the limb.
-        batch = model.evaluate_batch(poses.position, poses.rotation)
-        if np.all(batch.reachable):
-            return TrajectorySample(
-                s,
-                poses,
-                q,
-                zeros,
-                zeros,
-                np.zeros((n, 6)),
-                batch.inverse_margins,
-                batch.forward_margin,
-            )
-    inv = (
-        np.asarray(model.inverse_margins(poses), dtype=float).reshape(n, -1)
-        if limits.get(InverseMargin) is not None
-        else np.full((n, model.n_limbs), np.nan)
+    want_inv = limits.get(InverseMargin) is not None
+    want_fwd = limits.get(ForwardMargin) is not None
+    inv = np.full((n, model.n_limbs), np.nan)
+    fwd = np.full(n, np.nan)
+    batch = (
+        model.evaluate_batch(poses.position, poses.rotation)
+        if (want_inv or want_fwd) and isinstance(model, BatchEvaluation)
+        else None
     )
-    fwd = (
-        np.asarray(model.forward_margin(poses), dtype=float).reshape(n)
-        if limits.get(ForwardMargin) is not None
-        else np.full(n, np.nan)
-    )
+    if batch is not None and bool(np.all(batch.reachable)):
+        # the compiled twin of the margins (the same values to its parity tolerance, ~1e-12)
+        inv = np.asarray(batch.inverse_margins, dtype=float).reshape(n, -1) if want_inv else inv
+        fwd = np.asarray(batch.forward_margin, dtype=float).reshape(n) if want_fwd else fwd
+    else:
+        if want_inv:
+            inv = np.asarray(model.inverse_margins(poses), dtype=float).reshape(n, -1)
+        if want_fwd:
+            fwd = np.asarray(model.forward_margin(poses), dtype=float).reshape(n)
     return TrajectorySample(s, poses, q, zeros, zeros, np.zeros((n, 6)), inv, fwd)
 
 
@@ -150,7 +142,9 @@ def check_path(
     k = first
     labels = [lab for lab, e in broken.items() if e[k] > PATH_TOL]
     pose, q = sample.poses[k], sample.q[k]
-    records = [v for item in items for v in item.pose_violations(path.model, pose, q)]
+    # only the limits broken there are asked for their messages (a margin's costs a solve)
+    culprits = [item for item in items if set(item.labels(path.model)) & set(labels)]
+    records = [v for item in culprits for v in item.pose_violations(path.model, pose, q)]
     named = [
         v if v.message.startswith(v.label) else replace(v, message=f"{v.label}: {v.message}")
         for v in records
