@@ -203,7 +203,7 @@ def test_target_beyond_margin_is_held_at_the_boundary(model, q_home):
     assert res.completed and res.violations == []
     inv = res.margins[:, :3].min(axis=1)
     assert inv.min() >= 0.6 - 1e-9
-    assert inv[-1] < 0.6 + 2e-4  # exponential approach at the barrier rate (5/s)
+    assert inv[-1] < 0.6 + 2e-4  # the barrier lets the margin close up to its bound
     assert res.positions[-1, 2] == pytest.approx(0.2, abs=1e-3)
     assert any(n.startswith("inverse_margin") for n in ctrl.last.active_constraints)
 

@@ -117,7 +117,7 @@ def test_the_barrier_gain_reaches_the_controller(tmp_path: Path) -> None:
         )
     )
     assert s.controller.barrier_gain == 20.0
-    assert load_scenario(write(tmp_path, GOOD, "default.toml")).controller.barrier_gain == 5.0
+    assert load_scenario(write(tmp_path, GOOD, "default.toml")).controller.barrier_gain is None
     assert controller_for(s, s.build_model()).gains.barrier == 20.0
 
 

@@ -307,8 +307,9 @@ class ControllerSettings:
     """Settings of the resolved-rate controller and its closed-loop simulation.
 
     ``rate``: control rate (Hz, ``dt = 1 / rate``); ``solver``: a qpsolvers backend name;
-    ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): how fast a margin
-    may approach its bound, ``dm/dt >= -barrier_gain (m - m_min)``; ``motor_lag`` (s, 0 for none);
+    ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): ``None`` (default)
+    for the controller's adaptive barrier, or a fixed rate, ``dm/dt >= -barrier_gain (m - m_min)``;
+    ``motor_lag`` (s, 0 for none);
     ``noise_position`` (m) and ``noise_orientation`` (rad): standard deviations of the measurement
     noise; ``settle``: extra time simulated after the trajectory ends (s); ``seed`` of the noise;
     ``tracking_tolerance`` (m): the largest position tracking error ``screwplan track`` accepts
@@ -319,7 +320,7 @@ class ControllerSettings:
     solver: str = "daqp"
     position_gain: float = 20.0
     orientation_gain: float = 20.0
-    barrier_gain: float = 5.0
+    barrier_gain: float | None = None
     motor_lag: float = 0.0
     noise_position: float = 0.0
     noise_orientation: float = 0.0

@@ -170,6 +170,19 @@ def _cost(q, fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def barrier_closure(d, a_mu, dt, cap):  # pragma: no cover - compiled
+    """Margin closure the adaptive barrier allows in one tick (margin units; negative: the
+    margin must grow by that much).
+
+    ``dt beta(|d|)`` with ``beta`` the braking-consistent rate at the margin deceleration
+    ``a_mu`` (:func:`screwkin._compiled.braking.braking`; one tick at the rate, then braking to
+    zero rate at ``a_mu`` before the bound), at most ``cap |d|``, with the sign of the excess
+    ``d``."""
+    mag = min(dt * braking(abs(d), a_mu, dt), cap * abs(d))
+    return mag if d >= 0.0 else -mag
+
+
+@njit(cache=True)
 def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
     """The general rows ``A`` and their true bounds, one loop per row kind."""
     n, mr, nt = ci[H.N], ci[H.M], ci[H.NT]
@@ -188,8 +201,17 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
         fseg(fb, ci, F.TWIST_HI),
     )
     t_mmin, curv = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.CURV)
+    close = fseg(fb, ci, F.CLOSE)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    adaptive = sc[S.ADAPTIVE] > 0.5
+    brake = fseg(fb, ci, F.BRAKE)
+    t_stop = 0.0  # time the motors need to stop from the last command, s
+    for j in range(n):
+        if brake[j] > 0.0:
+            t_stop = max(t_stop, abs(up[j]) / brake[j])
     for r in range(nt):
         s_ = src_idx[r]
+        a_mu, rate = 0.0, 0.0
         for j in range(n):
             s = 0.0
             if s_ >= 0:
@@ -199,9 +221,31 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
                 for k in range(6):
                     s += C[r, k] * M[k, j]
             A[r, j] = s
+            if ub[j] - lb[j] > 1.5 * brake[j] * dt:
+                # an axis its travel damper pins (box narrower than its braking) brakes nothing
+                a_mu += abs(s) * brake[j]
+            rate += s * up[j]
         if s_ >= 0:
+            d = margins[s_] - t_mmin[r]
+            if adaptive and a_mu > 0.0:
+                # the margin's own acceleration along the last command (its second-order
+                # change over a tick, 2 e / dt^2), where it closes, costs the margin
+                # drift T^2 / 4 while the motors stop (T = stop time, the drift falling with
+                # the square of the speed), and lagging motors run on for tau at the last
+                # command's rate: that much less excess to brake in; never slower than the
+                # floor rate GAMMA
+                drift = -2.0 * min(curv[r], 0.0) / (dt * dt)
+                d_eff = d - 0.25 * drift * t_stop * t_stop + sc[S.LAG] * min(rate, 0.0)
+                c = barrier_closure(d_eff, sc[S.BARRIER_BRAKE] * a_mu, dt, sc[S.CLOSURE_CAP])
+                c = min(c, sc[S.CLOSURE_CAP] * d) if d_eff >= 0.0 else 0.0
+                close[r] = max(c, gamma * d) if d >= 0.0 else min(c, gamma * d)
+            elif adaptive:
+                # the command does not move this margin: the row holds nothing back
+                close[r] = sc[S.CLOSURE_CAP] * d
+            else:
+                close[r] = gamma * d
             # the last tick's second-order change, where it closed the margin, is held back
-            true_l[r] = (-gamma * (margins[s_] - t_mmin[r]) - min(curv[r], 0.0)) / dt
+            true_l[r] = (-close[r] - min(curv[r], 0.0)) / dt
             true_u[r] = _INF
         else:
             true_l[r] = t_lo[r]

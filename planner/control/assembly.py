@@ -37,7 +37,7 @@ from ..limits.qp_rows import (
 )
 from .layout import F, H, I, S, TickLayout
 from .qp import DenseQP
-from .settings import ControllerGains, TaskWeights
+from .settings import BARRIER_CLOSURE_CAP, ControllerGains, TaskWeights
 
 __all__ = ["ROW_BACKOFF", "RowPlan", "tick_layout"]
 
@@ -299,7 +299,7 @@ def tick_layout(
         F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
         F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
         F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
-        F.RESIDUAL: 6, F.LU: 48, F.CURV: nt,
+        F.RESIDUAL: 6, F.LU: 48, F.CURV: nt, F.CLOSE: nt,
     }  # fmt: skip
     header = {
         H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
@@ -328,6 +328,8 @@ def tick_layout(
         S.GAMMA: gamma, S.DT: dt, S.W_POST: w.posture, S.K_POST: g.posture,
         S.W_DAMP: w.damping, S.W_MARGIN: w.margin, S.BACKOFF: ROW_BACKOFF, S.LAG: motor_lag,
         S.LAG_ALPHA: math.exp(-dt / motor_lag) if motor_lag > 0 else 0.0, S.TOLERANCE: tolerance,
+        S.ADAPTIVE: 1.0 if g.barrier is None else 0.0, S.BARRIER_BRAKE: g.barrier_braking,
+        S.CLOSURE_CAP: BARRIER_CLOSURE_CAP,
     }  # fmt: skip
     lay.view(F.SCALARS)[:] = [scalars[s] for s in S]
     return lay

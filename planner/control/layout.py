@@ -76,6 +76,8 @@ class F(IntEnum):
     LU = 36  # (48,) LU factors of J_x (36), right side (6), solution (6)
     # state carried between ticks (after the work segments: the report copies stay as they are)
     CURV = 37  # (nt,) last tick's second-order margin change per twist row (<= 0 used), margin
+    # work of one tick
+    CLOSE = 38  # (nt,) closure a barrier row allows this tick (margin units; < 0: must grow)
 
 
 class S(IntEnum):
@@ -91,6 +93,9 @@ class S(IntEnum):
     LAG = 7
     LAG_ALPHA = 8
     TOLERANCE = 9
+    ADAPTIVE = 10  # 1: adaptive barrier closure, 0: the fixed fraction GAMMA
+    BARRIER_BRAKE = 11  # fraction of the margin deceleration the adaptive barrier uses
+    CLOSURE_CAP = 12  # largest fraction of the excess the adaptive barrier closes per tick
 
 
 class H(IntEnum):

@@ -188,9 +188,9 @@ def shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
     """Per twist row the shortfall of the predicted margin under the acceptance threshold
     ``m_min + d - 2 gamma max(d, 0)`` (0 on constant twist rows); returns the largest."""
     nt = ci[H.NT]
-    gamma = fseg(fb, ci, F.SCALARS)[S.GAMMA]
     src = iseg(ci, I.TWIST_SRC)
     m_min, margins = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.MARGINS)
+    close = fseg(fb, ci, F.CLOSE)
     worst = -np.inf
     for r in range(nt):
         s = src[r]
@@ -198,7 +198,7 @@ def shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
             out[r] = 0.0
             continue
         d = margins[s] - m_min[r]
-        short = m_min[r] + d - 2.0 * gamma * max(d, 0.0) - pred[s]
+        short = m_min[r] + d - 2.0 * max(close[r], 0.0) - pred[s]
         out[r] = short
         worst = max(worst, short)
     return worst

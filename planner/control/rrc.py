@@ -84,7 +84,22 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   same at any control period. It must be small enough for the motors to follow the exponential
   approach ``m - m_min ~ exp(-gamma t / dt)`` within their acceleration limits (roughly
   ``barrier <~ a_max / v_max``); a barrier that is too stiff asks for braking the motors cannot
-  do, and then it is relaxed (see below). The row is linear in ``u`` but the margin is not:
+  do, and then it is relaxed (see below).
+
+  With ``ControllerGains(barrier=None)`` (the default of the scenarios' closed loop) the
+  barrier adapts to the deceleration the motors have: the closure allowed this tick is
+  ``c = min(dt beta(d_eff; a_mu), d / 4)``, at least the floor ``5/s * dt * d``
+  (:data:`~planner.control.settings.BARRIER_FLOOR_RATE`), with ``d = m - m_min``, ``beta`` the
+  braking-consistent rate of the travel dampers and ``a_mu = kappa sum_j |(G M)_j| a_j`` the
+  margin deceleration the axes' braking decelerations give through the row (axes pinned by
+  their travel damper excluded; ``kappa = ControllerGains.barrier_braking``). The excess is
+  reduced by what the margin still loses while the motors stop: the drift ``delta T^2 / 4``
+  (``delta = -2 e / dt^2`` the margin's own acceleration along the last command, from the
+  carried curvature ``e``, ``T`` the motors' stop time) and ``tau |rate|`` for a lag ``tau``.
+  The row is then ``G M u >= (-c - min(e, 0)) / dt``; the guard's acceptance uses the same
+  ``c``. When the barrier rows conflict jointly with the other rows (each alone is met in the
+  box) they are dropped for a second solve, marked relaxed, and the guard's prediction alone
+  decides. The row is linear in ``u`` but the margin is not:
   :mod:`planner.control.margin_guard` predicts the margins at the pose the command reaches
   (Newton-corrected, to ``O(|dt u|^4)``), holds the last tick's second-order change back in the
   row, re-solves with a secant-corrected bound when a prediction falls short, and rejects the
@@ -166,7 +181,7 @@ from .layout import F
 from .margin_guard import MarginGuard
 from .qp import DenseQP
 from .report import ACTIVE_TOLERANCE, ROW_ACTIVE_TOLERANCE, StepReport, build_report
-from .settings import ControllerGains, TaskWeights
+from .settings import BARRIER_FLOOR_RATE, ControllerGains, TaskWeights
 
 __all__ = [
     "AssemblyModeLostError",
@@ -308,7 +323,9 @@ class ResolvedRateController:
         self.foot_polygon_sides = foot_polygon_sides
         self._q_ref = None if q_ref is None else self._vector(q_ref, self.n, "q_ref")
         self._lag_alpha = math.exp(-self.dt / self.motor_lag) if self.motor_lag > 0 else 0.0
-        self._gamma = min(1.0, self.gains.barrier * self.dt)
+        barrier = self.gains.barrier
+        rate = BARRIER_FLOOR_RATE if barrier is None else barrier
+        self._gamma = min(1.0, rate * self.dt)
         ctx = QPContext(
             model,
             self.n,
@@ -329,6 +346,7 @@ class ResolvedRateController:
             self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
+        self._barrier_rows = np.flatnonzero(self.rows.twist_index >= 0)
         self._guard: MarginGuard | None = None
         if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
             self._guard = MarginGuard(
@@ -522,9 +540,16 @@ class ResolvedRateController:
             return self._fallback(why, rows=False, margins=False)
         res = self._backend.solve(self._qp)
         x, iterations = res.x, res.iterations
+        guard = self._guard
+        if x is None and guard is not None:
+            # the barrier rows conflict jointly with the other rows (each alone was met inside
+            # the box): drop them and let the margin guard's prediction decide
+            code += self._drop_barriers()
+            res = self._backend.solve(self._qp)
+            iterations += max(res.iterations, 0)
+            x = res.x
         if x is None:
             return self._fallback(f"solver: {res.status}", True, True, iterations, q, pose)
-        guard = self._guard
         if guard is not None:
             guard.corrections = 0
             while True:
@@ -559,6 +584,16 @@ class ResolvedRateController:
             guard.accept(x)
         self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
+
+    def _drop_barriers(self) -> int:
+        """Send the margin barrier rows without a lower bound (marked relaxed; the true bounds
+        stay, so :func:`~planner.control._kernel.finish` still checks nothing on them beyond
+        what the guard accepts); returns how many were dropped."""
+        rows = self._barrier_rows
+        self._qp.l[rows] = -np.inf
+        self._layout.view(F.TRUE_L)[rows] = -np.inf
+        self._flags[self.n + rows] = True
+        return len(rows)
 
     def step_from_motors(
         self, q_measured: Any, target: Pose, feedforward: Any = None, *, guess: Pose | None = None

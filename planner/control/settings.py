@@ -7,7 +7,15 @@ from dataclasses import dataclass
 
 from ..errors import InvalidLimitsError
 
-__all__ = ["ControllerGains", "TaskWeights"]
+__all__ = ["BARRIER_CLOSURE_CAP", "BARRIER_FLOOR_RATE", "ControllerGains", "TaskWeights"]
+
+#: Largest fraction of a margin's excess the adaptive barrier lets close in one tick (the
+#: margin guard accepts up to twice that, so an accepted tick keeps half the excess).
+BARRIER_CLOSURE_CAP = 0.25
+#: Rate (1/s) below which the adaptive barrier never holds a margin back: where the margin's
+#: own curvature takes the whole deceleration the motors have, the margin may still close at
+#: ``BARRIER_FLOOR_RATE (m - m_min)`` (the fixed barrier's former default).
+BARRIER_FLOOR_RATE = 5.0
 
 
 @dataclass(frozen=True)
@@ -21,14 +29,25 @@ class ControllerGains:
     posture
         Gain ``k_q`` (1/s) of the posture task ``u -> k_q (q_ref - q)``.
     barrier
-        Barrier rate ``gamma / dt`` (1/s): a margin may close at most this fraction of its
-        excess per second (``gamma = barrier * dt``, capped at 1).
+        ``None`` (default): the adaptive barrier. A margin with excess ``d = m - m_min`` may
+        close at the braking-consistent rate ``beta(d) = sqrt(a^2 dt^2 + 2 a d) - a dt`` (about
+        ``sqrt(2 a d)``), with ``a = barrier_braking * sum_j |(G M)_j| a_j`` the margin
+        deceleration the motors' braking decelerations ``a_j`` give through the margin's
+        gradient per unit command, and at most the fraction :data:`BARRIER_CLOSURE_CAP` of
+        ``d`` per tick (see :mod:`planner.control.rrc`). A number overrides it with the fixed
+        rate ``gamma / dt`` (1/s): a margin may close at most this fraction of its excess per
+        second (``gamma = barrier * dt``, capped at 1).
+    barrier_braking
+        Fraction (in ``(0, 1]``) of the margin deceleration the adaptive barrier plans to
+        brake with; the rest is left to the tracking task and to the change of ``G M`` along
+        the motion.
     """
 
     position: float = 20.0
     orientation: float = 20.0
     posture: float = 1.0
-    barrier: float = 5.0
+    barrier: float | None = 5.0
+    barrier_braking: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("position", "orientation", "posture"):
@@ -36,8 +55,13 @@ class ControllerGains:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidLimitsError(f"gains.{name}", f"must be >= 0, got {v!r}")
         b = self.barrier
-        if not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
-            raise InvalidLimitsError("gains.barrier", f"must be a positive rate (1/s), got {b!r}")
+        if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
+            raise InvalidLimitsError(
+                "gains.barrier", f"must be a positive rate (1/s) or None (adaptive), got {b!r}"
+            )
+        f = self.barrier_braking
+        if not (isinstance(f, (int, float)) and math.isfinite(f) and 0 < f <= 1):
+            raise InvalidLimitsError("gains.barrier_braking", f"must be in (0, 1], got {f!r}")
 
 
 @dataclass(frozen=True)
