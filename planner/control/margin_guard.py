@@ -39,12 +39,14 @@ below and the correction is the exception.
 
 Acceptance and correction
 -------------------------
-With ``d_s = m_s - m_min,s`` a command is accepted when every barrier's predicted excess keeps
+With ``d_s = m_s - m_min,s`` and ``c_s`` the closure the barrier row allowed this tick
+(``gamma d_s`` for a fixed rate, the adaptive closure of :mod:`planner.control.rrc`, at most
+``d_s / 4``), a command is accepted when every barrier's predicted excess keeps
 
-.. math::  \\hat m_s - m_{min,s} \\ge d_s - 2 \\gamma \\max(d_s, 0),
+.. math::  \\hat m_s - m_{min,s} \\ge d_s - 2 \\max(c_s, 0),
 
-(at most the fraction ``2 gamma`` of the excess may close per tick: the barrier's own ``gamma``
-plus as much again for the linearisation; below the bound the margin may not decrease). A
+(at most twice the allowed closure: the barrier's own plus as much again for the
+linearisation; below the bound the margin may not decrease). A
 command that falls short by ``sigma_s`` on a barrier row ``r`` is corrected by a secant step: the
 row's lower bound becomes ``G_s M u + sigma_s / dt + delta`` (``delta`` a small cushion) and the
 QP is solved again, warm started; at most :attr:`MarginGuard.max_corrections` times. A command
@@ -62,14 +64,15 @@ tier-1 rows (foot polygons) allow (both ends are in the box, so the segment is).
 
 Guarantee and its assumptions
 -----------------------------
-A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of at least
-``(1 - 2 gamma) d_s >= 0`` for every barrier (``gamma <= 1/2``): no margin is let below its bound
-by a tick that the controller accepted. This holds for the true motion when (i) the motors
-realise the command as modelled (exactly, or through the controller's ``motor_lag`` model),
-(ii) the measured pose and motor positions are those of the robot (no noise), and (iii) the
-Newton-corrected prediction is exact to the tolerance (see Prediction: ``O(|dq|^8)`` near a
-bound) and the forward kinematics of the robot is the branch the prediction follows (the one
-nearest the measured pose). Measurement noise and unmodelled
+A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of at least ``d_s -
+2 c_s >= 0`` for every barrier (``c_s <= d_s / 2``: ``gamma <= 1/2``, or adaptive): no margin
+is let below its bound by a tick that the controller accepted. This holds for the true motion
+when (i) the motors realise the command as modelled (exactly, or through the controller's
+``motor_lag`` model), (ii) the measured pose and motor positions are those of the robot (no
+noise), and (iii) the Newton-corrected prediction is exact to the tolerance (see Prediction:
+``O(|dq|^8)`` near a bound) and the forward kinematics of the robot is the branch the
+prediction follows (the one nearest the measured pose).
+Measurement noise and unmodelled
 lag are outside it: they move the state by more than the prediction can know. The guarantee is
 one tick ahead; that a feasible command exists at the next tick needs the motors to brake the
 approach ``d_s (1 - 2 gamma)^k`` within their acceleration limits (``barrier <~ a_max / v_max``,
