@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import MotorLimits, ResolvedRateController, SingularityMargin
+from planner import ControllerGains, MotorLimits, ResolvedRateController, SingularityMargin
 from planner.control.simulate import simulate
 from screwkin import Pose
 from screwkin.errors import ScrewkinError
@@ -92,3 +92,40 @@ def test_soak_random_targets_never_cross_a_margin_bound(robot, seed):
     assert run.failure is None
     assert _bounds_held(run) == (True, True)
     assert not [v for v in run.violations if "margin" in v]
+
+
+# ---------------------------------------------------------------- the adaptive barrier
+
+
+def test_adaptive_barrier_rows_match_the_braking_formula(robot):
+    """``G M u >= -c / dt`` with ``c = max(min(dt beta(d; kappa sum_j |(G M)_j| a_j), d / 4),
+    5/s dt d)`` at a first tick from rest (no carried curvature, no lag, nothing pinned),
+    against a numpy transcription; the fixed rate gives ``c = gamma d``."""
+    from planner.control.rrc import ControllerGains, braking_velocity
+    from planner.control.settings import BARRIER_CLOSURE_CAP, BARRIER_FLOOR_RATE
+
+    gains = ControllerGains(barrier=None, barrier_braking=0.5)
+    ctrl = ResolvedRateController(robot, _limits(), MARGIN, DT, gains=gains)
+    fixed = ResolvedRateController(robot, _limits(), MARGIN, DT)
+    q = np.asarray(robot.inverse_kinematics(START))
+    for c in (ctrl, fixed):
+        c.step(q, START, GOAL)
+    s = robot.evaluate(START, gradients=True)
+    A = s.margin_gradients @ np.linalg.solve(s.Jx, s.Jq)
+    d = np.concatenate([s.inverse_margins, [s.forward_margin]]) - [0.2, 0.2, 0.2, 0.05]
+    a_mu = 0.5 * np.abs(A) @ ctrl.rows.brake_acc
+    close = np.minimum(DT * braking_velocity(d, a_mu, DT), BARRIER_CLOSURE_CAP * d)
+    close = np.maximum(close, BARRIER_FLOOR_RATE * DT * d)
+    assert np.any(close > 1.5 * BARRIER_FLOOR_RATE * DT * d)  # the adaptive part acts here
+    np.testing.assert_allclose(ctrl.last.qp.A[:4], A, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(ctrl.last.qp.l[:4], -close / DT, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(fixed.last.qp.l[:4], -5.0 * d, rtol=1e-5, atol=1e-5)
+
+
+def test_adaptive_barrier_holds_the_issue_pair(robot):
+    """The issue's pose pair with the adaptive barrier: no margin crossed, FK never lost."""
+    ctrl = ResolvedRateController(robot, _limits(), MARGIN, DT, gains=ControllerGains(barrier=None))
+    run = simulate(robot, ctrl, GOAL, duration=1.0, pose0=START)
+    assert run.failure is None
+    assert run.violations == []
+    assert _bounds_held(run) == (True, True)
