@@ -61,7 +61,14 @@ from .problem import (
     state_problem,
     uniform_fractions,
 )
-from .starts import TimedLine, bang_bang_bound, rest_to_rest, straight_lines, timed_guess
+from .starts import (
+    TimedLine,
+    bang_bang_bound,
+    detour_lines,
+    rest_to_rest,
+    straight_lines,
+    timed_guess,
+)
 from .stats import PlannedTrajectory, PlanStats
 from .transcription import GridStructure, NLPSolution, Transcription, transcription
 
@@ -74,6 +81,10 @@ __all__ = [
 ]
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: ``T / bound`` above which a rest-to-rest plan whose straight lines are both blocked is tried
+#: again from the detours of :func:`~planner.trajopt.starts.detour_lines`.
+DETOUR_TRIGGER = 1.002
 
 
 def plan_trajectory(
@@ -180,6 +191,18 @@ def plan_trajectory(
     if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
         for line in sorted(lines, key=lambda item: item.duration):
             attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
+    bound = bang_bang_bound(problem) if problem.duration is None else None
+    if (
+        options.line_starts
+        and warm_start is None
+        and rest_to_rest(problem)
+        and bound is not None
+        and not lines
+        and (not outcomes or min(o.traj.duration for o in outcomes) > bound * DETOUR_TRIGGER)
+    ):
+        # Margins or bounds block both lines: start from detours around them too.
+        for line in detour_lines(problem, options.check_tolerance):
+            attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
     if not outcomes:
         # Retry before claiming infeasibility: more iterations and a gradient-based scaling,
         # from the first guess and from the same guess slowed down (more room for the rates).
@@ -198,7 +221,6 @@ def plan_trajectory(
     if not outcomes:
         raise _failure_error(failures)
     best = min(outcomes, key=lambda o: o.traj.duration if problem.weights[0] > 0 else 0.0)
-    bound = bang_bang_bound(problem) if problem.duration is None else None
     return best.result(
         problem,
         options,

@@ -18,10 +18,16 @@ geodesic orientation) and the straight motor-space line (poses by forward kinema
 ``q(s) = q_0 + s (q_1 - q_0)``, each solve started from the previous pose). Those that keep
 every path limit serve as initial guesses of the NLP (:func:`timed_guess`) and as the yardstick
 a plan must not be slower than.
+
+Where a margin or a platform bound blocks both lines (the straight path passes near the singular
+set), :func:`detour_lines` times detours instead: the pose path lifted by
+``dz sin(pi s)`` (:data:`LIFTS`), away from the forward singular set below the platform; they
+are starts only (no yardstick).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,10 +43,13 @@ from .model_rows import ManifoldConstraint, Reach
 from .problem import TrajectoryProblem
 from .transcription import Transcription
 
-__all__ = ["TimedLine", "bang_bang_bound", "straight_lines", "timed_guess"]
+__all__ = ["TimedLine", "bang_bang_bound", "detour_lines", "straight_lines", "timed_guess"]
 
 #: Path samples of the straight lines (uniform in ``s``).
 LINE_SAMPLES = 101
+
+#: Lifts ``dz`` (m) of the detour starts: the pose path raised by ``dz sin(pi s)``.
+LIFTS = (0.02, 0.04)
 
 
 @dataclass(frozen=True)
@@ -91,6 +100,14 @@ def pose_line(a: Pose, b: Pose, n: int = LINE_SAMPLES) -> Pose:
     )
 
 
+def lifted_line(a: Pose, b: Pose, dz: float, n: int = LINE_SAMPLES) -> Pose:
+    """The straight pose path ``a -> b`` with its position raised by ``dz sin(pi s)`` (m)."""
+    line = pose_line(a, b, n)
+    lift = np.zeros((n, 3))
+    lift[:, 2] = dz * np.sin(np.pi * np.linspace(0.0, 1.0, n))
+    return Pose(line.position + lift, line.rotation)
+
+
 def motor_line(problem: TrajectoryProblem, n: int = LINE_SAMPLES) -> Pose:
     """``n`` poses along the straight motor-space line, by forward kinematics from the start.
 
@@ -126,17 +143,39 @@ def straight_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[
     """
     if problem.n_phases != 1 or problem.limits.jerk is not None:
         return []
+    start, goal = problem.poses
+    paths = {
+        "pose_line": lambda: pose_line(start, goal),
+        "motor_line": lambda: motor_line(problem),
+    }
+    return _timed_paths(problem, paths, tolerance)
+
+
+def detour_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[TimedLine]:
+    """The TOPP-timed lifted detours (:data:`LIFTS`, named ``"lifted_<dz in mm>mm"``) that keep
+    every path limit, as :func:`straight_lines` keeps its lines."""
+    if problem.n_phases != 1 or problem.limits.jerk is not None:
+        return []
+    start, goal = problem.poses
+    paths = {
+        f"lifted_{1e3 * dz:.0f}mm": (lambda dz=dz: lifted_line(start, goal, dz)) for dz in LIFTS
+    }
+    return _timed_paths(problem, paths, tolerance)
+
+
+def _timed_paths(
+    problem: TrajectoryProblem, paths: dict[str, Callable[[], Pose]], tolerance: float
+) -> list[TimedLine]:
+    """TOPP's timing of each path (built on demand) that keeps every path limit."""
     out = []
-    for name in ("pose_line", "motor_line"):
+    extra = [i for i in problem.limit_set.items if isinstance(i, (Reach, ManifoldConstraint))]
+    for name, build in paths.items():
         try:
-            start, goal = problem.poses
-            path = pose_line(start, goal) if name == "pose_line" else motor_line(problem)
             timed = time_optimal_along_path(
-                problem.model, path, problem.limits, problem.margin, bounds=problem.bounds
+                problem.model, build(), problem.limits, problem.margin, bounds=problem.bounds
             )
         except (PlannerError, ScrewkinError, ValueError):
             continue
-        extra = [i for i in problem.limit_set.items if isinstance(i, (Reach, ManifoldConstraint))]
         if extra:
             sample = timed.sample_at_rate(1000.0)
             cols = [v for i in extra for v in i.excess(problem.model, sample).values()]
