@@ -75,10 +75,14 @@ def test_wrapper_runs_the_command() -> None:
 
 def test_sigint_during_imports_is_one_line(tmp_path: Path) -> None:
     """Interrupts early in the run: each exits 130 (0 if it had finished) with no traceback;
-    at least one of them lands in the imports and says so in one line."""
+    at least one of them lands in the imports and says so in one line. One that lands in the
+    interpreter's own start-up (importing ``site``, before the entry point exists) is outside
+    the contract and retried later."""
     seen_import = False
-    for delay in (0.3, 0.6, 1.0, 2.0):
+    for delay in (0.3, 0.6, 1.0, 2.0, 3.0, 5.0):
         code, err = _interrupted(["list"], delay, tmp_path)
+        if "init_import_site" in err:
+            continue  # Python's own start-up (site), before any of our code runs: try later
         assert "Traceback" not in err, err
         assert code in (0, EXIT_INTERRUPTED), (code, err)
         if code == EXIT_INTERRUPTED:

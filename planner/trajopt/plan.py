@@ -86,6 +86,19 @@ _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: again from the detours of :func:`~planner.trajopt.starts.detour_lines`.
 DETOUR_TRIGGER = 1.002
 
+#: Motor acceleration (m/s^2) up to which ``options.jerk_regularisation`` weighs the platform
+#: jerk as given; above it the weight falls as ``JERK_REFERENCE_ACCELERATION / max_j a_j``, so
+#: the smoothing term (which grows with the square of the accelerations used) does not outweigh
+#: the duration on fast motors (measured on the README move at 60 m/s^2: 6.7 % over the timed
+#: line with the plain weight, 2.7 % with the scaled one).
+JERK_REFERENCE_ACCELERATION = 6.0
+
+#: Knot intervals a motor's velocity ramp ``v_j / a_j`` spans at least in the NLP: above the
+#: acceleration ``v_j / (RAMP_INTERVALS h)`` (``h`` the knot interval of the kinematic time
+#: ``max_j |dq_j| / v_j``) the grid cannot resolve the ramp, so the NLP plans with that
+#: acceleration instead (stricter than the limit; the kinematic, velocity-only bound decides).
+RAMP_INTERVALS = 1.0
+
 
 def plan_trajectory(
     model: ParallelManipulator,
@@ -165,6 +178,12 @@ def plan_trajectory(
         model, start, goal, limits, margin, waypoints, objective, duration, bounds, options
     )
     check_fixed_poses(problem)
+    bound = bang_bang_bound(problem) if problem.duration is None else None
+    capped = _kinematic_limits(problem, knots)
+    if capped is not problem.limits:
+        problem = state_problem(
+            model, start, goal, capped, margin, waypoints, objective, duration, bounds, options
+        )
     specs = problem.rows()
     structure = grid_structure(problem, options, initial_knots(knots, problem.n_phases), specs)
     fractions = uniform_fractions(structure)
@@ -191,7 +210,6 @@ def plan_trajectory(
     if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
         for line in sorted(lines, key=lambda item: item.duration):
             attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
-    bound = bang_bang_bound(problem) if problem.duration is None else None
     if (
         options.line_starts
         and warm_start is None
@@ -294,6 +312,33 @@ def _as_knots(
     if not check.ok:
         return None
     return replace(like, start=f"{line.name}_timed", traj=knots, check=check, time_scale=k)
+
+
+def _kinematic_limits(problem: TrajectoryProblem, knots: int) -> MotorLimits:
+    """``problem.limits`` with each acceleration capped at ``v_j / (RAMP_INTERVALS h)`` for a
+    single phase of free duration, ``h = max_j(|dq_j| / v_j) / (knots - 1)``; the same object
+    when no cap applies.
+
+    A plan that holds the capped accelerations holds the given ones; the cap costs at most
+    about ``RAMP_INTERVALS h`` of duration against the bang-bang bound and keeps the NLP's
+    acceleration rows (scaled by the limits) and its velocity ramps of the order of the grid,
+    so limits of 1e4-1e12 m/s^2 solve like the cap.
+    """
+    lim = problem.limits
+    if problem.n_phases != 1 or problem.duration is not None:
+        return lim
+    model = problem.model
+    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
+    q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
+    v = np.asarray(lim.velocity, dtype=float)
+    a = np.asarray(lim.acceleration, dtype=float)
+    t_kin = float(np.max(np.abs(q1 - q0) / v))
+    if t_kin <= 0.0:
+        return lim
+    cap = v / (RAMP_INTERVALS * t_kin / (knots - 1))
+    if np.all(a <= cap):
+        return lim
+    return replace(lim, acceleration=np.minimum(a, cap))
 
 
 def _slowed(tr: Transcription, x0: np.ndarray, k: float) -> np.ndarray:
@@ -488,7 +533,9 @@ def _parameters(
     tr: Transcription, problem: TrajectoryProblem, fractions: np.ndarray, options: PlanOptions
 ) -> np.ndarray:
     """The NLP parameters: ``R_ref``, grid fractions, weights and acceleration scales."""
-    w = np.array([*problem.weights, options.jerk_regularisation], dtype=float)
+    a_max = float(np.max(problem.limits.acceleration))
+    jerk = options.jerk_regularisation * min(1.0, JERK_REFERENCE_ACCELERATION / a_max)
+    w = np.array([*problem.weights, jerk], dtype=float)
     if w[1] == 0 and w[2] == 0:
         w[1] = options.regularisation
     return np.concatenate(
