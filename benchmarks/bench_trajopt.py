@@ -13,6 +13,10 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
   and cross-over, and this benchmark's own start and goal), the planned duration over the
   bang-bang bound max_j T_j, over TOPP on the straight pose path and over TOPP on the
   motor-space line, the start that won, and cold and warm (goal moved by 5 mm) solve times.
+* against the fine-grid collocation reference of ``collocation_reference.py`` (the two bound
+  cases and the shipped bend scenario): the plan's T over the bound, over TOPP on the straight
+  pose path and on the motor-space line (``nan`` where a line breaks a limit), and over the
+  reference, and the reference's own ratio to the bound (``--reference-intervals``, 0 skips).
 
 Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]
 [--interpreted]`` (``--interpreted``: CasADi's virtual machine, as on a machine without a C
@@ -103,12 +107,48 @@ def optimum_table(options: PlanOptions, knots: int = 50) -> None:
         )
 
 
+def reference_table(options: PlanOptions, intervals: int, knots: int = 50) -> None:
+    """The plan against the fine-grid collocation reference (``collocation_reference.py``):
+    the issue's two bound cases and the shipped bend scenario (its own limits and knots)."""
+    from collocation_reference import bang_bang_bound as ref_bound
+    from collocation_reference import case as reference_case
+    from collocation_reference import solve_reference
+
+    print()
+    print(f"against the collocation reference (N = {intervals} intervals, several guesses):")
+    print(
+        f"{'case':>14} {'knots':>5} {'T s':>8} {'ref T s':>8} {'T/bound':>8} {'T/pose':>8} "
+        f"{'T/motor':>8} {'T/ref':>8} {'ref/bnd':>8} {'start':>12} {'ref guess':>12}"
+    )
+    for name, n in (("lift_and_tilt", knots), ("cross_over", knots), ("bend", 40)):
+        c = reference_case(name)
+        plan = plan_trajectory(
+            c.model, c.start, c.goal, c.limits, c.margin, knots=n, options=options
+        )
+        ref = solve_reference(c, intervals)
+        lines = plan.stats.line_durations
+        bound = ref_bound(c)
+        print(
+            f"{name:>14} {n:>5} {plan.duration:>8.4f} {ref.duration:>8.4f} "
+            f"{plan.duration / bound:>8.4f} {plan.duration / lines.get('pose_line', np.nan):>8.4f} "
+            f"{plan.duration / lines.get('motor_line', np.nan):>8.4f} "
+            f"{plan.duration / ref.duration:>8.4f} {ref.duration / bound:>8.5f} "
+            f"{plan.stats.start:>12} {ref.guess:>12}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hessian", default="exact", choices=["limited-memory", "exact"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--knots", type=int, nargs="*", default=[25, 50, 100, 200])
     ap.add_argument("--interpreted", action="store_true", help="do not compile to C")
+    ap.add_argument(
+        "--reference-intervals",
+        type=int,
+        default=200,
+        help="grid intervals of the collocation reference (0: skip that table)",
+    )
     args = ap.parse_args()
     options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
@@ -154,6 +194,8 @@ def main() -> None:
         print()
         print("targets at 50 knots: cold solve <= 300 ms, warm replanning <= 50 ms (see table)")
     optimum_table(options)
+    if args.reference_intervals > 0:
+        reference_table(options, args.reference_intervals)
 
 
 if __name__ == "__main__":

@@ -103,6 +103,8 @@ class Reference:
         The grid poses (``R_k = exp([r_k]x) R_0``).
     dense_inverse, dense_forward
         Smallest inverse and forward margin of the dense motion (FK between grid points).
+    dense_gap
+        Largest distance (m) between the FK pose at an interval's end and the next grid pose.
     solve_time
         Total IPOPT wall time over the guesses, s.
     """
@@ -118,6 +120,7 @@ class Reference:
     rotvecs: np.ndarray
     dense_inverse: float
     dense_forward: float
+    dense_gap: float
     solve_time: float = field(default=0.0)
 
 
@@ -298,8 +301,8 @@ def solve_reference(
     qdot = xs[2 * n3 + nm : 2 * n3 + 2 * nm].reshape(N + 1, m) * vel
     acc_ = xs[2 * n3 + 2 * nm : -1].reshape(N, m) * accel
     times = np.linspace(0.0, Tn, N + 1)
-    inv, fwd = _dense_margins(case, times, q, qdot, acc_, pos, rot, dense)
-    return Reference(Tn, name, durations, times, q, qdot, acc_, pos, rot, inv, fwd, solve_time)
+    inv, fwd, gap = _dense_margins(case, times, q, qdot, acc_, pos, rot, dense)
+    return Reference(Tn, name, durations, times, q, qdot, acc_, pos, rot, inv, fwd, gap, solve_time)
 
 
 def _point_lower(case: Case, n_pt: int) -> np.ndarray:
@@ -343,20 +346,24 @@ def _dense_margins(
     pos: np.ndarray,
     rot: np.ndarray,
     dense: int,
-) -> tuple[float, float]:
-    """Smallest inverse and forward margins of the exact ``q(t)``, by FK between grid points."""
+) -> tuple[float, float, float]:
+    """Smallest inverse and forward margins of the exact ``q(t)``, by FK between grid points
+    (continued from each grid pose), and the largest distance (m) between the FK pose at the end
+    of an interval and the next grid pose (zero to the solver's tolerance when the motion stays
+    in one assembly mode)."""
     model = case.model
     h = times[1] - times[0]
-    inv, fwd = np.inf, np.inf
+    inv, fwd, gap = np.inf, np.inf, 0.0
     for k in range(len(times) - 1):
         pose = Pose(pos[k], exp_so3(rot[k]) @ case.start.rotation)
-        for f in np.linspace(0.0, 1.0, dense + 1)[:-1]:
+        for f in np.linspace(0.0, 1.0, dense + 1)[1:]:
             t = f * h
             qt = q[k] + t * qdot[k] + 0.5 * t**2 * acc[k]
             pose = model.forward_kinematics(qt, pose)
             inv = min(inv, float(np.min(model.inverse_margins(pose))))
             fwd = min(fwd, float(model.forward_margin(pose)))
-    return inv, fwd
+        gap = max(gap, float(np.linalg.norm(pose.position - pos[k + 1])))
+    return inv, fwd, gap
 
 
 def _tsai(pos: list[float], rotvec: list[float]) -> Pose:
@@ -418,7 +425,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(
         f"{'case':>14} {'N':>4} {'T s':>8} {'bound s':>8} {'T/bound':>8} {'guess':>12} "
-        f"{'dense inv':>9} {'dense fwd':>9} {'solve s':>8}  per guess"
+        f"{'dense inv':>9} {'dense fwd':>9} {'gap m':>8} {'solve s':>8}  per guess"
     )
     for name in args.case:
         c = case(name)
@@ -430,7 +437,7 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"{name:>14} {args.intervals:>4} {ref.duration:>8.4f} {bound:>8.4f} "
             f"{ref.duration / bound:>8.5f} {ref.guess:>12} {ref.dense_inverse:>9.4f} "
-            f"{ref.dense_forward:>9.4f} {ref.solve_time:>8.1f}  {per}"
+            f"{ref.dense_forward:>9.4f} {ref.dense_gap:>8.1e} {ref.solve_time:>8.1f}  {per}"
         )
 
 

@@ -97,7 +97,9 @@ class PlanOptions:
         pose path and the straight motor-space line by TOPP (:mod:`planner.trajopt.starts`) and,
         when the plan from the min-jerk guess is slower than the faster of them by more than
         ``regularisation`` (relative; the shift of the regularised optimum), solve again from
-        each of them and keep the fastest plan.
+        each of them and keep the fastest plan. When margins or platform bounds block both
+        lines and the plan is more than 0.2 % above the bang-bang bound, the lifted detours of
+        :func:`~planner.trajopt.starts.detour_lines` are tried as starts too.
     """
 
     hessian: str = "exact"
