@@ -89,9 +89,10 @@ DETOUR_TRIGGER = 1.002
 #: Motor acceleration (m/s^2) up to which ``options.jerk_regularisation`` weighs the platform
 #: jerk as given; above it the weight falls as ``JERK_REFERENCE_ACCELERATION / max_j a_j``, so
 #: the smoothing term (which grows with the square of the accelerations used) does not outweigh
-#: the duration on fast motors (measured on the README move at 60 m/s^2: 6.7 % over the timed
-#: line with the plain weight, 2.7 % with the scaled one).
-JERK_REFERENCE_ACCELERATION = 6.0
+#: the duration on fast motors. Measured (plan over the TOPP-timed line, or over the collocation
+#: reference of ``benchmarks/collocation_reference.py``): README move at 60 m/s^2 6.7 % with the
+#: plain weight, 0.7 % with the scaled one; the bend scenario at 6 m/s^2 2.3 % -> 0.8 %.
+JERK_REFERENCE_ACCELERATION = 0.6
 
 #: Knot intervals a motor's velocity ramp ``v_j / a_j`` spans at least in the NLP: above the
 #: acceleration ``v_j / (RAMP_INTERVALS h)`` (``h`` the knot interval of the kinematic time
