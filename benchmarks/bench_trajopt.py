@@ -21,7 +21,11 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
   radius, limb length and axis angle) against a plan on the known design (the knot blocks take
   the geometry as an input, so a new design compiles nothing: target at most 2x), with the
   number of C compiler runs; with ``--cold-cache`` also the first plan in a fresh process with an
-  empty compile cache (the one-time compilation).
+  empty compile cache (the one-time compilation);
+* against the fine-grid collocation reference of ``collocation_reference.py`` (the two bound
+  cases and the shipped bend scenario): the plan's T over the bound, over TOPP on the straight
+  pose path and on the motor-space line (``nan`` where a line breaks a limit), and over the
+  reference, and the reference's own ratio to the bound (``--reference-intervals``, 0 skips).
 
 Run: ``python benchmarks/bench_trajopt.py [--hessian exact|limited-memory] [--repeats 3]
 [--interpreted] [--cold-cache]`` (``--interpreted``: CasADi's virtual machine, as on a machine
@@ -220,6 +224,36 @@ def new_geometry(options: PlanOptions, repeats: int, cold_cache: bool, knots: in
         )
 
 
+def reference_table(options: PlanOptions, intervals: int, knots: int = 50) -> None:
+    """The plan against the fine-grid collocation reference (``collocation_reference.py``):
+    the issue's two bound cases and the shipped bend scenario (its own limits and knots)."""
+    from collocation_reference import bang_bang_bound as ref_bound
+    from collocation_reference import case as reference_case
+    from collocation_reference import solve_reference
+
+    print()
+    print(f"against the collocation reference (N = {intervals} intervals, several guesses):")
+    print(
+        f"{'case':>14} {'knots':>5} {'T s':>8} {'ref T s':>8} {'T/bound':>8} {'T/pose':>8} "
+        f"{'T/motor':>8} {'T/ref':>8} {'ref/bnd':>8} {'start':>12} {'ref guess':>12}"
+    )
+    for name, n in (("lift_and_tilt", knots), ("cross_over", knots), ("bend", 40)):
+        c = reference_case(name)
+        plan = plan_trajectory(
+            c.model, c.start, c.goal, c.limits, c.margin, knots=n, options=options
+        )
+        ref = solve_reference(c, intervals)
+        lines = plan.stats.line_durations
+        bound = ref_bound(c)
+        print(
+            f"{name:>14} {n:>5} {plan.duration:>8.4f} {ref.duration:>8.4f} "
+            f"{plan.duration / bound:>8.4f} {plan.duration / lines.get('pose_line', np.nan):>8.4f} "
+            f"{plan.duration / lines.get('motor_line', np.nan):>8.4f} "
+            f"{plan.duration / ref.duration:>8.4f} {ref.duration / bound:>8.5f} "
+            f"{plan.stats.start:>12} {ref.guess:>12}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hessian", default="exact", choices=["limited-memory", "exact"])
@@ -229,6 +263,12 @@ def main() -> None:
     ap.add_argument("--replans", type=int, default=20, help="replans from motion (0: skip)")
 
     ap.add_argument("--cold-cache", action="store_true", help="also time an empty compile cache")
+    ap.add_argument(
+        "--reference-intervals",
+        type=int,
+        default=200,
+        help="grid intervals of the collocation reference (0: skip that table)",
+    )
     args = ap.parse_args()
     options = PlanOptions(hessian=args.hessian, compiled=not args.interpreted)
 
@@ -277,6 +317,8 @@ def main() -> None:
         replan_table(options, args.replans)
     optimum_table(options)
     new_geometry(options, args.repeats, args.cold_cache)
+    if args.reference_intervals > 0:
+        reference_table(options, args.reference_intervals)
 
 
 if __name__ == "__main__":

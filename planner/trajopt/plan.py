@@ -65,7 +65,14 @@ from .problem import (
     state_problem,
     uniform_fractions,
 )
-from .starts import TimedLine, bang_bang_bound, rest_to_rest, straight_lines, timed_guess
+from .starts import (
+    TimedLine,
+    bang_bang_bound,
+    detour_lines,
+    rest_to_rest,
+    straight_lines,
+    timed_guess,
+)
 from .stats import PlannedTrajectory, PlanStats
 from .transcription import GridStructure, NLPSolution, Transcription, transcription
 
@@ -79,6 +86,24 @@ __all__ = [
 ]
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: ``T / bound`` above which a rest-to-rest plan whose straight lines are both blocked is tried
+#: again from the detours of :func:`~planner.trajopt.starts.detour_lines`.
+DETOUR_TRIGGER = 1.002
+
+#: Motor acceleration (m/s^2) up to which ``options.jerk_regularisation`` weighs the platform
+#: jerk as given; above it the weight falls as ``JERK_REFERENCE_ACCELERATION / max_j a_j``, so
+#: the smoothing term (which grows with the square of the accelerations used) does not outweigh
+#: the duration on fast motors. Measured (plan over the TOPP-timed line, or over the collocation
+#: reference of ``benchmarks/collocation_reference.py``): README move at 60 m/s^2 6.7 % with the
+#: plain weight, 0.7 % with the scaled one; the bend scenario at 6 m/s^2 2.3 % -> 0.8 %.
+JERK_REFERENCE_ACCELERATION = 0.6
+
+#: Knot intervals a motor's velocity ramp ``v_j / a_j`` spans at least in the NLP: above the
+#: acceleration ``v_j / (RAMP_INTERVALS h)`` (``h`` the knot interval of the kinematic time
+#: ``max_j |dq_j| / v_j``) the grid cannot resolve the ramp, so the NLP plans with that
+#: acceleration instead (stricter than the limit; the kinematic, velocity-only bound decides).
+RAMP_INTERVALS = 1.0
 
 
 def plan_trajectory(
@@ -208,7 +233,34 @@ def plan_trajectory(
     )
     check_fixed_poses(problem)
     check_start_state(problem, options.check_tolerance)
-    return solve_problem(problem, initial_knots(knots, problem.n_phases), options, warm_start)
+    stated = problem
+    bound = bang_bang_bound(problem) if problem.duration is None else None
+    capped = _kinematic_limits(problem, knots)
+    if capped is not problem.limits:
+        problem = state_problem(
+            model,
+            start,
+            goal,
+            capped,
+            margin,
+            waypoints,
+            objective,
+            duration,
+            bounds,
+            options,
+            start_twist=start_twist,
+            start_twist_rate=start_twist_rate,
+            smooth_ends=smooth_ends,
+            dynamics=dynamics,
+        )
+    return solve_problem(
+        problem,
+        initial_knots(knots, problem.n_phases),
+        options,
+        warm_start,
+        bound=bound,
+        stated=stated,
+    )
 
 
 def solve_problem(
@@ -217,13 +269,21 @@ def solve_problem(
     options: PlanOptions,
     warm_start: PlannedTrajectory | None = None,
     initial: Callable[[Transcription, np.ndarray], Any] | None = None,
+    *,
+    bound: float | None = None,
+    stated: TrajectoryProblem | None = None,
 ) -> PlannedTrajectory:
     """Solve a validated ``problem`` on a first grid of ``knots`` uniform knots.
 
     ``initial(tr, fractions)`` (used by :func:`planner.trajopt.replan.replan`) gives the first
     iterate and multipliers ``(x0, (lam_x, lam_g) | None)`` in place of the min-jerk guess or
-    ``warm_start``'s solution.
+    ``warm_start``'s solution. ``bound`` is the bang-bang bound of the stated limits (default:
+    that of ``problem``, for a free duration) and ``stated`` the problem as the caller stated it
+    (default ``problem``), which the result keeps when ``problem`` solves capped limits
+    (:func:`_kinematic_limits`).
     """
+    if bound is None and problem.duration is None:
+        bound = bang_bang_bound(problem)
     specs = problem.rows()
     structure = grid_structure(problem, options, knots, specs)
     fractions = uniform_fractions(structure)
@@ -260,6 +320,18 @@ def solve_problem(
     if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
         for line in sorted(lines, key=lambda item: item.duration):
             attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
+    if (
+        options.line_starts
+        and not warm
+        and rest_to_rest(problem)
+        and not problem.moving_start
+        and bound is not None
+        and not lines
+        and (not outcomes or min(o.traj.duration for o in outcomes) > bound * DETOUR_TRIGGER)
+    ):
+        # Margins or bounds block both lines: start from detours around them too.
+        for line in detour_lines(problem, options.check_tolerance):
+            attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
     if not outcomes:
         # Retry before claiming infeasibility: more iterations and a gradient-based scaling,
         # from the first guess and from the same guess slowed down (more room for the rates).
@@ -278,9 +350,8 @@ def solve_problem(
     if not outcomes:
         raise _failure_error(failures)
     best = min(outcomes, key=lambda o: o.traj.duration if problem.weights[0] > 0 else 0.0)
-    bound = bang_bang_bound(problem) if problem.duration is None else None
     return best.result(
-        problem,
+        problem if stated is None else stated,
         options,
         build_time + sum(o.build_time for o in outcomes),
         sum(o.iterations for o in outcomes) + sum(f.iterations for f in failures),
@@ -353,6 +424,33 @@ def _as_knots(
     if not check.ok:
         return None
     return replace(like, start=f"{line.name}_timed", traj=knots, check=check, time_scale=k)
+
+
+def _kinematic_limits(problem: TrajectoryProblem, knots: int) -> MotorLimits:
+    """``problem.limits`` with each acceleration capped at ``v_j / (RAMP_INTERVALS h)`` for a
+    single phase of free duration, ``h = max_j(|dq_j| / v_j) / (knots - 1)``; the same object
+    when no cap applies.
+
+    A plan that holds the capped accelerations holds the given ones; the cap costs at most
+    about ``RAMP_INTERVALS h`` of duration against the bang-bang bound and keeps the NLP's
+    acceleration rows (scaled by the limits) and its velocity ramps of the order of the grid,
+    so limits of 1e4-1e12 m/s^2 solve like the cap.
+    """
+    lim = problem.limits
+    if problem.n_phases != 1 or problem.duration is not None or problem.moving_start:
+        return lim
+    model = problem.model
+    q0 = np.asarray(model.inverse_kinematics(problem.poses[0]), dtype=float).reshape(-1)
+    q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
+    v = np.asarray(lim.velocity, dtype=float)
+    a = np.asarray(lim.acceleration, dtype=float)
+    t_kin = float(np.max(np.abs(q1 - q0) / v))
+    if t_kin <= 0.0:
+        return lim
+    cap = v / (RAMP_INTERVALS * t_kin / (knots - 1))
+    if np.all(a <= cap):
+        return lim
+    return replace(lim, acceleration=np.minimum(a, cap))
 
 
 def _slowed(tr: Transcription, x0: np.ndarray, k: float) -> np.ndarray:
@@ -549,7 +647,9 @@ def _parameters(
     tr: Transcription, problem: TrajectoryProblem, fractions: np.ndarray, options: PlanOptions
 ) -> np.ndarray:
     """The NLP parameters: ``R_ref``, grid fractions, weights and acceleration scales."""
-    w = np.array([*problem.weights, options.jerk_regularisation], dtype=float)
+    a_max = float(np.max(problem.limits.acceleration))
+    jerk = options.jerk_regularisation * min(1.0, JERK_REFERENCE_ACCELERATION / a_max)
+    w = np.array([*problem.weights, jerk], dtype=float)
     if w[1] == 0 and w[2] == 0:
         w[1] = options.regularisation
     return np.concatenate(

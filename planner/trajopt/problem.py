@@ -83,6 +83,9 @@ class PlanOptions:
         Weight of ``int |d^3 x / dt^3|^2 dt`` of the platform (twist-rate changes; exact for the
         piecewise-constant jerk of the transcription). A small value removes the chattering of
         the minimum-time optimum on saturated arcs, which otherwise breaks limits between knots.
+        Applied as given up to motor accelerations of
+        :data:`~planner.trajopt.plan.JERK_REFERENCE_ACCELERATION`, scaled down in proportion
+        above (the term grows with the accelerations used and would otherwise cost duration).
     max_duration
         Upper bound on each phase's duration, s.
     strict
@@ -101,7 +104,9 @@ class PlanOptions:
         pose path and the straight motor-space line by TOPP (:mod:`planner.trajopt.starts`) and,
         when the plan from the min-jerk guess is slower than the faster of them by more than
         ``regularisation`` (relative; the shift of the regularised optimum), solve again from
-        each of them and keep the fastest plan.
+        each of them and keep the fastest plan. When margins or platform bounds block both
+        lines and the plan is more than 0.2 % above the bang-bang bound, the lifted detours of
+        :func:`~planner.trajopt.starts.detour_lines` are tried as starts too.
     """
 
     hessian: str = "exact"
