@@ -80,13 +80,12 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_console_script_is_declared() -> None:
     """The console script is the Ctrl-C-safe wrapper ``screwplan_cli:main`` around ``main``
-    (pyproject.toml; an editable install made before the wrapper still names ``main`` until it
-    is reinstalled)."""
+    (pyproject.toml)."""
     import screwplan_cli
 
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "screwplan"]
-    assert ep.value in ("screwplan_cli:main", "planner.app.cli:main")
-    assert ep.load() is (screwplan_cli.main if ep.value.startswith("screwplan_cli") else main)
+    assert ep.value == "screwplan_cli:main"
+    assert ep.load() is screwplan_cli.main
 
 
 def test_help_in_a_subprocess() -> None:

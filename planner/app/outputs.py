@@ -65,6 +65,16 @@ def write_setpoints(out: Path, scenario: Any, trajectory: Any, rate: float, samp
     return [out / n for n in names]
 
 
+def _force_panel(scenario: Any, plan: Any) -> dict[str, Any]:
+    """The motor forces of the plan's sample and their limit for the motor-profile figure,
+    when the scenario has a ``[payload]`` (else no panel)."""
+    if scenario.payload is None:
+        return {}
+    model = plan.trajectory.model
+    forces = scenario.payload.on_sample(model, plan.sample)
+    return {"forces": forces, "force_limit": scenario.limits.force}
+
+
 def plan_plots(out: Path, scenario: Any, plan: Any, prefix: str = "") -> list[Path]:
     """Motor profiles, margins, the platform path and the robot drawing of a plan."""
     from . import plots
@@ -86,6 +96,7 @@ def plan_plots(out: Path, scenario: Any, plan: Any, prefix: str = "") -> list[Pa
                 upper=lim.upper,
                 labels=plan.trajectory.joint_names,
                 title=title,
+                **_force_panel(scenario, plan),
             ),
             out / f"{prefix}motors.png",
         ),

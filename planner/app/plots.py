@@ -68,8 +68,10 @@ def motor_profiles(
     labels: Sequence[str] | None = None,
     unit: str = "m",
     title: str = "",
+    forces: Any = None,
+    force_limit: Any = None,
 ) -> Any:
-    """Motor positions, velocities and accelerations against time, with limits dashed.
+    """Motor positions, velocities and accelerations (and forces) against time, limits dashed.
 
     Parameters
     ----------
@@ -83,16 +85,21 @@ def motor_profiles(
         Travel limits (drawn where finite).
     labels
         One name per motor axis, the model's ``motor_names`` (default ``q1, q2, ...``).
+    forces, force_limit
+        Optional ``(N, n)`` motor forces, N (the inverse dynamics of the motion, e.g.
+        :meth:`planner.limits.Dynamics.on_sample`), drawn in a fourth panel with ``+-force_limit``.
     """
     times, q, qdot, qddot = (np.asarray(a, dtype=float) for a in (times, q, qdot, qddot))
     n = q.shape[1]
     labels = list(labels) if labels is not None else [f"q{j + 1}" for j in range(n)]
-    fig, axes = figure(3, 1, size=(8.0, 7.5), sharex=True)
-    rows = (
+    rows = [
         (q, f"position ({unit})", lower, upper),
         (qdot, f"velocity ({unit}/s)", _neg(velocity_limit), velocity_limit),
         (qddot, f"acceleration ({unit}/s²)", _neg(acceleration_limit), acceleration_limit),
-    )
+    ]
+    if forces is not None:
+        rows.append((np.asarray(forces, dtype=float), "force (N)", _neg(force_limit), force_limit))
+    fig, axes = figure(len(rows), 1, size=(8.0, 2.5 * len(rows)), sharex=True)
     for ax, (data, ylabel, lo, hi) in zip(axes[:, 0], rows, strict=True):
         for j in range(n):
             ax.plot(times, data[:, j], lw=1.2, label=labels[j])
