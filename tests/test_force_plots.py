@@ -1,6 +1,5 @@
 """The motor-profile figure of a scenario with a payload shows the plan's motor forces (the
-inverse dynamics of its sample) against the
-force limit."""
+inverse dynamics of its sample) against the force limit."""
 
 from __future__ import annotations
 
