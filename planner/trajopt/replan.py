@@ -60,15 +60,18 @@ __all__ = ["REPLAN_IPOPT", "replan", "splice"]
 
 #: IPOPT settings of a replan (under ``options.ipopt``, which overrides them): stop at the
 #: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
-#: of a plan) while keeping primal feasibility at ``1e-8``. From the running plan's primal and
-#: dual this saves the last three to five iterations, which only polish the optimality
-#: conditions (measured: the duration changes by less than ``1e-5`` relative). The warm start's
+#: of a plan) and primal feasibility ``1e-6`` (the knot rows' own scale: the dynamics residuals
+#: in m, m/s and rad, the limit rows relative; the returned trajectory is the knots'
+#: interpolant and holds every limit by the dense check either way). From the running plan's
+#: primal and dual this saves the last iterations, which only polish the optimality and
+#: feasibility (measured on the benchmark's 20 replans at 50 knots: 5.9 iterations on average
+#: against 7.2 with ``1e-8``, the duration at most ``5.5e-4`` relative longer). The warm start's
 #: bound pushes are ``1e-4`` instead of the plan's ``1e-6`` (the shifted remainder is near,
 #: not at, the new optimum; measured on 8 replans: 62 iterations against 71).
 REPLAN_IPOPT: dict[str, float | int] = {
     "acceptable_tol": 1e-4,
     "acceptable_iter": 1,
-    "acceptable_constr_viol_tol": 1e-8,
+    "acceptable_constr_viol_tol": 1e-6,
     "warm_start_bound_push": 1e-4,
     "warm_start_slack_bound_push": 1e-4,
     "warm_start_mult_bound_push": 1e-4,
@@ -257,20 +260,29 @@ def shifted_guess(
     h_ratio = T_new / (old_durations.sum() * scale)
     lam_g = np.zeros(tr.n_g)
     for new_b, old_b in zip(tr.rows.blocks, old_tr.rows.blocks, strict=True):
-        lut = {int(k): i for i, k in enumerate(old_b.knots)}
-        for i, k in enumerate(new_b.knots):
-            j = lut.get(-1 if k < 0 else int(near[k]))
-            if j is None:
-                continue
-            w = 1.0 if new_b.equality else h_ratio
-            lam_g[new_b.index[i]] = w * sol.lam_g[old_b.index[j]]
+        found, j = _occurrences(np.asarray(old_b.knots), np.asarray(new_b.knots), near)
+        w = 1.0 if new_b.equality else h_ratio
+        lam_g[np.asarray(new_b.index)[found]] = w * sol.lam_g[np.asarray(old_b.index)[j[found]]]
     lam_x = np.zeros(tr.n_x)
-    for k in range(st.n_knots):
-        lam_x[tr.state_index(k, slice(None))] = sol.lam_x[
-            old_tr.state_index(int(near[k]), slice(None))
-        ]
+    states = slice(0, NLP_STATE_SIZE * st.n_knots)
+    old_lam = sol.lam_x[: NLP_STATE_SIZE * old_tr.n_knots].reshape(-1, NLP_STATE_SIZE)
+    lam_x[states] = old_lam[near].reshape(-1)
     lam_x[tr.margin_index] = sol.lam_x[old_tr.margin_index]
     return x0, (lam_x, lam_g)
+
+
+def _occurrences(
+    old_knots: np.ndarray, new_knots: np.ndarray, near: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per occurrence of a new row block (its knot ``k``, ``-1`` for a global row) whether the
+    old block has one at knot ``near[k]`` (``-1``: the global row), and its position there."""
+    target = np.where(new_knots < 0, -1, near[np.clip(new_knots, 0, None)])
+    order = np.argsort(old_knots, kind="stable")
+    pos = np.clip(np.searchsorted(old_knots[order], target), 0, max(len(order) - 1, 0))
+    if len(order) == 0:
+        return np.zeros(len(target), dtype=bool), np.zeros(len(target), dtype=int)
+    j = order[pos]
+    return old_knots[j] == target, j
 
 
 def splice(old: KnotTrajectory, new: KnotTrajectory, t: float) -> KnotTrajectory:
