@@ -156,9 +156,11 @@ def test_planner_holds_motor_forces_on_a_dense_resample_and_they_bind(tt_plans) 
 
 def test_planned_force_limited_path_is_as_fast_as_its_own_time_optimal_timing(tt_plans) -> None:
     """TOPP of the planner's own path under the same limits is the physical bound for that
-    path: the plan may not beat it, and a good plan is not much slower."""
+    path: the plan may not beat it, and a good plan is not much slower. The path is resampled
+    finely (400 poses: the bang-bang plan's corners need it; at 80 the spline through the poses
+    bends more than the plan and TOPP's timing of it came out 3 % slower)."""
     _, forced, lim = tt_plans
-    t = np.linspace(0.0, forced.duration, 80)
+    t = np.linspace(0.0, forced.duration, 400)
     path = forced.pose_at(t)
     timed = time_optimal_along_path(TT, path, lim, MARGIN, inertia=PAYLOAD)
     assert forced.duration >= timed.duration * (1 - 0.01)

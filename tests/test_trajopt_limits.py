@@ -187,25 +187,38 @@ def test_min_disk_is_the_smallest_enclosing_disk():
         assert np.linalg.norm(pts - (c + shift), axis=1).max() > r
 
 
-def test_pick_and_place_with_foot_disks_one_mm_smaller_than_needed():
-    """Each foot's disk is the smallest containing its unconstrained planned path, 1 mm
-    smaller where that path bows (foot 0; feet 1 and 2 move along the diameter of their disks,
-    whose ends are the fixed start and goal). Used to fail with foot_region[0] over by 0.108 %.
+def test_pick_and_place_with_foot_disks_smaller_than_needed():
+    """Each foot's disk is the smallest containing its unconstrained planned path; for the foot
+    whose path bows most beyond the chord from start to goal the disk is made smaller by half
+    that bow (at most 1 mm), the start and the goal just inside it (the others keep theirs).
+    Used to fail with foot_region[0] over by 0.108 %.
     """
     sc, model, free, _ = _scenario_plan("pick_and_place.toml")
     _, q, _, _ = _dense(model, free)
     xy = q.reshape(len(q), -1, 2)
-    disks = []
-    for i in range(xy.shape[1]):
-        c, r = _min_disk(xy[:, i])
-        half_chord = np.linalg.norm(xy[0, i] - xy[-1, i]) / 2
-        shrink = 1e-3 if r - 1e-3 > half_chord + 1e-4 else 0.0
-        disks.append(FootDisk((float(c[0]), float(c[1])), r - shrink + 1e-12))
-    assert disks[0].radius < _min_disk(xy[:, 0])[1] - 0.9e-3
-    limits = replace(sc.limits, foot_regions=tuple(disks))
+    fits = [_min_disk(xy[:, i]) for i in range(xy.shape[1])]
+    bows = [r - np.linalg.norm(xy[0, i] - xy[-1, i]) / 2 for i, (_, r) in enumerate(fits)]
+    bowed = int(np.argmax(bows))
+    assert bows[bowed] > 2e-4  # room to shrink that disk and still hold the start and the goal
+    c, r = fits[bowed]
+    a, b = xy[0, bowed], xy[-1, bowed]
+    mid, half = (a + b) / 2, np.linalg.norm(b - a) / 2
+    smaller = r - min(1e-3, 0.5 * bows[bowed])
+    chord = (b - a) / np.linalg.norm(b - a)
+    side = (c - mid) - ((c - mid) @ chord) * chord  # along the chord's perpendicular bisector
+    side /= np.linalg.norm(side)
+    # the start and the goal 0.1 mm inside the circle (the planner checks them at rest)
+    centre = mid + side * np.sqrt((smaller - 1e-4) ** 2 - half**2)
+    disks = tuple(
+        FootDisk((float(ci[0]), float(ci[1])), ri + 1e-12)
+        if i != bowed
+        else FootDisk((float(centre[0]), float(centre[1])), smaller + 1e-12)
+        for i, (ci, ri) in enumerate(fits)
+    )
+    limits = replace(sc.limits, foot_regions=disks)
     _, model, traj, _ = _scenario_plan("pick_and_place.toml", limits=limits)
     _assert_holds(model, traj, limits, sc.margin, sc.bounds)
-    assert "foot_region[0]" in traj.stats.active_constraints
+    assert f"foot_region[{bowed}]" in traj.stats.active_constraints
 
 
 # -- lower mobility -------------------------------------------------------------------------------
