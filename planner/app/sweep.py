@@ -222,7 +222,7 @@ def holding_force(model: Any, wmap: Any, payload: Dynamics) -> float:
     ``inf`` when a reachable grid point is at a forward singularity (the limbs cannot balance
     the load there) or none is reachable.
     """
-    grid = np.meshgrid(*wmap.axes, indexing="ij")
+    grid = list(np.meshgrid(*wmap.axes, indexing="ij"))
     if wmap.height is not None:
         grid.append(np.full(grid[0].shape, float(wmap.height)))
     positions = np.stack([g[wmap.reachable] for g in grid], axis=-1)

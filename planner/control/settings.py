@@ -29,14 +29,19 @@ class ControllerGains:
     posture
         Gain ``k_q`` (1/s) of the posture task ``u -> k_q (q_ref - q)``.
     barrier
-        ``None`` (default): the adaptive barrier. A margin with excess ``d = m - m_min`` may
-        close at the braking-consistent rate ``beta(d) = sqrt(a^2 dt^2 + 2 a d) - a dt`` (about
-        ``sqrt(2 a d)``), with ``a = barrier_braking * sum_j |(G M)_j| a_j`` the margin
-        deceleration the motors' braking decelerations ``a_j`` give through the margin's
-        gradient per unit command, and at most the fraction :data:`BARRIER_CLOSURE_CAP` of
-        ``d`` per tick (see :mod:`planner.control.rrc`). A number overrides it with the fixed
-        rate ``gamma / dt`` (1/s): a margin may close at most this fraction of its excess per
-        second (``gamma = barrier * dt``, capped at 1).
+        ``None``: the adaptive barrier (the default of the scenario files' closed loop). A
+        margin with excess ``d = m - m_min`` may close at the braking-consistent rate
+        ``beta(d) = sqrt(a^2 dt^2 + 2 a d) - a dt`` (about ``sqrt(2 a d)``), with
+        ``a = barrier_braking * sum_j |(G M)_j| a_j`` the margin deceleration the motors'
+        braking decelerations ``a_j`` give through the margin's gradient per unit command, and
+        at most the fraction :data:`BARRIER_CLOSURE_CAP` of ``d`` per tick (see
+        :mod:`planner.control.rrc`). A number (default 5.0) is the fixed rate ``gamma / dt``
+        (1/s): a margin may close at most this fraction of its excess per second
+        (``gamma = barrier * dt``, capped at 1). The fixed rate stays the library default
+        because, with travel dampers pinning axes and motor lag, the adaptive rule brakes later
+        than the motors can and falls back on about 2 % of the ticks of a 100 000-tick random
+        soak (the fixed rate: under 0.2 %); the adaptive one tracks every shipped scenario to
+        under 0.5 mm where 5/s lags by 15 mm on the bend.
     barrier_braking
         Fraction (in ``(0, 1]``) of the margin deceleration the adaptive barrier plans to
         brake with; the rest is left to the tracking task and to the change of ``G M`` along

@@ -223,6 +223,7 @@ def solve_timing_adaptive(
         if more.sum() + 1 > MAX_GRIDPOINTS:
             break
         splits = more
+    assert tolerance is not None  # tolerance=None returns from the first round
     if bound.excess <= tolerance:
         return timing, bound  # only the sampled (force) limits fell short
     solved = _Solved(timing, rows, x, u, solved_splits)

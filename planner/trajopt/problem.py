@@ -442,14 +442,18 @@ def check_start_state(problem: TrajectoryProblem, tolerance: float = 1e-3) -> No
             np.asarray(v)
             for v in fn(pose.position, pose.rotation, xi, np.zeros(6) if rate is None else rate)
         )
-        scale = 1.0 + np.linalg.norm(xi)
+        scale = 1.0 + float(np.linalg.norm(xi))
         if np.linalg.norm(J @ xi) > MANIFOLD_TOLERANCE * scale:
             raise InvalidArgumentError(
                 "start_twist",
                 f"is not a motion of the robot at the start (constraint rate |J_c xi| = "
                 f"{np.linalg.norm(J @ xi):.3g}); project it onto the motion manifold",
             )
-        scale = 1.0 + np.linalg.norm(rate) + np.linalg.norm(xi) ** 2 if rate is not None else 1.0
+        scale = (
+            1.0 + float(np.linalg.norm(rate)) + float(np.linalg.norm(xi)) ** 2
+            if rate is not None
+            else 1.0
+        )
         if rate is not None and np.linalg.norm(cdd) > MANIFOLD_TOLERANCE * scale:
             raise InvalidArgumentError(
                 "start_twist_rate",

@@ -264,9 +264,9 @@ def shifted_guess(
         w = 1.0 if new_b.equality else h_ratio
         lam_g[np.asarray(new_b.index)[found]] = w * sol.lam_g[np.asarray(old_b.index)[j[found]]]
     lam_x = np.zeros(tr.n_x)
-    states = slice(0, NLP_STATE_SIZE * st.n_knots)
+    knot_states = slice(0, NLP_STATE_SIZE * st.n_knots)
     old_lam = sol.lam_x[: NLP_STATE_SIZE * old_tr.n_knots].reshape(-1, NLP_STATE_SIZE)
-    lam_x[states] = old_lam[near].reshape(-1)
+    lam_x[knot_states] = old_lam[near].reshape(-1)
     lam_x[tr.margin_index] = sol.lam_x[old_tr.margin_index]
     return x0, (lam_x, lam_g)
 
@@ -306,5 +306,6 @@ def splice(old: KnotTrajectory, new: KnotTrajectory, t: float) -> KnotTrajectory
     a, b = old.knot_poses[keep], new.knot_poses
     poses = Pose(np.concatenate([a.position, b.position]), np.concatenate([a.rotation, b.rotation]))
     twists = np.concatenate([old.knot_twists[keep], new.knot_twists])
+    assert old.knot_twist_rates is not None and new.knot_twist_rates is not None  # checked above
     rates = np.concatenate([old.knot_twist_rates[keep], new.knot_twist_rates])
     return KnotTrajectory(old.model, times, poses, twists, rates)

@@ -27,7 +27,7 @@ are starts only (no yardstick).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -200,7 +200,7 @@ def detour_lines(problem: TrajectoryProblem, tolerance: float = 1e-3) -> list[Ti
 
 
 def _timed_paths(
-    problem: TrajectoryProblem, paths: dict[str, Callable[[], Pose]], tolerance: float
+    problem: TrajectoryProblem, paths: Mapping[str, Callable[..., Pose]], tolerance: float
 ) -> list[TimedLine]:
     """TOPP's timing of each path (built on demand) that keeps every path limit."""
     out = []
