@@ -66,7 +66,6 @@ from .problem import (
     uniform_fractions,
 )
 from .starts import (
-    TimedLine,
     bang_bang_bound,
     detour_lines,
     rest_to_rest,
@@ -399,31 +398,6 @@ def _failure_error(failures: list[_StartFailedError]) -> InfeasibleProblemError:
         f"the solver failed to converge from every start ({tried}; last status "
         f"{failures[-1].status!r}); this does not show that no trajectory holds every limit",
     )
-
-
-def _as_knots(
-    problem: TrajectoryProblem, options: PlanOptions, line: TimedLine, like: _Outcome
-) -> _Outcome | None:
-    """The TOPP-timed ``line`` as knots (its grid times; pose, twist and the twist rate's
-    one-sided mean at each), checked at ``options.check_rate`` and stretched to the rate
-    limits; ``None`` when it still breaks a limit. The NLP bookkeeping (warm start, binding
-    rows) is that of ``like``."""
-    traj = line.trajectory
-    t = np.unique(np.concatenate([traj.knot_times, np.linspace(0.0, traj.duration, 201)]))
-    dt = 1e-6 * traj.duration
-    plus = traj.twist_at(np.clip(t + dt, 0.0, traj.duration))
-    minus = traj.twist_at(np.clip(t - dt, 0.0, traj.duration))
-    span = np.clip(t + dt, 0.0, traj.duration) - np.clip(t - dt, 0.0, traj.duration)
-    knots = KnotTrajectory(
-        problem.model, t, traj.pose_at(t), traj.twist_at(t), (plus - minus) / span[:, None]
-    )
-    check = refine.verify(knots, problem, options)
-    knots, k = refine.stretch_to_rate_limits(knots, check, problem.limit_set)
-    if k > 1.0:
-        check = refine.verify(knots, problem, options)
-    if not check.ok:
-        return None
-    return replace(like, start=f"{line.name}_timed", traj=knots, check=check, time_scale=k)
 
 
 def _kinematic_limits(problem: TrajectoryProblem, knots: int) -> MotorLimits:
