@@ -441,7 +441,10 @@ def _run_on(
                     processes=processes,
                     dashboard_address=":0",  # no dashboard; any free port for its HTTP server
                     scheduler_kwargs={"dashboard": False},
-                    silence_logs=logging.ERROR,
+                    # Dask's own log stays quiet (CRITICAL only): a design's failure is recorded
+                    # by the sweep, and a Ctrl-C while the workers start made their heartbeat
+                    # log a connection traceback at ERROR on the way down
+                    silence_logs=logging.CRITICAL,
                 )
                 client = distributed.Client(cluster)
         else:
