@@ -13,6 +13,7 @@ plots, and prints it.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,10 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from .sweep import load_sweep
     from .sweep_runner import SweepExecutionError, run_sweep
 
+    # The command reports every failure itself; a Ctrl-C while the local cluster starts or
+    # scatters left Dask's in-process scheduler with an unretrieved task error, which asyncio
+    # logged with a traceback on the way out.
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
     if args.report is not None:
         if args.sweep is not None:
             raise BadInputError("--report DIR reads the results in DIR; drop the sweep file")
