@@ -54,7 +54,9 @@ def _setup(solver: str | None):
         foot_acceleration=6.0,
     )
     kw = {} if solver is None else {"solver": solver}
-    ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, **kw)
+    ctrl = ResolvedRateController(
+        model, limits, SingularityMargin(0.2, 0.05), DT, warmup=HOME, **kw
+    )
     return model, q, ctrl
 
 
@@ -91,7 +93,9 @@ def rrc_steps(
     rng = np.random.default_rng(seed)
     out, its, fallbacks = [], [], 0
     for _ in range(episodes):
-        ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, **kw)
+        ctrl = ResolvedRateController(
+            model, limits, SingularityMargin(0.2, 0.05), DT, warmup=HOME, **kw
+        )
         q, pose = q0.copy(), HOME
         for k in range(ticks):
             if k % (ticks // 3) == 0:
