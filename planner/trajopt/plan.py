@@ -214,33 +214,13 @@ def plan_trajectory(
     if not isinstance(options, PlanOptions):
         raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
     dynamics = dynamics_of(inertia, gravity, carriage_mass)
-    problem = state_problem(
-        model,
-        start,
-        goal,
-        limits,
-        margin,
-        waypoints,
-        objective,
-        duration,
-        bounds,
-        options,
-        start_twist=start_twist,
-        start_twist_rate=start_twist_rate,
-        smooth_ends=smooth_ends,
-        dynamics=dynamics,
-    )
-    check_fixed_poses(problem)
-    check_start_state(problem, options.check_tolerance)
-    stated = problem
-    bound = bang_bang_bound(problem) if problem.duration is None else None
-    capped = _kinematic_limits(problem, knots)
-    if capped is not problem.limits:
-        problem = state_problem(
+
+    def stated_with(motor_limits: MotorLimits) -> TrajectoryProblem:
+        return state_problem(
             model,
             start,
             goal,
-            capped,
+            motor_limits,
             margin,
             waypoints,
             objective,
@@ -252,6 +232,15 @@ def plan_trajectory(
             smooth_ends=smooth_ends,
             dynamics=dynamics,
         )
+
+    problem = stated_with(limits)
+    check_fixed_poses(problem)
+    check_start_state(problem, options.check_tolerance)
+    stated = problem
+    bound = bang_bang_bound(problem) if problem.duration is None else None
+    capped = _kinematic_limits(problem, knots)
+    if capped is not problem.limits:
+        problem = stated_with(capped)
     return solve_problem(
         problem,
         initial_knots(knots, problem.n_phases),
