@@ -1,0 +1,487 @@
+"""A small dense dual active-set QP solver, compiled, for the controller's per-tick QP.
+
+The problem is the one of :class:`planner.control.qp.DenseQP`,
+
+.. math::
+
+    \\min_x \\tfrac12 x^T P x + q^T x \\quad\\text{s.t.}\\quad
+    lb \\le x \\le ub, \\qquad l \\le A x \\le u ,
+
+with ``P`` symmetric positive definite, a handful of variables (the controller has ``n = 3..6``)
+and tens of rows. Bounds at or beyond :data:`~planner.control.qp.QP_INFINITY` in magnitude are
+absent.
+
+Method (Goldfarb and Idnani's dual method on the least-distance form, as DAQP does)
+--------------------------------------------------------------------------------
+With the Cholesky factor ``P = L L^T`` and the unconstrained minimiser ``x_u = -P^{-1} q``,
+the substitution ``x = L^{-T} v + x_u`` turns the problem into the least-distance problem
+
+.. math::  \\min_v \\tfrac12 |v|^2 \\quad\\text{s.t.}\\quad
+    m_k^T v \\le u_k - a_k^T x_u, \\quad m_k^T v \\ge l_k - a_k^T x_u, \\qquad m_k = L^{-1} a_k
+
+(``a_k`` the ``k``-th row of ``[I; A]``). Each side of a row is a one-sided constraint
+``n_i^T v <= b_i`` (``n_i = +-m_k``). A working set ``W`` of linearly independent constraints
+with multipliers ``lambda >= 0`` defines the dual-feasible point ``v = -N lambda`` with
+``N^T v = b_W`` (``N`` the normals of ``W``, factored ``N = Q R`` by Householder reflections).
+An iteration takes the most violated constraint ``+`` and moves along
+
+.. math::  v(t) = v - t z, \\quad z = (I - Q_1 Q_1^T) n_+, \\qquad
+    \\lambda(t) = \\lambda + t r, \\quad r = -R^{-1} Q_1^T n_+, \\qquad \\lambda_+(t) = t ,
+
+which keeps the working set's constraints active: the full step ``t_1 = (n_+^T v - b_+) /
+|z|^2`` makes ``+`` active, and the partial step ``t_2 = min_{r_i < 0} lambda_i / (-r_i)`` is
+where a multiplier reaches zero (that constraint leaves ``W`` and the step goes on from there).
+If neither is finite (``z = 0`` and no multiplier decreases) the problem is primal infeasible.
+Every full step strictly increases the dual objective, so no working set repeats and the
+method ends after finitely many steps (counted in ``iterations``: one per add or drop).
+
+Warm start: the previous solve's working set (the constraints with positive multipliers),
+refactored on the new data; its equality-constrained multipliers ``lambda = -(N^T N)^{-1}
+b_W`` are computed and the most negative one is dropped (one iteration each) until all are
+non-negative, a dual-feasible start. On the controller's ticks the set rarely changes, so a
+tick typically needs zero or one iteration.
+
+The answer is feasible to ``primal_tol`` (absolute, in the rows' units) and optimal for its
+working set to rounding: the QP's solution is unique (``P`` positive definite), so it agrees
+with DAQP's and OSQP's to their tolerances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .qp import QP_INFINITY
+
+__all__ = [
+    "ITERATION_LIMIT",
+    "NOT_CONVEX",
+    "NOT_FINITE",
+    "PRIMAL_INFEASIBLE",
+    "SOLVED",
+    "STATUS_TEXT",
+    "ActiveSetWorkspace",
+    "solve_dense",
+]
+
+#: Return codes of :func:`solve_dense`.
+SOLVED = 1
+PRIMAL_INFEASIBLE = -1
+ITERATION_LIMIT = -2
+NOT_CONVEX = -3
+NOT_FINITE = -4
+
+STATUS_TEXT = {
+    SOLVED: "solved",
+    PRIMAL_INFEASIBLE: "primal infeasible",
+    ITERATION_LIMIT: "iteration budget spent",
+    NOT_CONVEX: "P not positive definite",
+    NOT_FINITE: "non-finite data",
+}
+
+#: A constraint whose projected normal ``|z|^2`` is below this fraction of ``|n|^2`` counts as
+#: linearly dependent on the working set.
+DEPENDENCE_TOL = 1e-12
+#: Smallest Cholesky pivot of ``P`` relative to its largest diagonal entry.
+PIVOT_TOL = 1e-14
+
+
+@njit(cache=True)
+def _cholesky(P, L):  # pragma: no cover - compiled
+    """``P = L L^T`` (lower ``L``); False unless ``P`` is numerically positive definite."""
+    n = P.shape[0]
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(P[i, i]))
+    if not (scale > 0.0) or not np.isfinite(scale):
+        return False
+    for j in range(n):
+        s = P[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > PIVOT_TOL * scale):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = 0.5 * (P[i, j] + P[j, i])
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _forward(L, b, out):  # pragma: no cover - compiled
+    """``out = L^{-1} b`` (``L`` lower triangular)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _backward_t(L, b, out):  # pragma: no cover - compiled
+    """``out = L^{-T} b``."""
+    n = L.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _qr(Nw, p, Qm, R, h):  # pragma: no cover - compiled
+    """Householder QR of the first ``p`` columns of ``Nw`` (``n x p``): ``Qm`` (``n x n``,
+    orthogonal) and the upper triangle ``R[:p, :p]``; False when a column is (numerically) in
+    the span of the previous ones."""
+    n = Nw.shape[0]
+    for i in range(n):
+        for j in range(p):
+            R[i, j] = Nw[i, j]
+        for j in range(n):
+            Qm[i, j] = 1.0 if i == j else 0.0
+    for c in range(p):
+        norm_c = 0.0
+        for i in range(n):
+            norm_c += Nw[i, c] * Nw[i, c]
+        s = 0.0
+        for i in range(c, n):
+            s += R[i, c] * R[i, c]
+        if not (s > DEPENDENCE_TOL * norm_c):
+            return False
+        alpha = -math.sqrt(s) if R[c, c] >= 0.0 else math.sqrt(s)
+        for i in range(n):
+            h[i] = 0.0
+        for i in range(c, n):
+            h[i] = R[i, c]
+        h[c] -= alpha
+        hh = 0.0
+        for i in range(c, n):
+            hh += h[i] * h[i]
+        if hh > 0.0:
+            for j in range(c, p):  # R <- (I - 2 h h^T / h^T h) R
+                t = 0.0
+                for i in range(c, n):
+                    t += h[i] * R[i, j]
+                t *= 2.0 / hh
+                for i in range(c, n):
+                    R[i, j] -= t * h[i]
+            for i in range(n):  # Q <- Q (I - 2 h h^T / h^T h)
+                t = 0.0
+                for k in range(c, n):
+                    t += Qm[i, k] * h[k]
+                t *= 2.0 / hh
+                for k in range(c, n):
+                    Qm[i, k] -= t * h[k]
+        for i in range(c + 1, n):
+            R[i, c] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _direction(Qm, R, p, nplus, w, z, r):  # pragma: no cover - compiled
+    """``z = (I - Q_1 Q_1^T) n_+`` and ``r = -R^{-1} Q_1^T n_+`` for the working set of size
+    ``p``; returns ``|z|^2``."""
+    n = Qm.shape[0]
+    for k in range(n):
+        s = 0.0
+        for i in range(n):
+            s += Qm[i, k] * nplus[i]
+        w[k] = s
+    zz = 0.0
+    for i in range(n):
+        s = 0.0
+        for k in range(p, n):
+            s += Qm[i, k] * w[k]
+        z[i] = s
+        zz += s * s
+    for i in range(p - 1, -1, -1):
+        s = w[i]
+        for k in range(i + 1, p):
+            s -= R[i, k] * (-r[k])
+        r[i] = -s / R[i, i]
+    return zz
+
+
+@njit(cache=True)
+def _equality_multipliers(Qm, R, p, b, w, lam):  # pragma: no cover - compiled
+    """``lambda = -(N^T N)^{-1} b_W`` from ``N = Q_1 R``: ``R^T y = -b``, ``lambda = R^{-1} y``."""
+    for i in range(p):
+        s = -b[i]
+        for k in range(i):
+            s -= R[k, i] * w[k]
+        w[i] = s / R[i, i]
+    for i in range(p - 1, -1, -1):
+        s = w[i]
+        for k in range(i + 1, p):
+            s -= R[i, k] * lam[k]
+        lam[i] = s / R[i, i]
+
+
+@njit(cache=True)
+def _set_column(Mc, k, side, Nw, col):  # pragma: no cover - compiled
+    """Column ``col`` of ``Nw``: the signed normal ``side * m_k``."""
+    for i in range(Nw.shape[0]):
+        Nw[i, col] = side * Mc[k, i]
+
+
+@njit(cache=True)
+def _rhs(hu, hl, k, side):  # pragma: no cover - compiled
+    return hu[k] if side > 0 else -hl[k]
+
+
+@njit(cache=True)
+def _remove(ws_k, ws_s, lam, Nw, p, j):  # pragma: no cover - compiled
+    """Drop entry ``j`` of the working set of size ``p`` (order kept)."""
+    n = Nw.shape[0]
+    for i in range(j, p - 1):
+        ws_k[i] = ws_k[i + 1]
+        ws_s[i] = ws_s[i + 1]
+        lam[i] = lam[i + 1]
+        for a in range(n):
+            Nw[a, i] = Nw[a, i + 1]
+
+
+@njit(cache=True)
+def solve_dense(  # pragma: no cover - compiled
+    P, q, lb, ub, A, l, u, x, wsf, ws_k, ws_s, primal_tol, iter_limit
+):
+    """Solve the QP of the module docstring in place; returns ``(status, iterations)``.
+
+    Parameters
+    ----------
+    P, q, lb, ub, A, l, u
+        The problem (``(n, n)``, ``(n,)``, ``(n,)``, ``(n,)``, ``(m, n)``, ``(m,)``, ``(m,)``).
+    x
+        ``(n,)`` output: the solution when the status is :data:`SOLVED`.
+    wsf
+        Float work of :class:`ActiveSetWorkspace` (its layout).
+    ws_k, ws_s
+        ``(n + 1,)`` int64: the working set (constraint index: ``j < n`` box ``j``, ``n + r``
+        row ``r``; side ``+1`` upper, ``-1`` lower); ``ws_k[n]`` holds its size. On entry the
+        warm start, on exit the constraints with positive multipliers (emptied on failure).
+    primal_tol
+        Largest accepted violation of a bound, in its own units.
+    iter_limit
+        Largest number of working-set changes.
+    """
+    n, m = P.shape[0], A.shape[0]
+    nc = n + m
+    L, Qm, R, Mc, Nw = _views(wsf, n, nc)
+    o = 2 * n * n + (n + 1) * (n + 1) + nc * n + n * (n + 1)
+    xu, v, w = wsf[o : o + n], wsf[o + n : o + 2 * n], wsf[o + 2 * n : o + 3 * n]
+    z, nplus = wsf[o + 3 * n : o + 4 * n], wsf[o + 4 * n : o + 5 * n]
+    tmp = wsf[o + 5 * n : o + 6 * n]
+    o += 6 * n
+    hu, hl = wsf[o : o + nc], wsf[o + nc : o + 2 * nc]
+    o += 2 * nc
+    lam, r, bw = wsf[o : o + n + 1], wsf[o + n + 1 : o + 2 * n + 2], wsf[o + 2 * n + 2 :]
+    p_warm = ws_k[n]
+    ws_k[n] = 0
+    if not _finite_data(P, q, A, lb, ub, l, u):
+        return NOT_FINITE, 0
+    if not _cholesky(P, L):
+        return NOT_CONVEX, 0
+    # x_u = -P^{-1} q, normals m_k = L^{-1} a_k and the right sides
+    for i in range(n):
+        tmp[i] = -q[i]
+    _forward(L, tmp, w)
+    _backward_t(L, w, xu)
+    for k in range(nc):
+        ax = 0.0
+        if k < n:
+            for i in range(n):
+                tmp[i] = 0.0
+            tmp[k] = 1.0
+            ax = xu[k]
+            hi, lo = ub[k], lb[k]
+        else:
+            for i in range(n):
+                tmp[i] = A[k - n, i]
+                ax += tmp[i] * xu[i]
+            hi, lo = u[k - n], l[k - n]
+        _forward(L, tmp, w)
+        for i in range(n):
+            Mc[k, i] = w[i]
+        hu[k] = hi - ax if hi < QP_INFINITY else np.inf
+        hl[k] = lo - ax if lo > -QP_INFINITY else -np.inf
+    # warm start: refactor the previous working set, keep a dual-feasible subset
+    its = 0
+    p = 0
+    for i in range(p_warm):
+        k, side = ws_k[i], ws_s[i]
+        if k < 0 or k >= nc or not np.isfinite(hu[k] if side > 0 else hl[k]):
+            continue
+        ws_k[p], ws_s[p] = k, side
+        _set_column(Mc, k, side, Nw, p)
+        if _qr(Nw, p + 1, Qm, R, tmp):
+            p += 1
+    while p > 0:
+        _qr(Nw, p, Qm, R, tmp)
+        for i in range(p):
+            bw[i] = _rhs(hu, hl, ws_k[i], ws_s[i])
+        _equality_multipliers(Qm, R, p, bw, w, lam)
+        worst, j = 0.0, -1
+        for i in range(p):
+            if lam[i] < worst:
+                worst, j = lam[i], i
+        if j < 0:
+            break
+        _remove(ws_k, ws_s, lam, Nw, p, j)
+        p -= 1
+        its += 1
+    for a in range(n):
+        s = 0.0
+        for i in range(p):
+            s -= Nw[a, i] * lam[i]
+        v[a] = s
+    _qr(Nw, p, Qm, R, tmp)
+    while True:
+        # the most violated constraint
+        best, kb, sb = primal_tol, -1, 0
+        for k in range(nc):
+            val = 0.0
+            for i in range(n):
+                val += Mc[k, i] * v[i]
+            if val - hu[k] > best:
+                best, kb, sb = val - hu[k], k, 1
+            if hl[k] - val > best:
+                best, kb, sb = hl[k] - val, k, -1
+        if kb < 0:
+            break
+        if its >= iter_limit:
+            ws_k[n] = 0
+            return ITERATION_LIMIT, its
+        for i in range(n):
+            nplus[i] = sb * Mc[kb, i]
+        bplus = _rhs(hu, hl, kb, sb)
+        nn = 0.0
+        for i in range(n):
+            nn += nplus[i] * nplus[i]
+        lam_plus = 0.0
+        while True:
+            zz = _direction(Qm, R, p, nplus, w, z, r)
+            viol = -bplus
+            for i in range(n):
+                viol += nplus[i] * v[i]
+            t1 = max(viol, 0.0) / zz if zz > DEPENDENCE_TOL * nn else np.inf
+            t2, jd = np.inf, -1
+            for i in range(p):
+                if r[i] < 0.0:
+                    t = lam[i] / (-r[i])
+                    if t < t2:
+                        t2, jd = t, i
+            if t1 == np.inf and t2 == np.inf:
+                ws_k[n] = 0
+                return PRIMAL_INFEASIBLE, its
+            t = min(t1, t2)
+            for i in range(p):
+                lam[i] += t * r[i]
+            lam_plus += t
+            if t1 < np.inf:
+                for i in range(n):
+                    v[i] -= t * z[i]
+            its += 1
+            if t2 < t1:
+                lam[jd] = 0.0
+                _remove(ws_k, ws_s, lam, Nw, p, jd)
+                p -= 1
+                _qr(Nw, p, Qm, R, tmp)
+                if its >= iter_limit:
+                    ws_k[n] = 0
+                    return ITERATION_LIMIT, its
+                continue
+            ws_k[p], ws_s[p] = kb, sb
+            lam[p] = lam_plus
+            for i in range(n):
+                Nw[i, p] = nplus[i]
+            p += 1
+            _qr(Nw, p, Qm, R, tmp)
+            break
+    # x = L^{-T} v + x_u; the next warm start keeps the constraints with lambda > 0
+    _backward_t(L, v, x)
+    for i in range(n):
+        x[i] += xu[i]
+        if not np.isfinite(x[i]):
+            ws_k[n] = 0
+            return NOT_FINITE, its
+    keep = 0
+    for i in range(p):
+        if lam[i] > 0.0:
+            ws_k[keep], ws_s[keep] = ws_k[i], ws_s[i]
+            keep += 1
+    ws_k[n] = keep
+    return SOLVED, its
+
+
+@njit(cache=True)
+def _finite_data(P, q, A, lb, ub, l, u):  # pragma: no cover - compiled
+    """Finite ``P``, ``q``, ``A``; bounds not NaN (infinite bounds are absent ones)."""
+    for i in range(P.shape[0]):
+        if not np.isfinite(q[i]) or np.isnan(lb[i]) or np.isnan(ub[i]):
+            return False
+        for j in range(P.shape[1]):
+            if not np.isfinite(P[i, j]):
+                return False
+    for i in range(A.shape[0]):
+        if np.isnan(l[i]) or np.isnan(u[i]):
+            return False
+        for j in range(A.shape[1]):
+            if not np.isfinite(A[i, j]):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _views(wsf, n, nc):  # pragma: no cover - compiled
+    """``L (n, n)``, ``Q (n, n)``, ``R (n + 1, n + 1)``, ``M (nc, n)``, ``N (n, n + 1)``."""
+    o = 0
+    L = wsf[o : o + n * n].reshape(n, n)
+    o += n * n
+    Qm = wsf[o : o + n * n].reshape(n, n)
+    o += n * n
+    R = wsf[o : o + (n + 1) * (n + 1)].reshape(n + 1, n + 1)
+    o += (n + 1) * (n + 1)
+    Mc = wsf[o : o + nc * n].reshape(nc, n)
+    o += nc * n
+    Nw = wsf[o : o + n * (n + 1)].reshape(n, n + 1)
+    return L, Qm, R, Mc, Nw
+
+
+def workspace_size(n: int, m: int) -> int:
+    """Length of the float work of :func:`solve_dense` for ``n`` variables and ``m`` rows."""
+    nc = n + m
+    return 2 * n * n + (n + 1) * (n + 1) + nc * n + n * (n + 1) + 6 * n + 2 * nc + 3 * (n + 1)
+
+
+class ActiveSetWorkspace:
+    """Preallocated work of :func:`solve_dense` for one problem size.
+
+    Attributes
+    ----------
+    x : ndarray (n,)
+        The last solution.
+    wsf : ndarray
+        Float work (:func:`workspace_size`).
+    ws_k, ws_s : ndarray (n + 1,) int64
+        The working set carried between solves (the warm start; ``ws_k[n]`` its size).
+    """
+
+    def __init__(self, n: int, m: int) -> None:
+        self.n, self.m = n, m
+        self.x = np.zeros(n)
+        self.wsf = np.zeros(workspace_size(n, m))
+        self.ws_k = np.zeros(n + 1, dtype=np.int64)
+        self.ws_s = np.zeros(n + 1, dtype=np.int64)
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self.ws_k[self.n] = 0
