@@ -465,6 +465,14 @@ def workspace_size(n: int, m: int) -> int:
 class ActiveSetWorkspace:
     """Preallocated work of :func:`solve_dense` for one problem size.
 
+    Parameters
+    ----------
+    n, m
+        Variables and general rows.
+    floats, ints
+        Optional storage to place the work in (``n + workspace_size(n, m)`` floats and
+        ``2 (n + 1)`` int64), e.g. segments of a caller's buffers; default fresh arrays.
+
     Attributes
     ----------
     x : ndarray (n,)
@@ -475,12 +483,19 @@ class ActiveSetWorkspace:
         The working set carried between solves (the warm start; ``ws_k[n]`` its size).
     """
 
-    def __init__(self, n: int, m: int) -> None:
+    def __init__(
+        self, n: int, m: int, floats: np.ndarray | None = None, ints: np.ndarray | None = None
+    ) -> None:
         self.n, self.m = n, m
-        self.x = np.zeros(n)
-        self.wsf = np.zeros(workspace_size(n, m))
-        self.ws_k = np.zeros(n + 1, dtype=np.int64)
-        self.ws_s = np.zeros(n + 1, dtype=np.int64)
+        nf = n + workspace_size(n, m)
+        self.floats = np.zeros(nf) if floats is None else floats
+        self.ints = np.zeros(2 * (n + 1), dtype=np.int64) if ints is None else ints
+        if self.floats.shape != (nf,) or self.ints.shape != (2 * (n + 1),):
+            raise ValueError(f"active-set work needs {nf} floats and {2 * (n + 1)} ints")
+        self.x = self.floats[:n]
+        self.wsf = self.floats[n:]
+        self.ws_k = self.ints[: n + 1]
+        self.ws_s = self.ints[n + 1 :]
 
     def reset(self) -> None:
         """Forget the warm start."""

@@ -4,6 +4,10 @@
   on the first solve, then only ``update(q, l, u, Px, Ax)`` and a warm start from the last
   primal/dual pair (OSQP refactors its KKT matrix but allocates nothing).
 * :class:`DaqpBackend` calls ``daqp.solve`` directly, with the box rows as DAQP's simple bounds.
+* :class:`ActiveSetBackend` runs the compiled dual active-set solver of
+  :mod:`planner.control.active_set` on the QP data in place, warm-started from the last working
+  set (the controller's fused tick, :mod:`planner.control._fused`, calls the same solver from
+  compiled code);
 * :class:`QpsolversBackend` sends :meth:`~planner.control.qp.DenseQP.to_problem` to any
   ``qpsolvers`` backend by name.
 
@@ -21,9 +25,11 @@ import numpy as np
 from numba import njit
 
 from ..errors import InvalidLimitsError
+from .active_set import SOLVED, STATUS_TEXT, ActiveSetWorkspace, solve_dense
 from .qp import QP_INFINITY, DenseQP, QPResult
 
 __all__ = [
+    "ActiveSetBackend",
     "DaqpBackend",
     "OsqpBackend",
     "OsqpSettings",
@@ -337,6 +343,37 @@ class DaqpBackend(QPBackend):
         self._sense[:] = 0
 
 
+class ActiveSetBackend(QPBackend):
+    """The compiled dense dual active-set solver (:mod:`planner.control.active_set`).
+
+    Warm started from the previous solve's working set (the constraints with positive
+    multipliers); solves to the primal tolerance ``primal_tol`` (absolute, the rows' units)
+    within ``iter_limit`` working-set changes, else the tick fails with "iteration budget
+    spent" (the controller then returns its hard-limit-feasible fallback and says so).
+    """
+
+    name = "active-set"
+
+    def __init__(self, qp: DenseQP, primal_tol: float = 1e-10, iter_limit: int = 200) -> None:
+        self.primal_tol = primal_tol
+        self.iter_limit = iter_limit
+        #: The solver's preallocated work and warm start (shared with the fused tick).
+        self.workspace = ActiveSetWorkspace(qp.n, qp.m_rows)
+
+    def solve(self, qp: DenseQP) -> QPResult:
+        ws = self.workspace
+        status, its = solve_dense(
+            qp.P, qp.q, qp.lb, qp.ub, qp.A, qp.l, qp.u, ws.x, ws.wsf, ws.ws_k, ws.ws_s,
+            self.primal_tol, self.iter_limit,
+        )  # fmt: skip
+        if status != SOLVED:
+            return QPResult(None, STATUS_TEXT[status], its)
+        return QPResult(ws.x.copy(), "solved", its)
+
+    def reset(self) -> None:
+        self.workspace.reset()
+
+
 class QpsolversBackend(QPBackend):
     """Any ``qpsolvers`` backend by name, through :func:`qpsolvers.solve_problem`.
 
@@ -377,7 +414,8 @@ def make_backend(name: str, qp: DenseQP, osqp_settings: OsqpSettings | None = No
     """The backend for solver ``name``.
 
     ``"osqp"`` gives the persistent-workspace :class:`OsqpBackend`, ``"daqp"`` the direct
-    :class:`DaqpBackend`; ``"qpsolvers:<name>"`` or any other installed ``qpsolvers`` name goes
+    :class:`DaqpBackend`, ``"active-set"`` the compiled :class:`ActiveSetBackend`;
+    ``"qpsolvers:<name>"`` or any other installed ``qpsolvers`` name goes
     through :class:`QpsolversBackend`.
 
     Raises
@@ -391,6 +429,8 @@ def make_backend(name: str, qp: DenseQP, osqp_settings: OsqpSettings | None = No
         return QpsolversBackend(name.split(":", 1)[1])
     if name == "osqp":
         return OsqpBackend(qp, osqp_settings)
+    if name == ActiveSetBackend.name:
+        return ActiveSetBackend(qp)
     if name == "daqp":
         try:
             return DaqpBackend(qp)

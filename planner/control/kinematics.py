@@ -12,6 +12,12 @@ from the model in one of two ways, chosen once at construction by the model's ca
   the ``n_motors x 6`` actuation rows ``J_x`` are completed by the constraint rows ``J_c`` (the
   wrench ``[f; m]`` acts on the twist ``[omega; v_P]`` as the row ``[m; f]``, and every feasible
   twist has ``J_c xdot = 0``), so ``[J_x; J_c] xdot = [J_q u; 0]``.
+
+A model whose ``state_vector`` is a compiled kernel can also be evaluated from compiled code:
+:func:`kernel_of` names the kernel (:data:`KERNEL_TSAI_TAHMASEBI`: the Tsai-Tahmasebi model's
+``evaluate_pose``) and its packed geometry, and :func:`packed_state` runs it on position and
+rotation arrays, with no :class:`~screwkin.pose.Pose` to build (the fused tick of
+:mod:`planner.control._fused` evaluates the measured and the predicted pose so).
 """
 
 from __future__ import annotations
@@ -20,14 +26,29 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from screwkin.manipulators.base import LowerMobility, PackedState, ParallelManipulator
+from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
+from screwkin.manipulators.tsai_tahmasebi import _compiled as _tt
 from screwkin.pose import Pose
 
 from ..errors import InvalidArgumentError
 from .layout import KinLayout
 
-__all__ = ["KinematicsReader", "check_model"]
+__all__ = [
+    "KERNEL_NONE",
+    "KERNEL_TSAI_TAHMASEBI",
+    "KinematicsReader",
+    "check_model",
+    "kernel_of",
+    "packed_state",
+]
+
+#: :func:`packed_state` kernels: none (the model is evaluated from Python only) ...
+KERNEL_NONE = -1
+#: ... and the Tsai-Tahmasebi model's compiled ``evaluate_pose``.
+KERNEL_TSAI_TAHMASEBI = 0
 
 #: Twist coordinates of a wrench ``[f; m]``'s reciprocal row ``[m; f]``.
 WRENCH_TO_ROW = np.array([3, 4, 5, 0, 1, 2])
@@ -59,6 +80,36 @@ def check_model(model: Any) -> None:
         )
 
 
+def kernel_of(model: ParallelManipulator) -> tuple[int, np.ndarray]:
+    """``(kernel, geometry)``: the :func:`packed_state` kernel that computes exactly what
+    ``model.state_vector(pose, True)`` returns, and its packed geometry; ``(KERNEL_NONE,
+    empty)`` for a model without one (or whose class overrides ``state_vector``)."""
+    if (
+        isinstance(model, TsaiTahmasebi)
+        and type(model).state_vector is TsaiTahmasebi.state_vector
+        and not isinstance(model, LowerMobility)
+    ):
+        return KERNEL_TSAI_TAHMASEBI, _tt.geometry(model)
+    return KERNEL_NONE, np.zeros(0)
+
+
+@njit(cache=True)
+def packed_state(kernel, p, R, g, kin):  # pragma: no cover - compiled
+    """The packed state at the pose ``(p (3,), R (3, 3))`` into ``kin``
+    (:class:`~planner.control.layout.KinLayout`) by the compiled ``kernel`` of
+    :func:`kernel_of` with geometry ``g``; False (``kin`` untouched) when the pose is
+    unreachable or there is no kernel. The model's ``state_vector`` gives the same numbers
+    (and the error that names why a pose is unreachable)."""
+    if kernel == KERNEL_TSAI_TAHMASEBI:
+        limb, _, _, _, out = _tt.evaluate_pose(p, R, g, True)
+        if limb >= 0 or out.shape[0] != kin.shape[0]:
+            return False
+        for i in range(out.shape[0]):
+            kin[i] = out[i]
+        return True
+    return False
+
+
 class KinematicsReader:
     """``reader(pose) -> kin``: the packed kinematic state of one pose (module docstring).
 
@@ -68,6 +119,8 @@ class KinematicsReader:
         The :class:`~planner.control.layout.KinLayout` of the vector.
     packed
         The model's ``state_vector`` when the packed path is used, else ``None``.
+    kernel, geometry
+        The compiled kernel of the packed state (:func:`kernel_of`; ``KERNEL_NONE`` if none).
     """
 
     def __init__(self, model: ParallelManipulator) -> None:
@@ -80,6 +133,8 @@ class KinematicsReader:
         self.packed: Callable[[Pose, bool], np.ndarray] | None = None
         if isinstance(model, PackedState) and not isinstance(model, LowerMobility):
             self.packed = model.state_vector
+        #: The :func:`packed_state` kernel of the model and its geometry (:func:`kernel_of`).
+        self.kernel, self.geometry = kernel_of(model)
 
     @property
     def buffer(self) -> np.ndarray:

@@ -176,10 +176,11 @@ from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.force import dynamics_of
 from ..limits.qp_rows import QPContext
+from . import _fused
 from . import _kernel as _k
 from .assembly import RowPlan, tick_layout
-from .backends import OsqpSettings, QPBackend, make_backend
-from .kinematics import KinematicsReader
+from .backends import ActiveSetBackend, OsqpSettings, QPBackend, make_backend
+from .kinematics import KERNEL_NONE, KinematicsReader
 from .layout import F
 from .margin_guard import MarginGuard
 from .qp import DenseQP
@@ -366,6 +367,16 @@ class ResolvedRateController:
             self._guard = MarginGuard(
                 self._kinematics, self._layout.fb, self._layout.ci, self._qp.data
             )
+        # the whole tick in one compiled call where the kinematics and the solver are compiled
+        self._fused: _fused.FusedTick | None = None
+        if (
+            isinstance(self._backend, ActiveSetBackend)
+            and self._kinematics.kernel != KERNEL_NONE
+            and not self.rows.force_rows
+        ):
+            self._fused = _fused.FusedTick(
+                self._kinematics, self._backend, self._layout.ci, self._guard
+            )
         self._init_tick_state()
         self._pose_est: Pose | None = None
         if warmup is not None:
@@ -524,6 +535,22 @@ class ResolvedRateController:
             self._q_ref = self._vector(q, n, "q").copy()
             self._q_ref_buf[:] = self._q_ref
 
+        fused = self._fused
+        if fused is not None:
+            code = _fused.fused_step(
+                pR, pp, tR, tp, q, ff, self._fb, self._qp.data, self._ci, self._flags,
+                fused.fw, fused.iw,
+            )  # fmt: skip
+            if code >= 0:
+                self._commit(
+                    "relaxed" if code else "solved", "solved", fused.iterations, True, True
+                )
+                return fused.x.copy()
+            if code != _fused.KIN_FAILED:
+                return self._fused_outcome(code, q, pose, ff)
+            # the measured pose could not be evaluated (nothing was written): the path below
+            # names the model's error and falls back
+
         why = ""
         kin = self._kin
         try:
@@ -600,6 +627,36 @@ class ResolvedRateController:
             guard.accept(x)
         self._commit("relaxed" if code else "solved", res.status, iterations, True, True)
         return x
+
+    def _fused_outcome(self, code: int, q: np.ndarray, pose: Pose, ff: np.ndarray) -> np.ndarray:
+        """What :meth:`step` does on a negative code of the fused tick
+        (:func:`planner.control._fused.fused_step`): the same errors and fallbacks, with the
+        same reasons, as the path with the solver called from Python."""
+        f = self._fused
+        assert f is not None
+        if code == _k.BAD_Q:
+            raise InvalidStateError("q", f"must be finite, got {q}")
+        if code == _k.BAD_FEEDFORWARD:
+            raise InvalidStateError("feedforward", f"must be finite, got {ff}")
+        if code == _k.KIN_SINGULAR:
+            return self._fallback(
+                "kinematics: J_x singular or state not finite", rows=False, margins=True
+            )
+        its = f.iterations
+        if code == _fused.FALLBACK_SOLVER:
+            why = f"solver: {f.status}"
+        elif code == _fused.FALLBACK_MARGIN:
+            why = (
+                f"margin: predicted {f.shortfall:.2e} short of the barrier after "
+                f"{f.corrections} corrections"
+            )
+        elif code == _fused.FALLBACK_CORRECTION_SOLVE:
+            why = f"solver: {f.status} (margin correction)"
+        else:
+            why = f"solver: {f.status}, rows violated by {f.violation:.2e}"
+        if self._guard is not None:
+            self._guard.corrections = f.corrections
+        return self._fallback(why, True, True, its, q, pose)
 
     def _force_rows(self, pose: Pose, kin: np.ndarray) -> None:
         """Rewrite the force limits' twist rows for this tick

@@ -1,0 +1,297 @@
+"""The whole controller tick in one compiled call, for a model with a compiled kinematics kernel
+and the compiled QP solver.
+
+Private to :mod:`planner.control.rrc`, whose :meth:`~planner.control.rrc.
+ResolvedRateController.step` takes this path when the model has a
+:func:`~planner.control.kinematics.packed_state` kernel, the solver is
+:mod:`planner.control.active_set` and there are no force rows. :func:`fused_step` runs, in
+order, what :meth:`~planner.control.rrc.ResolvedRateController.step` does with Python calls
+between compiled ones on the other paths, with the same kernels:
+
+1. the packed state at the measured pose (:func:`~planner.control.kinematics.packed_state`);
+2. the assembly (:func:`planner.control._kernel.tick`);
+3. the solve (:func:`planner.control.active_set.solve_dense`, warm-started), and on failure,
+   with margin barriers, the solve without them (they conflict jointly with the other rows);
+4. the margin guard's loop: clip and check, predict the margins at the pose the command reaches
+   (:func:`planner.control.margin_guard.predict_pose`, the packed state there, the Newton
+   correction of :func:`~planner.control.margin_guard.corrected_margins` and, near a bound
+   after a large step, a second one), accept or raise the short barrier rows and re-solve;
+5. the final check and commit (:func:`planner.control._kernel.finish`) and the stored
+   curvature of the accepted prediction (:func:`~planner.control.margin_guard.
+   store_curvature`).
+
+It returns a code: the number of relaxed constraints (``>= 0``, the tick is done), or one of
+the negative codes below, on which the caller builds the fallback exactly as the other path
+does (the reason's numbers are in the output arrays). A failed evaluation of the measured pose
+(:data:`KIN_FAILED`) is returned before anything is written, so the caller can run the other
+path for that tick (it names the error).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from . import _kernel as _k
+from .active_set import SOLVED, STATUS_TEXT, ActiveSetWorkspace, solve_dense, workspace_size
+from .backends import ActiveSetBackend
+from .kinematics import KinematicsReader, packed_state
+from .layout import F, H, I, Q, S, fseg, iseg, qseg
+from .margin_guard import (
+    CORRECTION_CUSHION,
+    NEAR_BOUND,
+    NEWTON_STEP,
+    MarginGuard,
+    corrected_margins,
+    near_bound,
+    newton_pose,
+    predict_pose,
+    raise_barriers,
+    shortfalls,
+    store_curvature,
+)
+
+__all__ = [
+    "FALLBACK_CORRECTION_SOLVE",
+    "FALLBACK_MARGIN",
+    "FALLBACK_SOLVER",
+    "FALLBACK_VIOLATED",
+    "KIN_FAILED",
+    "FusedTick",
+    "fused_step",
+]
+
+#: The measured pose could not be evaluated (nothing written).
+KIN_FAILED = -10
+#: The solver failed; fall back.
+FALLBACK_SOLVER = -11
+#: A prediction stayed short after the corrections.
+FALLBACK_MARGIN = -12
+#: The solver failed on a margin correction.
+FALLBACK_CORRECTION_SOLVE = -13
+#: The answer broke a true bound.
+FALLBACK_VIOLATED = -14
+
+# Float work ``fw``: parameters, outputs, then segments whose starts are in the int work ``iw``.
+_P_TOL, _P_ITER, _P_NEAR, _P_NEWTON, _P_CUSHION, _P_MAXCORR, _P_GUARD, _P_KERNEL = range(8)
+_O_SHORTFALL, _O_VIOLATION = 8, 9
+_F_HEAD = 10
+# Int work ``iw``: segment starts in ``fw``, the outputs, then the solver's working set.
+_S_SOLVER, _S_GUARD, _S_SHORT, _S_GEOM, _S_KIN, _S_END = range(6)
+_O_ITERATIONS, _O_STATUS, _O_CORRECTIONS = 6, 7, 8
+_I_HEAD = 9
+
+
+@njit(cache=True)
+def _predict(kernel, g, x, q, Rm, pm, fb, ci, gw, kin1, near, newton):  # pragma: no cover
+    """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
+    predicted_margins`) into ``pred``; False when the predicted pose cannot be evaluated."""
+    n, nb = ci[H.N], ci[H.NB]
+    q_next = gw[:n]
+    R1 = gw[n : n + 9].reshape(3, 3)
+    p1 = gw[n + 9 : n + 12]
+    lu = gw[n + 12 : n + 60]
+    M1 = gw[n + 60 : 7 * n + 60].reshape(6, n)
+    pred = gw[7 * n + 60 : 7 * n + 60 + nb]
+    predict_pose(x, q, Rm, pm, fb, ci, q_next, R1, p1)
+    for step in range(2):
+        if not packed_state(kernel, p1, R1, g, kin1):
+            return False
+        size = corrected_margins(kin1, q_next, n, nb, lu, M1, pred)
+        if size < 0:
+            return False
+        if step or size <= newton or not near_bound(pred, fb, ci, near):
+            break
+        newton_pose(kin1, q_next, M1, n, R1, p1)
+    return True
+
+
+@njit(cache=True)
+def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no cover
+    """:func:`~planner.control.active_set.solve_dense` on the QP data ``qd``."""
+    n, m = ci[H.N], ci[H.M]
+    return solve_dense(
+        qseg(qd, ci, Q.P).reshape(n, n),
+        qseg(qd, ci, Q.QV),
+        qseg(qd, ci, Q.LB),
+        qseg(qd, ci, Q.UB),
+        qseg(qd, ci, Q.A).reshape(m, n),
+        qseg(qd, ci, Q.L),
+        qseg(qd, ci, Q.U),
+        x,
+        wsf,
+        ws_k,
+        ws_s,
+        primal_tol,
+        iter_limit,
+    )
+
+
+@njit(cache=True)
+def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
+    """The barrier rows sent without a lower bound and marked relaxed (what the controller's
+    ``_drop_barriers`` does); returns how many."""
+    n = ci[H.N]
+    src = iseg(ci, I.TWIST_SRC)
+    l, true_l = qseg(qd, ci, Q.L), fseg(fb, ci, F.TRUE_L)
+    count = 0
+    for r in range(ci[H.NT]):
+        if src[r] >= 0:
+            l[r] = -np.inf
+            true_l[r] = -np.inf
+            flags[n + r] = True
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no cover - compiled
+    """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`; returns
+    the relaxed count or a negative code. The command is left in the solver's ``x``."""
+    n, nb = ci[H.N], ci[H.NB]
+    primal_tol, iter_limit = fw[_P_TOL], int(fw[_P_ITER])
+    near, newton, cushion = fw[_P_NEAR], fw[_P_NEWTON], fw[_P_CUSHION]
+    max_corr, has_guard, kernel = int(fw[_P_MAXCORR]), fw[_P_GUARD] > 0.5, int(fw[_P_KERNEL])
+    solver = fw[iw[_S_SOLVER] : iw[_S_GUARD]]
+    x, wsf = solver[:n], solver[n:]
+    ws_k, ws_s = iw[_I_HEAD : _I_HEAD + n + 1], iw[_I_HEAD + n + 1 : _I_HEAD + 2 * n + 2]
+    gw = fw[iw[_S_GUARD] : iw[_S_SHORT]]
+    short = fw[iw[_S_SHORT] : iw[_S_GEOM]]
+    g = fw[iw[_S_GEOM] : iw[_S_KIN]]
+    kin = fw[iw[_S_KIN] : iw[_S_END]]
+    kin1 = gw[gw.shape[0] - kin.shape[0] :]
+    pred = gw[7 * n + 60 : 7 * n + 60 + nb]
+    iw[_O_ITERATIONS], iw[_O_STATUS], iw[_O_CORRECTIONS] = -1, SOLVED, 0
+    fw[_O_SHORTFALL], fw[_O_VIOLATION] = 0.0, 0.0
+    if not packed_state(kernel, pm, Rm, g, kin):
+        return KIN_FAILED
+    code = _k.tick(Rm, pm, Rt, pt, q, ff, kin, True, fb, qd, ci, flags)
+    if code < 0:
+        return code
+    status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
+    iterations = its
+    if status != SOLVED and has_guard:
+        # the barrier rows conflict jointly with the other rows: the guard alone decides
+        code += _drop_barriers(fb, qd, ci, flags)
+        status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
+        iterations += its
+    iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
+    if status != SOLVED:
+        return FALLBACK_SOLVER
+    tol = fseg(fb, ci, F.SCALARS)[S.TOLERANCE]
+    if has_guard:
+        corrections = 0
+        while True:
+            viol = _k._clip_check(x, fb, qd, ci)
+            if not viol <= tol:
+                break
+            if _predict(kernel, g, x, q, Rm, pm, fb, ci, gw, kin1, near, newton):
+                worst = shortfalls(pred, fb, ci, short)
+            else:
+                short[:] = np.inf
+                worst = np.inf
+            if worst <= 0.0:
+                break
+            fw[_O_SHORTFALL] = worst
+            if corrections >= max_corr or not np.all(np.isfinite(short)):
+                return FALLBACK_MARGIN
+            if not raise_barriers(x, short, fb, qd, ci, cushion):
+                return FALLBACK_MARGIN
+            corrections += 1
+            iw[_O_CORRECTIONS] = corrections
+            status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
+            iterations += its
+            iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
+            if status != SOLVED:
+                return FALLBACK_CORRECTION_SOLVE
+    viol = _k.finish(x, fb, qd, ci)
+    if not viol <= tol:
+        fw[_O_VIOLATION] = viol
+        return FALLBACK_VIOLATED
+    if has_guard:
+        store_curvature(x, pred, fb, qd, ci)
+    return code
+
+
+class FusedTick:
+    """The work of :func:`fused_step` for one controller, and its outputs.
+
+    Parameters
+    ----------
+    kinematics
+        The controller's reader; its kernel (:func:`~planner.control.kinematics.kernel_of`)
+        must not be ``KERNEL_NONE``.
+    backend
+        The controller's :class:`~planner.control.backends.ActiveSetBackend`: its workspace
+        is moved into this work, so its warm start and ``reset`` are the fused tick's.
+    ci
+        The controller's integer layout.
+    guard
+        The controller's margin guard (its parameters), or ``None``.
+
+    Attributes
+    ----------
+    fw, iw
+        Float and int work, the last two arguments of :func:`fused_step`.
+    """
+
+    def __init__(
+        self,
+        kinematics: KinematicsReader,
+        backend: ActiveSetBackend,
+        ci: np.ndarray,
+        guard: MarginGuard | None,
+    ) -> None:
+        n, nb, m, nt = int(ci[H.N]), int(ci[H.NB]), int(ci[H.M]), int(ci[H.NT])
+        size = kinematics.layout.size
+        g = np.asarray(kinematics.geometry, dtype=float)
+        lengths = (n + workspace_size(n, m), 7 * n + 60 + nb + size, nt, g.size, size)
+        starts = np.concatenate([[_F_HEAD], _F_HEAD + np.cumsum(lengths)]).astype(np.int64)
+        self.fw = np.zeros(int(starts[-1]))
+        self.iw = np.zeros(_I_HEAD + 2 * (n + 1), dtype=np.int64)
+        self.iw[: _S_END + 1] = starts
+        self.fw[starts[3] : starts[4]] = g
+        self.fw[:_O_SHORTFALL] = (
+            backend.primal_tol,
+            backend.iter_limit,
+            NEAR_BOUND,
+            NEWTON_STEP,
+            CORRECTION_CUSHION,
+            0 if guard is None else guard.max_corrections,
+            guard is not None,
+            kinematics.kernel,
+        )
+        backend.workspace = ActiveSetWorkspace(
+            n, m, self.fw[starts[0] : starts[1]], self.iw[_I_HEAD:]
+        )
+        self._x = backend.workspace.x
+
+    @property
+    def x(self) -> np.ndarray:
+        """The command of the last tick (a view of the work)."""
+        return self._x
+
+    @property
+    def iterations(self) -> int:
+        """Solver iterations of the last tick (all its solves)."""
+        return int(self.iw[_O_ITERATIONS])
+
+    @property
+    def status(self) -> str:
+        """The last solve's status text."""
+        return STATUS_TEXT[int(self.iw[_O_STATUS])]
+
+    @property
+    def corrections(self) -> int:
+        """Margin corrections (re-solves) of the last tick."""
+        return int(self.iw[_O_CORRECTIONS])
+
+    @property
+    def shortfall(self) -> float:
+        """The predicted shortfall that made the last tick fall back (margin units)."""
+        return float(self.fw[_O_SHORTFALL])
+
+    @property
+    def violation(self) -> float:
+        """How much the last answer broke a true bound, when that made the tick fall back."""
+        return float(self.fw[_O_VIOLATION])
