@@ -123,7 +123,7 @@ def _random_tick(ctrl, model, rng):
     return q, pose, target
 
 
-@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+@pytest.mark.parametrize("solver", ["osqp", "daqp", "active-set"])
 def test_qp_solution_matches_reference_solver(model, q_home, solver):
     """Random instances: the controller's solution solves the QP it reports, checked against
     qpsolvers' DAQP (dual active set, a different algorithm from OSQP's ADMM)."""

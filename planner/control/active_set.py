@@ -227,15 +227,44 @@ def _equality_multipliers(Qm, R, p, b, w, lam):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _set_column(Mc, k, side, Nw, col):  # pragma: no cover - compiled
-    """Column ``col`` of ``Nw``: the signed normal ``side * m_k``."""
-    for i in range(Nw.shape[0]):
-        Nw[i, col] = side * Mc[k, i]
+def _row_dot(A, k, y):  # pragma: no cover - compiled
+    """``a_k^T y`` for the row ``k`` of ``[I; A]``."""
+    n = y.shape[0]
+    if k < n:
+        return y[k]
+    s = 0.0
+    for i in range(n):
+        s += A[k - n, i] * y[i]
+    return s
 
 
 @njit(cache=True)
-def _rhs(hu, hl, k, side):  # pragma: no cover - compiled
-    return hu[k] if side > 0 else -hl[k]
+def _bound(lb, ub, l, u, k, side):  # pragma: no cover - compiled
+    """The bound of side ``side`` of constraint ``k`` (``inf`` where absent, so the
+    one-sided form ``side * a_k^T x <= side * bound`` never binds)."""
+    n = lb.shape[0]
+    if side > 0:
+        b = ub[k] if k < n else u[k - n]
+        return b if b < QP_INFINITY else np.inf
+    b = lb[k] if k < n else l[k - n]
+    return b if b > -QP_INFINITY else -np.inf
+
+
+@njit(cache=True)
+def _set_normal(L, A, k, side, Nw, col, tmp):  # pragma: no cover - compiled
+    """Column ``col`` of ``Nw``: the signed normal ``side * L^{-1} a_k``."""
+    n = L.shape[0]
+    for i in range(n):
+        tmp[i] = 0.0 if k < n else A[k - n, i]
+    if k < n:
+        tmp[k] = 1.0
+    for i in range(n):  # forward substitution, in place into the column
+        t = tmp[i]
+        for j in range(i):
+            t -= L[i, j] * Nw[j, col]
+        Nw[i, col] = t / L[i, i]
+    for i in range(n):
+        Nw[i, col] *= side
 
 
 @njit(cache=True)
@@ -251,6 +280,14 @@ def _remove(ws_k, ws_s, lam, Nw, p, j):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _primal(L, v, xu, x):  # pragma: no cover - compiled
+    """``x = L^{-T} v + x_u``."""
+    _backward_t(L, v, x)
+    for i in range(x.shape[0]):
+        x[i] += xu[i]
+
+
+@njit(cache=True)
 def solve_dense(  # pragma: no cover - compiled
     P, q, lb, ub, A, l, u, x, wsf, ws_k, ws_s, primal_tol, iter_limit
 ):
@@ -263,7 +300,7 @@ def solve_dense(  # pragma: no cover - compiled
     x
         ``(n,)`` output: the solution when the status is :data:`SOLVED`.
     wsf
-        Float work of :class:`ActiveSetWorkspace` (its layout).
+        Float work of :class:`ActiveSetWorkspace` (:func:`workspace_size`).
     ws_k, ws_s
         ``(n + 1,)`` int64: the working set (constraint index: ``j < n`` box ``j``, ``n + r``
         row ``r``; side ``+1`` upper, ``-1`` lower); ``ws_k[n]`` holds its size. On entry the
@@ -272,17 +309,21 @@ def solve_dense(  # pragma: no cover - compiled
         Largest accepted violation of a bound, in its own units.
     iter_limit
         Largest number of working-set changes.
+
+    Notes
+    -----
+    The violations are evaluated on ``x = L^{-T} v + x_u`` against the rows themselves
+    (``a_k^T x - u_k`` is ``m_k^T v - (u_k - a_k^T x_u)``), so a constraint's normal
+    ``m_k = L^{-1} a_k`` is formed only when it enters the working set.
     """
     n, m = P.shape[0], A.shape[0]
     nc = n + m
-    L, Qm, R, Mc, Nw = _views(wsf, n, nc)
-    o = 2 * n * n + (n + 1) * (n + 1) + nc * n + n * (n + 1)
+    L, Qm, R, Nw = _views(wsf, n)
+    o = 2 * n * n + (n + 1) * (n + 1) + n * (n + 1)
     xu, v, w = wsf[o : o + n], wsf[o + n : o + 2 * n], wsf[o + 2 * n : o + 3 * n]
     z, nplus = wsf[o + 3 * n : o + 4 * n], wsf[o + 4 * n : o + 5 * n]
     tmp = wsf[o + 5 * n : o + 6 * n]
     o += 6 * n
-    hu, hl = wsf[o : o + nc], wsf[o + nc : o + 2 * nc]
-    o += 2 * nc
     lam, r, bw = wsf[o : o + n + 1], wsf[o + n + 1 : o + 2 * n + 2], wsf[o + 2 * n + 2 :]
     p_warm = ws_k[n]
     ws_k[n] = 0
@@ -290,44 +331,26 @@ def solve_dense(  # pragma: no cover - compiled
         return NOT_FINITE, 0
     if not _cholesky(P, L):
         return NOT_CONVEX, 0
-    # x_u = -P^{-1} q, normals m_k = L^{-1} a_k and the right sides
-    for i in range(n):
+    for i in range(n):  # x_u = -P^{-1} q
         tmp[i] = -q[i]
     _forward(L, tmp, w)
     _backward_t(L, w, xu)
-    for k in range(nc):
-        ax = 0.0
-        if k < n:
-            for i in range(n):
-                tmp[i] = 0.0
-            tmp[k] = 1.0
-            ax = xu[k]
-            hi, lo = ub[k], lb[k]
-        else:
-            for i in range(n):
-                tmp[i] = A[k - n, i]
-                ax += tmp[i] * xu[i]
-            hi, lo = u[k - n], l[k - n]
-        _forward(L, tmp, w)
-        for i in range(n):
-            Mc[k, i] = w[i]
-        hu[k] = hi - ax if hi < QP_INFINITY else np.inf
-        hl[k] = lo - ax if lo > -QP_INFINITY else -np.inf
     # warm start: refactor the previous working set, keep a dual-feasible subset
     its = 0
     p = 0
     for i in range(p_warm):
         k, side = ws_k[i], ws_s[i]
-        if k < 0 or k >= nc or not np.isfinite(hu[k] if side > 0 else hl[k]):
+        if k < 0 or k >= nc or not np.isfinite(_bound(lb, ub, l, u, k, side)):
             continue
         ws_k[p], ws_s[p] = k, side
-        _set_column(Mc, k, side, Nw, p)
+        _set_normal(L, A, k, side, Nw, p, tmp)
         if _qr(Nw, p + 1, Qm, R, tmp):
             p += 1
     while p > 0:
         _qr(Nw, p, Qm, R, tmp)
         for i in range(p):
-            bw[i] = _rhs(hu, hl, ws_k[i], ws_s[i])
+            k, side = ws_k[i], ws_s[i]
+            bw[i] = side * (_bound(lb, ub, l, u, k, side) - _row_dot(A, k, xu))
         _equality_multipliers(Qm, R, p, bw, w, lam)
         worst, j = 0.0, -1
         for i in range(p):
@@ -345,24 +368,26 @@ def solve_dense(  # pragma: no cover - compiled
         v[a] = s
     _qr(Nw, p, Qm, R, tmp)
     while True:
-        # the most violated constraint
+        # the most violated constraint at x = L^{-T} v + x_u
+        _primal(L, v, xu, x)
         best, kb, sb = primal_tol, -1, 0
         for k in range(nc):
-            val = 0.0
-            for i in range(n):
-                val += Mc[k, i] * v[i]
-            if val - hu[k] > best:
-                best, kb, sb = val - hu[k], k, 1
-            if hl[k] - val > best:
-                best, kb, sb = hl[k] - val, k, -1
+            val = _row_dot(A, k, x)
+            hi = ub[k] if k < n else u[k - n]
+            lo = lb[k] if k < n else l[k - n]
+            if hi < QP_INFINITY and val - hi > best:
+                best, kb, sb = val - hi, k, 1
+            if lo > -QP_INFINITY and lo - val > best:
+                best, kb, sb = lo - val, k, -1
         if kb < 0:
             break
         if its >= iter_limit:
             ws_k[n] = 0
             return ITERATION_LIMIT, its
+        _set_normal(L, A, kb, sb, Nw, p, tmp)
         for i in range(n):
-            nplus[i] = sb * Mc[kb, i]
-        bplus = _rhs(hu, hl, kb, sb)
+            nplus[i] = Nw[i, p]
+        bplus = sb * (_bound(lb, ub, l, u, kb, sb) - _row_dot(A, kb, xu))
         nn = 0.0
         for i in range(n):
             nn += nplus[i] * nplus[i]
@@ -406,10 +431,8 @@ def solve_dense(  # pragma: no cover - compiled
             p += 1
             _qr(Nw, p, Qm, R, tmp)
             break
-    # x = L^{-T} v + x_u; the next warm start keeps the constraints with lambda > 0
-    _backward_t(L, v, x)
+    # the next warm start keeps the constraints with lambda > 0
     for i in range(n):
-        x[i] += xu[i]
         if not np.isfinite(x[i]):
             ws_k[n] = 0
             return NOT_FINITE, its
@@ -441,8 +464,9 @@ def _finite_data(P, q, A, lb, ub, l, u):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _views(wsf, n, nc):  # pragma: no cover - compiled
-    """``L (n, n)``, ``Q (n, n)``, ``R (n + 1, n + 1)``, ``M (nc, n)``, ``N (n, n + 1)``."""
+def _views(wsf, n):  # pragma: no cover - compiled
+    """``L (n, n)``, ``Q (n, n)``, ``R (n + 1, n + 1)``, ``N (n, n + 1)`` (the working set's
+    normals, one per column)."""
     o = 0
     L = wsf[o : o + n * n].reshape(n, n)
     o += n * n
@@ -450,16 +474,14 @@ def _views(wsf, n, nc):  # pragma: no cover - compiled
     o += n * n
     R = wsf[o : o + (n + 1) * (n + 1)].reshape(n + 1, n + 1)
     o += (n + 1) * (n + 1)
-    Mc = wsf[o : o + nc * n].reshape(nc, n)
-    o += nc * n
     Nw = wsf[o : o + n * (n + 1)].reshape(n, n + 1)
-    return L, Qm, R, Mc, Nw
+    return L, Qm, R, Nw
 
 
 def workspace_size(n: int, m: int) -> int:
-    """Length of the float work of :func:`solve_dense` for ``n`` variables and ``m`` rows."""
-    nc = n + m
-    return 2 * n * n + (n + 1) * (n + 1) + nc * n + n * (n + 1) + 6 * n + 2 * nc + 3 * (n + 1)
+    """Length of the float work of :func:`solve_dense` for ``n`` variables and ``m`` rows (it
+    does not depend on ``m``: the rows are read in place)."""
+    return 2 * n * n + (n + 1) * (n + 1) + n * (n + 1) + 6 * n + 3 * (n + 1)
 
 
 class ActiveSetWorkspace:
