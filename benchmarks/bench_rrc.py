@@ -8,8 +8,9 @@ singularity barrier. pink's ``solve_ik`` (one ``FrameTask``, the same OSQP backe
 qpsolvers) runs on pinocchio's six-joint sample manipulator in the same process.
 
 A second workload is the step-target one of issue 11 (travel +-8 cm, from rest, random offsets up
-to 4 cm / 0.2 rad, retargeted twice per 0.9 s episode). Both run with the default backend, OSQP
-and DAQP; pink runs with OSQP and DAQP.
+to 4 cm / 0.2 rad, retargeted twice per 0.9 s episode). Both run with the default backend, OSQP,
+DAQP and the compiled active-set solver (``solver="active-set"``: the whole tick is one
+compiled call, see :mod:`planner.control._fused`); pink runs with OSQP and DAQP.
 
 Run: ``python benchmarks/bench_rrc.py [--ticks N] [--episodes E]``. Prints per workload and
 solver the median, p99, p99.9 and max tick time, the largest iteration count and the number of
@@ -151,6 +152,7 @@ def main() -> None:
     args = ap.parse_args()
     rrc_circle("osqp", 200)  # compile the numba kernels and warm the caches
     rrc_circle("daqp", 200)
+    rrc_circle("active-set", 200)
     load0 = os.getloadavg()
     rows = []
     names = ("median", "p99", "p99.9", "max")
@@ -163,6 +165,7 @@ def main() -> None:
             (None, "RRC, default backend"),
             ("osqp", "RRC, OSQP"),
             ("daqp", "RRC, DAQP"),
+            ("active-set", "RRC, active-set (fused tick)"),
         ):
             if workload == "circle":
                 t, its, fb = rrc_circle(solver, args.ticks)
@@ -182,6 +185,9 @@ def main() -> None:
     for solver in ("osqp", "daqp"):
         ratio = medians[("pink", solver)] / medians[("circle", solver)]
         print(f"  pink / screwplan median ratio, {solver} (circle): {ratio:.1f} x")
+    for solver in ("osqp", "daqp"):  # pink has no compiled solver: against its own two
+        ratio = medians[("pink", solver)] / medians[("circle", "active-set")]
+        print(f"  pink ({solver}) / screwplan (active-set) median ratio (circle): {ratio:.1f} x")
 
 
 if __name__ == "__main__":

@@ -130,9 +130,9 @@ toward the margin's ascent), so it does not coast through a margin bound
 (:meth:`planner.control.margin_guard.MarginGuard.safest`). So :meth:`step` returns a
 finite command and does not raise for any finite state.
 
-Exactness --------- DAQP (the default) solves to a primal tolerance of ``1e-10``; OSQP runs at
-``eps = 1e-7`` (see :class:`planner.control.backends.OsqpSettings`). The general rows are sent
-backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box rows, so
+Exactness --------- DAQP (the default) and the active-set solver solve to a primal tolerance of
+``1e-10``; OSQP runs at ``eps = 1e-7`` (see :class:`planner.control.backends.OsqpSettings`).
+The general rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box rows, so
 every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true bound by more
 than ``1e-9`` is replaced by the fallback).
 
@@ -156,6 +156,15 @@ only when it is read. A loop that needs only the status and the number of active
 constraints each tick reads :attr:`~ResolvedRateController.last_status` and
 :attr:`~ResolvedRateController.last_n_active`, which count on the live buffers (one compiled
 call, no report).
+
+With ``solver="active-set"`` (the compiled dual active-set solver of
+:mod:`planner.control.active_set`) on a model with a compiled kinematics kernel
+(:func:`planner.control.kinematics.kernel_of`: the Tsai-Tahmasebi robot) and no force rows,
+the whole tick, from the measured pose's kinematics through the solve, the margin guard's
+prediction and corrections to the commit, is one compiled call
+(:func:`planner.control._fused.fused_step`, the same kernels in the same order); only the
+input checks, the rare fallback and the report stay in Python. Its commands equal those of the
+path that calls the solver from Python (and DAQP's, to its tolerance).
 """
 
 from __future__ import annotations
@@ -255,7 +264,11 @@ class ResolvedRateController:
     solver
         ``"daqp"`` (direct, warm-started from the last active set; the default: on the
         step-target workload of issue 11 it needs at most 24 iterations and never falls back,
-        where OSQP reaches its 4000 + 4000 iteration cap), ``"osqp"`` (persistent workspace;
+        where OSQP reaches its 4000 + 4000 iteration cap), ``"active-set"`` (the compiled dual
+        active-set solver of :mod:`planner.control.active_set`, warm-started from the last
+        working set: the same solutions as DAQP's, at most 22 iterations on that workload, and
+        the whole tick in one compiled call where the model allows it, see "Cost of a tick"),
+        ``"osqp"`` (persistent workspace;
         :class:`~planner.control.backends.OsqpSettings`), or any installed
         ``qpsolvers`` backend name (also as ``"qpsolvers:<name>"``, which forces the generic
         path for OSQP/DAQP too).
