@@ -132,9 +132,9 @@ finite command and does not raise for any finite state.
 
 Exactness --------- DAQP (the default) and the active-set solver solve to a primal tolerance of
 ``1e-10``; OSQP runs at ``eps = 1e-7`` (see :class:`planner.control.backends.OsqpSettings`).
-The general rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is clipped to the box rows, so
-every hard limit holds to ``1e-9`` (checked each tick: a solution that breaks a true bound by more
-than ``1e-9`` is replaced by the fallback).
+The general rows are sent backed off by ``1e-6 (1 + |bound| + |row|_1)`` and the solution is
+clipped to the box rows, so every hard limit holds to ``1e-9`` (checked each tick: a solution
+that breaks a true bound by more than ``1e-9`` is replaced by the fallback).
 
 Budget of a tick
 ----------------
