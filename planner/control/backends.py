@@ -72,6 +72,11 @@ class QPBackend:
     def reset(self) -> None:
         """Forget warm-start information."""
 
+    def restart(self) -> None:
+        """Start the next solve as the first one of a fresh backend would, keeping whatever
+        one-time setup can be kept (by default the same as :meth:`reset`)."""
+        self.reset()
+
 
 @dataclass(frozen=True)
 class OsqpSettings:
@@ -269,6 +274,15 @@ class OsqpBackend(QPBackend):
     def reset(self) -> None:
         """Drop the workspace (the next solve sets it up again, cold)."""
         self._solver = None
+
+    def restart(self) -> None:
+        """Keep the workspace (its setup and factorisation) but start the next solve as a
+        fresh setup would: iterate and multipliers zero, ``rho`` back to its setting."""
+        if self._solver is None:
+            return
+        n, m = self._n, len(self._l)
+        self._core.warm_start(np.zeros(n), np.zeros(m))
+        self._core.update_rho(self.settings.rho)
 
 
 class DaqpBackend(QPBackend):

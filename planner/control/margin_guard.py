@@ -401,6 +401,34 @@ class MarginGuard:
         curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]
         curv[:] = 0.0
 
+    def warmup(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> None:
+        """Call every compiled kernel of the guard once at ``(q, pose)`` with the command ``x``
+        (their compilation, or the load from numba's cache, happens here and not on the first
+        tick that needs it), on a scratch guard over copies of the buffers: this guard and the
+        controller's buffers are left as they were. The kernels that a tick calls only under a
+        condition (the second Newton step near a bound, the secant correction, the carried
+        curvature) are called directly, whatever the condition says at ``(q, pose)``.
+
+        Raises
+        ------
+        screwkin.errors.ScrewkinError
+            When the kinematics cannot be evaluated at ``pose``.
+        """
+        g = MarginGuard(
+            self._kinematics, self._fb.copy(), self._ci, self._qd.copy(), self.max_corrections
+        )
+        g.safest(q, pose, x)  # prediction (both kernels and the shortfalls) and the ascent
+        predict_pose(x, q, pose.rotation, pose.position, g._fb, g._ci, g._q_next, g._R1, g._p1)
+        if g._lower is not None:
+            g._project(g._lower)
+        kin1 = self._kinematics(Pose(g._p1, g._R1))
+        corrected_margins(kin1, g._q_next, g.n, g.nb, g._lu, g._M1, g._pred)
+        near_bound(g._pred, g._fb, g._ci, NEAR_BOUND)
+        newton_pose(kin1, g._q_next, g._M1, g.n, g._R1, g._p1)
+        shortfalls(g._pred, g._fb, g._ci, g._short)
+        raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
+        store_curvature(x, g._pred, g._fb, g._qd, g._ci)
+
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst
         predicted shortfall is smallest (the braking command when no prediction works)."""

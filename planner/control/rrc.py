@@ -665,21 +665,46 @@ class ResolvedRateController:
         return self._pose_est
 
     def warmup(self, pose: Pose) -> None:
-        """Run the one-time work (kernel compilation, the solver's first setup and
-        factorisation) on a tick at ``pose`` toward itself, then restore the fresh state, so
-        the first real tick costs what every other tick costs. Called at construction with
-        ``warmup=<pose>``."""
+        """Run the one-time work of every path a tick can take at ``pose``, then put the
+        controller back as it was (the solver restarting cold), so the first real tick costs
+        what every other tick costs. Called at construction with ``warmup=<pose>``.
+
+        The one-time work is the compilation (or the load from numba's cache) of every compiled
+        kernel a tick can reach and the solver's first setup and factorisation. A tick toward
+        ``pose`` itself runs the assembly, the solve, the margin guard's prediction and the
+        acceptance; the margin guard then calls its other kernels on scratch copies
+        (:meth:`~planner.control.margin_guard.MarginGuard.warmup`: second Newton step, secant
+        correction, margin-ascent fallback); the braking fallback, the active-count and report
+        accessors and the forward kinematics of :meth:`step_from_motors` run once each.
+        Afterwards the float buffer and the QP data are restored from copies taken before, the
+        posture reference and the pose estimate are put back and the backend restarts from its
+        cold start (:meth:`~planner.control.backends.QPBackend.restart`, which keeps a
+        workspace's setup), so the commands of a warmed controller are those of a fresh one,
+        bit for bit.
+
+        Raises
+        ------
+        screwkin.errors.ScrewkinError
+            When ``pose`` is not reachable.
+        """
         q = np.asarray(self._kinematics(pose)[: self.n], dtype=float).copy()
-        q_ref = None if self._q_ref is None else self._q_ref.copy()
+        fb, qd = self._fb.copy(), self._qp.data.copy()
+        q_ref, pose_est = self._q_ref, self._pose_est
         self.step(q, pose, pose)
-        # the backend keeps its workspace (OSQP's setup is the one-time cost); the tick state
-        # goes back to rest
-        self._u_prev[:] = 0.0
-        self._v_est[:] = 0.0
+        _ = self.last_n_active, self.last
         if self._guard is not None:
-            self._guard.reset()
-        self._q_ref = q_ref
-        self._q_ref_buf[:] = 0.0 if q_ref is None else q_ref
+            self._guard.warmup(q, pose, self._x.copy())
+        self._fallback("warm-up", True, True, -1, q, pose)
+        _ = self.last_n_active, self.last
+        self._fallback("warm-up", False, False)
+        _ = self.last_n_active
+        self.model.forward_kinematics(q, pose)
+        self._fb[:] = fb
+        self._qp.data[:] = qd
+        self._q_ref, self._pose_est = q_ref, pose_est
+        self._backend.restart()
+        if self._guard is not None:
+            self._guard.corrections = 0
         self._init_tick_state()
 
     # ------------------------------------------------------------------ reports and fallback
