@@ -1,20 +1,21 @@
 """The singularity margin is a hard constraint in closed loop (issue 11).
 
 The start/goal pair of the issue made the linearised barrier let the forward margin fall
-0.069 -> 0.0023 and lose forward kinematics; the soak drives the robot toward random reachable
-targets (a new one every 0.3 s) from that start. The true margins are evaluated by the model at
+0.069 -> 0.0023 and lose forward kinematics; the soak (``tests/_soak.py``) drives the robot
+toward random reachable targets (a new one every 0.3 s) from that start, in several
+configurations. The true margins are evaluated by the model at
 the true poses of :func:`planner.control.simulate.simulate` (forward kinematics of the motors).
 """
 
 from __future__ import annotations
 
+import _soak
 import numpy as np
 import pytest
 
 from planner import ControllerGains, MotorLimits, ResolvedRateController, SingularityMargin
 from planner.control.simulate import simulate
 from screwkin import Pose
-from screwkin.errors import ScrewkinError
 from screwkin.manipulators import TsaiTahmasebi
 
 START = Pose.from_rotvec([-0.0405, -0.0882, 0.0456], np.radians([24.98, 50.13, 33.72]))
@@ -49,49 +50,19 @@ def test_issue_pose_pair_never_crosses_the_forward_bound(robot, solver):
     assert run.statuses.get("fallback", 0) == 0
 
 
-def _random_target(robot, rng, around):
-    """A reachable pose within 8 cm / 0.5 rad of ``around`` with every margin above its bound."""
-    for _ in range(200):
-        p = around.position + rng.uniform(-0.08, 0.08, 3)
-        w = rng.uniform(-0.5, 0.5, 3)
-        pose = Pose.from_rotvec(p, w)
-        try:
-            st = robot.evaluate(pose)
-        except ScrewkinError:
-            continue
-        if st.forward_margin > MARGIN.forward and np.all(st.inverse_margins > MARGIN.inverse):
-            return pose
-    raise AssertionError("no reachable target found")
-
-
-class _Targets:
-    """A reference that jumps to a new random target every ``period`` seconds."""
-
-    def __init__(self, poses, period):
-        self.poses, self.period = poses, period
-        self.duration = period * len(poses)
-
-    def pose_at(self, t):
-        t = np.asarray(t, dtype=float)
-        k = np.minimum((t / self.period).astype(int), len(self.poses) - 1)
-        P = np.array([p.position for p in self.poses])[k]
-        R = np.array([p.rotation for p in self.poses])[k]
-        return Pose(P, R)
-
-    def twist_at(self, t):
-        return np.zeros((*np.shape(t), 6))
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_soak_random_targets_never_cross_a_margin_bound(robot, seed):
-    rng = np.random.default_rng(seed)
-    base = Pose.from_rotvec([-0.08, -0.08, 0.12], [0.2, 0.3, 0.2])
-    targets = [_random_target(robot, rng, base) for _ in range(6)]
-    ctrl = ResolvedRateController(robot, _limits(), MARGIN, DT, solver="daqp")
-    run = simulate(robot, ctrl, _Targets(targets, 0.3), pose0=START)
-    assert run.failure is None
-    assert _bounds_held(run) == (True, True)
-    assert not [v for v in run.violations if "margin" in v]
+@pytest.mark.parametrize("seed", [0, 1, 2, 4])
+@pytest.mark.parametrize("config", _soak.CONFIGS, ids=lambda c: c.name)
+def test_soak_random_targets_never_cross_a_margin_bound(robot, config, seed):
+    """Six random reachable targets, 0.3 s each, from the issue's start (even seeds; seed 0
+    toward its goal first) or a random reachable pose, in every configuration of
+    ``tests/_soak.py`` (travel, foot polygons, modelled lag, pose and reading noise): the
+    true robot keeps every margin bound, travel and motor limit, and forward kinematics
+    follows. ``benchmarks/soak_rrc.py`` runs the long version."""
+    run = _soak.soak(config, seed, 6, model=robot)
+    assert not run.fk_lost, run.result.failure
+    assert run.ticks == _soak.ticks_of(6)
+    assert run.violations == []
+    assert run.min_excess >= 0.0
 
 
 # ---------------------------------------------------------------- the adaptive barrier

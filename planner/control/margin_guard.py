@@ -37,6 +37,30 @@ tick's barrier row holds it back in advance where it closes the margin: its boun
 ``G_s M u >= (-gamma d_s - min(e_s, 0)) / dt``. The first solve then usually passes the check
 below and the correction is the exception.
 
+Lagging motors: the rest position
+---------------------------------
+With the controller's first-order lag model (``motor_lag = tau > 0``) the command moves the
+next motor position by only ``(dt - tau (1 - alpha)) u`` (0.19 ms of its 2 ms at ``tau = 10``
+ms, ``dt = 2`` ms): the motors' velocity ``v`` decides the next tick and a one-tick-ahead
+barrier on the margin at ``q`` cannot brake in time. The guard therefore holds the margins at
+the rest position ``X = q + tau v`` (where the motors come to rest if the command is zero from
+then on), which the command moves exactly as an ideal motor, ``X_{k+1} = X_k + dt u``: each
+tick (:meth:`MarginGuard.begin`) predicts the margins at ``X_k`` (the reference ``d_s`` of the
+acceptance below), rewrites the barrier rows with the gradients there, ``a_r = G_s(X) M(X)``,
+and judges every command by its predicted margins at ``X_{k+1}``. The motor positions are a
+low-pass filter of the rest positions (a weighted mean of the recent ones, spread over about
+``tau |v|``, 6 mm at 0.6 m/s and 10 ms), so their margins stay above the bounds up to the
+margins' curvature over that spread.
+
+The last prediction's miss
+--------------------------
+Whatever the model leaves out (a lag it does not have, a lag it has wrong, curvature beyond
+the Newton-corrected prediction) shows as the difference between the margins measured this tick
+and the ones the accepted command was predicted to reach, ``miss_s = m_s - \\hat m_s`` (at the
+rest position with a lag model). Where it is negative, this tick's rows and acceptance hold it
+back (``hold_r = MISS_GAIN miss_s``, :func:`begin_rows`): a systematic error is corrected one
+tick late, so what is left of it is its change over a tick.
+
 Acceptance and correction
 -------------------------
 With ``d_s = m_s - m_min,s`` and ``c_s`` the closure the barrier row allowed this tick
@@ -68,16 +92,33 @@ A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of a
 2 c_s >= 0`` for every barrier (``c_s <= d_s / 2``: ``gamma <= 1/2``, or adaptive): no margin
 is let below its bound by a tick that the controller accepted. This holds for the true motion
 when (i) the motors realise the command as modelled (exactly, or through the controller's
-``motor_lag`` model), (ii) the measured pose and motor positions are those of the robot (no
-noise), and (iii) the Newton-corrected prediction is exact to the tolerance (see Prediction:
-``O(|dq|^8)`` near a bound) and the forward kinematics of the robot is the branch the
-prediction follows (the one nearest the measured pose).
-Measurement noise and unmodelled
-lag are outside it: they move the state by more than the prediction can know. The guarantee is
-one tick ahead; that a feasible command exists at the next tick needs the motors to brake the
-approach ``d_s (1 - 2 gamma)^k`` within their acceleration limits (``barrier <~ a_max / v_max``,
-see :mod:`planner.control.rrc`); when they cannot, the tick is a fallback, which takes the
-candidate with the best predicted margin and says so in its report.
+``motor_lag`` model, for the rest position; see above for the motor positions themselves),
+(ii) the motor readings are those of the robot, and (iii) the Newton-corrected prediction is
+exact to the tolerance (see Prediction: ``O(|dq|^8)`` near a bound) and the forward kinematics
+of the robot is the branch the prediction follows (the one nearest the measured pose).
+
+Noise on the measured pose needs no cushion while the motor readings are exact: the Newton
+correction moves the prediction to the pose of the motor positions ``q + dq`` (the residual
+``q + dq - IK(x_1)`` contains the pose error), so the predicted margins are those of the true
+robot to second order in the pose error; only the reference ``d_s`` and the rows carry the
+noise, which costs tracking near a bound (the acceptance is noisy), not the bound.
+
+An error ``delta`` (m, per axis) in the motor readings is outside (ii): the controller
+predicts the margins of the motor positions it is told, and the true ones differ by up to
+``|G_s M|_1 delta``. A user whose readings are accurate to ``delta`` raises each margin bound by
+that cushion (the largest ``|G_s M|_1`` near the bounds of the workspace used, times a safety
+factor; ``tests/_soak.py`` takes twice the largest it samples) and shrinks the travel by
+``delta``; the true robot then keeps the unraised bounds.
+
+A lag the controller does not model at all is outside (i): at ``dt = 2`` ms a 10 ms lag makes
+the realised step a fifth of the commanded one and the motors run on after the command brakes,
+which the one-tick prediction cannot see; the miss hold-back corrects what changes slowly, and a
+lag model that is too long (10 ms for motors of 5 ms) keeps the bounds, one that is too short
+or absent does not. The guarantee is one tick ahead; that a feasible command exists at the next
+tick needs the motors to brake the approach ``d_s (1 - 2 gamma)^k`` within their acceleration
+limits (``barrier <~ a_max / v_max``, see :mod:`planner.control.rrc`); when they cannot, the
+tick is a fallback, which takes the candidate with the best predicted margin and says so in its
+report.
 """
 
 from __future__ import annotations
@@ -104,13 +145,20 @@ CORRECTION_CUSHION = 1e-7
 NEAR_BOUND = 0.05
 #: Newton-step size (twist norm) above which a second Newton step is taken near a bound.
 NEWTON_STEP = 1e-6
+#: Weight of the last accepted prediction's miss held back in the next tick
+#: (:func:`begin_rows`).
+MISS_GAIN = 1.0
 
 
 @njit(cache=True)
-def predict_pose(x, q, Rm, pm, fb, ci, q_next, R1, p1):  # pragma: no cover - compiled
-    """The motor position after the command ``x`` (``q_next``, with the lag model when
-    ``LAG > 0``) and the first-order pose ``R1 = exp([w]x) R``, ``p1 = p + v`` with
-    ``[w; v] = M (q_next - q)``."""
+def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cover - compiled
+    """The motor position after the command ``x`` (``q_next``) and the first-order pose
+    ``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``.
+
+    Without a lag model (``LAG = 0``) ``q_next = q + dt x``. With one, ``rest`` selects the
+    rest position after the command, ``q_next = X + dt x`` with ``X = q + tau v`` (where the
+    motors come to rest if the command is zero from then on), else the position one tick later,
+    ``q + dt x + tau (1 - alpha) (v - x)``."""
     n = ci[H.N]
     sc = fseg(fb, ci, F.SCALARS)
     dt, lag, alpha = sc[S.DT], sc[S.LAG], sc[S.LAG_ALPHA]
@@ -118,7 +166,10 @@ def predict_pose(x, q, Rm, pm, fb, ci, q_next, R1, p1):  # pragma: no cover - co
     for j in range(n):
         step = dt * x[j]
         if lag > 0:
-            step += lag * (1.0 - alpha) * (v[j] - x[j])
+            if rest:
+                step += lag * v[j]
+            else:
+                step += lag * (1.0 - alpha) * (v[j] - x[j])
         q_next[j] = q[j] + step
     M = fseg(fb, ci, F.M).reshape(6, n)
     tw = np.zeros(6)
@@ -187,34 +238,108 @@ def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
-    """Per twist row the shortfall of the predicted margin under the acceptance threshold
-    ``m_min + d - 2 gamma max(d, 0)`` (0 on constant twist rows); returns the largest."""
+def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
+    """Per twist row the shortfall of the predicted margin less the hold-back, ``pred_s +
+    hold_r``, under the acceptance threshold ``m_min + d - 2 max(c, 0)`` (0 on constant twist
+    rows); returns the largest.
+
+    ``d = ref_s - m_min`` is the excess of the margins ``ref`` the prediction starts from (the
+    measured ones, or those at the rest position with a lag model), ``c = close_r`` the row's
+    closure and ``hold_r <= 0`` the last prediction's miss (:func:`begin_rows`)."""
     nt = ci[H.NT]
     src = iseg(ci, I.TWIST_SRC)
-    m_min, margins = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.MARGINS)
-    close = fseg(fb, ci, F.CLOSE)
+    m_min, close = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.CLOSE)
     worst = -np.inf
     for r in range(nt):
         s = src[r]
         if s < 0:
             out[r] = 0.0
             continue
-        d = margins[s] - m_min[r]
-        short = m_min[r] + d - 2.0 * max(close[r], 0.0) - pred[s]
+        d = ref[s] - m_min[r]
+        short = m_min[r] + d - 2.0 * max(close[r], 0.0) - pred[s] - hold[r]
         out[r] = short
         worst = max(worst, short)
     return worst
 
 
 @njit(cache=True)
-def store_curvature(x, pred, fb, qd, ci):  # pragma: no cover - compiled
+def rest_gradients(kin1, M1, n, nb, qd, ci):  # pragma: no cover - compiled
+    """The barrier rows' coefficients at the rest position, ``a_r = G_s(X) M(X)`` (``kin1``
+    and ``M1`` as :func:`corrected_margins` left them there), in place: the rest margin's
+    change over a tick is ``dt a_r . u`` to first order, as ``X`` moves by ``dt u``."""
+    _, _, _, G = kin_views(kin1, n, nb)
+    src = iseg(ci, I.TWIST_SRC)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    for r in range(ci[H.NT]):
+        s = src[r]
+        if s < 0:
+            continue
+        for j in range(n):
+            a = 0.0
+            for k in range(6):
+                a += G[s, k] * M1[k, j]
+            A[r, j] = a
+
+
+@njit(cache=True)
+def begin_rows(ref, prev, gain, rest, hold, fb, qd, ci):  # pragma: no cover - compiled
+    """This tick's hold-back and barrier rows for the margins ``ref`` the prediction starts
+    from, in place.
+
+    ``hold_r = gain min(ref_s - prev_s, 0)`` is the part of last tick's accepted prediction
+    ``prev`` (``NaN``: none) that the margin fell short of (``gain = 0``: none). Where the
+    rest excess ``d = ref_s - m_min`` is below the measured one ``d_m`` the closure becomes
+    ``close_r d / d_m`` (the same rate of the rest excess). The row's bound becomes
+    ``(-close_r - min(e_r, 0) - hold_r) / dt`` with its back-off when that is tighter (always
+    with ``rest``: the rows are then those of :func:`rest_gradients`) and the box can still
+    meet it; a rest row out of reach gets the box's best, a measured one stays as assembled
+    (the acceptance decides)."""
+    n, nt = ci[H.N], ci[H.NT]
+    sc = fseg(fb, ci, F.SCALARS)
+    dt, backoff = sc[S.DT], sc[S.BACKOFF]
+    src = iseg(ci, I.TWIST_SRC)
+    m_min, margins = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.MARGINS)
+    close, curv = fseg(fb, ci, F.CLOSE), fseg(fb, ci, F.CURV)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
+    true_l = fseg(fb, ci, F.TRUE_L)
+    for r in range(nt):
+        s = src[r]
+        hold[r] = 0.0
+        if s < 0:
+            continue
+        if np.isfinite(prev[s]):
+            hold[r] = gain * min(ref[s] - prev[s], 0.0)
+        d, dm = ref[s] - m_min[r], margins[s] - m_min[r]
+        c = close[r] * d / dm if d < dm and dm != 0.0 else close[r]
+        tl = (-c - min(curv[r], 0.0) - hold[r]) / dt
+        if not (rest or tl > true_l[r]):
+            continue
+        rmax, norm1 = 0.0, 0.0
+        for j in range(n):
+            a = A[r, j]
+            rmax += max(a * lb[j], a * ub[j])
+            norm1 += abs(a)
+        bl = backoff * (1.0 + norm1 + abs(tl))
+        if tl + 2.0 * bl > rmax:
+            if not rest:
+                continue
+            tl = rmax - 3.0 * bl
+        close[r] = c
+        true_l[r] = tl
+        l[r] = min(tl + bl, u[r])
+
+
+@njit(cache=True)
+def store_curvature(x, pred, ref, fb, qd, ci):  # pragma: no cover - compiled
     """Per barrier row the second-order part of the accepted command's predicted margin
-    change, ``e_r = m_hat_s - m_s - dt a_r . x`` (margin units), for the next tick's row."""
+    change, ``e_r = m_hat_s - ref_s - dt a_r . x`` (margin units; ``ref`` the margins the
+    prediction starts from, as in :func:`shortfalls`), for the next tick's row."""
     n, nt = ci[H.N], ci[H.NT]
     dt = fseg(fb, ci, F.SCALARS)[S.DT]
     src = iseg(ci, I.TWIST_SRC)
-    margins, curv = fseg(fb, ci, F.MARGINS), fseg(fb, ci, F.CURV)
+    curv = fseg(fb, ci, F.CURV)
     A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
     for r in range(nt):
         s = src[r]
@@ -224,7 +349,7 @@ def store_curvature(x, pred, fb, qd, ci):  # pragma: no cover - compiled
         ax = 0.0
         for j in range(n):
             ax += A[r, j] * x[j]
-        curv[r] = pred[s] - margins[s] - dt * ax
+        curv[r] = pred[s] - ref[s] - dt * ax
 
 
 @njit(cache=True)
@@ -329,15 +454,47 @@ class MarginGuard:
         self._pred = np.zeros(self.nb)
         self._short = np.zeros(int(ci[H.NT]))
         self._cand = np.zeros(self.n)
+        self._zero = np.zeros(self.n)
+        scalars = fb[ci[CI_F + F.SCALARS] : ci[CI_F + F.SCALARS + 1]]
+        #: With a lag model the guard holds the margins at the rest position (module docstring).
+        self.rest = bool(scalars[S.LAG] > 0)
+        self._rest = np.zeros(self.nb)
+        self._prev = np.full(self.nb, np.nan)
+        self._kin1 = kinematics.buffer
+        self._hold = np.zeros(int(ci[H.NT]))
+        #: Weight of the last prediction's miss held back in this tick's rows and acceptance.
+        self.miss_gain = MISS_GAIN
+        self._ref = self._rest if self.rest else fb[ci[CI_F + F.MARGINS] : ci[CI_F + F.MARGINS + 1]]
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
+    def begin(self, q: np.ndarray, pose: Pose) -> None:
+        """Start a tick at the measured ``(q, pose)``, after the tick's assembly and before
+        the first solve: with a lag model the margins at the rest position ``X = q + tau v``
+        (the reference of this tick's acceptance; the measured margins if they cannot be
+        predicted), then the hold-back of the last prediction's miss and the barrier rows
+        (:func:`begin_rows`)."""
+        rest = False
+        if self.rest:
+            pred = self.predicted_margins(q, pose, self._zero)
+            self._rest[:] = self._fb[self._ci[CI_F + F.MARGINS] : self._ci[CI_F + F.MARGINS + 1]]
+            if pred is not None:
+                self._rest[:] = pred
+                rest_gradients(self._kin1, self._M1, self.n, self.nb, self._qd, self._ci)
+                rest = True
+        begin_rows(
+            self._ref, self._prev, self.miss_gain, rest, self._hold, self._fb, self._qd,
+            self._ci,
+        )  # fmt: skip
+        self._prev[:] = np.nan
+
     def predicted_margins(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> np.ndarray | None:
         """``[inverse margins; forward margin]`` after the command ``x`` from ``(q, pose)``
-        (module docstring), or ``None`` when the predicted pose cannot be evaluated."""
+        (module docstring; at the rest position after it with a lag model), or ``None`` when
+        the predicted pose cannot be evaluated."""
         predict_pose(
-            x, q, pose.rotation, pose.position, self._fb, self._ci, self._q_next, self._R1,
-            self._p1,
+            x, q, pose.rotation, pose.position, self._fb, self._ci, self.rest, self._q_next,
+            self._R1, self._p1,
         )  # fmt: skip
         for step in range(2):
             try:
@@ -349,6 +506,7 @@ class MarginGuard:
             size = corrected_margins(
                 kin1, self._q_next, self.n, self.nb, self._lu, self._M1, self._pred
             )
+            self._kin1 = kin1
             if size < 0:
                 return None
             if (
@@ -381,7 +539,7 @@ class MarginGuard:
         if pred is None:
             self._short[:] = np.inf
             return np.inf
-        return float(shortfalls(pred, self._fb, self._ci, self._short))
+        return float(shortfalls(pred, self._ref, self._hold, self._fb, self._ci, self._short))
 
     def correct(self, x: np.ndarray) -> bool:
         """Raise the short barrier rows for a re-solve (False: out of reach of the box)."""
@@ -394,12 +552,15 @@ class MarginGuard:
     def accept(self, x: np.ndarray) -> None:
         """Record the accepted command's second-order margin change (its prediction must be
         the last one made) for the next tick's barrier rows."""
-        store_curvature(x, self._pred, self._fb, self._qd, self._ci)
+        store_curvature(x, self._pred, self._ref, self._fb, self._qd, self._ci)
+        self._prev[:] = self._pred
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""
         curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]
         curv[:] = 0.0
+        self._prev[:] = np.nan
+        self._hold[:] = 0.0
 
     def warmup(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> None:
         """Call every compiled kernel of the guard once at ``(q, pose)`` with the command ``x``
@@ -418,16 +579,21 @@ class MarginGuard:
             self._kinematics, self._fb.copy(), self._ci, self._qd.copy(), self.max_corrections
         )
         g.safest(q, pose, x)  # prediction (both kernels and the shortfalls) and the ascent
-        predict_pose(x, q, pose.rotation, pose.position, g._fb, g._ci, g._q_next, g._R1, g._p1)
+        g.begin(q, pose)
+        predict_pose(
+            x, q, pose.rotation, pose.position, g._fb, g._ci, g.rest, g._q_next, g._R1, g._p1
+        )
         if g._lower is not None:
             g._project(g._lower)
         kin1 = self._kinematics(Pose(g._p1, g._R1))
         corrected_margins(kin1, g._q_next, g.n, g.nb, g._lu, g._M1, g._pred)
         near_bound(g._pred, g._fb, g._ci, NEAR_BOUND)
         newton_pose(kin1, g._q_next, g._M1, g.n, g._R1, g._p1)
-        shortfalls(g._pred, g._fb, g._ci, g._short)
+        shortfalls(g._pred, g._ref, g._hold, g._fb, g._ci, g._short)
+        rest_gradients(kin1, g._M1, g.n, g.nb, g._qd, g._ci)
+        begin_rows(g._ref, g._prev, g.miss_gain, g.rest, g._hold, g._fb, g._qd, g._ci)
         raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
-        store_curvature(x, g._pred, g._fb, g._qd, g._ci)
+        store_curvature(x, g._pred, g._ref, g._fb, g._qd, g._ci)
 
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst

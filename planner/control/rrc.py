@@ -554,9 +554,11 @@ class ResolvedRateController:
             )
         if why:
             return self._fallback(why, rows=False, margins=False)
+        guard = self._guard
+        if guard is not None:
+            guard.begin(q, pose)
         res = self._backend.solve(self._qp)
         x, iterations = res.x, res.iterations
-        guard = self._guard
         if x is None and guard is not None:
             # the barrier rows conflict jointly with the other rows (each alone was met inside
             # the box): drop them and let the margin guard's prediction decide
