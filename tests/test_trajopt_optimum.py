@@ -68,7 +68,9 @@ def test_plan_reaches_the_bang_bang_bound(name):
     assert bound * (1 - 1e-9) <= traj.duration <= 1.002 * bound
     assert traj.stats.bound == pytest.approx(bound, rel=1e-12)
     assert traj.stats.bound_ratio == pytest.approx(traj.duration / bound, rel=1e-12)
-    assert traj.stats.start in traj.stats.starts
+    # the start that won, or the TOPP-timed line itself when no NLP solution was faster
+    won = traj.stats.start
+    assert won in traj.stats.starts or won.removesuffix("_timed") in traj.stats.line_durations
     # never slower than TOPP on the straight pose path
     topp = time_optimal_along_path(MODEL, pose_line(start, goal), LIMITS, MARGIN)
     assert traj.duration <= topp.duration
@@ -78,8 +80,9 @@ def test_plan_reaches_the_bang_bang_bound(name):
     check = check_trajectory(traj, limits, margin, rate=1000.0, tolerance=1e-3)
     assert check.ok, check.broken
     smp = traj.sample_at_rate(5000.0)
-    assert np.all(np.abs(smp.qddot) <= A * (1 + 1e-9))
-    assert np.all(np.abs(smp.qdot) <= V * (1 + 1e-9))
+    tol = 1e-3 if won.endswith("_timed") else 1e-9  # a TOPP line: to the check tolerance
+    assert np.all(np.abs(smp.qddot) <= A * (1 + tol))
+    assert np.all(np.abs(smp.qdot) <= V * (1 + tol))
 
 
 def test_excess_bound_measures_corners_at_knots_and_curvature_between():
@@ -97,3 +100,85 @@ def test_excess_bound_measures_corners_at_knots_and_curvature_between():
     samp = 1e-3 - 400.0 * (t - 0.0137) ** 2
     kn = 1e-3 - 400.0 * (knots - 0.0137) ** 2
     assert _rate_excess_bound(samp, t, knots, kn) >= par.max()
+
+
+# -- never slower than the timed straight lines ------------------------------------------------
+
+ROBOT = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25, branches=(1, 1, 1))
+TRAVEL = dict(lower=-0.45, upper=0.45)
+
+
+def motor_line(model, start: Pose, goal: Pose, n: int = 101) -> Pose | None:
+    """The straight motor-space line by forward kinematics, or ``None`` if it leaves the
+    start's assembly mode."""
+    q0, q1 = model.inverse_kinematics(start), model.inverse_kinematics(goal)
+    poses = [start]
+    for s in np.linspace(0.0, 1.0, n)[1:]:
+        poses.append(model.forward_kinematics(q0 + s * (q1 - q0), poses[-1]))
+    if not np.allclose(poses[-1].position, goal.position, atol=1e-7):
+        return None
+    poses[-1] = goal
+    return Pose(np.stack([p.position for p in poses]), np.stack([p.rotation for p in poses]))
+
+
+def feasible_lines(model, start, goal, limits, margin) -> dict[str, float]:
+    """TOPP's timing of the straight pose path and motor-space line (computed here), those
+    that hold every limit on a fresh 1 kHz check, by name."""
+    out = {}
+    for name, path in (("pose", pose_line(start, goal)), ("motor", motor_line(model, start, goal))):
+        if path is None:
+            continue
+        try:
+            timed = time_optimal_along_path(model, path, limits, margin)
+        except Exception:  # the line breaks a path limit: not a yardstick
+            continue
+        if check_trajectory(timed, limits, margin, rate=1000.0, tolerance=1e-3).ok:
+            out[name] = timed.duration
+    return out
+
+
+def random_cases(n: int, seed: int = 7):
+    """``n`` random start/goal pairs about the README's workspace (both poses inside the
+    margins), each with random limits; the first two at 60 and 1e3 m/s^2."""
+    rng = np.random.default_rng(seed)
+    margin = SingularityMargin(inverse=0.2, forward=0.05)
+    accelerations = [60.0, 1e3, *rng.uniform(2.0, 20.0, n)]
+    cases = []
+    while len(cases) < n:
+        poses = [
+            Pose.from_rotvec(
+                [*rng.uniform(-0.06, 0.06, 2), rng.uniform(0.15, 0.19)], rng.uniform(-0.3, 0.3, 3)
+            )
+            for _ in range(2)
+        ]
+        q = [ROBOT.inverse_kinematics(p) for p in poses]
+        if not all(np.all(np.isfinite(x)) and np.all(np.abs(x) < 0.4) for x in q):
+            continue
+        if min(np.min(ROBOT.inverse_margins(p)) for p in poses) < 0.25:
+            continue
+        if min(ROBOT.forward_margin(p) for p in poses) < 0.08:
+            continue
+        limits = MotorLimits(
+            velocity=rng.uniform(0.3, 0.8), acceleration=accelerations[len(cases)], **TRAVEL
+        )
+        lines = feasible_lines(ROBOT, *poses, limits, margin)
+        if lines:
+            cases.append((*poses, limits, margin, lines))
+    return cases
+
+
+@pytest.mark.parametrize("case", random_cases(4), ids=lambda c: f"a={c[2].acceleration[0]:.3g}")
+def test_plan_is_never_slower_than_a_feasible_timed_line(case):
+    start, goal, limits, margin, lines = case
+    traj = plan_trajectory(ROBOT, start, goal, limits, margin, knots=20)
+    for name, duration in lines.items():
+        assert traj.duration <= duration * (1 + 1e-9), (name, traj.stats.start, traj.stats.notes)
+    fresh = MotorLimits(velocity=limits.velocity, acceleration=limits.acceleration, **TRAVEL)
+    check = check_trajectory(traj, fresh, margin, rate=1000.0, tolerance=1e-3)
+    assert check.ok, check.broken
+    assert traj.duration >= traj.stats.bound * (1 - 1e-9)
+    if traj.stats.start.endswith("_timed"):
+        # a returned line: the planner's own TOPP line, as knots, at rest at both ends
+        assert traj.duration == pytest.approx(min(traj.stats.line_durations.values()), rel=1e-12)
+        assert np.abs(traj.twist_at(0.0)).max() < 1e-12
+        assert np.abs(traj.twist_at(traj.duration)).max() < 1e-12

@@ -12,6 +12,14 @@ stretched uniformly so that the rate limits hold without slack (:mod:`planner.tr
 the returned trajectory holds every limit between the knots, rate limits exactly and path limits
 (travel, margins, reach, platform bounds, foot regions) to ``options.check_tolerance``.
 
+A rest-to-rest minimum-time plan is then solved again with its knots moved to its acceleration
+switches (:func:`planner.trajopt.refine.regrid`: the twist rate is linear between knots, so a
+step of a motor acceleration costs a fraction of the interval that holds it), kept while it
+shortens the plan. Finally the plan is never slower than TOPP's timing of the straight pose path
+or motor-space line (:mod:`planner.trajopt.starts`, under the stated limits): they are starts of
+the NLP, and a line still faster than every solution that holds every limit on the dense check
+is returned itself, as knots (``stats.start`` ``"<line>_timed"``).
+
 A lower-mobility robot (:class:`~screwkin.manipulators.base.LowerMobility`, e.g. 3-RPS) has its
 constraint residuals as equality rows at every knot (:mod:`planner.trajopt.model_rows`); the
 knots of the solution are projected onto the motion manifold to second order (pose, feasible
@@ -66,6 +74,7 @@ from .problem import (
     uniform_fractions,
 )
 from .starts import (
+    TimedLine,
     bang_bang_bound,
     detour_lines,
     rest_to_rest,
@@ -103,6 +112,15 @@ JERK_REFERENCE_ACCELERATION = 0.6
 #: ``max_j |dq_j| / v_j``) the grid cannot resolve the ramp, so the NLP plans with that
 #: acceleration instead (stricter than the limit; the kinematic, velocity-only bound decides).
 RAMP_INTERVALS = 1.0
+
+#: Relative distance from its bound within which a limit counts as binding on a returned timed
+#: line (``stats.active_constraints``; the NLP's own rows use their multipliers instead).
+ACTIVE_SLACK = 1e-4
+
+#: Re-solves of the fastest plan with its knots moved to its acceleration switches
+#: (:func:`planner.trajopt.refine.regrid`), each kept while it shortens the plan (not with
+#: ``smooth_ends``: the knots gathered at the ends would steepen the ramps of the accelerations).
+REGRID_ROUNDS = 2
 
 
 def plan_trajectory(
@@ -275,6 +293,9 @@ def solve_problem(
     specs = problem.rows()
     structure = grid_structure(problem, options, knots, specs)
     fractions = uniform_fractions(structure)
+    if isinstance(warm_start, PlannedTrajectory) and warm_start._raw[0] == structure:
+        # The warm start's own grid (moved to its acceleration switches), primal and dual.
+        fractions = np.array(warm_start._raw[1], dtype=float)
     tr = transcription(problem.model, structure, problem.limit_set.items)
     build_time = tr.take_build_time()
     if initial is not None:
@@ -295,18 +316,23 @@ def solve_problem(
             failures.append(exc)
 
     attempt(first, x0, lam, options)
-    lines = []
-    if options.line_starts and not warm and rest_to_rest(problem):
-        if problem.moving_start:
-            notes.append("line starts skipped: the start is moving (TOPP's lines start at rest)")
-        elif problem.limits.jerk is not None:
-            notes.append("line starts skipped: TOPP cannot hold the jerk limit (second order)")
-        else:
-            lines = straight_lines(problem, options.check_tolerance)
+    stated_problem = problem if stated is None else stated
+    lines = _yardstick_lines(stated_problem, options, notes)
     best_line = min((line.duration for line in lines), default=np.inf)
     slack = 1.0 + options.regularisation
-    if not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack:
-        for line in sorted(lines, key=lambda item: item.duration):
+    # No plan under the (capped) limits the NLP solves beats their bang-bang bound: when a
+    # line of the stated limits is faster still, more NLP solves cannot win.
+    capped_bound = bang_bang_bound(problem) if problem is not stated_problem else bound
+    can_win = capped_bound is None or capped_bound < best_line
+    if (
+        not warm
+        and can_win
+        and (not outcomes or min(o.traj.duration for o in outcomes) > best_line * slack)
+    ):
+        # Start from the lines timed under the limits the NLP solves (capped accelerations
+        # would be broken many times over by the lines of the stated ones).
+        starts = lines if problem is stated_problem else _yardstick_lines(problem, options, [])
+        for line in sorted(starts, key=lambda item: item.duration):
             attempt(line.name, timed_guess(tr, problem, fractions, line.trajectory), None, options)
     if (
         options.line_starts
@@ -338,18 +364,123 @@ def solve_problem(
     if not outcomes:
         raise _failure_error(failures)
     best = min(outcomes, key=lambda o: o.traj.duration if problem.weights[0] > 0 else 0.0)
-    return best.result(
-        problem if stated is None else stated,
+    polished: list[_Outcome] = []
+    if problem.duration is None and problem.weights[0] > 0 and not problem.smooth_ends and can_win:
+        for _ in range(REGRID_ROUNDS):
+            finer = _regridded(problem, options, specs, best)
+            if finer is not None:
+                polished.append(finer)
+            if finer is None or finer.traj.duration >= best.traj.duration:
+                break
+            notes.append(
+                f"knots moved to the acceleration switches: {best.traj.duration:.6g} s -> "
+                f"{finer.traj.duration:.6g} s"
+            )
+            best = finer
+    kept = _faster_line(stated_problem, options, lines, best, notes)
+    solved = outcomes + polished
+    return (best if kept is None else kept).result(
+        stated_problem,
         options,
-        build_time + sum(o.build_time for o in outcomes),
-        sum(o.iterations for o in outcomes) + sum(f.iterations for f in failures),
-        sum(o.solve_time for o in outcomes) + sum(f.solve_time for f in failures),
+        build_time + sum(o.build_time for o in solved),
+        sum(o.iterations for o in solved) + sum(f.iterations for f in failures),
+        sum(o.solve_time for o in solved) + sum(f.solve_time for f in failures),
         lam is not None and best.start == first,
         bound,
         {line.name: line.duration for line in lines},
         [o.start for o in outcomes] + [f.start for f in failures],
         notes,
     )
+
+
+def _regridded(
+    problem: TrajectoryProblem, options: PlanOptions, specs: list[Any], best: _Outcome
+) -> _Outcome | None:
+    """``best`` solved again with its knots moved to its acceleration switches
+    (:func:`planner.trajopt.refine.regrid`; the same NLP, new grid fractions), from its own
+    trajectory resampled on the new grid; ``None`` when that solve fails."""
+    acceleration = problem.limits.acceleration
+    fractions = refine.regrid(best.structure, best.fractions, best.traj, acceleration)
+    mu = best.tr.unpack(best.sol.x)[2]
+    x0 = resample(best.tr, problem, fractions, best.traj, best.structure, mu)
+    try:
+        return _run(
+            problem, options, specs, (best.tr, best.structure, fractions), x0, None, best.start
+        )
+    except _StartFailedError:
+        return None
+
+
+def _yardstick_lines(
+    problem: TrajectoryProblem, options: PlanOptions, notes: list[str]
+) -> list[TimedLine]:
+    """The TOPP-timed straight lines of a rest-to-rest ``problem`` (its stated limits) that
+    keep every path limit: the NLP's line starts and the durations a plan must not exceed
+    (:func:`_faster_line`). Empty (with the reason in ``notes``) for a moving start or a jerk
+    limit, which TOPP's lines cannot hold, and without ``options.line_starts``."""
+    if not (options.line_starts and rest_to_rest(problem)):
+        return []
+    if problem.moving_start:
+        notes.append("line starts skipped: the start is moving (TOPP's lines start at rest)")
+        return []
+    if problem.limits.jerk is not None:
+        notes.append("line starts skipped: TOPP cannot hold the jerk limit (second order)")
+        return []
+    return straight_lines(problem, options.check_tolerance)
+
+
+def _faster_line(
+    problem: TrajectoryProblem,
+    options: PlanOptions,
+    lines: list[TimedLine],
+    best: _Outcome,
+    notes: list[str],
+) -> _Outcome | None:
+    """The fastest timed line that beats the NLP's ``best`` and holds every limit of the
+    stated ``problem`` on the dense check (:meth:`TimedLine.as_knots`), or ``None``.
+
+    Only for a pure minimum-time objective (with effort or margin terms a slower plan may be
+    the better one) without ``smooth_ends`` (TOPP's lines step in acceleration at both ends).
+    The line keeps ``best``'s NLP bookkeeping (its grid and solution serve a later warm start
+    or replan); its binding limits are those within :data:`ACTIVE_SLACK` of their bound at
+    the line's knots.
+    """
+    if not lines or problem.weights[1:] != (0.0, 0.0):
+        return None
+    if problem.smooth_ends:
+        if min(line.duration for line in lines) < best.traj.duration:
+            notes.append(
+                "timed lines not returned: smooth_ends (they step in acceleration at the ends)"
+            )
+        return None
+    for line in sorted(lines, key=lambda item: item.duration):
+        if line.duration >= best.traj.duration:
+            return None
+        traj = line.as_knots()
+        check = refine.verify(traj, problem, options)
+        if not check.ok:
+            notes.append(f"{line.name} not returned: it breaks {', '.join(check.broken)}")
+            continue
+        notes.append(
+            f"returned the TOPP-timed {line.name} ({line.duration:.6g} s): faster than the "
+            f"NLP's best ({best.traj.duration:.6g} s, from {best.start})"
+        )
+        excess = problem.limit_set.excess(traj.sample(traj.knot_times))
+        where = {
+            lab: tuple(int(k) for k in np.flatnonzero(e >= -ACTIVE_SLACK))
+            for lab, e in excess.items()
+        }
+        where = {lab: k for lab, k in where.items() if k}
+        active = sorted(where, key=lambda lab: -len(where[lab]))
+        return replace(
+            best,
+            start=f"{line.name}_timed",
+            traj=traj,
+            check=check,
+            time_scale=1.0,
+            active=(active, where),
+        )
+    return None
 
 
 class _StartFailedError(Exception):
@@ -442,6 +573,7 @@ class _Outcome:
     build_time: float
     refinements: int
     time_scale: float
+    active: tuple[list[str], dict[str, tuple[int, ...]]] | None = None
 
     def result(
         self,
@@ -456,7 +588,12 @@ class _Outcome:
         starts: list[str],
         notes: list[str],
     ) -> PlannedTrajectory:
-        active, where = refine.binding(self.tr, self.sol, self.nlp_bounds, options, violated=False)
+        if self.active is None:
+            active, where = refine.binding(
+                self.tr, self.sol, self.nlp_bounds, options, violated=False
+            )
+        else:
+            active, where = self.active
         stats = PlanStats(
             status=self.sol.status,
             iterations=iterations,

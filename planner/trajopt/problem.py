@@ -100,11 +100,14 @@ class PlanOptions:
     ipopt
         Extra IPOPT options (names without the ``ipopt.`` prefix).
     line_starts
-        For a rest-to-rest phase (no waypoints, free duration, no warm start): time the straight
-        pose path and the straight motor-space line by TOPP (:mod:`planner.trajopt.starts`) and,
-        when the plan from the min-jerk guess is slower than the faster of them by more than
-        ``regularisation`` (relative; the shift of the regularised optimum), solve again from
-        each of them and keep the fastest plan. When margins or platform bounds block both
+        For a rest-to-rest phase (no waypoints, free duration): time the straight pose path and
+        the straight motor-space line by TOPP (:mod:`planner.trajopt.starts`); without a warm
+        start, when the plan from the min-jerk guess is slower than the faster of them by more
+        than ``regularisation`` (relative; the shift of the regularised optimum), solve again
+        from each of them and keep the fastest plan. With a pure minimum-time objective and
+        without ``smooth_ends`` a line that is still faster than every solution and holds
+        every limit on the dense check is returned itself, so the plan is never slower than
+        the feasible timed lines. When margins or platform bounds block both
         lines and the plan is more than 0.2 % above the bang-bang bound, the lifted detours of
         :func:`~planner.trajopt.starts.detour_lines` are tried as starts too.
     """

@@ -41,6 +41,7 @@ from .transcription import GridStructure, NLPSolution, Transcription
 __all__ = [
     "binding",
     "bounds",
+    "regrid",
     "split_grid",
     "stretch_to_rate_limits",
     "tighten",
@@ -204,6 +205,50 @@ def split_grid(
     return new_structure, np.array(new_f)
 
 
+#: Share of a phase's knots that :func:`regrid` places by the changes of the motor
+#: accelerations (the rest stay spread uniformly in time).
+SWITCH_SHARE = 0.5
+
+
+def regrid(
+    structure: GridStructure,
+    fractions: np.ndarray,
+    traj: KnotTrajectory,
+    acceleration: np.ndarray,
+    share: float | None = None,
+) -> np.ndarray:
+    """Grid fractions of the same structure with the knots moved to where the motor
+    accelerations change (a bang-bang profile's switches).
+
+    The twist rate is linear between knots, so a step of a motor acceleration (a switch of a
+    minimum-time profile) takes at least one interval, and costs about a fixed fraction of
+    that interval in duration. Per phase, interval ``k`` of ``traj``'s knots gets the mass
+    ``(1 - share) h_k / T + share J_k / sum(J)``, ``J_k = max_j |qddot_j(t_{k+1}) -
+    qddot_j(t_k)| / a_j``, and the new knots divide the cumulative mass (piecewise linear in
+    time) into equal parts, so a ``share`` (default :data:`SWITCH_SHARE`) of the knots
+    gathers at the switches. Returns ``fractions`` unchanged where no acceleration changes.
+    """
+    share = SWITCH_SHARE if share is None else share
+    kt = traj.knot_times
+    qdd = np.asarray(traj.sample(kt).qddot, dtype=float) / np.asarray(acceleration, dtype=float)
+    jump = np.abs(np.diff(qdd, axis=0)).max(axis=1)
+    out = np.array(fractions, dtype=float)
+    pk = structure.phase_knots
+    for j in range(structure.n_phases):
+        k0, k1 = pk[j], pk[j + 1]
+        t = kt[k0 : k1 + 1]
+        h = np.diff(t)
+        J = jump[k0:k1]
+        if J.sum() <= 0.0:
+            continue
+        mass = (1.0 - share) * h / h.sum() + share * J / J.sum()
+        cum = np.concatenate([[0.0], np.cumsum(mass)])
+        cum /= cum[-1]
+        new_t = np.interp(np.linspace(0.0, 1.0, k1 - k0 + 1), cum, t)
+        out[k0:k1] = np.diff(new_t) / (t[-1] - t[0])
+    return out
+
+
 def _grid_times(structure: GridStructure, fractions: np.ndarray, phase_times: np.ndarray):
     """Knot times of a grid whose phases start and end at ``phase_times``."""
     out = [np.zeros(1) + phase_times[0]]
@@ -288,6 +333,33 @@ def _rate_excess_bound(
     return float(np.max(top + curv / 8))
 
 
+#: Samples added inside a knot interval that holds fewer than three samples of the check, so
+#: that :func:`_rate_excess_bound` measures its own curvature.
+SHORT_SEGMENT_SAMPLES = 5
+
+
+def _with_short_segments(
+    traj: KnotTrajectory, check: LimitCheck, limit_set: LimitSet, labels: list[str]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The check's times and the excess series of ``labels``, with
+    :data:`SHORT_SEGMENT_SAMPLES` more samples inside every knot interval shorter than two
+    sample spacings (short intervals gather at the acceleration switches,
+    :func:`regrid`)."""
+    kt = traj.knot_times
+    seg = np.clip(np.searchsorted(kt, check.times, side="right") - 1, 0, len(kt) - 2)
+    count = np.bincount(seg, minlength=len(kt) - 1)
+    short = np.flatnonzero(count < 3)
+    if short.size == 0 or not labels:
+        return check.times, {lab: check.excess[lab] for lab in labels}
+    u = np.arange(1, SHORT_SEGMENT_SAMPLES + 1) / (SHORT_SEGMENT_SAMPLES + 1)
+    extra = (kt[short, None] + u[None, :] * (kt[short + 1] - kt[short])[:, None]).reshape(-1)
+    more = limit_set.excess(traj.sample(extra))
+    times = np.concatenate([check.times, extra])
+    order = np.argsort(times, kind="stable")
+    series = {lab: np.concatenate([check.excess[lab], more[lab]])[order] for lab in labels}
+    return times[order], series
+
+
 def stretch_to_rate_limits(
     traj: KnotTrajectory, check: LimitCheck, limit_set: LimitSet
 ) -> tuple[KnotTrajectory, float]:
@@ -296,7 +368,8 @@ def stretch_to_rate_limits(
     A limit of rate order ``r`` (:meth:`planner.limits.LimitSet.rate_order`) whose relative
     excess can reach ``e`` needs ``k^r >= 1 + e``. ``e`` bounds the excess everywhere
     (:func:`_rate_excess_bound`: per segment between knots the largest sampled or knot value
-    plus the chord bound of the segment's own curvature), so the limit holds between the
+    plus the chord bound of the segment's own curvature; an interval too short to hold three
+    samples of the check is sampled more finely for it), so the limit holds between the
     samples too; corners of the profile at the knots (bang-bang motor accelerations) are
     measured at the knots, not charged as curvature.
     A motor force limit is not homogeneous in time (gravity does not scale): per sample its
@@ -317,11 +390,12 @@ def stretch_to_rate_limits(
     forces = [i for i in limit_set if isinstance(i, ForceLimit)] if len(check.times) >= 3 else []
     if not rated and not forces:
         return traj, 1.0
+    times, series = _with_short_segments(traj, check, limit_set, rated)
     knot_excess = limit_set.excess(traj.sample(kt))
     for lab in rated:
         order = limit_set.rate_order(lab)
         assert order is not None
-        e = _rate_excess_bound(check.excess[lab], check.times, kt, knot_excess[lab])
+        e = _rate_excess_bound(series[lab], times, kt, knot_excess[lab])
         if e > 0:
             k = max(k, (1.0 + e) ** (1.0 / order))
     for item in forces:

@@ -17,7 +17,9 @@ line keeps every path limit (margins, travel, reach, platform bounds).
 geodesic orientation) and the straight motor-space line (poses by forward kinematics along
 ``q(s) = q_0 + s (q_1 - q_0)``, each solve started from the previous pose). Those that keep
 every path limit serve as initial guesses of the NLP (:func:`timed_guess`) and as the yardstick
-a plan must not be slower than.
+a plan must not be slower than: :meth:`TimedLine.as_knots` gives a timed line as the knot
+trajectory the planner returns when the line is faster than the NLP's solution and holds every
+limit on the dense check.
 
 Where a margin or a platform bound blocks both lines (the straight path passes near the singular
 set), :func:`detour_lines` times detours instead: the pose path lifted by
@@ -39,7 +41,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 from ..errors import PlannerError
 from ..topp import time_optimal_along_path
 from ..trajectory.path import stack_poses
-from ..trajectory.result import Trajectory
+from ..trajectory.result import KnotTrajectory, Trajectory
 from .model_rows import ManifoldConstraint, Reach
 from .problem import TrajectoryProblem
 from .transcription import Transcription
@@ -58,6 +60,10 @@ LINE_SAMPLES = 101
 
 #: Lifts ``dz`` (m) of the detour starts: the pose path raised by ``dz sin(pi s)``.
 LIFTS = (0.02, 0.04)
+
+#: Half-width of the ramp that replaces a step of the path acceleration at a gridpoint of a
+#: TOPP timing in :meth:`TimedLine.as_knots`, as a fraction of the shorter neighbouring interval.
+RAMP_FRACTION = 1e-3
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,28 @@ class TimedLine:
     def duration(self) -> float:
         """Duration of the timed line, s."""
         return self.trajectory.duration
+
+    def as_knots(self) -> KnotTrajectory:
+        """The timed line as a quintic :class:`~planner.trajectory.result.KnotTrajectory` of
+        the same duration.
+
+        TOPP's timing has a constant path acceleration ``sddot`` on each grid interval, so the
+        twist rate ``xi(s) sddot + xi'(s) sdot^2`` steps at the gridpoints. Each interior
+        gridpoint ``t_i`` becomes two knots ``t_i -+ eps_i`` (``eps_i`` = :data:`RAMP_FRACTION`
+        of the shorter neighbouring interval) holding the line's pose, twist and one-sided twist
+        rate there: the segments between them are the line to the Hermite interpolation error
+        (the path is smooth inside an interval), and the step becomes a ramp of width
+        ``2 eps_i``. The knots are exact states of the line, so the trajectory starts and ends
+        at rest where the line does.
+        """
+        traj = self.trajectory
+        grid = traj.knot_times
+        dt = np.diff(grid)
+        eps = RAMP_FRACTION * np.minimum(dt[:-1], dt[1:])
+        inner = np.column_stack([grid[1:-1] - eps, grid[1:-1] + eps]).reshape(-1)
+        t = np.concatenate([[0.0], inner, [traj.duration]])
+        sample = traj.sample(t)
+        return KnotTrajectory(traj.model, t, sample.poses, sample.twists, sample.twist_rates)
 
 
 def rest_to_rest(problem: TrajectoryProblem) -> bool:

@@ -28,7 +28,8 @@ class PlanStats:
     build_time
         Wall time spent building NLPs in this call (zero when all were cached), s.
     n_knots
-        Knots of the final grid.
+        Knots of the final NLP grid (a warm start or a replan from this plan solves on it; a
+        returned timed line, ``start`` ending in ``"_timed"``, has knots of its own).
     refinements
         Re-solves after the first one (limit tightenings and grid splits).
     active_constraints
@@ -48,8 +49,14 @@ class PlanStats:
     start
         The initial guess the returned plan came from: ``"min_jerk"`` (straight min-jerk
         segments), ``"warm_start"``, ``"pose_line"`` / ``"motor_line"`` (TOPP's timing of the
-        straight pose path / motor-space line, :mod:`planner.trajopt.starts`), or one of the
-        retries after failed solves (``"min_jerk_retry"``, ``"slowed_retry"``).
+        straight pose path / motor-space line, :mod:`planner.trajopt.starts`), a lifted detour
+        (``"lifted_20mm"``, ...), or one of the retries after failed solves
+        (``"min_jerk_retry"``, ``"slowed_retry"``). ``"pose_line_timed"`` /
+        ``"motor_line_timed"``: the returned trajectory is that TOPP-timed line itself (as
+        knots, :meth:`~planner.trajopt.starts.TimedLine.as_knots`), because it was faster than
+        every NLP solution and holds every limit on the dense check (``notes`` says by how
+        much); it holds the rate limits to ``PlanOptions.check_tolerance`` (as TOPP's timing
+        does: measured up to 3e-4 relative between its gridpoints) rather than exactly.
     starts
         Every start tried, in order.
     bound
@@ -60,9 +67,11 @@ class PlanStats:
         ``duration / bound`` (``>= 1``; 1 is the optimum where the motor-space line keeps
         every path limit).
     line_durations
-        Durations of the TOPP-timed straight lines that keep every path limit, by name
-        (s; empty when they were not computed: waypoints, a warm start, a jerk limit, a
-        moving start).
+        Durations of the TOPP-timed straight lines (under the stated limits) that keep every
+        path limit, by name (s; empty when they were not computed: waypoints, a fixed
+        duration, an objective without a time term, a jerk limit, a moving start,
+        ``PlanOptions(line_starts=False)``). With a pure minimum-time objective and without
+        ``smooth_ends`` the plan is never slower than the fastest of them.
     notes
         What the planner left out and why (e.g. the line starts of a moving start).
     """
