@@ -237,10 +237,8 @@ def test_rate_limits_hold_without_slack_between_knots(min_time):
     """The final time scaling leaves no excess of the velocity and acceleration limits, even
     sampled twenty times finer than the planner's own check, and keeps the path."""
     smp = min_time.sample_at_rate(20 * RATE)
-    # a returned TOPP-timed line holds the rates to the check tolerance (as TOPP does) instead
-    tol = 1e-3 if min_time.stats.start.endswith("_timed") else 0.0
-    assert np.all(np.abs(smp.qdot) <= LIMITS.velocity * (1 + tol))
-    assert np.all(np.abs(smp.qddot) <= LIMITS.acceleration * (1 + tol))
+    assert np.all(np.abs(smp.qdot) <= LIMITS.velocity)
+    assert np.all(np.abs(smp.qddot) <= LIMITS.acceleration)
     k = min_time.stats.time_scale
     assert 1.0 <= k < 1.01
     # stretching back by 1/k gives the solver's timing of the very same path

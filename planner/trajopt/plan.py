@@ -15,10 +15,13 @@ the returned trajectory holds every limit between the knots, rate limits exactly
 A rest-to-rest minimum-time plan is then solved again with its knots moved to its acceleration
 switches (:func:`planner.trajopt.refine.regrid`: the twist rate is linear between knots, so a
 step of a motor acceleration costs a fraction of the interval that holds it), kept while it
-shortens the plan. Finally the plan is never slower than TOPP's timing of the straight pose path
-or motor-space line (:mod:`planner.trajopt.starts`, under the stated limits): they are starts of
-the NLP, and a line still faster than every solution that holds every limit on the dense check
-is returned itself, as knots (``stats.start`` ``"<line>_timed"``).
+shortens the plan. Finally TOPP's timings of the straight pose path and motor-space line
+(:mod:`planner.trajopt.starts`, under the stated limits) are starts of the NLP, and a line still
+faster than every solution is returned itself, as knots (``stats.start`` ``"<line>_timed"``),
+when it holds every limit on the dense check after a stretch that holds its rate limits exactly
+(:func:`planner.trajopt.refine.stretch_sampled`: as knots, two about each TOPP gridpoint, the
+line overshoots its acceleration by a few per cent inside the ramps, so this is the exception;
+the NLP can end up to ~1.5 % above the fastest line at 20 knots and large accelerations).
 
 A lower-mobility robot (:class:`~screwkin.manipulators.base.LowerMobility`, e.g. 3-RPS) has its
 constraint residuals as equality rows at every knot (:mod:`planner.trajopt.model_rows`); the
@@ -461,9 +464,18 @@ def _faster_line(
         if not check.ok:
             notes.append(f"{line.name} not returned: it breaks {', '.join(check.broken)}")
             continue
+        # TOPP holds the rates at its gridpoints; stretched by the excess sampled finely
+        # between them, the line holds them there too (the NLP's plans are stretched by a
+        # chord bound, far too loose for the line's short segments)
+        traj, scale = refine.stretch_sampled(traj, problem.limit_set)
+        if scale > 1.0:
+            check = refine.verify(traj, problem, options)
+            if not check.ok or traj.duration >= best.traj.duration:
+                continue
         notes.append(
-            f"returned the TOPP-timed {line.name} ({line.duration:.6g} s): faster than the "
-            f"NLP's best ({best.traj.duration:.6g} s, from {best.start})"
+            f"returned the TOPP-timed {line.name} ({line.duration:.6g} s, stretched by "
+            f"{scale:.6g} to hold the rate limits exactly): faster than the NLP's best "
+            f"({best.traj.duration:.6g} s, from {best.start})"
         )
         excess = problem.limit_set.excess(traj.sample(traj.knot_times))
         where = {
@@ -477,7 +489,7 @@ def _faster_line(
             start=f"{line.name}_timed",
             traj=traj,
             check=check,
-            time_scale=1.0,
+            time_scale=scale,
             active=(active, where),
         )
     return None

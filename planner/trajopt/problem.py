@@ -106,8 +106,8 @@ class PlanOptions:
         than ``regularisation`` (relative; the shift of the regularised optimum), solve again
         from each of them and keep the fastest plan. With a pure minimum-time objective and
         without ``smooth_ends`` a line that is still faster than every solution and holds
-        every limit on the dense check is returned itself, so the plan is never slower than
-        the feasible timed lines. When margins or platform bounds block both
+        every limit on the dense check, stretched to hold the rates exactly, is returned
+        itself. When margins or platform bounds block both
         lines and the plan is more than 0.2 % above the bang-bang bound, the lifted detours of
         :func:`~planner.trajopt.starts.detour_lines` are tried as starts too.
     """

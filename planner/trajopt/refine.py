@@ -400,13 +400,50 @@ def stretch_to_rate_limits(
             k = max(k, (1.0 + e) ** (1.0 / order))
     for item in forces:
         k = max(k, _force_stretch(item, traj, check.times))
+    return stretched(traj, k), k
+
+
+def stretched(traj: KnotTrajectory, k: float) -> KnotTrajectory:
+    """``traj`` timed ``k >= 1`` times slower along the same path: knot times times ``k``,
+    twists over ``k``, twist rates over ``k^2`` (the Hermite segments are written in
+    normalised time, so the path is unchanged point for point)."""
     if k == 1.0:
-        return traj, 1.0
+        return traj
     rates = None if traj.knot_twist_rates is None else traj.knot_twist_rates / k**2
-    stretched = KnotTrajectory(
+    return KnotTrajectory(
         traj.model, traj.knot_times * k, traj.knot_poses, traj.knot_twists / k, rates
     )
-    return stretched, k
+
+
+#: Samples per knot segment at which :func:`stretch_sampled` measures the rate excess.
+SEGMENT_SAMPLES = 64
+
+
+def stretch_sampled(traj: KnotTrajectory, limit_set: LimitSet) -> tuple[KnotTrajectory, float]:
+    """The same path timed ``k`` times slower, with ``k`` the least that clears every rate
+    limit (and force limit) on :data:`SEGMENT_SAMPLES` samples of every knot segment:
+    ``k^r = 1 + e`` for the largest sampled relative excess ``e`` of a limit of rate order
+    ``r``.
+
+    For trajectories whose segments are short against :func:`stretch_to_rate_limits`'s
+    chord bound (a TOPP-timed line as knots: two knots about each gridpoint, where the
+    Hermite segment between them overshoots the line's rates by ~1e-4 in a spike a uniform
+    sampling misses), where that bound is loose by orders of magnitude. Sampled per segment,
+    the excess a quintic segment hides between samples ``h`` apart is ``O(h^2)`` of its rates'
+    curvature."""
+    kt = traj.knot_times
+    u = np.linspace(0.0, 1.0, SEGMENT_SAMPLES + 1)[:-1]
+    t = np.concatenate([(kt[:-1, None] + np.diff(kt)[:, None] * u).reshape(-1), kt[-1:]])
+    sample = traj.sample(t)
+    k = 1.0
+    for lab, series in limit_set.excess(sample).items():
+        order = limit_set.rate_order(lab)
+        e = float(np.max(series))
+        if order is not None and e > 0:
+            k = max(k, (1.0 + e) ** (1.0 / order))
+    for item in (i for i in limit_set if isinstance(i, ForceLimit)):
+        k = max(k, _force_stretch(item, traj, t))
+    return stretched(traj, k), k
 
 
 def _force_stretch(item: ForceLimit, traj: KnotTrajectory, times: np.ndarray) -> float:

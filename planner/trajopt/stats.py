@@ -71,7 +71,9 @@ class PlanStats:
         path limit, by name (s; empty when they were not computed: waypoints, a fixed
         duration, an objective without a time term, a jerk limit, a moving start,
         ``PlanOptions(line_starts=False)``). With a pure minimum-time objective and without
-        ``smooth_ends`` the plan is never slower than the fastest of them.
+        ``smooth_ends`` a line faster than the NLP's solutions is returned when it holds
+        every limit (the plan can still be ~1 % slower than the fastest line: see
+        :mod:`planner.trajopt.plan`).
     notes
         What the planner left out and why (e.g. the line starts of a moving start).
     """
