@@ -35,28 +35,33 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, log_so3
 
-from ..errors import InvalidArgumentError, LimitViolationError
+from ..errors import InfeasibleProblemError, InvalidArgumentError, LimitViolationError
 from ..trajectory.result import KnotTrajectory
+from ..trajectory.verification import LimitCheck
+from . import refine
 from .guess import _min_jerk, straight_guess
-from .plan import solve_problem
+from .plan import _INFEASIBLE, _SUCCESS, _Outcome, _solve, _trajectory, solve_problem
 from .problem import (
     PlanOptions,
     TrajectoryProblem,
     describe,
+    grid_structure,
     rotvec,
     state_problem,
+    uniform_fractions,
 )
 from .starts import bang_bang_bound
 from .stats import PlannedTrajectory
-from .transcription import NLP_STATE_SIZE, Transcription, transcription
+from .transcription import NLP_STATE_SIZE, NLPSolution, Transcription, transcription
 
-__all__ = ["REPLAN_IPOPT", "replan", "splice"]
+__all__ = ["REPLAN_IPOPT", "REPLAN_MAX_ITERATIONS", "TIGHTEN_ITERATIONS", "replan", "splice"]
 
 #: IPOPT settings of a replan (under ``options.ipopt``, which overrides them): stop at the
 #: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
@@ -65,17 +70,35 @@ __all__ = ["REPLAN_IPOPT", "replan", "splice"]
 #: interpolant and holds every limit by the dense check either way). From the running plan's
 #: primal and dual this saves the last iterations, which only polish the optimality and
 #: feasibility (measured on the benchmark's 20 replans at 50 knots: 5.9 iterations on average
-#: against 7.2 with ``1e-8``, the duration at most ``5.5e-4`` relative longer). The warm start's
-#: bound pushes are ``1e-4`` instead of the plan's ``1e-6`` (the shifted remainder is near,
-#: not at, the new optimum; measured on 8 replans: 62 iterations against 71).
+#: against 7.2 with ``1e-8``, the duration at most ``5.5e-4`` relative longer).
+#:
+#: The barrier starts at ``mu_init = 1e-2`` (a plan's warm start uses ``1e-5``) with bound pushes
+#: of ``1e-3``: when the goal moved against the motion the shifted remainder breaks the
+#: acceleration rows (by up to 200 % at 16 knots in the benchmark's worst replan: the old plan
+#: brakes at its limit and the goal's displacement adds to it), and from a barrier of ``1e-5``
+#: IPOPT then crawls with primal steps of ``1e-4`` into its restoration phase (119 iterations,
+#: 1.3 s). Measured on 60 replans at 50 knots (random switch time, goal moved by N(0, 3 mm)):
+#: iterations median 5 / p90 8 / max 119 with ``mu_init = 1e-5`` and pushes ``1e-4``; median 6 /
+#: p90 9 / max 10 with these settings (the same durations to ``2e-6`` relative on their sum).
 REPLAN_IPOPT: dict[str, float | int] = {
     "acceptable_tol": 1e-4,
     "acceptable_iter": 1,
     "acceptable_constr_viol_tol": 1e-6,
-    "warm_start_bound_push": 1e-4,
-    "warm_start_slack_bound_push": 1e-4,
-    "warm_start_mult_bound_push": 1e-4,
+    "mu_init": 1e-2,
+    "warm_start_bound_push": 1e-3,
+    "warm_start_slack_bound_push": 1e-3,
+    "warm_start_mult_bound_push": 1e-3,
 }
+
+#: Default budget of a replan: most IPOPT iterations over all its solves
+#: (``replan(max_iterations=...)``); about 10 ms each at 50 knots (a quiet machine). The
+#: benchmark's replans need at most 10 (:data:`REPLAN_IPOPT`).
+REPLAN_MAX_ITERATIONS = 15
+
+#: Most IPOPT iterations of each re-solve of a bounded replan with the knot rows tightened where
+#: the dense check found a limit broken between knots (warm-started from the last solve); a
+#: round runs only when it fits in what is left of the budget.
+TIGHTEN_ITERATIONS = 5
 
 
 def replan(
@@ -87,6 +110,7 @@ def replan(
     knots: int | None = None,
     smooth_ends: bool | None = None,
     options: PlanOptions | None = None,
+    max_iterations: int | None = REPLAN_MAX_ITERATIONS,
 ) -> PlannedTrajectory:
     """Plan from the state of ``trajectory`` at time ``t`` to ``goal`` (at rest).
 
@@ -109,6 +133,16 @@ def replan(
         twist rate is always the old plan's at ``t``.
     options
         :class:`~planner.trajopt.problem.PlanOptions` (default ``PlanOptions()``).
+    max_iterations
+        The replan's budget: most IPOPT iterations over all its solves (default
+        :data:`REPLAN_MAX_ITERATIONS`), on the one grid of ``knots`` (no grid split, which
+        would build a new NLP). When it runs out before a plan converges and holds every limit
+        on the dense check, the replan returns the best limit-holding candidate it has -- the
+        last iterate, else the shifted remainder of the old plan (the first iterate, which
+        reaches the new goal) -- with ``stats.budget_exhausted`` set and ``stats.notes`` saying
+        which, or raises :class:`~planner.errors.InfeasibleProblemError` when neither holds
+        the limits. ``None``: no budget (the solve, refinement, grid splits and retries of
+        :func:`~planner.trajopt.plan.plan_trajectory`).
 
     Returns
     -------
@@ -125,13 +159,22 @@ def replan(
         When the goal or a waypoint breaks a limit.
     InfeasibleProblemError
         When no motion from the moving state reaches the goal within the limits (e.g. it
-        cannot brake in time before a margin).
+        cannot brake in time before a margin), or when the budget ran out without a
+        limit-holding plan (the message says so; this does not show that none exists).
     """
     if not isinstance(trajectory, PlannedTrajectory):
         raise InvalidArgumentError("trajectory", "expected a result of plan_trajectory")
     options = PlanOptions() if options is None else options
     if not isinstance(options, PlanOptions):
         raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
+    if max_iterations is not None and (
+        not isinstance(max_iterations, (int, np.integer))
+        or isinstance(max_iterations, bool)
+        or max_iterations < 1
+    ):
+        raise InvalidArgumentError(
+            "max_iterations", f"expected a positive integer or None, got {max_iterations!r}"
+        )
     options = replace(options, ipopt={**REPLAN_IPOPT, **options.ipopt})
     T = trajectory.duration
     if not (isinstance(t, (int, float, np.floating)) and np.isfinite(t) and 0.0 <= t <= T):
@@ -168,10 +211,153 @@ def replan(
             "knots", f"need an integer >= {3 * problem.n_phases + 1}, got {knots!r}"
         )
 
-    def initial(tr: Transcription, fractions: np.ndarray):
-        return shifted_guess(tr, problem, fractions, trajectory, t)
+    bound = bang_bang_bound(problem)
+    if max_iterations is None:
 
-    return solve_problem(problem, int(n), options, initial=initial)
+        def initial(tr: Transcription, fractions: np.ndarray):
+            return shifted_guess(tr, problem, fractions, trajectory, t, bound)
+
+        return solve_problem(problem, int(n), options, initial=initial)
+    return _bounded_replan(problem, int(n), options, trajectory, t, bound, int(max_iterations))
+
+
+def _bounded_replan(
+    problem: TrajectoryProblem,
+    n: int,
+    options: PlanOptions,
+    old: PlannedTrajectory,
+    t: float,
+    bound: float | None,
+    budget: int,
+) -> PlannedTrajectory:
+    """The replan on one grid of ``n`` knots within ``budget`` IPOPT iterations.
+
+    The first solve may use the whole budget (``max_iter``); while the dense check finds a
+    limit broken between knots, the rows there are tightened (:func:`planner.trajopt.refine.
+    tighten`) and the problem re-solved, warm, in rounds of :data:`TIGHTEN_ITERATIONS` that fit
+    in what is left (at most ``options.max_refinements``). The result is the converged plan
+    that holds the check; failing that, the first of the last iterate and the shifted
+    remainder of the old plan (``x0``) that holds it, marked ``budget_exhausted``.
+    """
+    specs = problem.rows()
+    structure = grid_structure(problem, options, n, specs)
+    fractions = uniform_fractions(structure)
+    tr = transcription(problem.model, structure, problem.limit_set.items)
+    build_time = tr.take_build_time()
+    x0, lam = shifted_guess(tr, problem, fractions, old, t, bound)
+    backoff: refine.Backoff = {}
+    x, multipliers, cap = x0, lam, budget
+    used, solve_time, rounds = 0, 0.0, 0
+    last: tuple[NLPSolution, KnotTrajectory, LimitCheck, Any] | None = None
+    converged = False
+    while True:
+        nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
+        capped = replace(options, ipopt={**options.ipopt, "max_iter": cap})
+        sol = _solve(tr, problem, fractions, x, multipliers, capped, nlp_bounds)
+        used += sol.iterations
+        solve_time += sol.solve_time
+        converged = sol.success or sol.status in _SUCCESS
+        if not converged and sol.status in _INFEASIBLE:
+            raise InfeasibleProblemError(
+                sol.status,
+                refine.binding(tr, sol, nlp_bounds, options, violated=True),
+                "no motion from the moving state reaches the goal within the limits at the knots",
+            )
+        traj = _trajectory(tr, problem, fractions, sol)
+        check = refine.verify(traj, problem, options)
+        last = (sol, traj, check, nlp_bounds)
+        if check.ok or not converged:
+            break
+        fits = used + TIGHTEN_ITERATIONS <= budget and rounds < options.max_refinements
+        if not (fits and refine.tighten(backoff, check, traj, tr)):
+            break
+        rounds += 1
+        x, multipliers, cap = sol.x, (sol.lam_x, sol.lam_g), TIGHTEN_ITERATIONS
+    sol, traj, check, nlp_bounds = last
+    notes: list[str] = []
+    if not (converged and check.ok):
+        what = (
+            f"IPOPT stopped at its budget ({sol.status})"
+            if not converged
+            else f"the plan still breaks {', '.join(check.broken)} between knots"
+        )
+        if check.ok:
+            notes.append(
+                f"replan budget of {budget} iterations used up: {what}; returned the "
+                "last iterate (it holds every limit on the dense check)"
+            )
+        else:
+            sol, traj, check, nlp_bounds = _guess_candidate(tr, problem, fractions, options, x0)
+            if not check.ok:
+                raise InfeasibleProblemError(
+                    "budget_exhausted",
+                    check.broken,
+                    f"no plan holding every limit within the replan's budget of {budget} "
+                    f"iterations ({what}; the shifted remainder of the old plan breaks "
+                    f"{', '.join(check.broken)}); this does not show that none exists: pass a "
+                    "larger max_iterations, or None for the unbounded solve",
+                )
+            notes.append(
+                f"replan budget of {budget} iterations used up: {what}; returned the "
+                "shifted remainder of the old plan (it holds every limit on the dense "
+                "check)"
+            )
+    outcome = _Outcome(
+        "warm_start",
+        traj,
+        check,
+        sol,
+        tr,
+        structure,
+        fractions,
+        nlp_bounds,
+        used,
+        solve_time,
+        0.0,
+        rounds,
+        1.0,
+    )
+    result = outcome.result(
+        problem,
+        options,
+        build_time,
+        used,
+        solve_time,
+        lam is not None,
+        bound if problem.duration is None else None,
+        {},
+        ["warm_start"],
+        notes,
+    )
+    if notes:
+        result.stats = replace(result.stats, budget_exhausted=True)
+    return result
+
+
+def _guess_candidate(
+    tr: Transcription,
+    problem: TrajectoryProblem,
+    fractions: np.ndarray,
+    options: PlanOptions,
+    x0: np.ndarray,
+) -> tuple[NLPSolution, KnotTrajectory, LimitCheck, Any]:
+    """The first iterate ``x0`` as a candidate plan: its trajectory and dense check (no
+    multipliers, so no row is reported as binding)."""
+    nlp_bounds = refine.bounds(tr, problem, options, problem.rows())
+    x = np.clip(x0, nlp_bounds[0], nlp_bounds[1])
+    sol = NLPSolution(
+        x,
+        np.zeros(tr.n_g),
+        np.zeros(tr.n_x),
+        np.zeros(tr.n_g),
+        float("nan"),
+        "shifted_remainder",
+        False,
+        0,
+        0.0,
+    )
+    traj = _trajectory(tr, problem, fractions, sol)
+    return sol, traj, refine.verify(traj, problem, options), nlp_bounds
 
 
 def _check_targets(problem: TrajectoryProblem) -> None:
@@ -192,11 +378,13 @@ def shifted_guess(
     fractions: np.ndarray,
     old: PlannedTrajectory,
     t: float,
+    bound: float | None = None,
 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
     """The first iterate and multipliers of a replan from ``old`` at ``t`` (module docstring).
 
-    Falls back to the min-jerk guess (no multipliers) with waypoints or when less than one
-    old interval is left.
+    ``bound`` is :func:`~planner.trajopt.starts.bang_bang_bound` of ``problem`` when the
+    caller has it (computed here otherwise). Falls back to the min-jerk guess (no multipliers)
+    with waypoints or when less than one old interval is left.
     """
     T = old.duration
     left = T - t
@@ -213,7 +401,8 @@ def shifted_guess(
     # sigma(s) = left * u(s / T_new), u = tau + (k - 1) H_1(tau) (k = T_new / left, H_1 the
     # Hermite basis of planner.trajopt.guess._start_blend: u' = k, u'' = 0 at the start, so
     # the start's twist and twist rate are kept; monotone for k <= 3).
-    bound = bang_bang_bound(problem)
+    if bound is None:
+        bound = bang_bang_bound(problem)
     k = 1.0 if bound is None else min(max(1.0, 1.05 * bound / left), 3.0)
     T_new = k * left
     om = 1.0 - tau

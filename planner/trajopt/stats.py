@@ -65,6 +65,12 @@ class PlanStats:
         moving start).
     notes
         What the planner left out and why (e.g. the line starts of a moving start).
+    budget_exhausted
+        True when a bounded replan (:func:`~planner.trajopt.replan.replan` with
+        ``max_iterations``) used up its iteration budget before IPOPT converged: the returned
+        plan is then the best limit-holding candidate it had (the last iterate, or the shifted
+        remainder of the old plan), feasible by the dense check but not optimal (``notes`` says
+        which).
     """
 
     status: str
@@ -85,6 +91,7 @@ class PlanStats:
     bound_ratio: float | None = None
     line_durations: Mapping[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    budget_exhausted: bool = False
 
 
 class PlannedTrajectory(KnotTrajectory):
