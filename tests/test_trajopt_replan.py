@@ -10,6 +10,8 @@ it from below and never exceeds its sup), and the double-integrator time by brut
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -22,9 +24,11 @@ from planner import (
     splice,
     time_optimal_along_path,
 )
-from planner.errors import InvalidArgumentError, UnsupportedLimitError
+from planner.errors import InfeasibleProblemError, InvalidArgumentError, UnsupportedLimitError
 from planner.trajectory.result import KnotTrajectory
 from planner.trajectory.verification import check_trajectory
+from planner.trajopt.dense import KnotSampler
+from planner.trajopt.replan import REPLAN_MAX_ITERATIONS
 from planner.trajopt.starts import double_integrator_time, pose_line
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
@@ -91,6 +95,8 @@ def test_replan_is_continuous_at_the_switch(base, replans):
 
 def test_replan_holds_every_limit(replans):
     for _, _, new in replans:
+        assert not new.stats.budget_exhausted
+        assert new.stats.iterations <= REPLAN_MAX_ITERATIONS
         check = fresh_check(new)
         assert check.ok, check.broken
         q, dt = fd_motors(new)
@@ -98,6 +104,69 @@ def test_replan_holds_every_limit(replans):
         assert np.abs(qdot).max() <= 0.5 * (1 + TOL)
         inv = np.asarray(MODEL.inverse_margins(new.pose_at(np.linspace(0, new.duration, 200))))
         assert inv.min() >= MARGIN.inverse * (1 - TOL)
+
+
+def moved(dx: float) -> Pose:
+    return Pose(GOAL.position + np.array([dx, 0.0, 0.0]), GOAL.rotation)
+
+
+@pytest.mark.parametrize("budget", [1, 2])
+def test_replan_out_of_budget_returns_a_limit_holding_plan(base, budget):
+    """With a budget too small to converge the replan returns the last iterate (1 iteration
+    here) or the shifted remainder of the old plan (2: that iterate breaks a limit between
+    knots), flagged; either reaches the new goal from the switch state and holds every limit."""
+    t, goal = 0.3 * base.duration, moved(0.001)
+    new = replan(base, t, goal, max_iterations=budget)
+    assert new.stats.budget_exhausted and new.stats.iterations <= budget
+    assert any("budget" in note for note in new.stats.notes)
+    assert fresh_check(new).ok
+    assert new.twist_at(0.0) == pytest.approx(base.twist_at(t), abs=1e-9)
+    assert new.twist_rate_at(0.0) == pytest.approx(base.twist_rate_at(t), abs=1e-9)
+    assert new.pose_at(new.duration).position == pytest.approx(goal.position, abs=1e-9)
+    assert np.abs(new.twist_at(new.duration)).max() < 1e-9
+    full = replan(base, t, goal)
+    assert not full.stats.budget_exhausted
+    assert full.duration <= new.duration * (1 + 1e-6)
+
+
+def test_replan_out_of_budget_without_a_limit_holding_plan_says_so(base):
+    """The goal moved back by 6 mm late in the motion: the shifted remainder brakes beyond the
+    acceleration limit and one iteration does not repair it."""
+    t, goal = 0.7 * base.duration, moved(-0.006)
+    with pytest.raises(InfeasibleProblemError, match="budget of 1 iterations"):
+        replan(base, t, goal, max_iterations=1)
+    assert fresh_check(replan(base, t, goal)).ok
+
+
+def test_planner_sampler_matches_the_model(replans):
+    """The planner's dense sampler (compiled knot kinematics, exact time derivatives) against
+    the model's numpy methods (``qddot`` by a central difference of ``M``, ~1e-9 relative)."""
+    new = replans[0][2]
+    assert isinstance(new._evaluator, KnotSampler)
+    plain = KnotTrajectory(
+        MODEL, new.knot_times, new.knot_poses, new.knot_twists, new.knot_twist_rates
+    )
+    a, b = new.sample_at_rate(1000.0), plain.sample_at_rate(1000.0)
+    assert len(a.times) > 128  # more than one chunk of the mapped block
+    for name, tol in (("q", 1e-12), ("qdot", 1e-12), ("inverse_margins", 1e-12)):
+        assert getattr(a, name) == pytest.approx(getattr(b, name), abs=tol)
+    assert a.forward_margin == pytest.approx(b.forward_margin, abs=1e-12)
+    assert a.qddot == pytest.approx(b.qddot, abs=1e-7)
+    # A pose out of reach: the sampler declines (NaN), the model names the limb.
+    far = Pose(np.array([[0.0, 0.0, 0.5]]), np.eye(3)[None])
+    assert new._evaluator(far, np.zeros((1, 6)), np.zeros((1, 6))) is None
+    # A pickled copy drops the compiled evaluator and samples with the model.
+    fast = KnotTrajectory(
+        MODEL,
+        new.knot_times,
+        new.knot_poses,
+        new.knot_twists,
+        new.knot_twist_rates,
+        evaluator=new._evaluator,
+    )
+    copy = pickle.loads(pickle.dumps(fast))
+    assert copy._evaluator is None
+    assert copy.sample(a.times[:5]).qddot == pytest.approx(b.qddot[:5], abs=1e-12)
 
 
 def test_spliced_motion_holds_every_limit(base, replans):
@@ -164,6 +233,9 @@ def test_replan_arguments(base):
         replan(base, base.duration + 1.0, GOAL)
     with pytest.raises(InvalidArgumentError, match="trajectory"):
         replan(object(), 0.1, GOAL)  # type: ignore[arg-type]
+    for bad in (0, 2.5, True):
+        with pytest.raises(InvalidArgumentError, match="max_iterations"):
+            replan(base, 0.1, GOAL, max_iterations=bad)  # type: ignore[arg-type]
 
 
 def test_smooth_ends(base):

@@ -27,7 +27,7 @@ Times are seconds from the start, in ``[0, duration]``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +45,19 @@ from ._interp import (
 )
 from .path import PathTiming, SplinePath, stack_poses
 
-__all__ = ["KnotTrajectory", "PathTrajectory", "Trajectory", "TrajectorySample"]
+__all__ = [
+    "KnotTrajectory",
+    "PathTrajectory",
+    "StateEvaluator",
+    "Trajectory",
+    "TrajectorySample",
+]
+
+#: ``evaluator(poses, twists, twist_rates) -> (q, qdot, qddot, inverse_margins, forward_margin)``
+#: at ``N`` platform states (batched poses, ``(N, 6)`` twists and twist rates), shaped as in
+#: :class:`TrajectorySample`, or ``None`` where it cannot evaluate them (e.g. a pose the robot
+#: cannot take): :class:`KnotTrajectory` then uses the model's own methods.
+StateEvaluator = Callable[[Pose, np.ndarray, np.ndarray], tuple[np.ndarray, ...] | None]
 
 
 @dataclass(frozen=True)
@@ -341,6 +353,12 @@ class KnotTrajectory(Trajectory):
         ``(K, 6)`` platform twists ``[omega; v_P]`` at the knots.
     twist_rates
         ``(K, 6)`` twist time derivatives at the knots, or ``None`` for cubic segments.
+    evaluator
+        A faster evaluation of the motor values and margins at sampled states
+        (:data:`StateEvaluator`; the planner passes its compiled knot kinematics, exact
+        derivatives where :func:`motor_rates` differences ``M``). Default ``None``: the model's
+        inverse kinematics, Jacobians and margins. It is not pickled (a copy samples with the
+        model).
 
     Raises
     ------
@@ -355,6 +373,8 @@ class KnotTrajectory(Trajectory):
         poses: Pose | Sequence[Pose],
         twists: Any,
         twist_rates: Any = None,
+        *,
+        evaluator: StateEvaluator | None = None,
     ) -> None:
         t = np.asarray(times, dtype=float)
         poses = stack_poses(poses)
@@ -368,6 +388,7 @@ class KnotTrajectory(Trajectory):
         tw = self._knot_array(twists, K, "twists")
         rates = None if twist_rates is None else self._knot_array(twist_rates, K, "twist_rates")
         self.model = model
+        self._evaluator = evaluator
         self.knot_poses = poses
         self.knot_twists = _read_only(tw)
         self.knot_twist_rates = None if rates is None else _read_only(rates)
@@ -394,6 +415,27 @@ class KnotTrajectory(Trajectory):
             pos_end = [p[1:], tw[1:, 3:], rates[1:, 3:]]
         self._rot = _read_only(hermite_coefficients(rot_start, rot_end, h))
         self._pos = _read_only(hermite_coefficients(pos_start, pos_end, h))
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state without the evaluator (it may hold compiled code)."""
+        return {**self.__dict__, "_evaluator": None}
+
+    def sample(self, times: Any) -> TrajectorySample:
+        """Evaluate poses, motor setpoints, twists, twist rates and margins at ``times`` (s);
+        the Hermite segments are evaluated once for all of them."""
+        t, _ = self._times(times)
+        poses, tw, rate = self._evaluate(t)
+        evaluator = getattr(self, "_evaluator", None)
+        out = None if evaluator is None else evaluator(poses, tw, rate)
+        if out is None:
+            model = self.model
+            q = np.asarray(model.inverse_kinematics(poses), dtype=float).reshape(len(t), -1)
+            qdot, qddot = motor_rates(model, poses, tw, rate)
+            inv = np.asarray(model.inverse_margins(poses), dtype=float).reshape(len(t), -1)
+            fwd = np.asarray(model.forward_margin(poses), dtype=float).reshape(len(t))
+        else:
+            q, qdot, qddot, inv, fwd = out
+        return TrajectorySample(t, poses, q, qdot, qddot, tw, inv, fwd, rate)
 
     @staticmethod
     def _knot_array(x: Any, K: int, name: str) -> np.ndarray:

@@ -664,4 +664,4 @@ def _trajectory(
     poses = Pose(p, R)
     if isinstance(problem.model, LowerMobility):
         poses, twists, rates = project_to_manifold(problem.model, poses, twists, rates, fixed)
-    return KnotTrajectory(problem.model, times, poses, twists, rates)
+    return KnotTrajectory(problem.model, times, poses, twists, rates, evaluator=tr.sampler)

@@ -89,6 +89,7 @@ from .blocks import (
     interval_selection,
     used_rows,
 )
+from .dense import KnotSampler
 from .knot_kinematics import knot_function
 from .layout import (
     NLP_STATE_SIZE,
@@ -302,6 +303,8 @@ class Transcription:
         f_rows = used_rows(assemble_jac.sparsity_out(1), m)
         blocks = block_functions(kf, f_rows, structure.compiled, type(model).__name__)
         self.compiled = blocks.compiled
+        #: The dense check's evaluation of the knot states (:mod:`planner.trajopt.dense`).
+        self.sampler = KnotSampler(blocks.knot, kf.sizes, kf.geometry_dm)
         L_OO = ca.jacobian(omega, vO)
         assemble_hess = ca.Function(
             "assembly_hessian",
