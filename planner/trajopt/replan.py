@@ -100,6 +100,9 @@ REPLAN_MAX_ITERATIONS = 15
 #: round runs only when it fits in what is left of the budget.
 TIGHTEN_ITERATIONS = 5
 
+#: IPOPT's status when it stops at ``max_iter`` (the replan's budget).
+_MAX_ITER = "Maximum_Iterations_Exceeded"
+
 
 def replan(
     trajectory: PlannedTrajectory,
@@ -249,7 +252,7 @@ def _bounded_replan(
     x, multipliers, cap = x0, lam, budget
     used, solve_time, rounds = 0, 0.0, 0
     last: tuple[NLPSolution, KnotTrajectory, LimitCheck, Any] | None = None
-    converged = False
+    converged = out_of_budget = False
     while True:
         nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
         capped = replace(options, ipopt={**options.ipopt, "max_iter": cap})
@@ -263,44 +266,47 @@ def _bounded_replan(
                 refine.binding(tr, sol, nlp_bounds, options, violated=True),
                 "no motion from the moving state reaches the goal within the limits at the knots",
             )
+        out_of_budget = sol.status == _MAX_ITER
         traj = _trajectory(tr, problem, fractions, sol)
         check = refine.verify(traj, problem, options)
         last = (sol, traj, check, nlp_bounds)
         if check.ok or not converged:
             break
-        fits = used + TIGHTEN_ITERATIONS <= budget and rounds < options.max_refinements
-        if not (fits and refine.tighten(backoff, check, traj, tr)):
+        if used + TIGHTEN_ITERATIONS > budget:
+            out_of_budget = True
+            break
+        if rounds >= options.max_refinements or not refine.tighten(backoff, check, traj, tr):
             break
         rounds += 1
         x, multipliers, cap = sol.x, (sol.lam_x, sol.lam_g), TIGHTEN_ITERATIONS
     sol, traj, check, nlp_bounds = last
     notes: list[str] = []
     if not (converged and check.ok):
-        what = (
-            f"IPOPT stopped at its budget ({sol.status})"
-            if not converged
-            else f"the plan still breaks {', '.join(check.broken)} between knots"
-        )
-        if check.ok:
-            notes.append(
-                f"replan budget of {budget} iterations used up: {what}; returned the "
-                "last iterate (it holds every limit on the dense check)"
+        if not converged:
+            what = (
+                f"IPOPT stopped at the replan's budget of {budget} iterations"
+                if out_of_budget
+                else f"IPOPT ended without converging ({sol.status})"
             )
         else:
+            what = f"the plan breaks {', '.join(check.broken)} between knots"
+            if out_of_budget:
+                what += f" and no tightening round fits in the budget of {budget} iterations"
+        if check.ok:
+            notes.append(f"{what}: returned the last iterate (it holds every limit)")
+        else:
+            status = sol.status
             sol, traj, check, nlp_bounds = _guess_candidate(tr, problem, fractions, options, x0)
             if not check.ok:
                 raise InfeasibleProblemError(
-                    "budget_exhausted",
+                    "budget_exhausted" if out_of_budget else status,
                     check.broken,
-                    f"no plan holding every limit within the replan's budget of {budget} "
-                    f"iterations ({what}; the shifted remainder of the old plan breaks "
-                    f"{', '.join(check.broken)}); this does not show that none exists: pass a "
-                    "larger max_iterations, or None for the unbounded solve",
+                    f"no replan holding every limit: {what}, and the shifted remainder of the "
+                    f"old plan breaks {', '.join(check.broken)}; this does not show that none "
+                    "exists: pass a larger max_iterations, or None for the unbounded solve",
                 )
             notes.append(
-                f"replan budget of {budget} iterations used up: {what}; returned the "
-                "shifted remainder of the old plan (it holds every limit on the dense "
-                "check)"
+                f"{what}: returned the shifted remainder of the old plan (it holds every limit)"
             )
     outcome = _Outcome(
         "warm_start",
@@ -329,7 +335,7 @@ def _bounded_replan(
         ["warm_start"],
         notes,
     )
-    if notes:
+    if out_of_budget and notes:
         result.stats = replace(result.stats, budget_exhausted=True)
     return result
 

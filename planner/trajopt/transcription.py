@@ -495,7 +495,7 @@ class Transcription:
             objective=float(res["f"]),
             status=str(stats.get("return_status", "unknown")),
             success=bool(stats.get("success", False)),
-            iterations=int(stats.get("iter_count", -1)),
+            iterations=max(int(stats.get("iter_count", 0)), 0),
             solve_time=elapsed,
         )
 
