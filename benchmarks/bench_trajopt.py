@@ -11,8 +11,9 @@ shifted, tilted goal under |qdot| <= 0.5 m/s, |qddot| <= 5 m/s^2:
 * solve time against knots (25, 50, 100, 200), with the NLP construction time per grid;
 * replanning from motion at 50 knots (`planner.replan`): from the plan to the benchmark's goal,
   ``--replans`` (default 20) replans at random times in [10 %, 80 %] of its duration to goals
-  moved by N(0, 3 mm) per axis; median and max of the wall time of `replan`, of its IPOPT time
-  and its iterations, against the 10 ms target (on a quiet machine);
+  moved by N(0, 3 mm) per axis; median, p90 and max of the wall and CPU time of `replan`, of
+  its IPOPT time and its iterations, and how many replans ran out of their iteration budget
+  (``REPLAN_MAX_ITERATIONS``), against the 10 ms target (on a quiet machine);
 * for rest-to-rest cases under |qdot| <= 0.5 m/s, |qddot| <= 2 m/s^2 (the issue's lift-and-tilt
   and cross-over, and this benchmark's own start and goal), the planned duration over the
   bang-bang bound max_j T_j, over TOPP on the straight pose path and over TOPP on the
@@ -55,6 +56,7 @@ from planner import (
 )
 from planner.trajopt import _compiled
 from planner.trajopt.problem import grid_structure, state_problem
+from planner.trajopt.replan import REPLAN_MAX_ITERATIONS
 from planner.trajopt.transcription import transcription
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
@@ -126,23 +128,40 @@ def optimum_table(options: PlanOptions, knots: int = 50) -> None:
 def replan_table(options: PlanOptions, n: int, knots: int = 50) -> None:
     base = plan_trajectory(MODEL, START, GOAL, LIMITS, MARGIN, knots=knots, options=options)
     rng = np.random.default_rng(12)
-    walls, solves, iters, broken = [], [], [], 0
+    walls, cpus, solves, iters, broken, hit, failed = [], [], [], [], 0, 0, 0
     replan(base, 0.5 * base.duration, GOAL, options=options)  # the replan solver's first build
+    load = os.getloadavg()[0]
     for _ in range(n):
         t = rng.uniform(0.1, 0.8) * base.duration
         goal = Pose(GOAL.position + rng.normal(0.0, 0.003, 3), GOAL.rotation)
-        t0 = time.perf_counter()
-        new = replan(base, t, goal, options=options)
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            new = replan(base, t, goal, options=options)
+        except InfeasibleProblemError:
+            failed += 1
+            continue
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         solves.append(new.stats.solve_time)
         iters.append(new.stats.iterations)
         broken += not new.stats.check.ok
+        hit += new.stats.budget_exhausted
     print()
-    print(f"replanning from motion at {knots} knots, {n} replans (random t, goal moved ~3 mm):")
-    print(f"{'':>10} {'wall ms':>8} {'ipopt ms':>9} {'iters':>6}")
-    for name, f in (("median", np.median), ("max", np.max)):
-        print(f"{name:>10} {1e3 * f(walls):>8.1f} {1e3 * f(solves):>9.1f} {f(iters):>6.0f}")
-    print(f"  dense check broken in {broken} of {n}; target: wall <= 10 ms on a quiet machine")
+    print(
+        f"replanning from motion at {knots} knots, {n} replans (random t, goal moved ~3 mm; "
+        f"budget {REPLAN_MAX_ITERATIONS} IPOPT iterations; load {load:.1f}):"
+    )
+    print(f"{'':>10} {'wall ms':>8} {'cpu ms':>7} {'ipopt ms':>9} {'iters':>6}")
+    stats = (("median", np.median), ("p90", lambda v: np.percentile(v, 90)), ("max", np.max))
+    for name, f in stats:
+        print(
+            f"{name:>10} {1e3 * f(walls):>8.1f} {1e3 * f(cpus):>7.1f} {1e3 * f(solves):>9.1f} "
+            f"{f(iters):>6.0f}"
+        )
+    print(
+        f"  budget hit in {hit} of {n} (returned a limit-holding fallback), no plan in {failed}; "
+        f"dense check broken in {broken}; target: wall <= 10 ms on a quiet machine"
+    )
 
 
 NEW_DESIGNS = ((0.105, 0.26, 0.0), (0.095, 0.24, 0.1), (0.11, 0.27, -0.15))

@@ -28,40 +28,49 @@ A replan skips the line starts (a moving start), the final uniform stretch (it w
 start's twist) and the start's own pose and rate checks (its state is the running plan's, which
 holds every limit to ``options.check_tolerance`` by its own dense check; the first knot's
 constant rows are left out of the NLP, see :func:`planner.trajopt.refine.bounds`); it keeps
-the goal check and the final dense check of the new plan at ``options.check_rate``.
+the goal check and the final dense check of the new plan at ``options.check_rate`` (by the
+compiled knot kinematics, :mod:`planner.trajopt.dense`).
+
+Budget
+------
+A replan's user is a running robot, so its worst case is bounded: at most ``max_iterations``
+IPOPT iterations over all its solves (:data:`REPLAN_MAX_ITERATIONS` by default) on the one grid
+(tightening rounds where the dense check finds a limit broken between knots, no grid split).
+Measured on 60 replans at 50 knots (``benchmarks/bench_trajopt.py``'s cases): median 6, p90 9,
+max 10 iterations with :data:`REPLAN_IPOPT`. When the budget runs out first, the replan returns
+the last iterate if it holds every limit on the dense check, else the shifted remainder of the
+old plan (the first iterate: it starts from the switch state and reaches the new goal at rest)
+if that holds them, flagged ``stats.budget_exhausted`` with a note; otherwise it raises
+:class:`~planner.errors.InfeasibleProblemError` saying the budget ran out.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
 from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, log_so3
 
-from ..errors import InfeasibleProblemError, InvalidArgumentError, LimitViolationError
+from ..errors import InvalidArgumentError, LimitViolationError
 from ..trajectory.result import KnotTrajectory
-from ..trajectory.verification import LimitCheck
-from . import refine
+from .bounded import REPLAN_MAX_ITERATIONS, bounded_solve
 from .guess import _min_jerk, straight_guess
-from .plan import _INFEASIBLE, _SUCCESS, _Outcome, _solve, _trajectory, solve_problem
+from .plan import solve_problem
 from .problem import (
     PlanOptions,
     TrajectoryProblem,
     describe,
-    grid_structure,
     rotvec,
     state_problem,
-    uniform_fractions,
 )
 from .starts import bang_bang_bound
 from .stats import PlannedTrajectory
-from .transcription import NLP_STATE_SIZE, NLPSolution, Transcription, transcription
+from .transcription import NLP_STATE_SIZE, Transcription, transcription
 
-__all__ = ["REPLAN_IPOPT", "REPLAN_MAX_ITERATIONS", "TIGHTEN_ITERATIONS", "replan", "splice"]
+__all__ = ["REPLAN_IPOPT", "REPLAN_MAX_ITERATIONS", "replan", "splice"]
 
 #: IPOPT settings of a replan (under ``options.ipopt``, which overrides them): stop at the
 #: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
@@ -89,19 +98,6 @@ REPLAN_IPOPT: dict[str, float | int] = {
     "warm_start_slack_bound_push": 1e-3,
     "warm_start_mult_bound_push": 1e-3,
 }
-
-#: Default budget of a replan: most IPOPT iterations over all its solves
-#: (``replan(max_iterations=...)``); about 10 ms each at 50 knots (a quiet machine). The
-#: benchmark's replans need at most 10 (:data:`REPLAN_IPOPT`).
-REPLAN_MAX_ITERATIONS = 15
-
-#: Most IPOPT iterations of each re-solve of a bounded replan with the knot rows tightened where
-#: the dense check found a limit broken between knots (warm-started from the last solve); a
-#: round runs only when it fits in what is left of the budget.
-TIGHTEN_ITERATIONS = 5
-
-#: IPOPT's status when it stops at ``max_iter`` (the replan's budget).
-_MAX_ITER = "Maximum_Iterations_Exceeded"
 
 
 def replan(
@@ -215,155 +211,13 @@ def replan(
         )
 
     bound = bang_bang_bound(problem)
+
+    def initial(tr: Transcription, fractions: np.ndarray):
+        return shifted_guess(tr, problem, fractions, trajectory, t, bound)
+
     if max_iterations is None:
-
-        def initial(tr: Transcription, fractions: np.ndarray):
-            return shifted_guess(tr, problem, fractions, trajectory, t, bound)
-
         return solve_problem(problem, int(n), options, initial=initial)
-    return _bounded_replan(problem, int(n), options, trajectory, t, bound, int(max_iterations))
-
-
-def _bounded_replan(
-    problem: TrajectoryProblem,
-    n: int,
-    options: PlanOptions,
-    old: PlannedTrajectory,
-    t: float,
-    bound: float | None,
-    budget: int,
-) -> PlannedTrajectory:
-    """The replan on one grid of ``n`` knots within ``budget`` IPOPT iterations.
-
-    The first solve may use the whole budget (``max_iter``); while the dense check finds a
-    limit broken between knots, the rows there are tightened (:func:`planner.trajopt.refine.
-    tighten`) and the problem re-solved, warm, in rounds of :data:`TIGHTEN_ITERATIONS` that fit
-    in what is left (at most ``options.max_refinements``). The result is the converged plan
-    that holds the check; failing that, the first of the last iterate and the shifted
-    remainder of the old plan (``x0``) that holds it, marked ``budget_exhausted``.
-    """
-    specs = problem.rows()
-    structure = grid_structure(problem, options, n, specs)
-    fractions = uniform_fractions(structure)
-    tr = transcription(problem.model, structure, problem.limit_set.items)
-    build_time = tr.take_build_time()
-    x0, lam = shifted_guess(tr, problem, fractions, old, t, bound)
-    backoff: refine.Backoff = {}
-    x, multipliers, cap = x0, lam, budget
-    used, solve_time, rounds = 0, 0.0, 0
-    last: tuple[NLPSolution, KnotTrajectory, LimitCheck, Any] | None = None
-    converged = out_of_budget = False
-    while True:
-        nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
-        capped = replace(options, ipopt={**options.ipopt, "max_iter": cap})
-        sol = _solve(tr, problem, fractions, x, multipliers, capped, nlp_bounds)
-        used += sol.iterations
-        solve_time += sol.solve_time
-        converged = sol.success or sol.status in _SUCCESS
-        if not converged and sol.status in _INFEASIBLE:
-            raise InfeasibleProblemError(
-                sol.status,
-                refine.binding(tr, sol, nlp_bounds, options, violated=True),
-                "no motion from the moving state reaches the goal within the limits at the knots",
-            )
-        out_of_budget = sol.status == _MAX_ITER
-        traj = _trajectory(tr, problem, fractions, sol)
-        check = refine.verify(traj, problem, options)
-        last = (sol, traj, check, nlp_bounds)
-        if check.ok or not converged:
-            break
-        if used + TIGHTEN_ITERATIONS > budget:
-            out_of_budget = True
-            break
-        if rounds >= options.max_refinements or not refine.tighten(backoff, check, traj, tr):
-            break
-        rounds += 1
-        x, multipliers, cap = sol.x, (sol.lam_x, sol.lam_g), TIGHTEN_ITERATIONS
-    sol, traj, check, nlp_bounds = last
-    notes: list[str] = []
-    if not (converged and check.ok):
-        if not converged:
-            what = (
-                f"IPOPT stopped at the replan's budget of {budget} iterations"
-                if out_of_budget
-                else f"IPOPT ended without converging ({sol.status})"
-            )
-        else:
-            what = f"the plan breaks {', '.join(check.broken)} between knots"
-            if out_of_budget:
-                what += f" and no tightening round fits in the budget of {budget} iterations"
-        if check.ok:
-            notes.append(f"{what}: returned the last iterate (it holds every limit)")
-        else:
-            status = sol.status
-            sol, traj, check, nlp_bounds = _guess_candidate(tr, problem, fractions, options, x0)
-            if not check.ok:
-                raise InfeasibleProblemError(
-                    "budget_exhausted" if out_of_budget else status,
-                    check.broken,
-                    f"no replan holding every limit: {what}, and the shifted remainder of the "
-                    f"old plan breaks {', '.join(check.broken)}; this does not show that none "
-                    "exists: pass a larger max_iterations, or None for the unbounded solve",
-                )
-            notes.append(
-                f"{what}: returned the shifted remainder of the old plan (it holds every limit)"
-            )
-    outcome = _Outcome(
-        "warm_start",
-        traj,
-        check,
-        sol,
-        tr,
-        structure,
-        fractions,
-        nlp_bounds,
-        used,
-        solve_time,
-        0.0,
-        rounds,
-        1.0,
-    )
-    result = outcome.result(
-        problem,
-        options,
-        build_time,
-        used,
-        solve_time,
-        lam is not None,
-        bound if problem.duration is None else None,
-        {},
-        ["warm_start"],
-        notes,
-    )
-    if out_of_budget and notes:
-        result.stats = replace(result.stats, budget_exhausted=True)
-    return result
-
-
-def _guess_candidate(
-    tr: Transcription,
-    problem: TrajectoryProblem,
-    fractions: np.ndarray,
-    options: PlanOptions,
-    x0: np.ndarray,
-) -> tuple[NLPSolution, KnotTrajectory, LimitCheck, Any]:
-    """The first iterate ``x0`` as a candidate plan: its trajectory and dense check (no
-    multipliers, so no row is reported as binding)."""
-    nlp_bounds = refine.bounds(tr, problem, options, problem.rows())
-    x = np.clip(x0, nlp_bounds[0], nlp_bounds[1])
-    sol = NLPSolution(
-        x,
-        np.zeros(tr.n_g),
-        np.zeros(tr.n_x),
-        np.zeros(tr.n_g),
-        float("nan"),
-        "shifted_remainder",
-        False,
-        0,
-        0.0,
-    )
-    traj = _trajectory(tr, problem, fractions, sol)
-    return sol, traj, refine.verify(traj, problem, options), nlp_bounds
+    return bounded_solve(problem, int(n), options, initial, bound, int(max_iterations))
 
 
 def _check_targets(problem: TrajectoryProblem) -> None:
