@@ -28,7 +28,20 @@ A replan skips the line starts (a moving start), the final uniform stretch (it w
 start's twist) and the start's own pose and rate checks (its state is the running plan's, which
 holds every limit to ``options.check_tolerance`` by its own dense check; the first knot's
 constant rows are left out of the NLP, see :func:`planner.trajopt.refine.bounds`); it keeps
-the goal check and the final dense check of the new plan at ``options.check_rate``.
+the goal check and the final dense check of the new plan at ``options.check_rate`` (by the
+compiled knot kinematics, :mod:`planner.trajopt.dense`).
+
+Budget
+------
+A replan's user is a running robot, so its worst case is bounded: at most ``max_iterations``
+IPOPT iterations over all its solves (:data:`REPLAN_MAX_ITERATIONS` by default) on the one grid
+(tightening rounds where the dense check finds a limit broken between knots, no grid split).
+Measured on 60 replans at 50 knots (``benchmarks/bench_trajopt.py``'s cases): median 6, p90 9,
+max 10 iterations with :data:`REPLAN_IPOPT`. When the budget runs out first, the replan returns
+the last iterate if it holds every limit on the dense check, else the shifted remainder of the
+old plan (the first iterate: it starts from the switch state and reaches the new goal at rest)
+if that holds them, flagged ``stats.budget_exhausted`` with a note; otherwise it raises
+:class:`~planner.errors.InfeasibleProblemError` saying the budget ran out.
 """
 
 from __future__ import annotations
@@ -43,6 +56,7 @@ from screwkin.pose import Pose, log_so3
 
 from ..errors import InvalidArgumentError, LimitViolationError
 from ..trajectory.result import KnotTrajectory
+from .bounded import REPLAN_MAX_ITERATIONS, bounded_solve
 from .guess import _min_jerk, straight_guess
 from .plan import solve_problem
 from .problem import (
@@ -56,7 +70,7 @@ from .starts import bang_bang_bound
 from .stats import PlannedTrajectory
 from .transcription import NLP_STATE_SIZE, Transcription, transcription
 
-__all__ = ["REPLAN_IPOPT", "replan", "splice"]
+__all__ = ["REPLAN_IPOPT", "REPLAN_MAX_ITERATIONS", "replan", "splice"]
 
 #: IPOPT settings of a replan (under ``options.ipopt``, which overrides them): stop at the
 #: first iterate within IPOPT's "acceptable" optimality (``1e-4`` scaled, instead of the ``1e-8``
@@ -65,16 +79,24 @@ __all__ = ["REPLAN_IPOPT", "replan", "splice"]
 #: interpolant and holds every limit by the dense check either way). From the running plan's
 #: primal and dual this saves the last iterations, which only polish the optimality and
 #: feasibility (measured on the benchmark's 20 replans at 50 knots: 5.9 iterations on average
-#: against 7.2 with ``1e-8``, the duration at most ``5.5e-4`` relative longer). The warm start's
-#: bound pushes are ``1e-4`` instead of the plan's ``1e-6`` (the shifted remainder is near,
-#: not at, the new optimum; measured on 8 replans: 62 iterations against 71).
+#: against 7.2 with ``1e-8``, the duration at most ``5.5e-4`` relative longer).
+#:
+#: The barrier starts at ``mu_init = 1e-2`` (a plan's warm start uses ``1e-5``) with bound pushes
+#: of ``1e-3``: when the goal moved against the motion the shifted remainder breaks the
+#: acceleration rows (by up to 200 % at 16 knots in the benchmark's worst replan: the old plan
+#: brakes at its limit and the goal's displacement adds to it), and from a barrier of ``1e-5``
+#: IPOPT then crawls with primal steps of ``1e-4`` into its restoration phase (119 iterations,
+#: 1.3 s). Measured on 60 replans at 50 knots (random switch time, goal moved by N(0, 3 mm)):
+#: iterations median 5 / p90 8 / max 119 with ``mu_init = 1e-5`` and pushes ``1e-4``; median 6 /
+#: p90 9 / max 10 with these settings (the same durations to ``2e-6`` relative on their sum).
 REPLAN_IPOPT: dict[str, float | int] = {
     "acceptable_tol": 1e-4,
     "acceptable_iter": 1,
     "acceptable_constr_viol_tol": 1e-6,
-    "warm_start_bound_push": 1e-4,
-    "warm_start_slack_bound_push": 1e-4,
-    "warm_start_mult_bound_push": 1e-4,
+    "mu_init": 1e-2,
+    "warm_start_bound_push": 1e-3,
+    "warm_start_slack_bound_push": 1e-3,
+    "warm_start_mult_bound_push": 1e-3,
 }
 
 
@@ -87,6 +109,7 @@ def replan(
     knots: int | None = None,
     smooth_ends: bool | None = None,
     options: PlanOptions | None = None,
+    max_iterations: int | None = REPLAN_MAX_ITERATIONS,
 ) -> PlannedTrajectory:
     """Plan from the state of ``trajectory`` at time ``t`` to ``goal`` (at rest).
 
@@ -109,6 +132,16 @@ def replan(
         twist rate is always the old plan's at ``t``.
     options
         :class:`~planner.trajopt.problem.PlanOptions` (default ``PlanOptions()``).
+    max_iterations
+        The replan's budget: most IPOPT iterations over all its solves (default
+        :data:`REPLAN_MAX_ITERATIONS`), on the one grid of ``knots`` (no grid split, which
+        would build a new NLP). When it runs out before a plan converges and holds every limit
+        on the dense check, the replan returns the best limit-holding candidate it has -- the
+        last iterate, else the shifted remainder of the old plan (the first iterate, which
+        reaches the new goal) -- with ``stats.budget_exhausted`` set and ``stats.notes`` saying
+        which, or raises :class:`~planner.errors.InfeasibleProblemError` when neither holds
+        the limits. ``None``: no budget (the solve, refinement, grid splits and retries of
+        :func:`~planner.trajopt.plan.plan_trajectory`).
 
     Returns
     -------
@@ -125,13 +158,22 @@ def replan(
         When the goal or a waypoint breaks a limit.
     InfeasibleProblemError
         When no motion from the moving state reaches the goal within the limits (e.g. it
-        cannot brake in time before a margin).
+        cannot brake in time before a margin), or when the budget ran out without a
+        limit-holding plan (the message says so; this does not show that none exists).
     """
     if not isinstance(trajectory, PlannedTrajectory):
         raise InvalidArgumentError("trajectory", "expected a result of plan_trajectory")
     options = PlanOptions() if options is None else options
     if not isinstance(options, PlanOptions):
         raise InvalidArgumentError("options", f"expected PlanOptions, got {type(options).__name__}")
+    if max_iterations is not None and (
+        not isinstance(max_iterations, (int, np.integer))
+        or isinstance(max_iterations, bool)
+        or max_iterations < 1
+    ):
+        raise InvalidArgumentError(
+            "max_iterations", f"expected a positive integer or None, got {max_iterations!r}"
+        )
     options = replace(options, ipopt={**REPLAN_IPOPT, **options.ipopt})
     T = trajectory.duration
     if not (isinstance(t, (int, float, np.floating)) and np.isfinite(t) and 0.0 <= t <= T):
@@ -168,10 +210,14 @@ def replan(
             "knots", f"need an integer >= {3 * problem.n_phases + 1}, got {knots!r}"
         )
 
-    def initial(tr: Transcription, fractions: np.ndarray):
-        return shifted_guess(tr, problem, fractions, trajectory, t)
+    bound = bang_bang_bound(problem)
 
-    return solve_problem(problem, int(n), options, initial=initial)
+    def initial(tr: Transcription, fractions: np.ndarray):
+        return shifted_guess(tr, problem, fractions, trajectory, t, bound)
+
+    if max_iterations is None:
+        return solve_problem(problem, int(n), options, initial=initial)
+    return bounded_solve(problem, int(n), options, initial, bound, int(max_iterations))
 
 
 def _check_targets(problem: TrajectoryProblem) -> None:
@@ -192,11 +238,13 @@ def shifted_guess(
     fractions: np.ndarray,
     old: PlannedTrajectory,
     t: float,
+    bound: float | None = None,
 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
     """The first iterate and multipliers of a replan from ``old`` at ``t`` (module docstring).
 
-    Falls back to the min-jerk guess (no multipliers) with waypoints or when less than one
-    old interval is left.
+    ``bound`` is :func:`~planner.trajopt.starts.bang_bang_bound` of ``problem`` when the
+    caller has it (computed here otherwise). Falls back to the min-jerk guess (no multipliers)
+    with waypoints or when less than one old interval is left.
     """
     T = old.duration
     left = T - t
@@ -213,7 +261,8 @@ def shifted_guess(
     # sigma(s) = left * u(s / T_new), u = tau + (k - 1) H_1(tau) (k = T_new / left, H_1 the
     # Hermite basis of planner.trajopt.guess._start_blend: u' = k, u'' = 0 at the start, so
     # the start's twist and twist rate are kept; monotone for k <= 3).
-    bound = bang_bang_bound(problem)
+    if bound is None:
+        bound = bang_bang_bound(problem)
     k = 1.0 if bound is None else min(max(1.0, 1.05 * bound / left), 3.0)
     T_new = k * left
     om = 1.0 - tau
