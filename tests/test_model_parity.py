@@ -104,6 +104,16 @@ def _ad_forward_margin_gradient(model: ParallelManipulator, pose: Pose) -> np.nd
     return np.asarray(grad(pose.position, pose.rotation, np.zeros(6)).full()).ravel()
 
 
+def _far_above(model: ParallelManipulator, pose: Pose) -> Pose:
+    """The pose 10 m above ``pose``: out of reach of limbs of bounded length."""
+    return Pose(pose.position + np.array([0.0, 0.0, 10.0]), pose.rotation)
+
+
+def _zero_leg(model: GoughStewart, pose: Pose) -> Pose:
+    """``pose`` moved so that leg 0 has zero length (the only unreachable leg pose)."""
+    return Pose(model.base_points[0] - pose.rotation @ model.platform_points[0], pose.rotation)
+
+
 def _gs_reference_gradients(model: GoughStewart, pose: Pose) -> np.ndarray:
     G = np.zeros((7, 6))  # the inverse margins are constant ones
     G[6] = _ad_forward_margin_gradient(model, pose)
@@ -136,6 +146,9 @@ class Twin:
     reference_forward
         ``(model, q, guess) -> Pose`` by the reference forward kinematics, or ``None`` when the
         compiled iteration is the only one.
+    unreachable
+        ``(model, pose) -> Pose``: a pose near ``pose`` that the reference inverse kinematics
+        rejects.
     """
 
     name: str
@@ -146,6 +159,7 @@ class Twin:
     gradient_relative: bool = True
     reference_evaluate: Callable[[ParallelManipulator, Pose], KinematicState] | None = None
     reference_forward: Callable[[ParallelManipulator, np.ndarray, Pose], Pose] | None = None
+    unreachable: Callable[[ParallelManipulator, Pose], Pose] = _far_above
 
     def check(self, model: ParallelManipulator, pose: Pose, gradient_tol: float | None = None):
         """Assert that ``evaluate`` at ``pose`` matches the reference (:func:`assert_matches`)."""
@@ -171,6 +185,7 @@ TWINS = [
         tol=1e-14,
         gradient_tol=1e-11,
         gradient_relative=False,
+        unreachable=_zero_leg,
     ),
 ]
 
@@ -326,9 +341,10 @@ def test_packed_state_is_evaluate_packed(twin: Twin, seed: int) -> None:
 @pytest.mark.parametrize("twin", _twins_with(_has(PackedState)))
 def test_packed_state_raises_the_reference_error_when_unreachable(twin: Twin) -> None:
     model, pose = twin.sample(np.random.default_rng(0))
-    far = Pose(pose.position + np.array([0.0, 0.0, 10.0]), pose.rotation)
+    far = twin.unreachable(model, pose)
     with pytest.raises(UnreachablePoseError) as ref:
         model.inverse_kinematics(far)
     with pytest.raises(UnreachablePoseError) as fast:
         model.state_vector(far, gradients=True)
     assert fast.value.limb == ref.value.limb
+    assert str(fast.value) == str(ref.value)

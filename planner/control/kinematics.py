@@ -5,8 +5,9 @@ The controller needs, at every measured pose, the packed vector of
 (``6 x 6`` and ``6 x n``), the margins and their gradients. :class:`KinematicsReader` gets it
 from the model in one of two ways, chosen once at construction by the model's capabilities:
 
-* a full-mobility :class:`~screwkin.manipulators.base.PackedState` model: its own
-  ``state_vector(pose, True)`` (one compiled call, no result objects);
+* a :class:`~screwkin.manipulators.base.PackedState` model: its own ``state_vector(pose,
+  True)`` (one compiled call, no result objects; a lower-mobility model's already holds the
+  square system below);
 * any other :class:`~screwkin.manipulators.base.ParallelManipulator`: ``evaluate(pose,
   gradients=True)`` packed here; for a :class:`~screwkin.manipulators.base.LowerMobility` model
   the ``n_motors x 6`` actuation rows ``J_x`` are completed by the constraint rows ``J_c`` (the
@@ -78,7 +79,7 @@ class KinematicsReader:
         self._size = self.layout.size
         self._kin = np.zeros(self._size)
         self.packed: Callable[[Pose, bool], np.ndarray] | None = None
-        if isinstance(model, PackedState) and not isinstance(model, LowerMobility):
+        if isinstance(model, PackedState):
             self.packed = model.state_vector
 
     @property

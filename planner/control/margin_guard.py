@@ -22,7 +22,8 @@ the margin at the pose the motors actually reach up to ``O(|dq|^4)`` (the residu
 kinematic evaluation with gradients and one ``6 x 6`` LU. For a
 :class:`~screwkin.manipulators.base.LowerMobility` model the first-order pose leaves the motion
 manifold at second order; it is projected back first (Gauss-Newton on
-``constraint_residuals`` with the reciprocal rows of ``constraint_wrenches``).
+``constraint_residuals`` with the reciprocal rows of ``constraint_wrenches``, or the model's
+compiled :class:`~screwkin.manipulators.base.ManifoldProjection`, the same steps).
 Measured on the Tsai-Tahmasebi robot
 near its forward bound the error is ``5e-9`` at a 1 mm motor step and ``6e-7`` at 3 mm; where a
 predicted margin is within :data:`NEAR_BOUND` of its bound and the Newton step was larger
@@ -89,7 +90,7 @@ from numba import njit
 
 from screwkin._compiled.so3 import exp_left
 from screwkin.errors import ScrewkinError
-from screwkin.manipulators.base import LowerMobility
+from screwkin.manipulators.base import LowerMobility, ManifoldProjection
 from screwkin.pose import Pose
 
 from ._kernel import _twist_map
@@ -317,6 +318,7 @@ class MarginGuard:
         self._kinematics = kinematics
         model = kinematics.model
         self._lower = model if isinstance(model, LowerMobility) else None
+        self._projection = model if isinstance(model, ManifoldProjection) else None
         self._fb, self._ci, self._qd = fb, ci, qd
         self.n = int(ci[H.N])
         self.nb = int(ci[H.NB])
@@ -364,7 +366,12 @@ class MarginGuard:
     def _project(self, model: LowerMobility) -> None:
         """Gauss-Newton onto the constraint manifold of a lower-mobility model, in place:
         ``delta = -J_c^+ c`` (``J_c`` the reciprocal rows of the constraint wrenches, which are
-        the derivatives of the residuals per unit twist), twice."""
+        the derivatives of the residuals per unit twist), twice: by the model's compiled
+        projection when it has one."""
+        if self._projection is not None and self._projection.project_to_manifold(
+            self._p1, self._R1, 2
+        ):
+            return
         for _ in range(2):
             pose = Pose(self._p1, self._R1)
             c = np.asarray(model.constraint_residuals(pose), dtype=float).reshape(-1)

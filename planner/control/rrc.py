@@ -241,7 +241,7 @@ class ResolvedRateController:
         A :class:`screwkin.manipulators.base.ParallelManipulator` with six motors, or one with
         :class:`~screwkin.manipulators.base.LowerMobility` (``n_motors`` actuated rows plus
         ``6 - n_dof`` constraint wrenches, six in all). The controller calls
-        ``model.state_vector(pose, True)`` once per tick if the model is a full-mobility
+        ``model.state_vector(pose, True)`` once per tick if the model is a
         :class:`~screwkin.manipulators.base.PackedState` (the packed state of
         :class:`planner.control.layout.KinLayout`), else ``model.evaluate(pose, gradients=True)``
         (and ``constraint_wrenches`` for a lower-mobility model).

@@ -21,6 +21,8 @@ capability                  what it adds
                             joint (the spherical-joint cone limit)
 :class:`LowerMobility`      fewer than six dof: constraint residuals ``c(pose) = 0`` and
                             constraint wrenches ``J_c xdot = 0`` (the motion manifold)
+:class:`ManifoldProjection`  a lower-mobility model's compiled Gauss-Newton projection of a
+                            nearby pose onto its motion manifold (the controller's prediction)
 :class:`GeometryParameters`  the design as one flat vector and a twin of the model whose
                             geometry is symbolic (compiled planner blocks shared by every design)
 ==========================  ======================================================================
@@ -46,6 +48,7 @@ __all__ = [
     "KinematicState",
     "LimbReach",
     "LowerMobility",
+    "ManifoldProjection",
     "PackedState",
     "ParallelManipulator",
     "PlanarFeet",
@@ -161,7 +164,14 @@ class BatchEvaluation(Protocol):
 
 @runtime_checkable
 class PackedState(Protocol):
-    """The controller's packed kinematic state at one pose (no allocation of result objects)."""
+    """The controller's packed kinematic state at one pose (no allocation of result objects).
+
+    ``J_x`` is always the square ``6 x 6`` velocity matrix and ``J_q`` its ``6 x n_motors``
+    right side: for a :class:`LowerMobility` model the ``n_motors`` actuation rows of
+    :meth:`ParallelManipulator.jacobians` followed by the ``6 - n_dof`` constraint rows (the
+    reciprocal rows ``[m; f]`` of the constraint wrenches ``[f; m]``) with zero right side, so
+    ``J_x xdot = J_q qdot`` holds for every feasible twist.
+    """
 
     def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
         """``[q; J_x; J_q; inverse_margins; forward_margin; G]``, matrices row-major."""
@@ -225,6 +235,20 @@ class LowerMobility(Protocol):
 
     def constraint_wrenches(self, pose: Pose) -> Any:
         """Constraint wrenches ``(..., 6 - n_dof, 6)``, moments about P."""
+        ...
+
+
+@runtime_checkable
+class ManifoldProjection(Protocol):
+    """A compiled projection of a nearby pose onto a lower-mobility model's motion manifold."""
+
+    def project_to_manifold(
+        self, position: np.ndarray, rotation: np.ndarray, steps: int = 2
+    ) -> bool:
+        """``steps`` Gauss-Newton steps ``delta = -J_c^+ c`` (the minimum-norm twist, ``c`` the
+        constraint residuals, ``J_c`` their derivative per unit twist) applied as left
+        increments to the float64 ``(3,)`` ``position`` and ``(3, 3)`` ``rotation``, in place.
+        False (no step taken) when ``J_c J_c^T`` is singular."""
         ...
 
 

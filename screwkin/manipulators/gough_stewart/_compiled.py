@@ -2,20 +2,39 @@
 
 Scalar-loop versions of the same formulas as the reference implementation in
 :mod:`screwkin.manipulators.gough_stewart.model`, for the one-pose calls of a control loop:
-``evaluate`` and ``forward_kinematics``. Tests check them against the reference path. The dense
-linear algebra and the SO(3) increment are the shared kernels of :mod:`screwkin._compiled`.
+``evaluate``, ``state_vector`` (the controller's packed state, :func:`packed_state`) and
+``forward_kinematics``. Tests check them against the reference path. The dense linear algebra
+and the SO(3) increment are the shared kernels of :mod:`screwkin._compiled`.
 """
 
+from __future__ import annotations
+
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-from ..._compiled import cofactors_by_minors, det, exp_left, lu, lu_solve
-from .._checks import COINCIDENCE_TOL
+from ..._compiled import cofactors, det, exp_left, lu, lu_solve
+from ...pose import Pose
+from .._checks import COINCIDENCE_TOL, check_leg_lengths, single_numeric
 from .._trust_region import ACCEPT, EXPAND, SHRINK, dogleg
+from ..base import KinematicState
 
-__all__ = ["fast_fk", "fast_gradient", "fast_state"]
+__all__ = [
+    "STATE_SIZE",
+    "fast_fk",
+    "fast_gradient",
+    "fast_state",
+    "packed_state",
+    "state",
+    "state_vector",
+]
+
+#: Length of the packed state of :func:`packed_state`: q (6), J_x (36), J_q (36), inverse
+#: margins (6), forward margin (1), margin gradients (7 x 6).
+STATE_SIZE = 127
+_Q, _JX, _JQ, _MI, _MF, _G = 0, 6, 42, 78, 84, 85
 
 
 @njit(cache=True, error_model="numpy")
@@ -58,9 +77,14 @@ def fast_state(p, R, A, B, L):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def fast_gradient(p, R, B, Jx, q, M, det_m, norms, fwd, L):  # pragma: no cover - compiled
-    """Gradient of the forward margin w.r.t. the twist [omega; v_P] (see ``evaluate``)."""
-    C = np.empty((6, 6))  # cofactors of M: adj(M) = C^T
-    cofactors_by_minors(M, 6, C, np.empty((6, 6)), np.empty((5, 5)), np.empty(6, dtype=np.int64))
+    """Gradient of the forward margin w.r.t. the twist [omega; v_P] (see ``evaluate``).
+
+    The cofactors of ``M`` (``adj(M) = C^T``) come from one LU where ``M`` is well conditioned
+    and from explicit minors otherwise (:func:`screwkin._compiled.cofactors`), so the gradient
+    is exact also at a forward singularity.
+    """
+    C = np.empty((6, 6))
+    cofactors(M, C, np.empty((6, 6)), np.empty((5, 5)), np.empty(6, dtype=np.int64))
     prod = 1.0
     for i in range(6):
         prod *= norms[i]
@@ -99,6 +123,33 @@ def fast_gradient(p, R, B, Jx, q, M, det_m, norms, fwd, L):  # pragma: no cover 
             dlog += dn / (norms[i] * norms[i])
         grad[k] = sign * ddet / prod - fwd * dlog
     return grad
+
+
+@njit(cache=True, error_model="numpy")
+def packed_state(p, R, A, B, L, gradients):  # pragma: no cover - compiled
+    """IK, Jacobians, margins (and the margin gradients) at one pose, packed: ``(leg, out)``.
+
+    ``out`` is ``(STATE_SIZE,)``: ``[q (6); J_x (36); J_q = I (36); inverse margins = 1 (6);
+    forward margin (1); G (7 x 6)]``, matrices row-major, ``G``'s six inverse rows zero and its
+    last row :func:`fast_gradient` when ``gradients`` (else zeros). ``leg`` is ``-1``, or the
+    first leg of length at most ``COINCIDENCE_TOL`` (then ``out`` is zeros).
+    """
+    out = np.zeros(STATE_SIZE)
+    q, Jx, M, det_m, norms, fwd = fast_state(p, R, A, B, L)
+    if fwd < 0:
+        return int(-1.0 - fwd), out
+    for i in range(6):
+        out[_Q + i] = q[i]
+        for c in range(6):
+            out[_JX + 6 * i + c] = Jx[i, c]
+        out[_JQ + 7 * i] = 1.0
+        out[_MI + i] = 1.0
+    out[_MF] = fwd
+    if gradients:
+        grad = fast_gradient(p, R, B, Jx, q, M, det_m, norms, fwd, L)
+        for c in range(6):
+            out[_G + 36 + c] = grad[c]
+    return -1, out
 
 
 @njit(cache=True, error_model="numpy")
@@ -215,3 +266,70 @@ def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - c
         cost = cost_new
     err = np.abs(r).max()
     return p, R, err, max_iterations, 0 if err <= tol else 1
+
+
+# ----------------------------------------------------------------------------------------------
+# Python entry points (argument checks, typed results, errors)
+
+
+def _single(pose: Any) -> bool:
+    """True for one numeric :class:`Pose` with float64 C-contiguous arrays (the only input the
+    kernels are compiled for; anything else takes the checked path)."""
+    if not isinstance(pose, Pose):
+        return False
+    p, R = pose.position, pose.rotation
+    return (
+        type(p) is np.ndarray
+        and type(R) is np.ndarray
+        and p.shape == (3,)
+        and R.shape == (3, 3)
+        and p.dtype == np.float64
+        and R.dtype == np.float64
+        and p.flags.c_contiguous
+        and R.flags.c_contiguous
+    )
+
+
+def state_vector(model: Any, pose: Any, gradients: bool = False) -> np.ndarray:
+    """The packed ``(STATE_SIZE,)`` state of :func:`packed_state` at one numeric pose: the
+    model's ``state_vector``.
+
+    Raises
+    ------
+    InvalidInputError
+        When ``pose`` is not one numeric :class:`Pose`.
+    UnreachablePoseError
+        The reference model's error for a zero-length leg.
+    """
+    if not _single(pose):
+        pose = single_numeric(pose, "state_vector")
+        pose = Pose(
+            np.ascontiguousarray(pose.position, dtype=np.float64),
+            np.ascontiguousarray(pose.rotation, dtype=np.float64),
+        )
+    leg, out = packed_state(
+        pose.position,
+        pose.rotation,
+        model.base_points,
+        model.platform_points,
+        model.characteristic_length,
+        bool(gradients),
+    )
+    if leg >= 0:
+        model.inverse_kinematics(pose)  # raises the reference's UnreachablePoseError
+        check_leg_lengths(out[_Q:_JX])  # lengths up to the zero leg, zeros after: raises too
+    return out
+
+
+def state(model: Any, pose: Any, gradients: bool = False) -> KinematicState:
+    """:class:`KinematicState` at one numeric pose (views of :func:`state_vector`): the model's
+    ``evaluate``; its errors."""
+    out = state_vector(model, pose, gradients)
+    return KinematicState(
+        out[_Q:_JX],
+        out[_JX:_JQ].reshape(6, 6),
+        out[_JQ:_MI].reshape(6, 6),
+        out[_MI:_MF],
+        float(out[_MF]),
+        out[_G:STATE_SIZE].reshape(7, 6) if gradients else None,
+    )

@@ -64,7 +64,8 @@ from .._checks import (
 )
 from .._trust_region import ROUNDING
 from ..base import KinematicState, SingularityReport
-from ._compiled import fast_fk, fast_gradient, fast_state
+from . import _compiled
+from ._compiled import fast_fk
 from .geometry import joint_points, symmetric_joints
 
 __all__ = ["GoughStewart"]
@@ -400,25 +401,17 @@ class GoughStewart:
                   \\quad \\dot{\\mathbf{s}}_i = (I - \\mathbf{s}_i\\mathbf{s}_i^T)
                   \\dot{\\mathbf{d}}_i / l_i .
         """
-        pose = single_numeric(pose, "evaluate")
-        L = self.characteristic_length
-        p, R = pose.position, pose.rotation
-        q, Jx, M, det, norms, fwd = fast_state(p, R, self.base_points, self.platform_points, L)
-        if fwd < 0:  # leg -1 - fwd has zero length: the reference path raises the error
-            self.inverse_kinematics(pose)
-            check_leg_lengths(q)  # q: lengths up to that leg, zeros after
-        G = None
-        if gradients:
-            G = np.zeros((7, 6))
-            G[6] = fast_gradient(p, R, self.platform_points, Jx, q, M, det, norms, fwd, L)
-        return KinematicState(
-            q=q,
-            Jx=Jx,
-            Jq=np.eye(6),
-            inverse_margins=np.ones(6),
-            forward_margin=float(fwd),
-            margin_gradients=G,
-        )
+        return _compiled.state(self, pose, gradients)
+
+    def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
+        """:meth:`evaluate` packed into one fresh float64 array, for real-time callers.
+
+        ``[q (6); J_x (36); J_q (36); inverse_margins (6); forward_margin (1);
+        margin_gradients (42)]``, matrices row-major, the gradients zeros unless requested (the
+        layout :class:`planner.control.layout.KinLayout` the controller reads). One compiled
+        call (:func:`._compiled.packed_state`); same values and errors as :meth:`evaluate`.
+        """
+        return _compiled.state_vector(self, pose, gradients)
 
     # ------------------------------------------------------------------ forward kinematics
 

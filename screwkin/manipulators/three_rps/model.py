@@ -66,6 +66,7 @@ from .._checks import (
 )
 from .._trust_region import CONVERGED, failure_reason, solve_batch
 from ..base import KinematicState, SingularityReport
+from . import _compiled
 from .geometry import CONSTRAINT_TOL, euler_zyx, joint_triangle, unit_axes
 
 __all__ = ["ThreeRPS"]
@@ -118,6 +119,8 @@ class ThreeRPS:
         )
         self.home = None if home is None else single_numeric(home, "home")
         self._gradient_function: ca.Function | None = None
+        self._fast_geometry = self.geometry_vector()  # read by the compiled twin
+        self._fast_geometry.setflags(write=False)
 
     @classmethod
     def symmetric(
@@ -280,6 +283,7 @@ class ThreeRPS:
         *,
         tolerance: float = 1e-12,
         max_iterations: int = 50,
+        fast: bool = True,
     ) -> Pose:
         """The feasible pose with leg lengths ``lengths``, by trust-region Newton from ``guess``.
 
@@ -311,22 +315,50 @@ class ThreeRPS:
         ForwardKinematicsError
             If the iteration does not converge, stalls, or the guess has a zero-length leg.
         """
+        if fast:  # plain valid arguments and a converged solve: no further checks
+            sol = _compiled.quick_forward(self, lengths, guess, tolerance, max_iterations)
+            if sol is not None:
+                return sol
         target = finite_array(lengths, (3,), "lengths")
         if np.any(target <= 0):
             raise InvalidInputError("lengths", f"leg lengths must be positive, got {target}")
         check_solver_settings(tolerance, max_iterations)
         pose = single_numeric(guess, "forward_kinematics")
-        Lc = self.characteristic_length
+        scale = max(self.characteristic_length, float(target.max()))
+        solve = _compiled.solve_forward if fast else self._reference_forward
+        p, R, err, iterations, status = solve(self, target, pose, tolerance, max_iterations)
+        if status == CONVERGED:
+            return Pose(p, R)
+        if not np.isfinite(err):
+            raise ForwardKinematicsError(
+                "forward kinematics cannot start: the guess has a zero-length leg; start from "
+                "another guess",
+                float("nan"),
+                0,
+            )
+        raise ForwardKinematicsError(
+            failure_reason(int(status), float(err), scale, tolerance, "", "try a closer guess"),
+            float(err),
+            int(iterations),
+        )
+
+    @staticmethod
+    def _reference_forward(
+        model: ThreeRPS, target: np.ndarray, pose: Pose, tolerance: float, max_iterations: int
+    ) -> tuple[np.ndarray, np.ndarray, float, int, int]:
+        """The numpy trust-region iteration of :meth:`forward_kinematics` (``fast=False``):
+        ``(p, R, err, iterations, status)``."""
+        Lc = model.characteristic_length
         scale = max(Lc, float(target.max()))
 
         def evaluate(p: np.ndarray, R: np.ndarray, rows: np.ndarray) -> tuple:
-            b = np.einsum("nij,kj->nki", R, self.platform_points)
-            d = p[:, None, :] + b - self.base_points
+            b = np.einsum("nij,kj->nki", R, model.platform_points)
+            d = p[:, None, :] + b - model.base_points
             q = np.linalg.norm(d, axis=-1)
             q = np.where(q > COINCIDENCE_TOL, q, np.nan)  # a zero leg: the step is refused
-            r = np.concatenate([q - target, np.einsum("kj,nkj->nk", self.base_axes, d)], axis=-1)
+            r = np.concatenate([q - target, np.einsum("kj,nkj->nk", model.base_axes, d)], axis=-1)
             s = d / q[..., None]
-            t = np.broadcast_to(self.base_axes, s.shape)
+            t = np.broadcast_to(model.base_axes, s.shape)
             J = np.concatenate(
                 [
                     np.concatenate([np.cross(b, s) / Lc, s], axis=-1),
@@ -345,22 +377,7 @@ class ThreeRPS:
             max_iterations,
             np.array([scale]),
         )
-        if status[0] == CONVERGED:
-            return Pose(p[0], R[0])
-        if not np.isfinite(err[0]):
-            raise ForwardKinematicsError(
-                "forward kinematics cannot start: the guess has a zero-length leg; start from "
-                "another guess",
-                float("nan"),
-                0,
-            )
-        raise ForwardKinematicsError(
-            failure_reason(
-                int(status[0]), float(err[0]), scale, tolerance, "", "try a closer guess"
-            ),
-            float(err[0]),
-            int(iterations[0]),
-        )
+        return p[0], R[0], float(err[0]), int(iterations[0]), int(status[0])
 
     # ------------------------------------------------------------------ wrenches and Jacobians
 
@@ -497,12 +514,21 @@ class ThreeRPS:
         out = self._gradient_function(pose.position, pose.rotation)
         return np.asarray(out.full()).reshape(6)
 
-    def evaluate(self, pose: Pose, gradients: bool = False) -> KinematicState:
+    def evaluate(self, pose: Pose, gradients: bool = False, *, fast: bool = True) -> KinematicState:
         """IK, actuation Jacobians and margins at one feasible numeric pose.
 
         ``margin_gradients`` (``(4, 6)``): zero rows for the constant inverse margins, then the
-        forward margin's gradient w.r.t. ``[omega; v_P]`` by CasADi automatic differentiation.
+        forward margin's gradient w.r.t. ``[omega; v_P]``. ``fast=True`` (default) runs the
+        compiled kernel (analytic gradient, :mod:`._compiled`), ``fast=False`` this reference
+        (the separate calls, the gradient by CasADi automatic differentiation).
+
+        Raises
+        ------
+        UnreachablePoseError
+            As :meth:`inverse_kinematics`.
         """
+        if fast:
+            return _compiled.state(self, pose, gradients, CONSTRAINT_TOL)
         pose = single_numeric(pose, "evaluate")
         q = self.inverse_kinematics(pose)
         Jx, Jq = self.jacobians(pose)
@@ -518,6 +544,42 @@ class ThreeRPS:
             forward_margin=float(self.forward_margin(pose)),
             margin_gradients=G,
         )
+
+    def state_vector(self, pose: Pose, gradients: bool = False) -> np.ndarray:
+        """The controller's packed state at one feasible pose, one compiled call.
+
+        ``[q (3); J_x (6 x 6); J_q (6 x 3); inverse_margins (3); forward_margin (1);
+        margin_gradients (4 x 6)]`` (85 floats, matrices row-major; the gradients zeros unless
+        requested): the square system of :meth:`full_jacobian`, ``J_x`` the actuation rows of
+        :meth:`jacobians` then the constraint rows (:meth:`constraint_wrenches`, halves swapped)
+        and ``J_q`` the identity over three zero rows, so ``J_x xdot = J_q ldot`` for every
+        feasible twist (the layout :class:`planner.control.layout.KinLayout`); the margins as
+        :meth:`evaluate`. Errors as :meth:`evaluate`.
+        """
+        return _compiled.state_vector(self, pose, gradients, CONSTRAINT_TOL)
+
+    def project_to_manifold(
+        self, position: np.ndarray, rotation: np.ndarray, steps: int = 2
+    ) -> bool:
+        """``steps`` Gauss-Newton steps of a nearby pose onto the motion manifold, in place.
+
+        Each step applies the minimum-norm twist ``delta = -J_c^+ c`` (``c`` =
+        :meth:`constraint_residuals`, ``J_c`` the constraint rows ``[(b_i x t_i)^T, t_i^T]``, its
+        derivative per unit twist) as ``R <- exp([delta_w]x) R``, ``p <- p + delta_v``; near the
+        manifold the residual is squared by each step. Compiled (:func:`._compiled.project`).
+
+        Parameters
+        ----------
+        position, rotation
+            Float64 C-contiguous ``(3,)`` and ``(3, 3)`` arrays, overwritten.
+
+        Returns
+        -------
+        bool
+            False when ``J_c J_c^T`` is singular (a constraint singularity, no step taken);
+            the caller then needs a least-squares step.
+        """
+        return _compiled.projection(self, position, rotation, steps)
 
     # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
 
