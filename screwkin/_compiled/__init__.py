@@ -2,7 +2,8 @@
 
 Private to screwkin and planner. The callers are the scalar-loop fast paths of the robot models
 (:mod:`screwkin.manipulators.tsai_tahmasebi._compiled`,
-:mod:`screwkin.manipulators.gough_stewart._compiled`), the controller's tick kernel
+:mod:`screwkin.manipulators.gough_stewart._compiled`,
+:mod:`screwkin.manipulators.three_rps._compiled`), the controller's tick kernel
 (:mod:`planner.control._kernel`) and, once this package is loaded, the single-pose check of
 :class:`screwkin.pose.Pose` (:func:`pose_ok`; before that ``Pose`` uses its plain-Python twin, so
 ``import screwkin`` does not import numba). Every kernel works on caller-owned buffers where

@@ -1,7 +1,8 @@
 """Geometry of the 3-RPS manipulator: tolerances, validated joint triangles, task rotations.
 
-The model (:mod:`.model`) has no compiled twin; the coincidence and singularity tolerances it
-shares with the Gough-Stewart model live in :mod:`screwkin.manipulators._checks`.
+Shared by the reference model (:mod:`.model`) and its compiled twin (:mod:`._compiled`, which
+reads the validated arrays through ``ThreeRPS.geometry_vector``); the coincidence and singularity
+tolerances it shares with the Gough-Stewart model live in :mod:`screwkin.manipulators._checks`.
 """
 
 from __future__ import annotations
