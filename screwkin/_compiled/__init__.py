@@ -11,7 +11,7 @@ that saves an allocation in a hot loop, and none of them divides by zero.
 """
 
 from .braking import braking, braking_into
-from .checks import pose_ok
+from .checks import pose_ok, positive_finite
 from .linalg import cofactors, cofactors_by_minors, det, lu, lu_solve
 from .so3 import exp_left, log_so3, rotation_error
 
@@ -26,5 +26,6 @@ __all__ = [
     "lu",
     "lu_solve",
     "pose_ok",
+    "positive_finite",
     "rotation_error",
 ]

@@ -1,4 +1,5 @@
-"""The compiled single-pose check of :class:`screwkin.pose.Pose`."""
+"""Compiled argument checks: the single-pose check of :class:`screwkin.pose.Pose`, positive
+finite entries."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from numba import njit
 
 from .so3 import rotation_error
 
-__all__ = ["pose_ok"]
+__all__ = ["pose_ok", "positive_finite"]
 
 
 @njit(cache=True)
@@ -20,3 +21,12 @@ def pose_ok(p, R, tol):  # pragma: no cover - compiled
         if not math.isfinite(p[i]):
             return False
     return rotation_error(R) <= tol
+
+
+@njit(cache=True)
+def positive_finite(x):  # pragma: no cover - compiled
+    """True when every entry of the flat array ``x`` is finite and positive."""
+    ok = True
+    for v in x:
+        ok = ok and 0.0 < v < math.inf
+    return ok

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .._compiled import positive_finite
 from ..backend import is_symbolic
 from ..errors import InvalidInputError, UnreachablePoseError
 from ..pose import Pose
@@ -26,6 +27,8 @@ __all__ = [
     "check_pose",
     "check_solver_settings",
     "finite_array",
+    "plain_forward_arguments",
+    "plain_pose",
     "positive_lengths",
     "real_number",
     "single_numeric",
@@ -62,6 +65,45 @@ def single_numeric(pose: Any, what: str) -> Pose:
             "pose", f"{what} takes one numeric pose; loop over a batch or use the batched calls"
         )
     return pose
+
+
+def plain_pose(pose: Any) -> bool:
+    """True for one numeric :class:`Pose` with float64 C-contiguous arrays (what the compiled
+    kernels take as they are; anything else goes through :func:`single_numeric` first)."""
+    if not isinstance(pose, Pose):
+        return False
+    p, R = pose.position, pose.rotation
+    return (
+        type(p) is np.ndarray
+        and type(R) is np.ndarray
+        and p.shape == (3,)
+        and R.shape == (3, 3)
+        and p.dtype == np.float64
+        and R.dtype == np.float64
+        and p.flags.c_contiguous
+        and R.flags.c_contiguous
+    )
+
+
+def plain_forward_arguments(
+    lengths: Any, n: int, guess: Any, tolerance: Any, max_iterations: Any
+) -> bool:
+    """True when forward-kinematics arguments are already valid and in the kernels' types: a
+    float64 ``(n,)`` array of positive finite lengths, a :func:`plain_pose` guess, a float
+    tolerance in ``(0, inf)`` and an int ``max_iterations`` in ``[1, MAX_ITERATIONS]``. The
+    real-time path of a model's ``forward_kinematics`` skips its checks then (a ``False`` is no
+    error: the checked path runs and names what is wrong)."""
+    return (
+        type(lengths) is np.ndarray
+        and lengths.shape == (n,)
+        and lengths.dtype == np.float64
+        and type(tolerance) is float
+        and 0.0 < tolerance < math.inf
+        and type(max_iterations) is int
+        and 1 <= max_iterations <= MAX_ITERATIONS
+        and plain_pose(guess)
+        and bool(positive_finite(lengths))
+    )
 
 
 def finite_array(

@@ -17,7 +17,13 @@ from numba import njit
 
 from ..._compiled import cofactors, det, exp_left, lu, lu_solve
 from ...pose import Pose
-from .._checks import COINCIDENCE_TOL, check_leg_lengths, single_numeric
+from .._checks import (
+    COINCIDENCE_TOL,
+    check_leg_lengths,
+    plain_forward_arguments,
+    plain_pose,
+    single_numeric,
+)
 from .._trust_region import ACCEPT, EXPAND, SHRINK, dogleg
 from ..base import KinematicState
 
@@ -27,6 +33,7 @@ __all__ = [
     "fast_gradient",
     "fast_state",
     "packed_state",
+    "quick_forward",
     "state",
     "state_vector",
 ]
@@ -272,22 +279,26 @@ def fast_fk(target, p, R, A, B, L, tol, max_iterations):  # pragma: no cover - c
 # Python entry points (argument checks, typed results, errors)
 
 
-def _single(pose: Any) -> bool:
-    """True for one numeric :class:`Pose` with float64 C-contiguous arrays (the only input the
-    kernels are compiled for; anything else takes the checked path)."""
-    if not isinstance(pose, Pose):
-        return False
-    p, R = pose.position, pose.rotation
-    return (
-        type(p) is np.ndarray
-        and type(R) is np.ndarray
-        and p.shape == (3,)
-        and R.shape == (3, 3)
-        and p.dtype == np.float64
-        and R.dtype == np.float64
-        and p.flags.c_contiguous
-        and R.flags.c_contiguous
+def quick_forward(
+    model: Any, lengths: Any, guess: Any, tolerance: Any, max_iterations: Any
+) -> Pose | None:
+    """The converged assembly for plain, valid arguments
+    (:func:`~screwkin.manipulators._checks.plain_forward_arguments`), else ``None``: the
+    caller's checked path then validates the arguments and reports the failure (a real-time
+    loop pays for neither)."""
+    if not plain_forward_arguments(lengths, 6, guess, tolerance, max_iterations):
+        return None
+    p, R, _, _, status = fast_fk(
+        lengths,
+        guess.position.copy(),
+        guess.rotation.copy(),
+        model.base_points,
+        model.platform_points,
+        model.characteristic_length,
+        tolerance,
+        max_iterations,
     )
+    return Pose(p, R) if status == 0 else None
 
 
 def state_vector(model: Any, pose: Any, gradients: bool = False) -> np.ndarray:
@@ -301,7 +312,7 @@ def state_vector(model: Any, pose: Any, gradients: bool = False) -> np.ndarray:
     UnreachablePoseError
         The reference model's error for a zero-length leg.
     """
-    if not _single(pose):
+    if not plain_pose(pose):
         pose = single_numeric(pose, "state_vector")
         pose = Pose(
             np.ascontiguousarray(pose.position, dtype=np.float64),

@@ -453,6 +453,9 @@ class GoughStewart:
         ForwardKinematicsError
             If the iteration does not converge (no assembly nearby, or a singular path).
         """
+        sol = _compiled.quick_forward(self, lengths, guess, tolerance, max_iterations)
+        if sol is not None:  # plain valid arguments and a converged solve: no further checks
+            return sol
         target = _validated_lengths(lengths)
         check_solver_settings(tolerance, max_iterations)
         guess = single_numeric(guess, "forward_kinematics")

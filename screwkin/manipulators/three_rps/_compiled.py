@@ -46,7 +46,13 @@ from numba import njit
 from ..._compiled import cofactors, det, exp_left, lu, lu_solve
 from ...errors import UnreachablePoseError
 from ...pose import Pose
-from .._checks import COINCIDENCE_TOL, MAX_ITERATIONS, check_leg_lengths, single_numeric
+from .._checks import (
+    COINCIDENCE_TOL,
+    check_leg_lengths,
+    plain_forward_arguments,
+    plain_pose,
+    single_numeric,
+)
 from .._trust_region import ACCEPT, CONVERGED, EXHAUSTED, EXPAND, SHRINK, STALLED, dogleg
 from ..base import KinematicState
 
@@ -431,28 +437,10 @@ def forward_kinematics(target, p, R, g, tol, max_iterations, scale):  # pragma: 
 # Python entry points (argument checks, typed results, errors)
 
 
-def _single(pose: Any) -> bool:
-    """True for one numeric :class:`Pose` with float64 C-contiguous arrays (the only input the
-    kernels are compiled for; anything else takes the checked path)."""
-    if not isinstance(pose, Pose):
-        return False
-    p, R = pose.position, pose.rotation
-    return (
-        type(p) is np.ndarray
-        and type(R) is np.ndarray
-        and p.shape == (3,)
-        and R.shape == (3, 3)
-        and p.dtype == np.float64
-        and R.dtype == np.float64
-        and p.flags.c_contiguous
-        and R.flags.c_contiguous
-    )
-
-
 def _contiguous(pose: Any, what: str) -> Pose:
     """``pose`` (one numeric pose, else the reference's error) with float64 C-contiguous
     arrays."""
-    if _single(pose):
+    if plain_pose(pose):
         return pose
     pose = single_numeric(pose, what)
     return Pose(
@@ -507,15 +495,6 @@ def projection(model: Any, position: np.ndarray, rotation: np.ndarray, steps: in
     return bool(project(position, rotation, model._fast_geometry, int(steps)))
 
 
-@njit(cache=True)
-def _positive(x):  # pragma: no cover - compiled
-    """True when every entry of ``x`` is finite and positive."""
-    ok = True
-    for v in x:
-        ok = ok and 0.0 < v < math.inf
-    return ok
-
-
 def quick_forward(
     model: Any, lengths: Any, guess: Any, tolerance: Any, max_iterations: Any
 ) -> Pose | None:
@@ -523,21 +502,11 @@ def quick_forward(
     lengths, one numeric pose, a float tolerance and an int count in range), else ``None``: the
     caller's checked path then validates the arguments and reports the failure (a real-time
     loop pays for neither)."""
-    if not (
-        type(lengths) is np.ndarray
-        and lengths.shape == (3,)
-        and lengths.dtype == np.float64
-        and type(tolerance) is float
-        and 0.0 < tolerance < math.inf
-        and type(max_iterations) is int
-        and 1 <= max_iterations <= MAX_ITERATIONS
-        and _single(guess)
-        and _positive(lengths)
-    ):
+    if not plain_forward_arguments(lengths, 3, guess, tolerance, max_iterations):
         return None
     scale = max(float(model.characteristic_length), float(lengths.max()))
     p, R, _, _, status = forward_kinematics(
-        np.ascontiguousarray(lengths),
+        lengths,
         guess.position,
         guess.rotation,
         model._fast_geometry,
