@@ -53,7 +53,6 @@ from ...singularity import pencil_margin
 from ...singularity import report as singularity_report
 from ...statics import resolve_wrench
 from .._checks import (
-    COINCIDENCE_TOL,
     SINGULARITY_TOL,
     characteristic_length_of,
     check_leg_lengths,
@@ -64,9 +63,10 @@ from .._checks import (
     single_numeric,
     unit_margins,
 )
-from .._trust_region import CONVERGED, failure_reason, solve_batch
+from .._trust_region import CONVERGED, failure_reason
 from ..base import KinematicState, SingularityReport
 from . import _compiled
+from .forward import reference_forward
 from .geometry import CONSTRAINT_TOL, euler_zyx, joint_triangle, unit_axes
 
 __all__ = ["ThreeRPS"]
@@ -325,7 +325,7 @@ class ThreeRPS:
         check_solver_settings(tolerance, max_iterations)
         pose = single_numeric(guess, "forward_kinematics")
         scale = max(self.characteristic_length, float(target.max()))
-        solve = _compiled.solve_forward if fast else self._reference_forward
+        solve = _compiled.solve_forward if fast else reference_forward
         p, R, err, iterations, status = solve(self, target, pose, tolerance, max_iterations)
         if status == CONVERGED:
             return Pose(p, R)
@@ -341,43 +341,6 @@ class ThreeRPS:
             float(err),
             int(iterations),
         )
-
-    @staticmethod
-    def _reference_forward(
-        model: ThreeRPS, target: np.ndarray, pose: Pose, tolerance: float, max_iterations: int
-    ) -> tuple[np.ndarray, np.ndarray, float, int, int]:
-        """The numpy trust-region iteration of :meth:`forward_kinematics` (``fast=False``):
-        ``(p, R, err, iterations, status)``."""
-        Lc = model.characteristic_length
-        scale = max(Lc, float(target.max()))
-
-        def evaluate(p: np.ndarray, R: np.ndarray, rows: np.ndarray) -> tuple:
-            b = np.einsum("nij,kj->nki", R, model.platform_points)
-            d = p[:, None, :] + b - model.base_points
-            q = np.linalg.norm(d, axis=-1)
-            q = np.where(q > COINCIDENCE_TOL, q, np.nan)  # a zero leg: the step is refused
-            r = np.concatenate([q - target, np.einsum("kj,nkj->nk", model.base_axes, d)], axis=-1)
-            s = d / q[..., None]
-            t = np.broadcast_to(model.base_axes, s.shape)
-            J = np.concatenate(
-                [
-                    np.concatenate([np.cross(b, s) / Lc, s], axis=-1),
-                    np.concatenate([np.cross(b, t) / Lc, t], axis=-1),
-                ],
-                axis=-2,
-            )
-            return r, J
-
-        p, R, err, iterations, status = solve_batch(
-            evaluate,
-            pose.position[None],
-            pose.rotation[None],
-            Lc,
-            tolerance,
-            max_iterations,
-            np.array([scale]),
-        )
-        return p[0], R[0], float(err[0]), int(iterations[0]), int(status[0])
 
     # ------------------------------------------------------------------ wrenches and Jacobians
 
