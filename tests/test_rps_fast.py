@@ -213,6 +213,23 @@ def test_projection_refuses_a_constraint_singularity() -> None:
     np.testing.assert_array_equal(R, np.eye(3))
 
 
+def test_projection_refuses_bad_arrays(m: ThreeRPS) -> None:
+    p, R = m.home.position.copy(), m.home.rotation.copy()
+    frozen = m.home.position  # a Pose's arrays are read-only
+    for bad, name in (
+        ((frozen, R), "position"),
+        ((p[:2], R), "position"),
+        ((p.astype(np.float32), R), "position"),
+        ((p, np.asfortranarray(R + 0 * R.T)), "rotation"),
+        ((p, np.full((3, 3), np.nan)), "rotation"),
+        ((list(p), R), "position"),
+    ):
+        with pytest.raises(InvalidInputError, match=name):
+            m.project_to_manifold(*bad)
+    with pytest.raises(InvalidInputError, match="steps"):
+        m.project_to_manifold(p, R, 0)
+
+
 # ---------------------------------------------------------------- forward kinematics
 
 

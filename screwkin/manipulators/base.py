@@ -248,7 +248,7 @@ class ManifoldProjection(Protocol):
         """``steps`` Gauss-Newton steps ``delta = -J_c^+ c`` (the minimum-norm twist, ``c`` the
         constraint residuals, ``J_c`` their derivative per unit twist) applied as left
         increments to the float64 ``(3,)`` ``position`` and ``(3, 3)`` ``rotation``, in place.
-        False (no step taken) when ``J_c J_c^T`` is singular."""
+        False when ``J_c J_c^T`` is singular at a step (the steps before it are kept)."""
         ...
 
 

@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from ..._compiled import cofactors, det, exp_left, lu, lu_solve
-from ...errors import UnreachablePoseError
+from ...errors import InvalidInputError, UnreachablePoseError
 from ...pose import Pose
 from .._checks import (
     COINCIDENCE_TOL,
@@ -285,8 +285,8 @@ def project(p, R, g, steps):  # pragma: no cover - compiled
     constraint rows ``[(b_i x t_i)^T, t_i^T]`` (the derivatives of the residuals ``c`` per unit
     twist), applied as ``R <- exp([delta_w]x) R``, ``p <- p + delta_v``.
 
-    Returns False, with the pose unchanged by the failing step, when ``J_c J_c^T`` is singular
-    (a constraint singularity: the caller takes its least-squares path).
+    Returns False when ``J_c J_c^T`` is singular at a step (a constraint singularity: the caller
+    takes its least-squares path); the steps before it are kept.
     """
     W = np.empty((3, _NW))
     Jc = np.empty((3, 6))
@@ -489,9 +489,40 @@ def state(model: Any, pose: Any, gradients: bool, tolerance: float) -> Kinematic
     )
 
 
-def projection(model: Any, position: np.ndarray, rotation: np.ndarray, steps: int) -> bool:
-    """:func:`project` on the caller's arrays (float64 ``(3,)`` and ``(3, 3)``, C-contiguous,
-    changed in place): the model's ``project_to_manifold``."""
+def _work_array(x: Any, shape: tuple[int, ...], name: str) -> None:
+    """Refuse anything but a writeable float64 C-contiguous array of ``shape`` and finite
+    entries (the in-place arguments of :func:`projection`)."""
+    if not (
+        type(x) is np.ndarray
+        and x.shape == shape
+        and x.dtype == np.float64
+        and x.flags.c_contiguous
+        and x.flags.writeable
+    ):
+        raise InvalidInputError(
+            name,
+            f"expected a writeable float64 C-contiguous array of shape {shape} (it is changed in "
+            f"place), got {type(x).__name__} {getattr(x, 'shape', '')}; pass np.array(..., "
+            "dtype=float)",
+        )
+    if not np.isfinite(x).all():
+        raise InvalidInputError(name, "contains NaN or infinite entries")
+
+
+def projection(model: Any, position: Any, rotation: Any, steps: Any) -> bool:
+    """:func:`project` on the caller's arrays, changed in place: the model's
+    ``project_to_manifold``.
+
+    Raises
+    ------
+    InvalidInputError
+        When ``position`` / ``rotation`` are not writeable float64 C-contiguous ``(3,)`` /
+        ``(3, 3)`` arrays of finite numbers, or ``steps`` is not a positive integer.
+    """
+    _work_array(position, (3,), "position")
+    _work_array(rotation, (3, 3), "rotation")
+    if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1:
+        raise InvalidInputError("steps", f"expected a positive integer, got {steps!r}")
     return bool(project(position, rotation, model._fast_geometry, int(steps)))
 
 

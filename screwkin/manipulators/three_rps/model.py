@@ -536,11 +536,20 @@ class ThreeRPS:
         position, rotation
             Float64 C-contiguous ``(3,)`` and ``(3, 3)`` arrays, overwritten.
 
+        steps
+            Gauss-Newton steps (a positive integer).
+
         Returns
         -------
         bool
-            False when ``J_c J_c^T`` is singular (a constraint singularity, no step taken);
-            the caller then needs a least-squares step.
+            False when ``J_c J_c^T`` is singular at a step (a constraint singularity; the steps
+            before it are kept): the caller then needs a least-squares step.
+
+        Raises
+        ------
+        InvalidInputError
+            On arrays of another type, shape, dtype or layout, read-only or not finite, or a
+            bad ``steps``.
         """
         return _compiled.projection(self, position, rotation, steps)
 
