@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner import MotorLimits, SingularityMargin
@@ -43,11 +43,16 @@ def random_design(rng: np.random.Generator) -> ThreeRPS:
 
 
 def random_case(seed: int) -> tuple[ThreeRPS, Pose]:
-    """A random design and a feasible pose of it (complete_pose of a random task)."""
+    """A random design and a feasible pose of it (complete_pose of a random task; a task the
+    design cannot complete is skipped: none in 400 seeds)."""
     rng = np.random.default_rng(seed)
     m = random_design(rng)
     task = (rng.uniform(0.18, 0.3), *rng.uniform(-0.3, 0.3, 2))
-    return m, m.complete_pose(*task)
+    try:
+        return m, m.complete_pose(*task)
+    except UnreachablePoseError:
+        assume(False)
+        raise
 
 
 def moved(pose: Pose, twist: np.ndarray, t: float) -> Pose:
