@@ -2,7 +2,8 @@
 
 Private to screwkin and planner. The callers are the scalar-loop fast paths of the robot models
 (:mod:`screwkin.manipulators.tsai_tahmasebi._compiled`,
-:mod:`screwkin.manipulators.gough_stewart._compiled`), the controller's tick kernel
+:mod:`screwkin.manipulators.gough_stewart._compiled`,
+:mod:`screwkin.manipulators.three_rps._compiled`), the controller's tick kernel
 (:mod:`planner.control._kernel`) and, once this package is loaded, the single-pose check of
 :class:`screwkin.pose.Pose` (:func:`pose_ok`; before that ``Pose`` uses its plain-Python twin, so
 ``import screwkin`` does not import numba). Every kernel works on caller-owned buffers where
@@ -10,7 +11,7 @@ that saves an allocation in a hot loop, and none of them divides by zero.
 """
 
 from .braking import braking, braking_into
-from .checks import pose_ok
+from .checks import pose_ok, positive_finite
 from .linalg import cofactors, cofactors_by_minors, det, lu, lu_solve
 from .so3 import exp_left, log_so3, rotation_error
 
@@ -25,5 +26,6 @@ __all__ = [
     "lu",
     "lu_solve",
     "pose_ok",
+    "positive_finite",
     "rotation_error",
 ]
