@@ -416,6 +416,11 @@ class KnotTrajectory(Trajectory):
         self._rot = _read_only(hermite_coefficients(rot_start, rot_end, h))
         self._pos = _read_only(hermite_coefficients(pos_start, pos_end, h))
 
+    @property
+    def evaluator(self) -> StateEvaluator | None:
+        """The faster state evaluation given at construction (``None``: the model's own)."""
+        return getattr(self, "_evaluator", None)
+
     def __getstate__(self) -> dict[str, Any]:
         """The state without the evaluator (it may hold compiled code)."""
         return {**self.__dict__, "_evaluator": None}

@@ -411,7 +411,12 @@ def stretched(traj: KnotTrajectory, k: float) -> KnotTrajectory:
         return traj
     rates = None if traj.knot_twist_rates is None else traj.knot_twist_rates / k**2
     return KnotTrajectory(
-        traj.model, traj.knot_times * k, traj.knot_poses, traj.knot_twists / k, rates
+        traj.model,
+        traj.knot_times * k,
+        traj.knot_poses,
+        traj.knot_twists / k,
+        rates,
+        evaluator=traj.evaluator,
     )
 
 

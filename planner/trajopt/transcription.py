@@ -433,6 +433,9 @@ class Transcription:
         if key not in self._solvers:
             opts: dict[str, Any] = {
                 "print_time": False,
+                # a trial step that leaves the reachable set evaluates to NaN and IPOPT cuts it
+                # back; CasADi's warning for each such evaluation tells the user nothing
+                "show_eval_warnings": False,
                 "ipopt.print_level": 0,
                 "ipopt.sb": "yes",
                 "ipopt.linear_solver": "mumps",
