@@ -99,9 +99,16 @@ MIN_TASK_S = 0.15
 #: Dask settings of the local cluster :func:`run_sweep` starts: no statistical profiler, no GIL
 #: monitor, slower system and memory monitors and event-loop ticks. An idle 2-worker cluster then
 #: takes about 2.5 % of a core instead of 16-18 % (its monitors poll every 1-100 ms by default),
-#: which is CPU the designs get on a busy machine. A cluster started by hand can take the same
-#: settings as environment variables (README, "Design sweeps").
+#: which is CPU the designs get on a busy machine. And the worker processes keep glibc's own
+#: malloc thresholds: Dask's nanny exports ``MALLOC_TRIM_THRESHOLD_=65536`` to its workers by
+#: default, which also freezes glibc's mmap threshold at 128 kB, so every workspace-grid array
+#: (13 125 poses) is mapped and unmapped afresh: about 1 400 page faults and 20-30 % more CPU
+#: per example design than the same design in a plain process (measured: 0.029 vs 0.023 s, 1 400
+#: vs 2 minor faults per design). The BLAS / OpenMP thread counts of the nanny's default (one
+#: thread each) stay. A cluster started by hand can take the same settings as environment
+#: variables (README, "Design sweeps").
 LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,
     "distributed.admin.system-monitor.gil.enabled": False,
     "distributed.admin.system-monitor.interval": "2s",
