@@ -35,7 +35,7 @@ from planner.app.sweep_results import (
     read_table,
     write_report,
 )
-from planner.app.sweep_runner import BatchSizer, run_sweep
+from planner.app.sweep_runner import BatchSizer, local_cluster, run_sweep
 from planner.errors import PlannerError, ScenarioError
 from screwkin import Pose
 
@@ -353,3 +353,36 @@ def test_serial_local_cluster_and_a_separately_started_scheduler_give_identical_
     text = (tmp_path / "serial" / "results.csv").read_bytes()
     assert (tmp_path / "local" / "results.csv").read_bytes() == text
     assert (tmp_path / "remote" / "results.csv").read_bytes() == text
+
+
+def _faults_and_environment(spec, design):
+    """On a worker: minor page faults of one (warm) evaluation of ``design``, and the
+    allocator / thread-count variables of the worker's environment."""
+    import resource
+
+    from planner.app.sweep import evaluate_design
+
+    evaluate_design(spec, design)  # the compiled kernels loaded, the allocator warm
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    result = evaluate_design(spec, design)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+    names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    return result.status, faults, {k: os.environ.get(k) for k in names}
+
+
+def test_a_local_cluster_worker_evaluates_a_design_without_page_fault_churn(example):
+    """Dask's nanny exports MALLOC_TRIM_THRESHOLD_=65536 to its workers by default, which froze
+    glibc's heap so that each workspace-grid array was faulted in afresh: about 1 400 minor page
+    faults per example design (20-30 % more CPU than serially). The runner's cluster keeps
+    glibc's own thresholds (a handful of faults) and one BLAS / OpenMP thread per worker."""
+    distributed = pytest.importorskip("distributed")
+    design = sample_designs(example)[0]
+    with local_cluster(n_workers=1) as cluster, distributed.Client(cluster) as client:
+        status, faults, env = client.submit(_faults_and_environment, example, design).result()
+    assert status == "ok"
+    assert faults < 200, f"{faults} minor page faults for one design on a worker ({env})"
+    assert env == {
+        "MALLOC_TRIM_THRESHOLD_": None,
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+    }

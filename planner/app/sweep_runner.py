@@ -76,6 +76,7 @@ __all__ = [
     "SweepOutcome",
     "evaluate_batch",
     "finalize",
+    "local_cluster",
     "read_table",
     "require_distributed",
     "run_sweep",
@@ -425,6 +426,34 @@ def run_sweep(
     )
 
 
+def local_cluster(n_workers: int | None = None, processes: bool = True) -> Any:
+    """Start the local Dask cluster :func:`run_sweep` runs on; the caller closes it.
+
+    One single-threaded worker per core (or ``n_workers``), worker processes (or threads of
+    this process with ``processes=False``), no dashboard, Dask's own log at CRITICAL only (a
+    design's failure is recorded by the sweep, and a Ctrl-C while the workers start made their
+    heartbeat log a connection traceback at ERROR on the way down), and
+    :data:`LOCAL_CLUSTER_CONFIG`.
+
+    Raises
+    ------
+    SweepExecutionError
+        When Dask is not installed.
+    """
+    distributed = require_distributed()
+    import dask
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        return distributed.LocalCluster(
+            n_workers=n_workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=processes,
+            dashboard_address=":0",  # no dashboard; any free port for its HTTP server
+            scheduler_kwargs={"dashboard": False},
+            silence_logs=logging.CRITICAL,
+        )
+
+
 def _run_dask(run: _Run, scheduler: str | None, n_workers: int | None, processes: bool) -> None:
     distributed = require_distributed()
     import dask
@@ -442,17 +471,7 @@ def _run_on(
     try:
         if scheduler is None:
             with deferred_interrupt():  # Ctrl-C while it starts: close it, then stop
-                cluster = distributed.LocalCluster(
-                    n_workers=n_workers or os.cpu_count() or 1,
-                    threads_per_worker=1,
-                    processes=processes,
-                    dashboard_address=":0",  # no dashboard; any free port for its HTTP server
-                    scheduler_kwargs={"dashboard": False},
-                    # Dask's own log stays quiet (CRITICAL only): a design's failure is recorded
-                    # by the sweep, and a Ctrl-C while the workers start made their heartbeat
-                    # log a connection traceback at ERROR on the way down
-                    silence_logs=logging.CRITICAL,
-                )
+                cluster = local_cluster(n_workers, processes)
                 client = distributed.Client(cluster)
         else:
             try:
