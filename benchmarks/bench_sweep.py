@@ -1,32 +1,48 @@
 """Design sweep throughput: designs per second serially and on a local Dask cluster (2 workers).
 
 The sweep is ``sweeps/example.toml`` (96 Latin-hypercube designs; per design: two workspace
-grids, two time-optimal timings and one peak-speed evaluation). Figures:
+grids, two time-optimal timings, one peak-speed evaluation and one holding force). Figures:
 
 * serial: :func:`planner.app.sweep_runner.run_sweep` with ``executor="serial"`` in this process,
-  after one warm-up design (numba compilation);
-* cluster, warm: the same sweep sent to an already running ``LocalCluster`` of 2 single-threaded
-  worker processes (with the runner's quiet ``LOCAL_CLUSTER_CONFIG``) through its scheduler
-  address (the ``--scheduler`` path), workers warmed up,
-  with batches sized automatically from the measured cost and at fixed sizes;
+  after one warm-up design (numba's compiled kernels loaded);
+* cluster, warm: the same sweep sent to an already running cluster of 2 single-threaded worker
+  processes started by the runner (:func:`planner.app.sweep_runner.local_cluster`) through its
+  scheduler address (the ``--scheduler`` path), workers warmed up, with batches sized
+  automatically from the measured cost and at fixed sizes;
 * cluster, cold: ``run_sweep`` starting its own 2-worker cluster (process start, imports and
-  compilation on each worker included), as ``screwplan sweep`` does by default.
+  loading the compiled kernels on each worker included), as ``screwplan sweep`` does.
+
+Each repeat runs the serial sweep and then the cluster sweeps back to back, so a speed-up is a
+ratio of two runs a few seconds apart; the figures are medians over the repeats.
+
+Two speed-ups are printed for the warm cluster:
+
+* wall: serial wall time over cluster wall time. This is the target's figure, but only on a
+  machine whose cores are otherwise idle: with other sessions busy, Linux shares the cores
+  between sessions (``sched_autogroup``: all the processes of one session get one session's
+  share), so 2 workers get about the CPU the 1 serial process got and the ratio tends to 1
+  whatever the runner does;
+* CPU-time: serial CPU time over the larger of the busiest worker's CPU time and half of the
+  CPU time of every process of the cluster (this one, holding the client, scheduler and
+  nannies, and the workers), i.e. the speed-up two idle cores would give if no worker ever
+  waited for a task. It does not depend on how the cores are shared, and shows the overheads the
+  cluster adds (scheduling, serialisation, a worker's allocator or thread settings); the
+  workers' idle time is shown apart as their busy fraction (task compute over workers x wall).
 
 A design that fails does not abort the benchmark: the failed designs are counted and their
-reasons printed. Also printed: the per-design compute time, the resident memory of a worker
-after the sweep, and the load average of the machine before and after (the machine is shared:
-with other work on the 2 cores the speed-up cannot reach 2). Rates are medians over repeats.
+reasons printed. Also printed: the per-design compute and CPU time, the resident memory of a
+worker after the sweeps, and the load average (1, 5, 15 min) as each figure is taken.
 Run from the repository root: ``python benchmarks/bench_sweep.py``.
 """
 
 from __future__ import annotations
 
-import logging
 import os
 import statistics
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,15 +50,12 @@ sys.path.insert(0, str(ROOT))  # measure this checkout, not an installed copy
 
 from planner.app.sweep import evaluate_design, load_sweep, sample_designs  # noqa: E402
 from planner.app.sweep_results import failure_groups  # noqa: E402
-from planner.app.sweep_runner import (  # noqa: E402
-    LOCAL_CLUSTER_CONFIG,
-    require_distributed,
-    run_sweep,
-)
+from planner.app.sweep_runner import local_cluster, require_distributed, run_sweep  # noqa: E402
 
 SWEEP = ROOT / "sweeps" / "example.toml"
 REPEATS = 3
 BATCH_SIZES = ("auto", 1, 8)
+WORKERS = 2
 
 
 def load() -> str:
@@ -50,36 +63,66 @@ def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def cpu_seconds(client=None) -> float:
-    """CPU time (user + system) of this process, plus that of the cluster's workers, s."""
+def autogroup() -> str:
+    """Whether Linux shares the cores between sessions (``kernel.sched_autogroup_enabled``)."""
+    try:
+        flag = Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip()
+    except OSError:
+        return "unknown"
+    return "on" if flag == "1" else "off"
+
+
+def cpu_seconds(client=None) -> tuple[float, list[float]]:
+    """CPU time (user + system) of this process, and of each of the cluster's workers, s."""
     import psutil
 
     own = psutil.Process().cpu_times()
-    total = own.user + own.system
+    workers: list[float] = []
     if client is not None:
         times = client.run(lambda: sum(psutil.Process().cpu_times()[:2]))
-        total += sum(times.values())
-    return total
+        workers = [times[k] for k in sorted(times)]
+    return own.user + own.system, workers
 
 
-def run(spec, failures: dict, client=None, **kwargs) -> tuple[float, float, float]:
-    """Designs per second of one full run into a fresh folder, wall s per design on the
-    workers, and CPU s per design (this process and the workers)."""
-    cpu0 = cpu_seconds(client)
+@dataclass(frozen=True)
+class Run:
+    """One full run of the sweep into a fresh folder (figures per design where it says so)."""
+
+    rate: float  # designs per second, wall
+    compute: float  # summed task compute time per design, s (wall on the workers)
+    cpu: float  # CPU time per design in this process and the workers, s
+    busiest: float  # CPU time of the busiest worker per design of the sweep, s (0 serially)
+    busy: float  # task compute over workers x wall time (1 serially: no worker waits)
+
+
+def run(spec, failures: dict, client=None, **kwargs) -> Run:
+    """One run of the sweep; failed designs counted into ``failures`` by reason.
+
+    Without a client (serially) the CPU time is this thread's, which runs the whole serial sweep
+    (not the idle cluster's scheduler thread in this process)."""
+    own0, workers0 = cpu_seconds(client) if client is not None else (time.thread_time(), [])
     with tempfile.TemporaryDirectory() as tmp:
         out = run_sweep(spec, tmp, **kwargs)
-    cpu = cpu_seconds(client) - cpu0
+    own1, workers1 = cpu_seconds(client) if client is not None else (time.thread_time(), [])
     if not out.complete:
         raise RuntimeError("the sweep did not complete")
     for reason, n in failure_groups(out.table):
         failures[reason] = n
     per = max(out.evaluated, 1)
-    return out.evaluated / out.elapsed, out.compute / per, cpu / per
+    worker_cpu = [b - a for a, b in zip(workers0, workers1, strict=True)]
+    threads = max(1, len(worker_cpu))
+    return Run(
+        rate=out.evaluated / out.elapsed,
+        compute=out.compute / per,
+        cpu=(own1 - own0 + sum(worker_cpu)) / per,
+        busiest=max(worker_cpu, default=0.0) / per,
+        busy=min(1.0, out.compute / (threads * out.elapsed)) if client is not None else 1.0,
+    )
 
 
-def median_rate(spec, failures: dict, client=None, **kwargs) -> tuple[float, float, float]:
-    runs = [run(spec, failures, client, **kwargs) for _ in range(REPEATS)]
-    return tuple(statistics.median(r[k] for r in runs) for k in range(3))
+def cpu_speedup(serial: Run, cluster: Run, workers: int) -> float:
+    """Serial CPU time over the larger of the busiest worker's and all CPU / ``workers``."""
+    return serial.cpu / max(cluster.busiest, cluster.cpu / workers)
 
 
 def worker_memory(client) -> list[float]:
@@ -90,56 +133,62 @@ def worker_memory(client) -> list[float]:
     return [v / 2**20 for v in rss.values()]
 
 
+def median(values) -> float:
+    return statistics.median(list(values))
+
+
 def main() -> None:
     spec = load_sweep(SWEEP)
     n = len(sample_designs(spec))
     failures: dict[str, int] = {}
-    print(f"sweep {spec.name}: {n} designs, {os.cpu_count()} cores, load {load()}")
-    evaluate_design(spec, sample_designs(spec)[0])
-    serial, cost, cpu = median_rate(spec, failures, executor="serial")
     print(
-        f"serial                          {serial:6.2f} designs/s ({cost:.3f} s wall, "
-        f"{cpu:.3f} s CPU per design) | load {load()}"
+        f"sweep {spec.name}: {n} designs, {os.cpu_count()} cores, sched_autogroup "
+        f"{autogroup()}, load {load()}"
     )
-
+    evaluate_design(spec, sample_designs(spec)[0])
     distributed = require_distributed()
-    import dask
-
-    with (
-        dask.config.set(LOCAL_CLUSTER_CONFIG),
-        distributed.LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            scheduler_kwargs={"dashboard": False},
-            silence_logs=logging.ERROR,
-        ) as cluster,
-    ):
+    serial: list[Run] = []
+    warm: dict[object, list[Run]] = {size: [] for size in BATCH_SIZES}
+    with local_cluster(WORKERS) as cluster, distributed.Client(cluster) as client:
         address = cluster.scheduler_address
         run(spec, failures, executor="dask", scheduler=address, batch_size=4)  # warm up both
-        warm = {}
-        with distributed.Client(address) as client:
+        for k in range(REPEATS):
+            serial.append(run(spec, failures, executor="serial"))
+            s = serial[-1]
+            line = f"repeat {k + 1}: serial {s.rate:5.2f}/s ({s.cpu:.4f} s CPU)"
             for size in BATCH_SIZES:
-                warm[size], per, cpu_c = median_rate(
-                    spec, failures, client, executor="dask", scheduler=address, batch_size=size
-                )
-                print(
-                    f"cluster (2 workers, warm), batch {size!s:>4}: {warm[size]:6.2f} designs/s "
-                    f"({per:.3f} s wall on a worker, {cpu_c:.3f} s CPU per design in all), "
-                    f"speed-up {warm[size] / serial:.2f}x | load {load()}"
-                )
-            mem = worker_memory(client)
-        print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
-    t0 = time.perf_counter()
-    cold, _, _ = run(spec, failures, executor="dask", n_workers=2)
-    wall = time.perf_counter() - t0
+                c = run(spec, failures, client, executor="dask", scheduler=address, batch_size=size)
+                warm[size].append(c)
+                line += f", batch {size} {c.rate:5.2f}/s ({c.cpu:.4f} s CPU)"
+            print(f"{line} | load {load()}")
+        mem = worker_memory(client)
+
+    s_rate = median(r.rate for r in serial)
     print(
-        f"cluster (2 workers, cold start) {cold:6.2f} designs/s including start-up "
-        f"({wall:.1f} s wall for {n} designs), speed-up {cold / serial:.2f}x | load {load()}"
+        f"serial                          {s_rate:6.2f} designs/s "
+        f"({median(r.compute for r in serial):.4f} s wall, "
+        f"{median(r.cpu for r in serial):.4f} s CPU per design)"
     )
-    best = max(warm, key=warm.get)
-    print(f"speed-up, warm cluster at batch {best} vs serial: {warm[best] / serial:.2f}x")
+    for size in BATCH_SIZES:
+        runs = warm[size]
+        wall = median(c.rate / s.rate for c, s in zip(runs, serial, strict=True))
+        cpu = median(cpu_speedup(s, c, WORKERS) for c, s in zip(runs, serial, strict=True))
+        print(
+            f"cluster ({WORKERS} workers, warm), batch {size!s:>4}: "
+            f"{median(c.rate for c in runs):6.2f} designs/s "
+            f"({median(c.compute for c in runs):.4f} s wall on a worker, "
+            f"{median(c.cpu for c in runs):.4f} s CPU per design in all, workers busy "
+            f"{median(c.busy for c in runs):.0%}), speed-up wall {wall:.2f}x, CPU-time {cpu:.2f}x"
+        )
+    print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
+    t0 = time.perf_counter()
+    cold = run(spec, failures, executor="dask", n_workers=WORKERS)
+    wall_s = time.perf_counter() - t0
+    print(
+        f"cluster ({WORKERS} workers, cold start) {cold.rate:6.2f} designs/s including start-up "
+        f"({wall_s:.1f} s wall for {n} designs), speed-up {cold.rate / s_rate:.2f}x "
+        f"| load {load()}"
+    )
     print(f"failed designs per run: {sum(failures.values())}")
     for reason, count in failures.items():
         print(f"  x{count}: {reason}")

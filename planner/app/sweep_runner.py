@@ -12,11 +12,13 @@ workers need ``screwplan`` installed). At most :data:`IN_FLIGHT_PER_THREAD` batc
 thread are in flight at once, so a sweep of any size keeps memory bounded.
 
 Batch size: a fixed number of designs per task (``batch_size``), or ``"auto"`` (the default):
-the first round of tasks holds one design each; every task reports its compute time, and later
-batches hold ``TARGET_TASK_S / c`` designs (``c`` the median per-design cost so far), at most
-what keeps :data:`MIN_TASKS_PER_THREAD` tasks per worker thread in the remaining work (so the
-workers finish together), but at least ``MIN_TASK_S / c`` (so a task's scheduling overhead stays
-small against its compute) and at least one.
+the first round of tasks holds one design each; every task reports its CPU time (its thread's:
+the sizes do not depend on how busy the machine is), and later batches hold
+``TARGET_TASK_S / c`` designs (``c`` the median per-design CPU time so far), at most what keeps
+:data:`MIN_TASKS_PER_THREAD` tasks per worker thread in the remaining work (so the workers finish
+together), but at least ``MIN_TASK_S / c`` (so a task's scheduling overhead stays small against
+its compute) and at least one; the size is then evened out so that the remaining designs make
+tasks of equal size (no short last task).
 
 A design that fails (an invalid geometry, a numerical error) is recorded with its error and the
 sweep goes on; a task lost with its worker records every design of its batch as failed.
@@ -91,11 +93,12 @@ TARGET_TASK_S = 2.0
 #: Automatically sized batches leave at least this many tasks per thread of the remaining work.
 MIN_TASKS_PER_THREAD = 4
 
-#: ... but hold at least this much compute, s: a task costs the scheduler and this process about
-#: 15 ms of CPU (measured: 96 one-design tasks of the example, dask 2024), which a tail of
-#: one-design tasks (30 ms each) would double; tasks of >= 0.15 s keep that near 10 % while
-#: the workers still finish within about one such task of each other.
-MIN_TASK_S = 0.15
+#: ... but hold at least this much CPU time, s: a task costs the scheduler, this process and its
+#: worker about 12 ms of CPU on a loaded two-core machine (7 ms here, 5 ms on the worker;
+#: measured with 60 tasks of 20 ms, dask 2024, load 7.5), so tasks of >= 0.3 s keep that near
+#: 4 %; with tasks of equal size the workers still finish within 1-2 % of the sweep's wall time
+#: of each other (measured on the example's 96 designs in 4 to 25 tasks).
+MIN_TASK_S = 0.3
 
 #: Dask settings of the local cluster :func:`run_sweep` starts: no statistical profiler, no GIL
 #: monitor, slower system and memory monitors and event-loop ticks. An idle 2-worker cluster then
@@ -160,11 +163,14 @@ def evaluate_batch(spec: SweepSpec, designs: Sequence[Design]) -> list[dict[str,
     return [evaluate_design(spec, d).row(spec) for d in designs]
 
 
-def _timed_batch(spec: SweepSpec, designs: Sequence[Design]) -> tuple[list[dict[str, Any]], float]:
-    """:func:`evaluate_batch` and its compute time (s, wall time on the worker)."""
-    start = time.perf_counter()
+def _timed_batch(
+    spec: SweepSpec, designs: Sequence[Design]
+) -> tuple[list[dict[str, Any]], float, float]:
+    """:func:`evaluate_batch`, its compute time (s, wall time on the worker) and its CPU time
+    (s, the worker thread's)."""
+    start, cpu = time.perf_counter(), time.thread_time()
     rows = evaluate_batch(spec, designs)
-    return rows, time.perf_counter() - start
+    return rows, time.perf_counter() - start, time.thread_time() - cpu
 
 
 def _failed_rows(spec: SweepSpec, designs: Sequence[Design], error: str) -> list[dict[str, Any]]:
@@ -197,13 +203,13 @@ class BatchSizer:
         self.costs: list[float] = []
 
     def record(self, designs: int, seconds: float) -> None:
-        """Note that a task of ``designs`` designs computed for ``seconds``."""
+        """Note that a task of ``designs`` designs took ``seconds`` of CPU time."""
         if designs > 0 and seconds >= 0:
             self.costs.append(seconds / designs)
 
     @property
     def cost(self) -> float | None:
-        """Median measured compute time per design, s (``None`` before any task reported)."""
+        """Median measured CPU time per design, s (``None`` before any task reported)."""
         return statistics.median(self.costs) if self.costs else None
 
     def next_size(self, remaining: int) -> int:
@@ -216,7 +222,9 @@ class BatchSizer:
         by_cost = max(1, round(TARGET_TASK_S / max(cost, 1e-9)))
         balance = remaining // (MIN_TASKS_PER_THREAD * self.threads)
         floor = math.ceil(MIN_TASK_S / max(cost, 1e-9))
-        return int(max(1, min(by_cost, max(balance, floor))))
+        size = max(1, min(by_cost, max(balance, floor)))
+        tasks = max(1, math.ceil(remaining / size))  # what is left in tasks of equal size
+        return max(1, math.ceil(remaining / tasks))
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,11 +326,14 @@ class _Run:
         n = min(len(self.todo), self.sizer.next_size(len(self.todo)))
         return [self.todo.popleft() for _ in range(n)]
 
-    def record(self, rows: list[dict[str, Any]], seconds: float | None) -> None:
+    def record(
+        self, rows: list[dict[str, Any]], seconds: float | None, cpu: float | None = None
+    ) -> None:
         self.results.append(rows)
         if seconds is not None:
-            self.sizer.record(len(rows), seconds)
             self.compute += seconds
+        if cpu is not None:
+            self.sizer.record(len(rows), cpu)
         self.tasks += 1
         self.done += len(rows)
         self.failed += sum(r["status"] == "failed" for r in rows)
@@ -518,11 +529,15 @@ def _submit_all(client: Any, distributed: Any, run: _Run) -> None:
         in_flight -= 1
         batch = owner.pop(fut.key)
         try:
-            rows, seconds = fut.result()
+            rows, seconds, cpu = fut.result()
         except Exception as exc:  # the task itself was lost (worker died): record, go on
-            rows, seconds = _failed_rows(spec, batch, f"{type(exc).__name__}: {exc}"), None
+            rows, seconds, cpu = (
+                _failed_rows(spec, batch, f"{type(exc).__name__}: {exc}"),
+                None,
+                None,
+            )
         fut.release()
-        run.record(rows, seconds)
+        run.record(rows, seconds, cpu)
         while in_flight < window and (nxt := submit()) is not None:
             queue.add(nxt)
             in_flight += 1
