@@ -22,12 +22,14 @@ Two speed-ups are printed for the warm cluster:
   between sessions (``sched_autogroup``: all the processes of one session get one session's
   share), so 2 workers get about the CPU the 1 serial process got and the ratio tends to 1
   whatever the runner does;
-* CPU-time: serial CPU time over the larger of the busiest worker's CPU time and half of the
-  CPU time of every process of the cluster (this one, holding the client, scheduler and
-  nannies, and the workers), i.e. the speed-up two idle cores would give if no worker ever
-  waited for a task. It does not depend on how the cores are shared, and shows the overheads the
-  cluster adds (scheduling, serialisation, a worker's allocator or thread settings); the
-  workers' idle time is shown apart as their busy fraction (task compute over workers x wall).
+* CPU-time: serial CPU time per design over the CPU time per design of every process of the
+  cluster (this one, holding the client, scheduler and nannies, and the workers) divided by the
+  2 workers, i.e. the speed-up two idle cores would give if no worker ever waited for a task. It
+  hardly depends on how the cores are shared, and shows the CPU the cluster adds (scheduling,
+  serialisation, a worker's allocator or thread settings). The workers' waiting is shown apart
+  as their busy fraction (task compute over workers x wall time, start-up of the run, the first
+  one-design tasks and the tail included); CPU-time x busy estimates the wall speed-up on idle
+  cores (conservatively: under load the waits between tasks stretch too).
 
 A design that fails does not abort the benchmark: the failed designs are counted and their
 reasons printed. Also printed: the per-design compute and CPU time, the resident memory of a
@@ -91,7 +93,6 @@ class Run:
     rate: float  # designs per second, wall
     compute: float  # summed task compute time per design, s (wall on the workers)
     cpu: float  # CPU time per design in this process and the workers, s
-    busiest: float  # CPU time of the busiest worker per design of the sweep, s (0 serially)
     busy: float  # task compute over workers x wall time (1 serially: no worker waits)
 
 
@@ -115,14 +116,13 @@ def run(spec, failures: dict, client=None, **kwargs) -> Run:
         rate=out.evaluated / out.elapsed,
         compute=out.compute / per,
         cpu=(own1 - own0 + sum(worker_cpu)) / per,
-        busiest=max(worker_cpu, default=0.0) / per,
         busy=min(1.0, out.compute / (threads * out.elapsed)) if client is not None else 1.0,
     )
 
 
 def cpu_speedup(serial: Run, cluster: Run, workers: int) -> float:
-    """Serial CPU time over the larger of the busiest worker's and all CPU / ``workers``."""
-    return serial.cpu / max(cluster.busiest, cluster.cpu / workers)
+    """Serial CPU time per design over the cluster's (all its processes) per worker."""
+    return serial.cpu / (cluster.cpu / workers)
 
 
 def worker_memory(client) -> list[float]:
@@ -173,12 +173,16 @@ def main() -> None:
         runs = warm[size]
         wall = median(c.rate / s.rate for c, s in zip(runs, serial, strict=True))
         cpu = median(cpu_speedup(s, c, WORKERS) for c, s in zip(runs, serial, strict=True))
+        idle = median(
+            cpu_speedup(s, c, WORKERS) * c.busy for c, s in zip(runs, serial, strict=True)
+        )
         print(
             f"cluster ({WORKERS} workers, warm), batch {size!s:>4}: "
             f"{median(c.rate for c in runs):6.2f} designs/s "
             f"({median(c.compute for c in runs):.4f} s wall on a worker, "
             f"{median(c.cpu for c in runs):.4f} s CPU per design in all, workers busy "
-            f"{median(c.busy for c in runs):.0%}), speed-up wall {wall:.2f}x, CPU-time {cpu:.2f}x"
+            f"{median(c.busy for c in runs):.0%}), speed-up wall {wall:.2f}x, CPU-time {cpu:.2f}x, "
+            f"CPU-time x busy {idle:.2f}x"
         )
     print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
     t0 = time.perf_counter()
