@@ -35,7 +35,7 @@ from planner.app.sweep_results import (
     read_table,
     write_report,
 )
-from planner.app.sweep_runner import BatchSizer, local_cluster, run_sweep
+from planner.app.sweep_runner import LOCAL_CLUSTER_CONFIG, BatchSizer, local_cluster, run_sweep
 from planner.errors import PlannerError, ScenarioError
 from screwkin import Pose
 
@@ -392,3 +392,19 @@ def test_a_local_cluster_worker_evaluates_a_design_without_page_fault_churn(exam
         "OMP_NUM_THREADS": "1",
         "OPENBLAS_NUM_THREADS": "1",
     }
+
+
+def _flatten(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def test_the_readme_dask_configuration_for_hand_started_workers_is_the_local_clusters():
+    yaml = pytest.importorskip("yaml")
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```yaml\ndistributed:")
+    block = text[start + len("```yaml\n") : text.index("```", start + 3)]
+    assert dict(_flatten(yaml.safe_load(block))) == LOCAL_CLUSTER_CONFIG
