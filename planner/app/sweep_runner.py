@@ -105,12 +105,13 @@ MIN_TASK_S = 0.3
 #: takes about 2.5 % of a core instead of 16-18 % (its monitors poll every 1-100 ms by default),
 #: which is CPU the designs get on a busy machine. And the worker processes keep glibc's own
 #: malloc thresholds: Dask's nanny exports ``MALLOC_TRIM_THRESHOLD_=65536`` to its workers by
-#: default, which also freezes glibc's mmap threshold at 128 kB, so every workspace-grid array
-#: (13 125 poses) is mapped and unmapped afresh: about 1 400 page faults and 20-30 % more CPU
-#: per example design than the same design in a plain process (measured: 0.029 vs 0.023 s, 1 400
-#: vs 2 minor faults per design). The BLAS / OpenMP thread counts of the nanny's default (one
-#: thread each) stay. A cluster started by hand can take the same settings as environment
-#: variables (README, "Design sweeps").
+#: default, so glibc hands the top of the heap back to the system whenever 64 kB of it are free,
+#: and a design's next workspace-grid arrays (13 125 poses) fault those pages in again: about
+#: 1 400 minor page faults and 20-30 % more CPU per example design than the same design in a
+#: plain process (measured serially with the variable set: 0.029 vs 0.023 s, 1 400 vs 2 faults
+#: per design; with a 128 MB threshold, 4-12 faults). The BLAS / OpenMP thread counts of the
+#: nanny's default (one thread each) stay. A cluster started by hand takes the same settings
+#: from a Dask configuration file (README, "Design sweeps").
 LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,
