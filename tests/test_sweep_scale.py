@@ -35,7 +35,7 @@ from planner.app.sweep_results import (
     read_table,
     write_report,
 )
-from planner.app.sweep_runner import BatchSizer, run_sweep
+from planner.app.sweep_runner import LOCAL_CLUSTER_CONFIG, BatchSizer, local_cluster, run_sweep
 from planner.errors import PlannerError, ScenarioError
 from screwkin import Pose
 
@@ -247,7 +247,13 @@ def test_batch_sizer_follows_the_measured_cost():
     assert sizer.cost == pytest.approx(0.1)
     assert sizer.next_size(1000) == 20  # TARGET_TASK_S / cost
     assert sizer.next_size(40) == 5  # four tasks per thread of what is left
-    assert sizer.next_size(3) == 2  # but at least MIN_TASK_S (0.15 s) of compute per task
+    assert sizer.next_size(4) == 2  # but at least MIN_TASK_S (0.3 s) of CPU per task, in
+    assert sizer.next_size(3) == 3  # tasks of equal size: 4 = 2 + 2, not 3 + 1
+    sizes, left = [], 7
+    while left:
+        sizes.append(min(left, sizer.next_size(left)))
+        left -= sizes[-1]
+    assert sizes == [3, 2, 2]  # not 3, 3, 1: no short last task
     sizer.record(1, 1.0)
     sizer.record(1, 1.0)
     assert sizer.next_size(3) == 1
@@ -353,3 +359,52 @@ def test_serial_local_cluster_and_a_separately_started_scheduler_give_identical_
     text = (tmp_path / "serial" / "results.csv").read_bytes()
     assert (tmp_path / "local" / "results.csv").read_bytes() == text
     assert (tmp_path / "remote" / "results.csv").read_bytes() == text
+
+
+def _faults_and_environment(spec, design):
+    """On a worker: minor page faults of one (warm) evaluation of ``design``, and the
+    allocator / thread-count variables of the worker's environment."""
+    import resource
+
+    from planner.app.sweep import evaluate_design
+
+    evaluate_design(spec, design)  # the compiled kernels loaded, the allocator warm
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    result = evaluate_design(spec, design)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+    names = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    return result.status, faults, {k: os.environ.get(k) for k in names}
+
+
+def test_a_local_cluster_worker_evaluates_a_design_without_page_fault_churn(example):
+    """Dask's nanny exports MALLOC_TRIM_THRESHOLD_=65536 to its workers by default, which froze
+    glibc's heap so that each workspace-grid array was faulted in afresh: about 1 400 minor page
+    faults per example design (20-30 % more CPU than serially). The runner's cluster keeps
+    glibc's own thresholds (a handful of faults) and one BLAS / OpenMP thread per worker."""
+    distributed = pytest.importorskip("distributed")
+    design = sample_designs(example)[0]
+    with local_cluster(n_workers=1) as cluster, distributed.Client(cluster) as client:
+        status, faults, env = client.submit(_faults_and_environment, example, design).result()
+    assert status == "ok"
+    assert faults < 200, f"{faults} minor page faults for one design on a worker ({env})"
+    assert env == {
+        "MALLOC_TRIM_THRESHOLD_": None,
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+    }
+
+
+def _flatten(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def test_the_readme_dask_configuration_for_hand_started_workers_is_the_local_clusters():
+    yaml = pytest.importorskip("yaml")
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```yaml\ndistributed:")
+    block = text[start + len("```yaml\n") : text.index("```", start + 3)]
+    assert dict(_flatten(yaml.safe_load(block))) == LOCAL_CLUSTER_CONFIG
