@@ -10,15 +10,30 @@ between compiled ones on the other paths, with the same kernels:
 
 1. the packed state at the measured pose (:func:`~planner.control.kinematics.packed_state`);
 2. the assembly (:func:`planner.control._kernel.tick`);
-3. the solve (:func:`planner.control.active_set.solve_dense`, warm-started), and on failure,
+3. the start of the margin guard's tick (:meth:`planner.control.margin_guard.MarginGuard.
+   begin`): with a lag model the margins at the rest position ``X = q + tau v`` predicted as
+   below for the zero command and the barrier rows' gradients there
+   (:func:`~planner.control.margin_guard.rest_gradients`), then the hold-back of the last
+   accepted prediction's miss and the barrier rows (:func:`~planner.control.margin_guard.
+   begin_rows`);
+4. the solve (:func:`planner.control.active_set.solve_dense`, warm-started), and on failure,
    with margin barriers, the solve without them (they conflict jointly with the other rows);
-4. the margin guard's loop: clip and check, predict the margins at the pose the command reaches
-   (:func:`planner.control.margin_guard.predict_pose`, the packed state there, the Newton
-   correction of :func:`~planner.control.margin_guard.corrected_margins` and, near a bound
-   after a large step, a second one), accept or raise the short barrier rows and re-solve;
-5. the final check and commit (:func:`planner.control._kernel.finish`) and the stored
-   curvature of the accepted prediction (:func:`~planner.control.margin_guard.
-   store_curvature`).
+5. the margin guard's loop: clip and check, predict the margins at the pose the command reaches
+   (at the rest position after it with a lag model; :func:`planner.control.margin_guard.
+   predict_pose`, the packed state there, the Newton correction of
+   :func:`~planner.control.margin_guard.corrected_margins` and, near a bound after a large
+   step, a second one), accept (:func:`~planner.control.margin_guard.shortfalls` against the
+   tick's reference margins and hold-back) or raise the short barrier rows and re-solve;
+6. the final check and commit (:func:`planner.control._kernel.finish`) and the guard's
+   acceptance (:meth:`~planner.control.margin_guard.MarginGuard.accept`: the curvature of the
+   accepted prediction, :func:`~planner.control.margin_guard.store_curvature`, and the
+   prediction itself, whose miss the next tick holds back).
+
+The guard's state between ticks (the carried curvature and closures in the float buffer; the
+rest margins, the last accepted prediction and the hold-back in the guard's own arrays,
+:attr:`~planner.control.margin_guard.MarginGuard.tick_state`) is the one the Python path
+keeps, in the same arrays, so the guard's fallback after a fused tick and a Python tick after
+one (the measured pose not evaluated here) see what the other path would have left.
 
 It returns a code: the number of relaxed constraints (``>= 0``, the tick is done), or one of
 the negative codes below, on which the caller builds the fallback exactly as the other path
@@ -42,11 +57,13 @@ from .margin_guard import (
     NEAR_BOUND,
     NEWTON_STEP,
     MarginGuard,
+    begin_rows,
     corrected_margins,
     near_bound,
     newton_pose,
     predict_pose,
     raise_barriers,
+    rest_gradients,
     shortfalls,
     store_curvature,
 )
@@ -74,36 +91,78 @@ FALLBACK_VIOLATED = -14
 
 # Float work ``fw``: parameters, outputs, then segments whose starts are in the int work ``iw``.
 _P_TOL, _P_ITER, _P_NEAR, _P_NEWTON, _P_CUSHION, _P_MAXCORR, _P_GUARD, _P_KERNEL = range(8)
-_O_SHORTFALL, _O_VIOLATION = 8, 9
-_F_HEAD = 10
+_P_REST, _P_GAIN = 8, 9
+_O_SHORTFALL, _O_VIOLATION = 10, 11
+_F_HEAD = 12
 # Int work ``iw``: segment starts in ``fw``, the outputs, then the solver's working set.
 _S_SOLVER, _S_GUARD, _S_SHORT, _S_GEOM, _S_KIN, _S_END = range(6)
 _O_ITERATIONS, _O_STATUS, _O_CORRECTIONS = 6, 7, 8
 _I_HEAD = 9
 
 
+def guard_work_size(n: int, nb: int, size: int) -> int:
+    """Floats of the guard's segment of the work for ``n`` motors, ``nb`` margins and a packed
+    state of ``size`` (:func:`_guard_views`)."""
+    return 8 * n + 60 + nb + size
+
+
 @njit(cache=True)
-def _predict(kernel, g, x, q, Rm, pm, fb, ci, gw, kin1, near, newton):  # pragma: no cover
-    """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
-    predicted_margins`) into ``pred``; False when the predicted pose cannot be evaluated."""
-    n, nb = ci[H.N], ci[H.NB]
+def _guard_views(gw, n, nb, size):  # pragma: no cover - compiled
+    """The guard's scratch in its work segment ``gw``: the predicted motor position ``q_next``
+    (n), pose ``R1`` (3 x 3), ``p1`` (3), LU work (48), twist map ``M1`` (6 x n), predicted
+    margins ``pred`` (nb), a zero command (n) and the packed state ``kin1`` (``size``) there."""
     q_next = gw[:n]
     R1 = gw[n : n + 9].reshape(3, 3)
     p1 = gw[n + 9 : n + 12]
     lu = gw[n + 12 : n + 60]
     M1 = gw[n + 60 : 7 * n + 60].reshape(6, n)
     pred = gw[7 * n + 60 : 7 * n + 60 + nb]
-    predict_pose(x, q, Rm, pm, fb, ci, q_next, R1, p1)
+    zero = gw[7 * n + 60 + nb : 8 * n + 60 + nb]
+    kin1 = gw[8 * n + 60 + nb : 8 * n + 60 + nb + size]
+    return q_next, R1, p1, lu, M1, pred, zero, kin1
+
+
+@njit(cache=True)
+def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, size, near, newton):  # pragma: no cover
+    """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
+    predicted_margins`, ``rest`` its lag model's rest position) into ``pred`` of
+    :func:`_guard_views`; False when the predicted pose cannot be evaluated."""
+    n, nb = ci[H.N], ci[H.NB]
+    q_next, R1, p1, lu, M1, pred, _, kin1 = _guard_views(gw, n, nb, size)
+    predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1)
     for step in range(2):
         if not packed_state(kernel, p1, R1, g, kin1):
             return False
-        size = corrected_margins(kin1, q_next, n, nb, lu, M1, pred)
-        if size < 0:
+        size_ = corrected_margins(kin1, q_next, n, nb, lu, M1, pred)
+        if size_ < 0:
             return False
-        if step or size <= newton or not near_bound(pred, fb, ci, near):
+        if step or size_ <= newton or not near_bound(pred, fb, ci, near):
             break
         newton_pose(kin1, q_next, M1, n, R1, p1)
     return True
+
+
+@njit(cache=True)
+def _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, size, near, newton, state):
+    """:meth:`planner.control.margin_guard.MarginGuard.begin` on the guard's arrays ``state =
+    (rest margins, last accepted prediction, hold-back)``: with a lag model (``rest``) the
+    margins at the rest position (the measured ones if they cannot be predicted) and, when
+    predicted, the barrier rows' gradients there; then :func:`~planner.control.margin_guard.
+    begin_rows` and the last prediction forgotten."""  # pragma: no cover - compiled
+    n, nb = ci[H.N], ci[H.NB]
+    rest_m, prev, hold = state
+    _, _, _, _, M1, pred, zero, kin1 = _guard_views(gw, n, nb, size)
+    at_rest = False
+    if rest:
+        ok = _predict(kernel, g, zero, q, Rm, pm, fb, ci, True, gw, size, near, newton)
+        rest_m[:] = fseg(fb, ci, F.MARGINS)
+        if ok:
+            rest_m[:] = pred
+            rest_gradients(kin1, M1, n, nb, qd, ci)
+            at_rest = True
+    ref = rest_m if rest else fseg(fb, ci, F.MARGINS)
+    begin_rows(ref, prev, gain, at_rest, hold, fb, qd, ci)
+    prev[:] = np.nan
 
 
 @njit(cache=True)
@@ -145,13 +204,15 @@ def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no cover - compiled
-    """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`; returns
-    the relaxed count or a negative code. The command is left in the solver's ``x``."""
+def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # pragma: no cover
+    """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick` and the
+    margin guard's arrays ``state`` (:attr:`FusedTick.state`); returns the relaxed count or a
+    negative code. The command is left in the solver's ``x``."""
     n, nb = ci[H.N], ci[H.NB]
     primal_tol, iter_limit = fw[_P_TOL], int(fw[_P_ITER])
     near, newton, cushion = fw[_P_NEAR], fw[_P_NEWTON], fw[_P_CUSHION]
     max_corr, has_guard, kernel = int(fw[_P_MAXCORR]), fw[_P_GUARD] > 0.5, int(fw[_P_KERNEL])
+    rest, gain = fw[_P_REST] > 0.5, fw[_P_GAIN]
     solver = fw[iw[_S_SOLVER] : iw[_S_GUARD]]
     x, wsf = solver[:n], solver[n:]
     ws_k, ws_s = iw[_I_HEAD : _I_HEAD + n + 1], iw[_I_HEAD + n + 1 : _I_HEAD + 2 * n + 2]
@@ -159,8 +220,10 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no 
     short = fw[iw[_S_SHORT] : iw[_S_GEOM]]
     g = fw[iw[_S_GEOM] : iw[_S_KIN]]
     kin = fw[iw[_S_KIN] : iw[_S_END]]
-    kin1 = gw[gw.shape[0] - kin.shape[0] :]
-    pred = gw[7 * n + 60 : 7 * n + 60 + nb]
+    size = kin.shape[0]
+    pred = _guard_views(gw, n, nb, size)[5]
+    rest_m, prev, hold = state
+    ref = rest_m if rest else fseg(fb, ci, F.MARGINS)
     iw[_O_ITERATIONS], iw[_O_STATUS], iw[_O_CORRECTIONS] = -1, SOLVED, 0
     fw[_O_SHORTFALL], fw[_O_VIOLATION] = 0.0, 0.0
     if not packed_state(kernel, pm, Rm, g, kin):
@@ -168,13 +231,15 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no 
     code = _k.tick(Rm, pm, Rt, pt, q, ff, kin, True, fb, qd, ci, flags)
     if code < 0:
         return code
+    if has_guard:
+        _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, size, near, newton, state)
     status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
     iterations = its
     if status != SOLVED and has_guard:
         # the barrier rows conflict jointly with the other rows: the guard alone decides
         code += _drop_barriers(fb, qd, ci, flags)
         status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
-        iterations += its
+        iterations += max(its, 0)
     iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
     if status != SOLVED:
         return FALLBACK_SOLVER
@@ -185,8 +250,8 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no 
             viol = _k._clip_check(x, fb, qd, ci)
             if not viol <= tol:
                 break
-            if _predict(kernel, g, x, q, Rm, pm, fb, ci, gw, kin1, near, newton):
-                worst = shortfalls(pred, fb, ci, short)
+            if _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, size, near, newton):
+                worst = shortfalls(pred, ref, hold, fb, ci, short)
             else:
                 short[:] = np.inf
                 worst = np.inf
@@ -200,7 +265,7 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no 
             corrections += 1
             iw[_O_CORRECTIONS] = corrections
             status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
-            iterations += its
+            iterations += max(its, 0)
             iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
             if status != SOLVED:
                 return FALLBACK_CORRECTION_SOLVE
@@ -209,7 +274,9 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw):  # pragma: no 
         fw[_O_VIOLATION] = viol
         return FALLBACK_VIOLATED
     if has_guard:
-        store_curvature(x, pred, fb, qd, ci)
+        # the accepted command's second-order change and prediction, for the next tick
+        store_curvature(x, pred, ref, fb, qd, ci)
+        prev[:] = pred
     return code
 
 
@@ -227,7 +294,9 @@ class FusedTick:
     ci
         The controller's integer layout.
     guard
-        The controller's margin guard (its parameters), or ``None``.
+        The controller's margin guard, or ``None``: its parameters (read here, once) and the
+        arrays it keeps from tick to tick (:attr:`state`), which the fused tick shares with
+        it, so a tick of either path (or the guard's fallback) continues the other's.
 
     Attributes
     ----------
@@ -245,7 +314,7 @@ class FusedTick:
         n, nb, m, nt = int(ci[H.N]), int(ci[H.NB]), int(ci[H.M]), int(ci[H.NT])
         size = kinematics.layout.size
         g = np.asarray(kinematics.geometry, dtype=float)
-        lengths = (n + workspace_size(n, m), 7 * n + 60 + nb + size, nt, g.size, size)
+        lengths = (n + workspace_size(n, m), guard_work_size(n, nb, size), nt, g.size, size)
         starts = np.concatenate([[_F_HEAD], _F_HEAD + np.cumsum(lengths)]).astype(np.int64)
         self.fw = np.zeros(int(starts[-1]))
         self.iw = np.zeros(_I_HEAD + 2 * (n + 1), dtype=np.int64)
@@ -260,11 +329,19 @@ class FusedTick:
             0 if guard is None else guard.max_corrections,
             guard is not None,
             kinematics.kernel,
+            guard is not None and guard.rest,
+            0.0 if guard is None else guard.miss_gain,
         )
         backend.workspace = ActiveSetWorkspace(
             n, m, self.fw[starts[0] : starts[1]], self.iw[_I_HEAD:]
         )
         self._x = backend.workspace.x
+        #: The margin guard's arrays the tick reads and writes
+        #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`; placeholders
+        #: without a guard), the last argument of :func:`fused_step`.
+        self.state: tuple[np.ndarray, np.ndarray, np.ndarray] = (
+            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt)) if guard is None else guard.tick_state
+        )
 
     @property
     def x(self) -> np.ndarray:

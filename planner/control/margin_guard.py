@@ -555,6 +555,13 @@ class MarginGuard:
         store_curvature(x, self._pred, self._ref, self._fb, self._qd, self._ci)
         self._prev[:] = self._pred
 
+    @property
+    def tick_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rest margins, last accepted prediction, hold-back)``: the arrays :meth:`begin`,
+        :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does what they do
+        on the same state (:mod:`planner.control._fused`)."""
+        return self._rest, self._prev, self._hold
+
     def reset(self) -> None:
         """Forget the carried second-order terms."""
         curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]

@@ -552,9 +552,11 @@ class ResolvedRateController:
         if fused is not None:
             code = _fused.fused_step(
                 pR, pp, tR, tp, q, ff, self._fb, self._qp.data, self._ci, self._flags,
-                fused.fw, fused.iw,
+                fused.fw, fused.iw, fused.state,
             )  # fmt: skip
             if code >= 0:
+                if self._guard is not None:
+                    self._guard.corrections = fused.corrections
                 self._commit(
                     "relaxed" if code else "solved", "solved", fused.iterations, True, True
                 )
@@ -669,7 +671,8 @@ class ResolvedRateController:
             why = f"solver: {f.status} (margin correction)"
         else:
             why = f"solver: {f.status}, rows violated by {f.violation:.2e}"
-        if self._guard is not None:
+        if self._guard is not None and code != _fused.FALLBACK_SOLVER:
+            # the guard's loop ran (the other path counts from there)
             self._guard.corrections = f.corrections
         return self._fallback(why, True, True, its, q, pose)
 
