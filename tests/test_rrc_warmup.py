@@ -7,7 +7,9 @@ compilations of other tests cannot hide a missing one: it builds a warmed contro
 robot, then runs ticks that take every path (solved, the margin guard's second Newton step and
 secant correction, the margin fallback, the kinematics fallback, ``step_from_motors``, the
 accessors) with numba's ``Dispatcher._compile_for_args`` (the entry of every lazy compilation
-and cache load) wrapped to record each call.
+and cache load) wrapped to record each call. With ``solver="active-set"`` on the
+Tsai-Tahmasebi robot those ticks are one compiled call each (:mod:`planner.control._fused`),
+but for the kinematics fallback, which takes the path that calls the solver from Python.
 """
 
 from __future__ import annotations
@@ -139,11 +141,15 @@ def probe(name: str, solver: str) -> dict[str, Any]:
             robot, lim, SingularityMargin(0.2, 0.05), DT, solver=solver, warmup=pose
         )
     # the other backends' methods, and the projection of a lower-mobility model
-    backends = {"OsqpBackend", "DaqpBackend", "QpsolversBackend"}
+    backends = {"OsqpBackend", "DaqpBackend", "QpsolversBackend", "ActiveSetBackend"}
     skip = (*(backends - {type(ctrl._backend).__name__}),)
     if not isinstance(robot, LowerMobility):
         skip += ("MarginGuard._project",)
-    unwarmed = sorted(k for k, d in tick_kernels(skip).items() if not d.signatures)
+    # the fused tick's call in ``step`` is reached only by a controller that has one
+    unused = () if ctrl._fused is not None else ("planner.control._fused.fused_step",)
+    unwarmed = sorted(
+        k for k, d in tick_kernels(skip).items() if not d.signatures and k not in unused
+    )
     at_warmup, before = len(compiled), _signatures()
     q = np.asarray(robot.inverse_kinematics(pose), dtype=float)
     paths: dict[str, str] = {}
@@ -175,6 +181,7 @@ def probe(name: str, solver: str) -> dict[str, Any]:
     ctrl.step_from_motors(q + 1e-5, goal)
     after = _signatures()
     return {
+        "fused": [c._fused is not None for c in (ctrl, issue) if c is not None],
         "unwarmed": unwarmed,
         "compiled_in_ticks": compiled[at_warmup:],
         "new_signatures": sorted(k for k in after if after[k] != before.get(k, 0)),
@@ -182,7 +189,10 @@ def probe(name: str, solver: str) -> dict[str, Any]:
     }
 
 
-@pytest.mark.parametrize(("solver", "lag"), [("daqp", 0.0), ("daqp", 0.01), ("osqp", 0.0)])
+@pytest.mark.parametrize(
+    ("solver", "lag"),
+    [("daqp", 0.0), ("daqp", 0.01), ("osqp", 0.0), ("active-set", 0.0), ("active-set", 0.01)],
+)
 def test_warmed_controller_commands_are_those_of_a_fresh_one(solver, lag):
     """A warmed and an un-warmed controller, fed the same states, give the same commands
     bit for bit over a run toward three step targets from rest (the warm-up's tick, fallbacks
@@ -211,7 +221,7 @@ def test_warmed_controller_commands_are_those_of_a_fresh_one(solver, lag):
     assert worst == 0.0
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "active-set"])
 def test_warmup_near_a_bound_leaves_no_warm_start(solver):
     """Warmed at a pose 5e-3 above its forward bound (where the warm-up's margin fallback
     and the guard's scratch work see a barrier close to binding), the controller commands what
@@ -227,11 +237,30 @@ def test_warmup_near_a_bound_leaves_no_warm_start(solver):
     assert worst == 0.0
 
 
+@pytest.mark.parametrize("lag", [0.0, 0.01])
+@pytest.mark.parametrize("solver", ["daqp", "active-set"])
+def test_warmed_controller_starting_elsewhere_commands_what_a_fresh_one_does(solver, lag):
+    """Warmed at the pose near the forward bound, the controller starts at the goal and heads
+    back: its commands are a fresh controller's (the warm-up's accepted prediction is not held
+    against the first tick as a miss)."""
+    robot, pose, goal = _case("tsai_tahmasebi")
+    warm, fresh = (_controller("tsai_tahmasebi", solver, w, lag) for w in (True, False))
+    q, p = np.asarray(robot.inverse_kinematics(goal), dtype=float), goal
+    worst = 0.0
+    for _ in range(100):
+        u = fresh.step(q, p, pose)
+        worst = max(worst, float(np.max(np.abs(warm.step(q, p, pose) - u))))
+        q = q + DT * u
+        p = robot.forward_kinematics(q, p)
+    assert worst == 0.0
+
+
 ROBOTS = ("tsai_tahmasebi", "gough_stewart", "three_rps")
 
 
 @pytest.mark.parametrize(
-    ("name", "solver"), [(r, "daqp") for r in ROBOTS] + [("tsai_tahmasebi", "osqp")]
+    ("name", "solver"),
+    [(r, "daqp") for r in ROBOTS] + [("tsai_tahmasebi", "osqp"), ("tsai_tahmasebi", "active-set")],
 )
 def test_warmup_leaves_no_compilation_for_any_tick_path(name, solver):
     root = os.path.dirname(
@@ -251,6 +280,8 @@ def test_warmup_leaves_no_compilation_for_any_tick_path(name, solver):
     assert paths["kinematics fallback"].startswith("fallback: kinematics")
     if name == "tsai_tahmasebi":
         assert paths["correction"] == "solved: solved (1 corrections)"
+    # the active-set solver on the Tsai-Tahmasebi robot runs the whole tick in one compiled call
+    assert out["fused"] == ([True, True] if solver == "active-set" else [False] * len(out["fused"]))
     assert out["unwarmed"] == []
     assert out["compiled_in_ticks"] == []
     assert out["new_signatures"] == []

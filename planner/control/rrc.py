@@ -751,11 +751,16 @@ class ResolvedRateController:
         (:meth:`~planner.control.margin_guard.MarginGuard.warmup`: second Newton step, secant
         correction, margin-ascent fallback); the braking fallback, the active-count and report
         accessors and the forward kinematics of :meth:`step_from_motors` run once each.
-        Afterwards the float buffer and the QP data are restored from copies taken before, the
-        posture reference and the pose estimate are put back and the backend restarts from its
-        cold start (:meth:`~planner.control.backends.QPBackend.restart`, which keeps a
-        workspace's setup), so the commands of a warmed controller are those of a fresh one,
-        bit for bit.
+        With the fused tick (``solver="active-set"``, :mod:`planner.control._fused`) the tick
+        runs once fused and once on the path that calls the solver from Python, which a fused
+        controller takes when the compiled kernel cannot evaluate the measured pose.
+        Afterwards the float buffer, the QP data and the margin guard's arrays
+        (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`: the warm-up's accepted
+        prediction would otherwise be held against the first real tick) are restored from
+        copies taken before, the posture reference and the pose estimate are put back and the
+        backend restarts from its cold start (:meth:`~planner.control.backends.QPBackend.
+        restart`, which keeps a workspace's setup), so the commands of a warmed controller are
+        those of a fresh one, bit for bit.
 
         Raises
         ------
@@ -764,9 +769,20 @@ class ResolvedRateController:
         """
         q = np.asarray(self._kinematics(pose)[: self.n], dtype=float).copy()
         fb, qd = self._fb.copy(), self._qp.data.copy()
+        guard = self._guard
+        kept = [] if guard is None else [a.copy() for a in guard.tick_state]
         q_ref, pose_est = self._q_ref, self._pose_est
         self.step(q, pose, pose)
         _ = self.last_n_active, self.last
+        fused = self._fused
+        if fused is not None:
+            # the path with the solver called from Python, which a fused controller takes on
+            # a tick whose measured pose the compiled kernel cannot evaluate
+            self._fused = None
+            try:
+                self.step(q, pose, pose)
+            finally:
+                self._fused = fused
         if self._guard is not None:
             self._guard.warmup(q, pose, self._x.copy())
         self._fallback("warm-up", True, True, -1, q, pose)
@@ -776,6 +792,9 @@ class ResolvedRateController:
         self.model.forward_kinematics(q, pose)
         self._fb[:] = fb
         self._qp.data[:] = qd
+        if guard is not None:
+            for live, saved in zip(guard.tick_state, kept, strict=True):
+                live[:] = saved
         self._q_ref, self._pose_est = q_ref, pose_est
         self._backend.restart()
         if self._guard is not None:
