@@ -3,6 +3,7 @@ the path that calls the solver from Python (deterministic; no timing)."""
 
 from __future__ import annotations
 
+import _soak
 import numpy as np
 import pytest
 from conftest import DT, HOME
@@ -144,16 +145,19 @@ def _step_workload(model):
     return limits, targets
 
 
-def test_fused_tick_equals_daqp_and_the_unfused_path(model):
-    """On a step-target run (from rest, retargeted, foot polygons, barriers) the fused tick's
-    commands equal DAQP's and those of the same solver called from Python."""
+@pytest.mark.parametrize("lag", [0.0, 0.01])
+def test_fused_tick_equals_daqp_and_the_unfused_path(model, lag):
+    """On a step-target run (from rest, retargeted, foot polygons, barriers; with and without
+    the controller's 10 ms motor-lag model, whose guard works at the rest position) the fused
+    tick's commands equal DAQP's and those of the same solver called from Python."""
     limits, targets = _step_workload(model)
     margin = SingularityMargin(0.2, 0.05)
-    fused = ResolvedRateController(model, limits, margin, DT, solver="active-set")
+    kw = {"motor_lag": lag}
+    fused = ResolvedRateController(model, limits, margin, DT, solver="active-set", **kw)
     assert fused._fused is not None
-    unfused = ResolvedRateController(model, limits, margin, DT, solver="active-set")
+    unfused = ResolvedRateController(model, limits, margin, DT, solver="active-set", **kw)
     unfused._fused = None
-    ref = ResolvedRateController(model, limits, margin, DT, solver="daqp")
+    ref = ResolvedRateController(model, limits, margin, DT, solver="daqp", **kw)
     u_f, s_f, r_f = _run(fused, model, 450, targets)
     u_p, s_p, r_p = _run(unfused, model, 450, targets)
     u_d, s_d, _ = _run(ref, model, 450, targets)
@@ -162,6 +166,53 @@ def test_fused_tick_equals_daqp_and_the_unfused_path(model):
     np.testing.assert_allclose(u_f, u_p, atol=1e-12)
     np.testing.assert_allclose(u_f, u_d, atol=1e-9)
     assert np.max(np.abs(u_f)) > 0.1  # the run does move
+
+
+def _soak_ticks(monkeypatch, config, seed, fused):
+    """A short soak run (:func:`_soak.soak`, three targets) with the active-set solver, fused
+    or with the solver called from Python: the run and per tick the status, solver status,
+    iterations and margin-guard corrections."""
+    ticks = []
+
+    class Recording(ResolvedRateController):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            assert self._fused is not None
+            if not fused:
+                self._fused = None
+
+        def step(self, *args):
+            u = super().step(*args)
+            rep = self.last
+            ticks.append((rep.status, rep.solver_status, rep.iterations, self._guard.corrections))
+            return u
+
+    monkeypatch.setattr(_soak, "ResolvedRateController", Recording)
+    return _soak.soak(config, seed, 3, solver="active-set"), ticks
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("config", (*_soak.CONFIGS, _soak.OUTSIDE[0]), ids=lambda c: c.name)
+def test_fused_tick_equals_the_unfused_path_on_the_soak(monkeypatch, config, seed):
+    """Every soak configuration (travel, foot polygons, modelled lag, pose and reading noise,
+    and an unmodelled lag, whose ticks fall back and whose run loses forward kinematics):
+    the fused tick gives the commands, statuses, reasons, iterations and corrections of the
+    path that calls the same solver from Python, tick for tick."""
+    run_f, ticks_f = _soak_ticks(monkeypatch, config, seed, fused=True)
+    run_p, ticks_p = _soak_ticks(monkeypatch, config, seed, fused=False)
+    assert ticks_f == ticks_p
+    assert run_f.ticks == run_p.ticks and run_f.fk_lost == run_p.fk_lost
+    np.testing.assert_allclose(run_f.result.qdot, run_p.result.qdot, rtol=0.0, atol=1e-12)
+    assert np.max(np.abs(run_f.result.qdot)) > 0.1
+
+
+def test_the_soak_equivalence_reaches_the_guards_corrections_and_fallbacks(monkeypatch):
+    """The soak cases above take the guard's correction and fallback paths (pose noise from
+    the issue's start; the unmodelled lag), so the equivalence covers them."""
+    _, noisy = _soak_ticks(monkeypatch, _soak.CONFIGS[5], 0, fused=True)
+    _, lagged = _soak_ticks(monkeypatch, _soak.OUTSIDE[0], 0, fused=True)
+    assert sum(t[3] for t in noisy) > 0
+    assert any(t[0] == "fallback" and t[1].startswith("margin") for t in noisy + lagged)
 
 
 def test_fused_tick_errors_and_fallbacks_match_the_unfused_path(model, q_home):
