@@ -100,17 +100,17 @@ _O_ITERATIONS, _O_STATUS, _O_CORRECTIONS = 6, 7, 8
 _I_HEAD = 9
 
 
-def guard_work_size(n: int, nb: int, size: int) -> int:
+def _guard_work_size(n: int, nb: int, size: int) -> int:
     """Floats of the guard's segment of the work for ``n`` motors, ``nb`` margins and a packed
     state of ``size`` (:func:`_guard_views`)."""
     return 8 * n + 60 + nb + size
 
 
 @njit(cache=True)
-def _guard_views(gw, n, nb, size):  # pragma: no cover - compiled
+def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     """The guard's scratch in its work segment ``gw``: the predicted motor position ``q_next``
     (n), pose ``R1`` (3 x 3), ``p1`` (3), LU work (48), twist map ``M1`` (6 x n), predicted
-    margins ``pred`` (nb), a zero command (n) and the packed state ``kin1`` (``size``) there."""
+    margins ``pred`` (nb), a zero command (n) and the packed state ``kin1`` (``nkin``) there."""
     q_next = gw[:n]
     R1 = gw[n : n + 9].reshape(3, 3)
     p1 = gw[n + 9 : n + 12]
@@ -118,43 +118,45 @@ def _guard_views(gw, n, nb, size):  # pragma: no cover - compiled
     M1 = gw[n + 60 : 7 * n + 60].reshape(6, n)
     pred = gw[7 * n + 60 : 7 * n + 60 + nb]
     zero = gw[7 * n + 60 + nb : 8 * n + 60 + nb]
-    kin1 = gw[8 * n + 60 + nb : 8 * n + 60 + nb + size]
+    kin1 = gw[8 * n + 60 + nb : 8 * n + 60 + nb + nkin]
     return q_next, R1, p1, lu, M1, pred, zero, kin1
 
 
 @njit(cache=True)
-def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, size, near, newton):  # pragma: no cover
+def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):  # pragma: no cover
     """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
     predicted_margins`, ``rest`` its lag model's rest position) into ``pred`` of
     :func:`_guard_views`; False when the predicted pose cannot be evaluated."""
     n, nb = ci[H.N], ci[H.NB]
-    q_next, R1, p1, lu, M1, pred, _, kin1 = _guard_views(gw, n, nb, size)
+    q_next, R1, p1, lu, M1, pred, _, kin1 = _guard_views(gw, n, nb, nkin)
     predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1)
     for step in range(2):
         if not packed_state(kernel, p1, R1, g, kin1):
             return False
-        size_ = corrected_margins(kin1, q_next, n, nb, lu, M1, pred)
-        if size_ < 0:
+        size = corrected_margins(kin1, q_next, n, nb, lu, M1, pred)
+        if size < 0:
             return False
-        if step or size_ <= newton or not near_bound(pred, fb, ci, near):
+        if step or size <= newton or not near_bound(pred, fb, ci, near):
             break
         newton_pose(kin1, q_next, M1, n, R1, p1)
     return True
 
 
 @njit(cache=True)
-def _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, size, near, newton, state):
+def _begin(
+    kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state
+):  # pragma: no cover - compiled
     """:meth:`planner.control.margin_guard.MarginGuard.begin` on the guard's arrays ``state =
     (rest margins, last accepted prediction, hold-back)``: with a lag model (``rest``) the
     margins at the rest position (the measured ones if they cannot be predicted) and, when
     predicted, the barrier rows' gradients there; then :func:`~planner.control.margin_guard.
-    begin_rows` and the last prediction forgotten."""  # pragma: no cover - compiled
+    begin_rows` and the last prediction forgotten."""
     n, nb = ci[H.N], ci[H.NB]
     rest_m, prev, hold = state
-    _, _, _, _, M1, pred, zero, kin1 = _guard_views(gw, n, nb, size)
+    _, _, _, _, M1, pred, zero, kin1 = _guard_views(gw, n, nb, nkin)
     at_rest = False
     if rest:
-        ok = _predict(kernel, g, zero, q, Rm, pm, fb, ci, True, gw, size, near, newton)
+        ok = _predict(kernel, g, zero, q, Rm, pm, fb, ci, True, gw, nkin, near, newton)
         rest_m[:] = fseg(fb, ci, F.MARGINS)
         if ok:
             rest_m[:] = pred
@@ -220,8 +222,8 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     short = fw[iw[_S_SHORT] : iw[_S_GEOM]]
     g = fw[iw[_S_GEOM] : iw[_S_KIN]]
     kin = fw[iw[_S_KIN] : iw[_S_END]]
-    size = kin.shape[0]
-    pred = _guard_views(gw, n, nb, size)[5]
+    nkin = kin.shape[0]
+    pred = _guard_views(gw, n, nb, nkin)[5]
     rest_m, prev, hold = state
     ref = rest_m if rest else fseg(fb, ci, F.MARGINS)
     iw[_O_ITERATIONS], iw[_O_STATUS], iw[_O_CORRECTIONS] = -1, SOLVED, 0
@@ -232,7 +234,7 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     if code < 0:
         return code
     if has_guard:
-        _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, size, near, newton, state)
+        _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state)
     status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
     iterations = its
     if status != SOLVED and has_guard:
@@ -250,7 +252,7 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
             viol = _k._clip_check(x, fb, qd, ci)
             if not viol <= tol:
                 break
-            if _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, size, near, newton):
+            if _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):
                 worst = shortfalls(pred, ref, hold, fb, ci, short)
             else:
                 short[:] = np.inf
@@ -314,7 +316,7 @@ class FusedTick:
         n, nb, m, nt = int(ci[H.N]), int(ci[H.NB]), int(ci[H.M]), int(ci[H.NT])
         size = kinematics.layout.size
         g = np.asarray(kinematics.geometry, dtype=float)
-        lengths = (n + workspace_size(n, m), guard_work_size(n, nb, size), nt, g.size, size)
+        lengths = (n + workspace_size(n, m), _guard_work_size(n, nb, size), nt, g.size, size)
         starts = np.concatenate([[_F_HEAD], _F_HEAD + np.cumsum(lengths)]).astype(np.int64)
         self.fw = np.zeros(int(starts[-1]))
         self.iw = np.zeros(_I_HEAD + 2 * (n + 1), dtype=np.int64)
