@@ -144,7 +144,7 @@ def probe(name: str, solver: str) -> dict[str, Any]:
     backends = {"OsqpBackend", "DaqpBackend", "QpsolversBackend", "ActiveSetBackend"}
     skip = (*(backends - {type(ctrl._backend).__name__}),)
     if not isinstance(robot, LowerMobility):
-        skip += ("MarginGuard._project",)
+        skip += ("MarginGuard._project", "MarginGuard._project_lstsq")
     # the fused tick's call in ``step`` is reached only by a controller that has one
     unused = () if ctrl._fused is not None else ("planner.control._fused.fused_step",)
     unwarmed = sorted(

@@ -530,6 +530,11 @@ class MarginGuard:
             self._p1, self._R1, 2
         ):
             return
+        self._project_lstsq(model)
+
+    def _project_lstsq(self, model: LowerMobility) -> None:
+        """:meth:`_project` by numpy least squares (models without a compiled projection,
+        and where the compiled one meets a singular ``J_c J_c^T``)."""
         for _ in range(2):
             pose = Pose(self._p1, self._R1)
             c = np.asarray(model.constraint_residuals(pose), dtype=float).reshape(-1)
@@ -598,7 +603,10 @@ class MarginGuard:
             x, q, pose.rotation, pose.position, g._fb, g._ci, g.rest, g._q_next, g._R1, g._p1
         )
         if g._lower is not None:
+            p1, R1 = g._p1.copy(), g._R1.copy()
             g._project(g._lower)
+            g._p1[:], g._R1[:] = p1, R1
+            g._project_lstsq(g._lower)  # the path a singular compiled projection takes
         kin1 = self._kinematics(Pose(g._p1, g._R1))
         corrected_margins(kin1, g._q_next, g.n, g.nb, g._lu, g._M1, g._pred)
         near_bound(g._pred, g._fb, g._ci, NEAR_BOUND)
