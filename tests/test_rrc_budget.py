@@ -2,13 +2,15 @@
 
 Tsai-Tahmasebi at 1 kHz, travel +-8 cm, velocity 0.5 m/s, acceleration 5 m/s^2, foot speed
 0.5 m/s and foot acceleration 6 m/s^2, from rest toward random step targets (offsets up to 4 cm
-and 0.2 rad), retargeted twice per episode. With the default backend (DAQP, warm started) every
-tick solves within a bounded number of active-set iterations and none falls back.
+and 0.2 rad), retargeted twice per episode. With the default backend (the compiled
+active-set solver) and with DAQP, both warm started, every tick solves within a bounded
+number of active-set iterations and none falls back.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from planner import MotorLimits, ResolvedRateController, SingularityMargin
 from screwkin import Pose
@@ -20,7 +22,8 @@ HOME = Pose(np.array([0.0, 0.0, 0.17]), np.eye(3))
 MAX_ITERATIONS = 40
 
 
-def test_step_targets_bounded_iterations_and_no_fallback():
+@pytest.mark.parametrize("solver", [None, "daqp"])
+def test_step_targets_bounded_iterations_and_no_fallback(solver):
     model = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
     q0 = np.asarray(model.inverse_kinematics(HOME), dtype=float)
     limits = MotorLimits(
@@ -30,8 +33,9 @@ def test_step_targets_bounded_iterations_and_no_fallback():
     rng = np.random.default_rng(0)
     iterations, statuses = [], []
     for _ in range(2):
-        ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT)
-        assert ctrl.solver_name == "daqp"
+        kw = {} if solver is None else {"solver": solver}
+        ctrl = ResolvedRateController(model, limits, SingularityMargin(0.2, 0.05), DT, **kw)
+        assert ctrl.solver_name == (solver or "active-set")
         q, pose = q0.copy(), HOME
         for k in range(600):
             if k % 200 == 0:

@@ -155,7 +155,17 @@ SCENARIOS_ENV = "SCREWPLAN_SCENARIOS"
 
 _OBJECTIVES = ("time", "effort", "margin")
 _TASK_KINDS = ("point_to_point", "waypoints", "fixed_path")
-_SOLVERS = ("osqp", "daqp", "proxqp", "quadprog", "clarabel", "highs", "piqp", "cvxopt")
+_SOLVERS = (
+    "active-set",
+    "osqp",
+    "daqp",
+    "proxqp",
+    "quadprog",
+    "clarabel",
+    "highs",
+    "piqp",
+    "cvxopt",
+)
 #: The Python module each QP solver needs (checked at load, without importing it).
 _SOLVER_MODULES = {"proxqp": "proxsuite", "highs": "highspy"}
 #: Upper bounds of the size keys (they set array and problem sizes; see :mod:`planner.sizes`).
@@ -310,7 +320,9 @@ class PlannerSettings:
 class ControllerSettings:
     """Settings of the resolved-rate controller and its closed-loop simulation.
 
-    ``rate``: control rate (Hz, ``dt = 1 / rate``); ``solver``: a qpsolvers backend name;
+    ``rate``: control rate (Hz, ``dt = 1 / rate``); ``solver``: ``"active-set"`` (the
+    default: the controller's own compiled solver), ``"osqp"``, ``"daqp"`` or another
+    qpsolvers backend name;
     ``position_gain`` and ``orientation_gain`` (1/s); ``barrier_gain`` (1/s): ``None`` (default)
     for the controller's adaptive barrier, or a fixed rate, ``dm/dt >= -barrier_gain (m - m_min)``;
     ``motor_lag`` (s, 0 for none);
@@ -321,7 +333,7 @@ class ControllerSettings:
     """
 
     rate: float = 500.0
-    solver: str = "daqp"
+    solver: str = "active-set"
     position_gain: float = 20.0
     orientation_gain: float = 20.0
     barrier_gain: float | None = None
@@ -706,6 +718,8 @@ def _solver(t: TomlTable, default: str) -> str:
     """``controller.solver``: a known name whose Python package is installed (checked with
     ``importlib.util.find_spec``, without the import)."""
     name = t.string("solver", default, choices=_SOLVERS)
+    if name == "active-set":  # the controller's own, compiled with the package
+        return name
     module = _SOLVER_MODULES.get(name, name)
     if importlib.util.find_spec(module) is None:
         raise t.error(
