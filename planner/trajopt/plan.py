@@ -459,10 +459,15 @@ def _faster_line(
     for line in sorted(lines, key=lambda item: item.duration):
         if line.duration >= best.traj.duration:
             return None
-        traj = line.as_knots()
+        traj = line.as_knots(best.traj.evaluator)
         check = refine.verify(traj, problem, options)
         if not check.ok:
             notes.append(f"{line.name} not returned: it breaks {', '.join(check.broken)}")
+            continue
+        # a coarse sampling bounds the stretch from below: most lines lose already there
+        if line.duration * refine.stretch_sampled(traj, problem.limit_set, 4)[1] >= (
+            best.traj.duration
+        ):
             continue
         # TOPP holds the rates at its gridpoints; stretched by the excess sampled finely
         # between them, the line holds them there too (the NLP's plans are stretched by a

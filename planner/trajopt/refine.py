@@ -424,9 +424,11 @@ def stretched(traj: KnotTrajectory, k: float) -> KnotTrajectory:
 SEGMENT_SAMPLES = 64
 
 
-def stretch_sampled(traj: KnotTrajectory, limit_set: LimitSet) -> tuple[KnotTrajectory, float]:
+def stretch_sampled(
+    traj: KnotTrajectory, limit_set: LimitSet, samples: int = SEGMENT_SAMPLES
+) -> tuple[KnotTrajectory, float]:
     """The same path timed ``k`` times slower, with ``k`` the least that clears every rate
-    limit (and force limit) on :data:`SEGMENT_SAMPLES` samples of every knot segment:
+    limit (and force limit) on ``samples`` samples of every knot segment:
     ``k^r = 1 + e`` for the largest sampled relative excess ``e`` of a limit of rate order
     ``r``.
 
@@ -435,9 +437,9 @@ def stretch_sampled(traj: KnotTrajectory, limit_set: LimitSet) -> tuple[KnotTraj
     Hermite segment between them overshoots the line's rates by ~1e-4 in a spike a uniform
     sampling misses), where that bound is loose by orders of magnitude. Sampled per segment,
     the excess a quintic segment hides between samples ``h`` apart is ``O(h^2)`` of its rates'
-    curvature."""
+    curvature (fewer samples give a lower bound of ``k``)."""
     kt = traj.knot_times
-    u = np.linspace(0.0, 1.0, SEGMENT_SAMPLES + 1)[:-1]
+    u = np.linspace(0.0, 1.0, samples + 1)[:-1]
     t = np.concatenate([(kt[:-1, None] + np.diff(kt)[:, None] * u).reshape(-1), kt[-1:]])
     sample = traj.sample(t)
     k = 1.0

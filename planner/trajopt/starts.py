@@ -41,7 +41,7 @@ from screwkin.pose import Pose, exp_so3, log_so3
 from ..errors import PlannerError
 from ..topp import time_optimal_along_path
 from ..trajectory.path import stack_poses
-from ..trajectory.result import KnotTrajectory, Trajectory
+from ..trajectory.result import KnotTrajectory, StateEvaluator, Trajectory
 from .model_rows import ManifoldConstraint, Reach
 from .problem import TrajectoryProblem
 from .transcription import Transcription
@@ -86,7 +86,7 @@ class TimedLine:
         """Duration of the timed line, s."""
         return self.trajectory.duration
 
-    def as_knots(self) -> KnotTrajectory:
+    def as_knots(self, evaluator: StateEvaluator | None = None) -> KnotTrajectory:
         """The timed line as a quintic :class:`~planner.trajectory.result.KnotTrajectory` of
         the same duration.
 
@@ -97,7 +97,9 @@ class TimedLine:
         rate there: the segments between them are the line to the Hermite interpolation error
         (the path is smooth inside an interval), and the step becomes a ramp of width
         ``2 eps_i``. The knots are exact states of the line, so the trajectory starts and ends
-        at rest where the line does.
+        at rest where the line does. ``evaluator``: the faster state evaluation of its samples
+        (:class:`~planner.trajectory.result.KnotTrajectory`; the planner's compiled knot
+        kinematics).
         """
         traj = self.trajectory
         grid = traj.knot_times
@@ -106,7 +108,9 @@ class TimedLine:
         inner = np.column_stack([grid[1:-1] - eps, grid[1:-1] + eps]).reshape(-1)
         t = np.concatenate([[0.0], inner, [traj.duration]])
         sample = traj.sample(t)
-        return KnotTrajectory(traj.model, t, sample.poses, sample.twists, sample.twist_rates)
+        return KnotTrajectory(
+            traj.model, t, sample.poses, sample.twists, sample.twist_rates, evaluator=evaluator
+        )
 
 
 def rest_to_rest(problem: TrajectoryProblem) -> bool:
