@@ -30,9 +30,11 @@ TRACK_TOLERANCE = 1e-3
 
 @cache
 def _quick(stem: str) -> tuple[Scenario, Any]:
-    """The quick scenario and its plan (planned once per session)."""
+    """The quick scenario and its plan (planned once per session), with up to 40 knots: at
+    12 the bend's margins make the plan itself take minutes (about 2900 IPOPT iterations), at
+    its own 40 a few seconds."""
     path = next(p for p in SHIPPED if p.stem == stem)
-    scenario = load_scenario(path).quick()
+    scenario = load_scenario(path).quick(knots=40)
     return scenario, plan_scenario(scenario)
 
 
