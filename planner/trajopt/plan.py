@@ -465,9 +465,9 @@ def _faster_line(
             notes.append(f"{line.name} not returned: it breaks {', '.join(check.broken)}")
             continue
         # a coarse sampling bounds the stretch from below: most lines lose already there
-        if line.duration * refine.stretch_sampled(traj, problem.limit_set, 4)[1] >= (
-            best.traj.duration
-        ):
+        low = line.duration * refine.stretch_sampled(traj, problem.limit_set, 4)[1]
+        if low >= best.traj.duration:
+            notes.append(_slower_line(line, low, best))
             continue
         # TOPP holds the rates at its gridpoints; stretched by the excess sampled finely
         # between them, the line holds them there too (the NLP's plans are stretched by a
@@ -476,6 +476,7 @@ def _faster_line(
         if scale > 1.0:
             check = refine.verify(traj, problem, options)
             if not check.ok or traj.duration >= best.traj.duration:
+                notes.append(_slower_line(line, traj.duration, best))
                 continue
         notes.append(
             f"returned the TOPP-timed {line.name} ({line.duration:.6g} s, stretched by "
@@ -498,6 +499,16 @@ def _faster_line(
             active=(active, where),
         )
     return None
+
+
+def _slower_line(line: TimedLine, stretched: float, best: _Outcome) -> str:
+    """The note of a timed line that, holding its rate limits between TOPP's gridpoints,
+    is no faster than the NLP's plan."""
+    return (
+        f"{line.name} ({line.duration:.6g} s) not returned: holding its rate limits between "
+        f"TOPP's gridpoints it takes {stretched:.6g} s or more, the NLP's plan "
+        f"{best.traj.duration:.6g} s"
+    )
 
 
 class _StartFailedError(Exception):
