@@ -251,6 +251,12 @@ def test_tt_tolerance_below_rounding_says_so(tt, fast: bool) -> None:
         tt.forward_kinematics(q, TT_POSE, max_iterations=0, fast=fast)
 
 
+#: Function evaluations per start of the independent search: a start that converges does so in
+#: 10-40 (to 1e-14); one that wanders does not in 200 either, and 300 starts of 60 still find
+#: every assembly of these cases (checked with seeds 0-7), four times faster.
+NFEV = 60
+
+
 def _independent_assemblies(model, q: np.ndarray, n: int, seed: int) -> list[Pose]:
     """Every assembly found by SciPy least squares on ``(p, quaternion)`` from ``n`` starts."""
     from scipy.optimize import least_squares
@@ -269,14 +275,22 @@ def _independent_assemblies(model, q: np.ndarray, n: int, seed: int) -> list[Pos
             ]
         )
 
+    points, axes, lengths = model.platform_points, model.revolute_axes, model.limb_lengths
+
     def fun(x: np.ndarray) -> np.ndarray:
-        pose = Pose(x[:3], rotation(x[3:]))
-        return np.r_[_tt_closure(model, q, pose), np.linalg.norm(x[3:]) - 1]
+        # _tt_closure's residual, on plain arrays (a Pose per evaluation would validate R)
+        R = rotation(x[3:])
+        d = x[:3] + points @ R.T - A
+        return np.r_[
+            np.linalg.norm(d, axis=1) - lengths,
+            np.sum(d * (axes @ R.T), axis=1),
+            np.linalg.norm(x[3:]) - 1,
+        ]
 
     out: list[Pose] = []
     for _ in range(n):
         x0 = np.r_[A.mean(axis=0) + rng.uniform(-span, span, 3), rng.normal(size=4)]
-        sol = least_squares(fun, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)
+        sol = least_squares(fun, x0, xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=NFEV)
         if np.abs(sol.fun).max() > 1e-10:
             continue
         U, _, Vt = np.linalg.svd(rotation(sol.x[3:]))
