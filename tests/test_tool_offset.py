@@ -40,7 +40,7 @@ start = {{ position_m = {start}, rotvec_deg = {start_rot} }}
 goal = {{ position_m = {goal}, rotvec_deg = {goal_rot} }}
 
 [planner]
-knots = 12
+knots = 30
 """
 
 START, START_ROT = [-0.04, -0.02, 0.14], [0.0, 8.0, 0.0]
