@@ -31,8 +31,8 @@ from planner.trajectory.result import motor_rates
 from planner.trajopt._compiled import compiler
 from planner.trajopt.guess import straight_guess
 from planner.trajopt.knot_kinematics import knot_function
-from planner.trajopt.plan import _parameters
 from planner.trajopt.problem import grid_structure, state_problem, uniform_fractions
+from planner.trajopt.solve import nlp_parameters
 from planner.trajopt.transcription import transcription
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
@@ -154,7 +154,7 @@ def _full_transcription(compiled: bool):
     structure = grid_structure(problem, options, 8)
     tr = transcription(MODEL, structure, problem.limit_set.items)
     fractions = uniform_fractions(structure)
-    p = _parameters(tr, problem, fractions, options)
+    p = nlp_parameters(tr, problem, fractions, options)
     p[9 + 7 + 3] = 1e-2  # a jerk weight large enough to matter
     rng = np.random.default_rng(5)
     x = straight_guess(tr, problem, fractions) + 1e-2 * rng.standard_normal(tr.n_x)

@@ -25,8 +25,9 @@ from ..errors import InfeasibleProblemError
 from ..trajectory.result import KnotTrajectory
 from ..trajectory.verification import LimitCheck
 from . import refine
-from .plan import _INFEASIBLE, _SUCCESS, _Outcome, _solve, _trajectory
+from .outcome import Outcome
 from .problem import PlanOptions, TrajectoryProblem, grid_structure, uniform_fractions
+from .solve import INFEASIBLE, converged, knot_trajectory, solve_nlp
 from .stats import PlannedTrajectory
 from .transcription import NLPSolution, Transcription, transcription
 
@@ -76,25 +77,25 @@ def bounded_solve(
     x, multipliers, cap = x0, lam, budget
     used, solve_time, rounds = 0, 0.0, 0
     last: tuple[NLPSolution, KnotTrajectory, LimitCheck, Any] | None = None
-    converged = out_of_budget = False
+    done = out_of_budget = False
     while True:
         nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
         capped = replace(options, ipopt={**options.ipopt, "max_iter": cap})
-        sol = _solve(tr, problem, fractions, x, multipliers, capped, nlp_bounds)
+        sol = solve_nlp(tr, problem, fractions, x, multipliers, capped, nlp_bounds)
         used += sol.iterations
         solve_time += sol.solve_time
-        converged = sol.success or sol.status in _SUCCESS
-        if not converged and sol.status in _INFEASIBLE:
+        done = converged(sol)
+        if not done and sol.status in INFEASIBLE:
             raise InfeasibleProblemError(
                 sol.status,
                 refine.binding(tr, sol, nlp_bounds, options, violated=True),
                 "no motion from the moving state reaches the goal within the limits at the knots",
             )
         out_of_budget = sol.status == _MAX_ITER
-        traj = _trajectory(tr, problem, fractions, sol)
+        traj = knot_trajectory(tr, problem, fractions, sol)
         check = refine.verify(traj, problem, options)
         last = (sol, traj, check, nlp_bounds)
-        if check.ok or not converged:
+        if check.ok or not done:
             break
         if used + TIGHTEN_ITERATIONS > budget:
             out_of_budget = True
@@ -105,8 +106,8 @@ def bounded_solve(
         x, multipliers, cap = sol.x, (sol.lam_x, sol.lam_g), TIGHTEN_ITERATIONS
     sol, traj, check, nlp_bounds = last
     notes: list[str] = []
-    if not (converged and check.ok):
-        if not converged:
+    if not (done and check.ok):
+        if not done:
             what = (
                 f"IPOPT stopped at the replan's budget of {budget} iterations"
                 if out_of_budget
@@ -132,7 +133,7 @@ def bounded_solve(
             notes.append(
                 f"{what}: returned the shifted remainder of the old plan (it holds every limit)"
             )
-    outcome = _Outcome(
+    outcome = Outcome(
         "warm_start",
         traj,
         check,
@@ -141,11 +142,11 @@ def bounded_solve(
         structure,
         fractions,
         nlp_bounds,
-        used,
-        solve_time,
-        0.0,
-        rounds,
-        1.0,
+        iterations=used,
+        solve_time=solve_time,
+        build_time=0.0,
+        refinements=rounds,
+        time_scale=1.0,
     )
     result = outcome.result(
         problem,
@@ -186,5 +187,5 @@ def _guess_candidate(
         0,
         0.0,
     )
-    traj = _trajectory(tr, problem, fractions, sol)
+    traj = knot_trajectory(tr, problem, fractions, sol)
     return sol, traj, refine.verify(traj, problem, options), nlp_bounds

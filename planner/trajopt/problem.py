@@ -84,7 +84,7 @@ class PlanOptions:
         piecewise-constant jerk of the transcription). A small value removes the chattering of
         the minimum-time optimum on saturated arcs, which otherwise breaks limits between knots.
         Applied as given up to motor accelerations of
-        :data:`~planner.trajopt.plan.JERK_REFERENCE_ACCELERATION`, scaled down in proportion
+        :data:`~planner.trajopt.solve.JERK_REFERENCE_ACCELERATION`, scaled down in proportion
         above (the term grows with the accelerations used and would otherwise cost duration).
     max_duration
         Upper bound on each phase's duration, s.

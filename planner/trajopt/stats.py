@@ -73,7 +73,7 @@ class PlanStats:
         ``PlanOptions(line_starts=False)``). With a pure minimum-time objective and without
         ``smooth_ends`` a line faster than the NLP's solutions is returned when it holds
         every limit (the plan can still be ~1 % slower than the fastest line: see
-        :mod:`planner.trajopt.plan`).
+        :mod:`planner.trajopt.keep_best`).
     notes
         What the planner left out and why (e.g. the line starts of a moving start).
     budget_exhausted
