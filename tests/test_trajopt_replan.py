@@ -106,6 +106,26 @@ def test_replan_holds_every_limit(replans):
         assert inv.min() >= MARGIN.inverse * (1 - TOL)
 
 
+def test_state_at_is_the_pose_twist_and_twist_rate_at_once(base):
+    """The replan's one-evaluation state of a plan: the pose, twist and twist rate of their own
+    methods, the twist rate also the central difference of the twist and the twist's linear
+    part that of the position."""
+    t = np.linspace(0.05, 0.95, 7) * base.duration
+    poses, twists, rates = base.state_at(t)
+    assert poses.position == pytest.approx(base.pose_at(t).position, abs=1e-15)
+    assert poses.rotation == pytest.approx(base.pose_at(t).rotation, abs=1e-15)
+    assert twists == pytest.approx(base.twist_at(t), abs=1e-15)
+    assert rates == pytest.approx(base.twist_rate_at(t), abs=1e-15)
+    h = 1e-6
+    fd_rate = (base.twist_at(t + h) - base.twist_at(t - h)) / (2 * h)
+    assert rates == pytest.approx(fd_rate, abs=1e-4 * (1 + np.abs(rates).max()))
+    fd_v = (base.pose_at(t + h).position - base.pose_at(t - h).position) / (2 * h)
+    assert twists[:, 3:6] == pytest.approx(fd_v, abs=1e-7)
+    pose, xi, rate = base.state_at(float(t[2]))
+    assert pose.position == pytest.approx(poses.position[2], abs=1e-15)
+    assert xi == pytest.approx(twists[2], abs=1e-15) and rate == pytest.approx(rates[2], abs=1e-15)
+
+
 def moved(dx: float) -> Pose:
     return Pose(GOAL.position + np.array([dx, 0.0, 0.0]), GOAL.rotation)
 

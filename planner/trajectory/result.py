@@ -486,6 +486,15 @@ class KnotTrajectory(Trajectory):
         _, _, rate = self._evaluate(tt)
         return rate[0] if scalar else rate
 
+    def state_at(self, t: Any) -> tuple[Pose, np.ndarray, np.ndarray]:
+        """Pose, twist and twist rate at ``t`` from one evaluation of the Hermite segments
+        (:meth:`pose_at`, :meth:`twist_at` and :meth:`twist_rate_at` at once)."""
+        tt, scalar = self._times(t)
+        poses, tw, rate = self._evaluate(tt)
+        if scalar:
+            return poses[0], tw[0], rate[0]
+        return poses, tw, rate
+
     def _twist_rates(self, t: np.ndarray) -> np.ndarray:
         return self._evaluate(t)[2]
 

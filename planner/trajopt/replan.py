@@ -180,8 +180,7 @@ def replan(
         raise InvalidArgumentError("t", f"must be a time in [0, {T:.6g}] s, got {t!r}")
     t = float(t)
     old = trajectory.problem
-    pose = trajectory.pose_at(t)
-    xi, rate = trajectory.twist_at(t), trajectory.twist_rate_at(t)
+    pose, xi, rate = trajectory.state_at(t)
     if t >= T:
         xi, rate = np.zeros(6), np.zeros(6)
     duration = None if old.duration is None else T - t
@@ -272,13 +271,12 @@ def shifted_guess(
     times = t + left * np.clip(u, 0.0, 1.0)
     rate_1 = du / k  # d sigma / ds
     rate_2 = ddu / (k * T_new)  # d^2 sigma / ds^2
-    poses = old.pose_at(times)
-    twists = old.twist_at(times)
+    poses, twists, old_rates = old.state_at(times)
     states = np.zeros((st.n_knots, NLP_STATE_SIZE))
     states[:, 0:3] = poses.position
     states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
     states[:, 6:12] = twists * rate_1[:, None]
-    states[:, 12:18] = old.twist_rate_at(times) * rate_1[:, None] ** 2 + twists * rate_2[:, None]
+    states[:, 12:18] = old_rates * rate_1[:, None] ** 2 + twists * rate_2[:, None]
     # The goal's displacement, blended in by the min-jerk law s(tau) (zero rate and
     # curvature at both ends, so the start's state and the rest at the goal are kept).
     s, ds, dds = _min_jerk(tau)
