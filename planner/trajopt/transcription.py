@@ -58,10 +58,10 @@ the
 dynamics one SX Function of one interval; both, with their Jacobians and the Hessians of their
 weighted outputs, are generated once (per model class: the knot blocks take the design's
 geometry vector as an input, fed here as a constant) and mapped over the grid, and IPOPT gets the
-gradient, Jacobian and Hessian of the NLP by the chain rule through them (see
-:class:`Transcription`), so a grid of any size builds in a fraction of a second. When a C
-compiler is found they are compiled once per model class and machine
-(:mod:`planner.trajopt._compiled`), not per design.
+objective and constraints from the mapped blocks and the gradient, Jacobian and Hessian of the
+NLP by the chain rule through them (see :class:`Transcription`), so a grid of any size builds in
+a fraction of a second. When a C compiler is found they are compiled once per model class and
+machine (:mod:`planner.trajopt._compiled`), not per design.
 Measured (Tsai-Tahmasebi, 50 knots, shared 2-core machine, ``benchmarks/bench_trajopt.py``):
 one knot's exact Hessian is 4.8e4 SX instructions (0.2 ms interpreted, 16 us compiled), an
 IPOPT iteration costs about 8 ms compiled (half of it IPOPT's own linear algebra) and 30 ms
@@ -336,9 +336,9 @@ class Transcription:
         vO_mx, vQ_mx = ca.vec(O_mx), ca.vec(Q_mx)
         f_mx, g_mx = assemble(x_mx, vO_mx, vQ_mx, p_mx)
         if blocks.compiled:
-            # The NLP given to nlpsol keeps the interpreted blocks: CasADi differentiates it
-            # once at construction (the multipliers' post-processing), which compiled
-            # Functions do not allow. Each iteration calls the compiled ones below.
+            # The symbolic NLP (``self.nlp``) keeps the interpreted blocks, which CasADi can
+            # differentiate (compiled Functions cannot be); the solver evaluates f and g by the
+            # compiled ones (``self._oracle``) and every derivative by the chain rule below.
             plain = block_functions(kf, f_rows, False)
             f_nlp, g_nlp = assemble(
                 x_mx,
@@ -378,7 +378,10 @@ class Transcription:
         }
         self.x_sym = x_mx
         self.p_sym = p_mx
+        #: The NLP as CasADi expressions (interpreted blocks: differentiable by CasADi).
         self.nlp = {"x": x_mx, "p": p_mx, "f": f_nlp, "g": g_nlp}
+        #: What IPOPT evaluates for f and g (the compiled blocks when there are).
+        self._oracle = ca.Function("nlp", [x_mx, p_mx], [f_mx, g_mx], io, ["f", "g"])
         self.rows = rows
         self.n_x = n_z
         self.n_g = rows.count
@@ -457,14 +460,17 @@ class Transcription:
                         "ipopt.mu_init": 1e-5,
                     }
                 )
-            # The parameter sensitivities are not used.
+            # The parameter sensitivities are not used, and IPOPT returns the multipliers
+            # itself: CasADi's gradient of the Lagrangian for their post-processing (which
+            # would have to differentiate the compiled blocks) is not built.
             opts["calc_lam_p"] = False
+            opts["no_nlp_grad"] = True
             opts["grad_f"] = self._derivatives["grad_f"]
             opts["jac_g"] = self._derivatives["jac_g"]
             if self.structure.hessian == "exact":
                 opts["hess_lag"] = self._derivatives["hess_lag"]
             opts.update({f"ipopt.{k}": v for k, v in ipopt})
-            self._solvers[key] = ca.nlpsol("trajopt", "ipopt", self.nlp, opts)
+            self._solvers[key] = ca.nlpsol("trajopt", "ipopt", self._oracle, opts)
         return self._solvers[key]
 
     def solve(
