@@ -27,9 +27,9 @@ from planner import (
 from planner.errors import InfeasibleProblemError, InvalidArgumentError, UnsupportedLimitError
 from planner.trajectory.result import KnotTrajectory
 from planner.trajectory.verification import check_trajectory
-from planner.trajopt.dense import KnotSampler
+from planner.trajopt.dense import CHUNKS, KnotSampler, chunk_sizes
 from planner.trajopt.replan import REPLAN_MAX_ITERATIONS
-from planner.trajopt.starts import double_integrator_time, pose_line
+from planner.trajopt.starts import bang_bang_bound, double_integrator_time, pose_line
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 
@@ -106,6 +106,14 @@ def test_replan_holds_every_limit(replans):
         assert inv.min() >= MARGIN.inverse * (1 - TOL)
 
 
+def test_replan_bound_from_the_compiled_kinematics_is_the_models(replans):
+    """A replan's bang-bang bound evaluates the switch and the goal by the old plan's compiled
+    knot kinematics: the same bound as by the model's inverse kinematics and Jacobians."""
+    for _, _, new in replans:
+        assert new.stats.bound is not None
+        assert new.stats.bound == pytest.approx(bang_bang_bound(new.problem), rel=1e-10)
+
+
 def test_state_at_is_the_pose_twist_and_twist_rate_at_once(base):
     """The replan's one-evaluation state of a plan: the pose, twist and twist rate of their own
     methods, the twist rate also the central difference of the twist and the twist's linear
@@ -172,6 +180,14 @@ def test_planner_sampler_matches_the_model(replans):
         assert getattr(a, name) == pytest.approx(getattr(b, name), abs=tol)
     assert a.forward_margin == pytest.approx(b.forward_margin, abs=1e-12)
     assert a.qddot == pytest.approx(b.qddot, abs=1e-7)
+    # Every chunking: a few states, a remainder of each chunk size, several chunks.
+    for k in (1, 2, 9, 40, 161):
+        assert 0 <= sum(chunk_sizes(k)) - k < min(CHUNKS)
+        t = np.linspace(0.0, new.duration, k)
+        a, b = new.sample(t), plain.sample(t)
+        assert a.q == pytest.approx(b.q, abs=1e-12)
+        assert a.qdot == pytest.approx(b.qdot, abs=1e-12)
+        assert a.forward_margin == pytest.approx(b.forward_margin, abs=1e-12)
     # A pose out of reach: the sampler declines (NaN), the model names the limb.
     far = Pose(np.array([[0.0, 0.0, 0.5]]), np.eye(3)[None])
     assert new._evaluator(far, np.zeros((1, 6)), np.zeros((1, 6))) is None

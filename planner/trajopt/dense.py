@@ -14,9 +14,10 @@ blocks when a compiler is found): at a platform state ``(p, R, xi, xi_dot)``
     \\ddot q = D_{(\\dot p, \\dot R, \\dot \\xi)} \\dot q,
 
 with the inverse and forward margins, the time derivative exact (forward mode) instead of a
-central difference. The knot block is mapped over chunks of :data:`CHUNK` states (the last one
-padded), each state given as its own reference rotation (``r = 0``: the block's pose is
-``(p, R)`` exactly).
+central difference. The knot block is mapped over chunks of :data:`CHUNKS` states (the largest
+that fits what is left, the last one padded: a dense check of a few hundred states evaluates
+at most 7 more, the replan's bound at its two ends 8 instead of 128), each state given as its
+own reference rotation (``r = 0``: the block's pose is ``(p, R)`` exactly).
 """
 
 from __future__ import annotations
@@ -28,10 +29,22 @@ from screwkin.pose import Pose
 
 from .layout import NLP_STATE_SIZE
 
-__all__ = ["CHUNK", "KnotSampler"]
+__all__ = ["CHUNKS", "KnotSampler", "chunk_sizes"]
 
-#: States per call of the mapped knot block.
-CHUNK = 128
+#: States per call of the mapped knot block, largest first.
+CHUNKS = (128, 32, 8)
+
+
+def chunk_sizes(n: int) -> list[int]:
+    """Chunks that cover ``n`` states: the largest of :data:`CHUNKS` that fits what is left,
+    the smallest for the rest (padded)."""
+    sizes: list[int] = []
+    left = n
+    while left > 0:
+        size = next((c for c in CHUNKS if c <= left), CHUNKS[-1])
+        sizes.append(size)
+        left -= size
+    return sizes
 
 
 class KnotSampler:
@@ -49,7 +62,7 @@ class KnotSampler:
     """
 
     def __init__(self, block: ca.Function, sizes: tuple[int, ...], geometry: ca.DM) -> None:
-        self._map = block.map(CHUNK)
+        self._maps = {c: block.map(c) for c in CHUNKS}
         self._geometry = geometry
         off = np.cumsum([0, *sizes])
         #: Row ranges of q, qdot, qddot, inverse margins, forward margin in ``o``.
@@ -63,7 +76,8 @@ class KnotSampler:
         n = len(twists)
         if n == 0:
             return None
-        m = -(-n // CHUNK) * CHUNK
+        sizes = chunk_sizes(n)
+        m = sum(sizes)
         X = np.zeros((NLP_STATE_SIZE, m))
         X[0:3, :n] = poses.position.T
         X[6:12, :n] = twists.T
@@ -73,11 +87,12 @@ class KnotSampler:
         X[:, n:] = X[:, n - 1 : n]
         R[n:] = R[n - 1]
         R_ref = R.transpose(1, 0, 2).reshape(3, 3 * m)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         cols = [
             np.asarray(
-                self._map(X[:, i : i + CHUNK], R_ref[:, 3 * i : 3 * (i + CHUNK)], self._geometry)
+                self._maps[c](X[:, i : i + c], R_ref[:, 3 * i : 3 * (i + c)], self._geometry)
             )
-            for i in range(0, m, CHUNK)
+            for i, c in zip(starts, sizes, strict=True)
         ]
         O = np.concatenate(cols, axis=1)[: self._parts[-1].stop, :n]
         if not np.all(np.isfinite(O)):

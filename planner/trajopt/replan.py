@@ -209,7 +209,7 @@ def replan(
             "knots", f"need an integer >= {3 * problem.n_phases + 1}, got {knots!r}"
         )
 
-    bound = bang_bang_bound(problem)
+    bound = bang_bang_bound(problem, trajectory.evaluator)
 
     def initial(tr: Transcription, fractions: np.ndarray):
         return shifted_guess(tr, problem, fractions, trajectory, t, bound)

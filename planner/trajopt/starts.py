@@ -118,23 +118,48 @@ def rest_to_rest(problem: TrajectoryProblem) -> bool:
     return problem.n_phases == 1 and problem.duration is None and problem.weights[0] > 0
 
 
-def bang_bang_bound(problem: TrajectoryProblem) -> float | None:
+def bang_bang_bound(
+    problem: TrajectoryProblem, evaluator: StateEvaluator | None = None
+) -> float | None:
     """``max_j T_j`` (s) of a single phase ending at rest, or ``None`` with waypoints.
 
     From rest ``T_j`` is the formula of the module docstring; from a moving start (motor
-    velocities ``qdot_0 = M xi_0``) it is :func:`double_integrator_time`.
+    velocities ``qdot_0 = M xi_0``) it is :func:`double_integrator_time`. With ``evaluator``
+    (a plan's compiled knot kinematics, :attr:`~planner.trajectory.result.KnotTrajectory.
+    evaluator`) the motor coordinates at the start and the goal and the start's motor
+    velocities come from one call of it instead of the model's inverse kinematics and
+    Jacobians (a replan's bound).
     """
     if problem.n_phases != 1:
         return None
     model, lim = problem.model, problem.limits
-    q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
     v, a = np.asarray(lim.velocity, dtype=float), np.asarray(lim.acceleration, dtype=float)
-    q0, qd0 = problem.start_motors
+    ends = None if evaluator is None else _evaluated_ends(problem, evaluator)
+    if ends is None:
+        q1 = np.asarray(model.inverse_kinematics(problem.poses[1]), dtype=float).reshape(-1)
+        q0, qd0 = problem.start_motors
+    else:
+        q0, qd0, q1 = ends
     if problem.moving_start:
         return float(double_integrator_time(q1 - q0, qd0, v, a).max())
     d = np.abs(q1 - q0)
     T = np.where(d <= v**2 / a, 2.0 * np.sqrt(d / a), d / v + v / a)
     return float(T.max())
+
+
+def _evaluated_ends(
+    problem: TrajectoryProblem, evaluator: StateEvaluator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(q_0, qdot_0, q_1)`` of a single phase by one call of ``evaluator`` at the start (its
+    twist) and the goal (at rest), or ``None`` where it cannot evaluate them."""
+    a, b = problem.poses[0], problem.poses[-1]
+    poses = Pose(np.stack([a.position, b.position]), np.stack([a.rotation, b.rotation]))
+    twists = np.stack([problem.start_twist, np.zeros(6)])
+    out = evaluator(poses, twists, np.zeros((2, 6)))
+    if out is None:
+        return None
+    q, qdot = out[0], out[1]
+    return q[0], qdot[0], q[1]
 
 
 def double_integrator_time(
