@@ -29,7 +29,19 @@ start's twist) and the start's own pose and rate checks (its state is the runnin
 holds every limit to ``options.check_tolerance`` by its own dense check; the first knot's
 constant rows are left out of the NLP, see :func:`planner.trajopt.refine.bounds`); it keeps
 the goal check and the final dense check of the new plan at ``options.check_rate`` (by the
-compiled knot kinematics, :mod:`planner.trajopt.dense`).
+compiled knot kinematics, :mod:`planner.trajopt.dense`, which also gives the bang-bang bound at
+the switch and the goal). It does not regrid (one grid, whose NLP and IPOPT instance are
+cached).
+
+Where the time goes (``benchmarks/profile_replan.py``: 20 replans at 50 knots, CPU time, a
+2-core machine under a load of 6-9): IPOPT is four fifths of a replan, about 8 ms for the solve
+itself (MUMPS' symbolic analysis, the first evaluations) and 12-15 ms per iteration, of which
+the function evaluations (the exact Hessian most) are two fifths and IPOPT's linear algebra the
+rest; at 6-7 iterations that is 80-100 ms. The setup (problem, goal check, bound, shifted guess,
+NLP bounds), the trajectory through the knots, the dense check and the result add 15-20 ms.
+IPOPT's options do not change this much (measured: mu strategy and oracle, ``mu_init``,
+scaling, fixed-variable treatment, MUMPS orderings, limited-memory Hessian, looser acceptable
+tolerances -- fewer iterations only with plans up to 7 % longer).
 
 Budget
 ------
