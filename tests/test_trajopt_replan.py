@@ -18,6 +18,7 @@ import pytest
 from planner import (
     MotorLimits,
     PlannedTrajectory,
+    PlanOptions,
     SingularityMargin,
     plan_trajectory,
     replan,
@@ -112,6 +113,19 @@ def test_replan_bound_from_the_compiled_kinematics_is_the_models(replans):
     for _, _, new in replans:
         assert new.stats.bound is not None
         assert new.stats.bound == pytest.approx(bang_bang_bound(new.problem), rel=1e-10)
+
+
+def test_replan_keeps_the_old_plans_limit_set_unless_the_reach_margin_changes(base):
+    """What a replan reuses of the old plan: its LimitSet and row specifications, unless the
+    options ask for other model rows (another reach margin: then a LimitSet of its own)."""
+    t = 0.4 * base.duration
+    new = replan(base, t, GOAL, max_iterations=1)
+    assert new.problem.limit_set is base.problem.limit_set
+    assert new.problem.rows() is base.problem.rows()
+    other = replan(base, t, GOAL, options=PlanOptions(reach_margin=0.02), max_iterations=1)
+    assert other.problem.limit_set is not base.problem.limit_set
+    reach = [i for i in other.problem.limit_set.items if i.name == "reach"]
+    assert [i.margin for i in reach] == [0.02]
 
 
 def test_state_at_is_the_pose_twist_and_twist_rate_at_once(base):

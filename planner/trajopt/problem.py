@@ -238,7 +238,15 @@ class TrajectoryProblem:
 
     @cached_property
     def _rows(self) -> list[KnotRows]:
-        return row_specs(self.model, self.limit_set.items, self.n_phases)
+        key = (id(self.limit_set), self.n_phases)
+        hit = _ROWS.get(key)
+        if hit is not None and hit[0] is self.limit_set:
+            return hit[1]
+        rows = row_specs(self.model, self.limit_set.items, self.n_phases)
+        _ROWS[key] = (self.limit_set, rows)
+        while len(_ROWS) > ROWS_CACHE_SIZE:
+            del _ROWS[next(iter(_ROWS))]
+        return rows
 
     def rows(self) -> list[KnotRows]:
         """The limits' NLP row blocks (bounds, rules, labels; probe expressions)."""
@@ -248,6 +256,13 @@ class TrajectoryProblem:
     def n_phases(self) -> int:
         """Number of phases between consecutive poses."""
         return len(self.poses) - 1
+
+
+#: Row specifications kept per LimitSet and phase count (problems that share a LimitSet, such as
+#: a plan and its replans, share them); the oldest is dropped beyond this.
+ROWS_CACHE_SIZE = 32
+
+_ROWS: dict[tuple[int, int], tuple[LimitSet, list[KnotRows]]] = {}
 
 
 def _single_pose(pose: Any, name: str) -> Pose:
@@ -297,10 +312,14 @@ def state_problem(
     start_twist: Any = None,
     start_twist_rate: Any = None,
     smooth_ends: bool = False,
+    limit_set: LimitSet | None = None,
 ) -> TrajectoryProblem:
     """The validated :class:`TrajectoryProblem` (see
     :func:`~planner.trajopt.plan.plan_trajectory` for the arguments; ``dynamics`` is its
     ``inertia=``, ``gravity=`` and ``carriage_mass=``, :func:`planner.limits.force.dynamics_of`).
+    ``limit_set``: a :class:`~planner.limits.LimitSet` built from the same model, limits,
+    margin, bounds, dynamics and ``options.reach_margin`` (a replan's, from the old plan), kept
+    instead of building another (its row specifications are then shared too).
 
     Raises
     ------
@@ -354,15 +373,16 @@ def state_problem(
                 "goal" if k == len(poses) - 2 else f"waypoints[{k}]",
                 "coincides with the previous pose; drop it (there is nothing to plan)",
             )
-    limit_set = LimitSet.build(
-        model,
-        limits,
-        margin,
-        bounds,
-        extra=model_rows(model, options.reach_margin),
-        formulation="plan",
-        dynamics=dynamics,
-    )
+    if limit_set is None:
+        limit_set = LimitSet.build(
+            model,
+            limits,
+            margin,
+            bounds,
+            extra=model_rows(model, options.reach_margin),
+            formulation="plan",
+            dynamics=dynamics,
+        )
     if not isinstance(smooth_ends, bool):
         raise InvalidArgumentError("smooth_ends", f"expected True or False, got {smooth_ends!r}")
     xi0 = np.zeros(6) if start_twist is None else _six(start_twist, "start_twist")

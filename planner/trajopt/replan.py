@@ -67,9 +67,11 @@ from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, log_so3
 
 from ..errors import InvalidArgumentError, LimitViolationError
+from ..limits import Limit
 from ..trajectory.result import KnotTrajectory
 from .bounded import REPLAN_MAX_ITERATIONS, bounded_solve
 from .guess import _min_jerk, straight_guess
+from .model_rows import ManifoldConstraint, Reach, model_rows
 from .plan import solve_problem
 from .problem import (
     PlanOptions,
@@ -213,6 +215,7 @@ def replan(
         start_twist_rate=rate,
         smooth_ends=old.smooth_ends if smooth_ends is None else smooth_ends,
         dynamics=old.limit_set.dynamics,
+        limit_set=old.limit_set if _same_model_rows(old, options) else None,
     )
     _check_targets(problem)
     n = trajectory.stats.n_knots if knots is None else knots
@@ -229,6 +232,18 @@ def replan(
     if max_iterations is None:
         return solve_problem(problem, int(n), options, initial=initial)
     return bounded_solve(problem, int(n), options, initial, bound, int(max_iterations))
+
+
+def _same_model_rows(old: TrajectoryProblem, options: PlanOptions) -> bool:
+    """Whether the old plan's LimitSet holds the model rows ``options`` ask for (the same reach
+    margin): the rest of it (limits, margin, bounds, dynamics) is the replan's by construction."""
+
+    def kinds(items: Sequence[Limit]) -> list[tuple[type, float | None]]:
+        rows = (i for i in items if isinstance(i, (Reach, ManifoldConstraint)))
+        return [(type(i), getattr(i, "margin", None)) for i in rows]
+
+    wanted = model_rows(old.model, options.reach_margin)
+    return kinds(old.limit_set.items) == kinds(wanted)
 
 
 def _check_targets(problem: TrajectoryProblem) -> None:
