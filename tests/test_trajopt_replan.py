@@ -18,6 +18,7 @@ import pytest
 from planner import (
     MotorLimits,
     PlannedTrajectory,
+    PlanOptions,
     SingularityMargin,
     plan_trajectory,
     replan,
@@ -27,9 +28,9 @@ from planner import (
 from planner.errors import InfeasibleProblemError, InvalidArgumentError, UnsupportedLimitError
 from planner.trajectory.result import KnotTrajectory
 from planner.trajectory.verification import check_trajectory
-from planner.trajopt.dense import KnotSampler
+from planner.trajopt.dense import CHUNKS, KnotSampler, chunk_sizes
 from planner.trajopt.replan import REPLAN_MAX_ITERATIONS
-from planner.trajopt.starts import double_integrator_time, pose_line
+from planner.trajopt.starts import bang_bang_bound, double_integrator_time, pose_line
 from screwkin import Pose
 from screwkin.manipulators.tsai_tahmasebi.model import TsaiTahmasebi
 
@@ -106,6 +107,47 @@ def test_replan_holds_every_limit(replans):
         assert inv.min() >= MARGIN.inverse * (1 - TOL)
 
 
+def test_replan_bound_from_the_compiled_kinematics_is_the_models(replans):
+    """A replan's bang-bang bound evaluates the switch and the goal by the old plan's compiled
+    knot kinematics: the same bound as by the model's inverse kinematics and Jacobians."""
+    for _, _, new in replans:
+        assert new.stats.bound is not None
+        assert new.stats.bound == pytest.approx(bang_bang_bound(new.problem), rel=1e-10)
+
+
+def test_replan_keeps_the_old_plans_limit_set_unless_the_reach_margin_changes(base):
+    """What a replan reuses of the old plan: its LimitSet and row specifications, unless the
+    options ask for other model rows (another reach margin: then a LimitSet of its own)."""
+    t = 0.4 * base.duration
+    new = replan(base, t, GOAL, max_iterations=1)
+    assert new.problem.limit_set is base.problem.limit_set
+    assert new.problem.rows() is base.problem.rows()
+    other = replan(base, t, GOAL, options=PlanOptions(reach_margin=0.02), max_iterations=1)
+    assert other.problem.limit_set is not base.problem.limit_set
+    reach = [i for i in other.problem.limit_set.items if i.name == "reach"]
+    assert [i.margin for i in reach] == [0.02]
+
+
+def test_state_at_is_the_pose_twist_and_twist_rate_at_once(base):
+    """The replan's one-evaluation state of a plan: the pose, twist and twist rate of their own
+    methods, the twist rate also the central difference of the twist and the twist's linear
+    part that of the position."""
+    t = np.linspace(0.05, 0.95, 7) * base.duration
+    poses, twists, rates = base.state_at(t)
+    assert poses.position == pytest.approx(base.pose_at(t).position, abs=1e-15)
+    assert poses.rotation == pytest.approx(base.pose_at(t).rotation, abs=1e-15)
+    assert twists == pytest.approx(base.twist_at(t), abs=1e-15)
+    assert rates == pytest.approx(base.twist_rate_at(t), abs=1e-15)
+    h = 1e-6
+    fd_rate = (base.twist_at(t + h) - base.twist_at(t - h)) / (2 * h)
+    assert rates == pytest.approx(fd_rate, abs=1e-4 * (1 + np.abs(rates).max()))
+    fd_v = (base.pose_at(t + h).position - base.pose_at(t - h).position) / (2 * h)
+    assert twists[:, 3:6] == pytest.approx(fd_v, abs=1e-7)
+    pose, xi, rate = base.state_at(float(t[2]))
+    assert pose.position == pytest.approx(poses.position[2], abs=1e-15)
+    assert xi == pytest.approx(twists[2], abs=1e-15) and rate == pytest.approx(rates[2], abs=1e-15)
+
+
 def moved(dx: float) -> Pose:
     return Pose(GOAL.position + np.array([dx, 0.0, 0.0]), GOAL.rotation)
 
@@ -152,6 +194,14 @@ def test_planner_sampler_matches_the_model(replans):
         assert getattr(a, name) == pytest.approx(getattr(b, name), abs=tol)
     assert a.forward_margin == pytest.approx(b.forward_margin, abs=1e-12)
     assert a.qddot == pytest.approx(b.qddot, abs=1e-7)
+    # Every chunking: a few states, a remainder of each chunk size, several chunks.
+    for k in (1, 2, 9, 40, 161):
+        assert 0 <= sum(chunk_sizes(k)) - k < min(CHUNKS)
+        t = np.linspace(0.0, new.duration, k)
+        a, b = new.sample(t), plain.sample(t)
+        assert a.q == pytest.approx(b.q, abs=1e-12)
+        assert a.qdot == pytest.approx(b.qdot, abs=1e-12)
+        assert a.forward_margin == pytest.approx(b.forward_margin, abs=1e-12)
     # A pose out of reach: the sampler declines (NaN), the model names the limb.
     far = Pose(np.array([[0.0, 0.0, 0.5]]), np.eye(3)[None])
     assert new._evaluator(far, np.zeros((1, 6)), np.zeros((1, 6))) is None

@@ -29,7 +29,19 @@ start's twist) and the start's own pose and rate checks (its state is the runnin
 holds every limit to ``options.check_tolerance`` by its own dense check; the first knot's
 constant rows are left out of the NLP, see :func:`planner.trajopt.refine.bounds`); it keeps
 the goal check and the final dense check of the new plan at ``options.check_rate`` (by the
-compiled knot kinematics, :mod:`planner.trajopt.dense`).
+compiled knot kinematics, :mod:`planner.trajopt.dense`, which also gives the bang-bang bound at
+the switch and the goal). It does not regrid (one grid, whose NLP and IPOPT instance are
+cached).
+
+Where the time goes (``benchmarks/profile_replan.py``: 20 replans at 50 knots, CPU time, a
+2-core machine under a load of 6-9): IPOPT is four fifths of a replan, about 8 ms for the solve
+itself (MUMPS' symbolic analysis, the first evaluations) and 12-15 ms per iteration, of which
+the function evaluations (the exact Hessian most) are two fifths and IPOPT's linear algebra the
+rest; at 6-7 iterations that is 80-100 ms. The setup (problem, goal check, bound, shifted guess,
+NLP bounds), the trajectory through the knots, the dense check and the result add 15-20 ms.
+IPOPT's options do not change this much (measured: mu strategy and oracle, ``mu_init``,
+scaling, fixed-variable treatment, MUMPS orderings, limited-memory Hessian, looser acceptable
+tolerances -- fewer iterations only with plans up to 7 % longer).
 
 Budget
 ------
@@ -55,9 +67,11 @@ from screwkin.errors import ScrewkinError
 from screwkin.pose import Pose, log_so3
 
 from ..errors import InvalidArgumentError, LimitViolationError
+from ..limits import Limit
 from ..trajectory.result import KnotTrajectory
 from .bounded import REPLAN_MAX_ITERATIONS, bounded_solve
 from .guess import _min_jerk, straight_guess
+from .model_rows import ManifoldConstraint, Reach, model_rows
 from .plan import solve_problem
 from .problem import (
     PlanOptions,
@@ -180,8 +194,7 @@ def replan(
         raise InvalidArgumentError("t", f"must be a time in [0, {T:.6g}] s, got {t!r}")
     t = float(t)
     old = trajectory.problem
-    pose = trajectory.pose_at(t)
-    xi, rate = trajectory.twist_at(t), trajectory.twist_rate_at(t)
+    pose, xi, rate = trajectory.state_at(t)
     if t >= T:
         xi, rate = np.zeros(6), np.zeros(6)
     duration = None if old.duration is None else T - t
@@ -202,6 +215,7 @@ def replan(
         start_twist_rate=rate,
         smooth_ends=old.smooth_ends if smooth_ends is None else smooth_ends,
         dynamics=old.limit_set.dynamics,
+        limit_set=old.limit_set if _same_model_rows(old, options) else None,
     )
     _check_targets(problem)
     n = trajectory.stats.n_knots if knots is None else knots
@@ -210,7 +224,7 @@ def replan(
             "knots", f"need an integer >= {3 * problem.n_phases + 1}, got {knots!r}"
         )
 
-    bound = bang_bang_bound(problem)
+    bound = bang_bang_bound(problem, trajectory.evaluator)
 
     def initial(tr: Transcription, fractions: np.ndarray):
         return shifted_guess(tr, problem, fractions, trajectory, t, bound)
@@ -218,6 +232,18 @@ def replan(
     if max_iterations is None:
         return solve_problem(problem, int(n), options, initial=initial)
     return bounded_solve(problem, int(n), options, initial, bound, int(max_iterations))
+
+
+def _same_model_rows(old: TrajectoryProblem, options: PlanOptions) -> bool:
+    """Whether the old plan's LimitSet holds the model rows ``options`` ask for (the same reach
+    margin): the rest of it (limits, margin, bounds, dynamics) is the replan's by construction."""
+
+    def kinds(items: Sequence[Limit]) -> list[tuple[type, float | None]]:
+        rows = (i for i in items if isinstance(i, (Reach, ManifoldConstraint)))
+        return [(type(i), getattr(i, "margin", None)) for i in rows]
+
+    wanted = model_rows(old.model, options.reach_margin)
+    return kinds(old.limit_set.items) == kinds(wanted)
 
 
 def _check_targets(problem: TrajectoryProblem) -> None:
@@ -272,13 +298,12 @@ def shifted_guess(
     times = t + left * np.clip(u, 0.0, 1.0)
     rate_1 = du / k  # d sigma / ds
     rate_2 = ddu / (k * T_new)  # d^2 sigma / ds^2
-    poses = old.pose_at(times)
-    twists = old.twist_at(times)
+    poses, twists, old_rates = old.state_at(times)
     states = np.zeros((st.n_knots, NLP_STATE_SIZE))
     states[:, 0:3] = poses.position
     states[:, 3:6] = log_so3(poses.rotation @ problem.poses[0].rotation.T)
     states[:, 6:12] = twists * rate_1[:, None]
-    states[:, 12:18] = old.twist_rate_at(times) * rate_1[:, None] ** 2 + twists * rate_2[:, None]
+    states[:, 12:18] = old_rates * rate_1[:, None] ** 2 + twists * rate_2[:, None]
     # The goal's displacement, blended in by the min-jerk law s(tau) (zero rate and
     # curvature at both ends, so the start's state and the rest at the goal are kept).
     s, ds, dds = _min_jerk(tau)
