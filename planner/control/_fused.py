@@ -24,7 +24,10 @@ between compiled ones on the other paths, with the same kernels:
    :func:`~planner.control.margin_guard.corrected_margins` and, near a bound after a large
    step, a second one), accept (:func:`~planner.control.margin_guard.shortfalls` against the
    tick's reference margins and hold-back) or raise the short barrier rows and re-solve;
-6. the final check and commit (:func:`planner.control._kernel.finish`) and the guard's
+6. with platform bounds, their rows after the assembly (:func:`planner.control.bounds.
+   assemble`) and after the margin guard's loop their check at the predicted pose and its
+   corrections (:func:`_hold_bounds`, :mod:`planner.control.bounds`);
+7. the final check and commit (:func:`planner.control._kernel.finish`) and the guard's
    acceptance (:meth:`~planner.control.margin_guard.MarginGuard.accept`: the curvature of the
    accepted prediction, :func:`~planner.control.margin_guard.store_curvature`, and the
    prediction itself, whose miss the next tick holds back).
@@ -48,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from . import _kernel as _k
+from . import bounds as _b
 from .active_set import SOLVED, STATUS_TEXT, ActiveSetWorkspace, solve_dense, workspace_size
 from .backends import ActiveSetBackend
 from .kinematics import KinematicsReader, packed_state
@@ -69,6 +73,8 @@ from .margin_guard import (
 )
 
 __all__ = [
+    "FALLBACK_BOUND",
+    "FALLBACK_BOUND_SOLVE",
     "FALLBACK_CORRECTION_SOLVE",
     "FALLBACK_MARGIN",
     "FALLBACK_SOLVER",
@@ -88,6 +94,12 @@ FALLBACK_MARGIN = -12
 FALLBACK_CORRECTION_SOLVE = -13
 #: The answer broke a true bound.
 FALLBACK_VIOLATED = -14
+#: A platform bound's prediction stayed short after the corrections.
+FALLBACK_BOUND = -15
+#: The solver failed on a platform-bound correction.
+FALLBACK_BOUND_SOLVE = -16
+#: A margin's prediction fell short after a platform-bound correction.
+FALLBACK_BOUND_MARGIN = -17
 
 # Float work ``fw``: parameters, outputs, then segments whose starts are in the int work ``iw``.
 _P_TOL, _P_ITER, _P_NEAR, _P_NEWTON, _P_CUSHION, _P_MAXCORR, _P_GUARD, _P_KERNEL = range(8)
@@ -206,9 +218,52 @@ def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # pragma: no cover
-    """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick` and the
-    margin guard's arrays ``state`` (:attr:`FusedTick.state`); returns the relaxed count or a
+def _hold_bounds(
+    kernel, g, x, q, Rm, pm, fb, qd, ci, rest, bw, has_guard, gw, nkin, near, newton, wsf, ws_k,
+    ws_s, primal_tol, iter_limit, ref, hold, short, iw, iterations,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The platform bounds' check of the command ``x`` and its corrections
+    (:mod:`planner.control.bounds`; what the controller's ``_hold_bounds`` does): returns 0,
+    or the fallback code. After a re-solve the margins are checked again (the guard's
+    prediction of the new command, which its acceptance then stores)."""
+    tol = fseg(fb, ci, F.SCALARS)[S.TOLERANCE]
+    corrections = 0
+    bw[_b.O_CORRECTIONS] = 0.0
+    while True:
+        viol = _k._clip_check(x, fb, qd, ci)
+        if not viol <= tol:
+            return 0  # the final check rejects it
+        worst = _b.predict_fused(kernel, g, x, q, Rm, pm, fb, ci, bw)
+        if worst <= 0.0:
+            return 0
+        if corrections >= _b.MAX_CORRECTIONS or not _b.raise_rows(
+            x, fb, qd, ci, bw, CORRECTION_CUSHION
+        ):
+            return FALLBACK_BOUND
+        corrections += 1
+        bw[_b.O_CORRECTIONS] = corrections
+        status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
+        iterations += max(its, 0)
+        iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
+        if status != SOLVED:
+            return FALLBACK_BOUND_SOLVE
+        if has_guard:
+            viol = _k._clip_check(x, fb, qd, ci)
+            if viol <= tol:
+                pred = _guard_views(gw, ci[H.N], ci[H.NB], nkin)[5]
+                if _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):
+                    worst = shortfalls(pred, ref, hold, fb, ci, short)
+                else:
+                    worst = np.inf
+                if worst > 0.0:
+                    return FALLBACK_BOUND_MARGIN
+
+
+@njit(cache=True)
+def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state, bw):  # pragma: no cover
+    """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`, the
+    margin guard's arrays ``state`` (:attr:`FusedTick.state`) and the platform bounds' work
+    ``bw`` (:class:`planner.control.bounds.BoundRows`); returns the relaxed count or a
     negative code. The command is left in the solver's ``x``."""
     n, nb = ci[H.N], ci[H.NB]
     primal_tol, iter_limit = fw[_P_TOL], int(fw[_P_ITER])
@@ -233,6 +288,7 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     code = _k.tick(Rm, pm, Rt, pt, q, ff, kin, True, fb, qd, ci, flags)
     if code < 0:
         return code
+    code += _b.assemble(Rm, pm, fb, qd, ci, flags, bw)
     if has_guard:
         _begin(kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state)
     status, its = _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit)
@@ -271,6 +327,12 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
             iw[_O_ITERATIONS], iw[_O_STATUS] = iterations, status
             if status != SOLVED:
                 return FALLBACK_CORRECTION_SOLVE
+    if _b.has_rows(bw):
+        out = _hold_bounds(kernel, g, x, q, Rm, pm, fb, qd, ci, rest, bw, has_guard, gw, nkin,
+                           near, newton, wsf, ws_k, ws_s, primal_tol, iter_limit, ref, hold,
+                           short, iw, iterations)  # fmt: skip
+        if out < 0:
+            return out
     viol = _k.finish(x, fb, qd, ci)
     if not viol <= tol:
         fw[_O_VIOLATION] = viol

@@ -7,8 +7,11 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
 * the box: per axis the tightest order-1 and order-2 :class:`~planner.limits.qp_rows.AxisBox`
   bound and the :class:`~planner.limits.qp_rows.AxisDamper` travel (``inf`` where none);
 * rows ``[0, nt)``: twist rows, :class:`~planner.limits.qp_rows.MarginBarriers` (state-dependent
-  ``G_s``) then :class:`~planner.limits.qp_rows.TwistRows` (constant, or
-  :class:`~planner.limits.qp_rows.ForceRows` rewritten every tick), in the limits' order;
+  ``G_s``), then :class:`~planner.limits.qp_rows.TwistRows` (constant, or
+  :class:`~planner.limits.qp_rows.ForceRows` rewritten every tick), in the limits' order, then
+  the :class:`~planner.limits.pose_rows.PoseBarriers` of the platform's path bounds (sent to
+  the compiled tick as constant twist rows with zero coefficients and no bounds, and written
+  after it by :func:`planner.control.bounds.assemble`);
 * rows ``[poly0, lin0)``: :class:`~planner.limits.qp_rows.ConstantRows`, rows that are equal
   across limits merged into one row with an order-1 and an order-2 bound (a foot's speed and
   acceleration polygons share their rows);
@@ -19,12 +22,13 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InvalidLimitsError
 from ..limits import LimitSet, SingularityMargin
+from ..limits.pose_rows import TABLE_COLUMNS, PoseBarriers
 from ..limits.qp_rows import (
     AxisBox,
     AxisDamper,
@@ -75,6 +79,9 @@ class RowPlan:
     force_rows
         The twist rows the controller rewrites every tick: per
         :class:`~planner.limits.qp_rows.ForceRows` its first row in the twist block.
+    bound_table
+        The :class:`~planner.limits.pose_rows.PoseBarriers` tables of the platform's path
+        bounds stacked, ``(k, 9)``: the last ``k`` twist rows (:attr:`bound`).
     """
 
     velocity: np.ndarray
@@ -101,6 +108,7 @@ class RowPlan:
     disk_decel: np.ndarray
     labels: tuple[str, ...]
     force_rows: tuple[tuple[int, ForceRows], ...] = ()
+    bound_table: np.ndarray = field(default_factory=lambda: np.zeros((0, len(TABLE_COLUMNS))))
 
     # -- sizes and row ranges -------------------------------------------------------------------
 
@@ -111,6 +119,11 @@ class RowPlan:
     @property
     def n_twist(self) -> int:
         return len(self.twist_index)
+
+    @property
+    def bound(self) -> slice:
+        """Rows of the platform's path bounds (the end of the twist block)."""
+        return slice(self.n_twist - len(self.bound_table), self.n_twist)
 
     @property
     def poly(self) -> slice:
@@ -203,6 +216,7 @@ class RowPlan:
         poly: dict[bytes, list] = {}
         lins: list[LinearDampers] = []
         disks: list[RadialDampers] = []
+        poses: list[PoseBarriers] = []
         for r in rows:
             if isinstance(r, AxisBox):
                 if r.order == 1:
@@ -220,6 +234,8 @@ class RowPlan:
                 barriers.append(r)
             elif isinstance(r, TwistRows):
                 twists.append(r)
+            elif isinstance(r, PoseBarriers):
+                poses.append(r)
             elif isinstance(r, ConstantRows):
                 if r.order not in (1, 2):
                     raise InvalidLimitsError(r.labels[0], f"rows of order {r.order}: only 1, 2")
@@ -243,10 +259,12 @@ class RowPlan:
         p = list(poly.values())
         labels = [lab for b in barriers for lab in b.labels]
         labels += [lab for t in twists for lab in t.labels]
+        labels += [lab for b in poses for lab in b.labels]
         labels += [e[3] or e[4] for e in p]
         labels += [lab for d in lins for lab in d.labels]
         labels += [lab for d in disks for lab in d.labels]
         nb, nc = sum(len(b.index) for b in barriers), sum(len(t.labels) for t in twists)
+        npose = sum(len(b.labels) for b in poses)
         starts = nb + np.cumsum([0] + [len(t.labels) for t in twists])
         force_rows = tuple(
             (int(starts[i]), t) for i, t in enumerate(twists) if isinstance(t, ForceRows)
@@ -264,12 +282,18 @@ class RowPlan:
             brake_acc=ctx.brake_acc,
             box_names=(names[0], names[1], names[2]),
             twist_index=np.concatenate(
-                [np.asarray(b.index, dtype=np.int64) for b in barriers] + [np.full(nc, -1)]
+                [np.asarray(b.index, dtype=np.int64) for b in barriers] + [np.full(nc + npose, -1)]
             ).astype(np.int64),
-            twist_coef=np.vstack([np.zeros((nb, 6))] + [t.coefficients for t in twists]),
-            twist_lower=np.concatenate([np.full(nb, -np.inf)] + [t.lower for t in twists]),
-            twist_upper=np.concatenate([np.full(nb, np.inf)] + [t.upper for t in twists]),
-            twist_bound=np.concatenate([b.bound for b in barriers] + [np.zeros(nc)]),
+            twist_coef=np.vstack(
+                [np.zeros((nb, 6))] + [t.coefficients for t in twists] + [np.zeros((npose, 6))]
+            ),
+            twist_lower=np.concatenate(
+                [np.full(nb, -np.inf)] + [t.lower for t in twists] + [np.full(npose, -np.inf)]
+            ),
+            twist_upper=np.concatenate(
+                [np.full(nb, np.inf)] + [t.upper for t in twists] + [np.full(npose, np.inf)]
+            ),
+            twist_bound=np.concatenate([b.bound for b in barriers] + [np.zeros(nc + npose)]),
             poly_rows=np.array([e[0] for e in p], dtype=float).reshape(-1, n),
             poly_speed=np.array([e[1] for e in p], dtype=float),
             poly_acc_dt=np.array([e[2] for e in p], dtype=float),
@@ -283,6 +307,7 @@ class RowPlan:
             disk_decel=cat([d.decel for d in disks] or empty, ()),
             labels=tuple(labels),
             force_rows=force_rows,
+            bound_table=np.vstack([np.zeros((0, len(TABLE_COLUMNS)))] + [b.table for b in poses]),
         )
 
 

@@ -181,7 +181,7 @@ from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 from screwkin.screw import DELTA
 
-from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
+from ..errors import InvalidLimitsError, InvalidStateError, LimitViolationError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.force import dynamics_of
 from ..limits.qp_rows import QPContext
@@ -189,6 +189,8 @@ from . import _fused
 from . import _kernel as _k
 from .assembly import RowPlan, tick_layout
 from .backends import ActiveSetBackend, OsqpSettings, QPBackend, make_backend
+from .bounds import O_CORRECTIONS, BoundRows
+from .bounds import assemble as _assemble_bounds
 from .kinematics import KERNEL_NONE, KinematicsReader
 from .layout import F
 from .margin_guard import MarginGuard
@@ -207,6 +209,8 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
+#: The fused tick's codes of a platform-bound fallback.
+_BOUND_CODES = (_fused.FALLBACK_BOUND, _fused.FALLBACK_BOUND_SOLVE, _fused.FALLBACK_BOUND_MARGIN)
 
 
 class AssemblyModeLostError(PlannerError):
@@ -377,6 +381,12 @@ class ResolvedRateController:
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
         self._barrier_rows = np.flatnonzero(self.rows.twist_index >= 0)
+        #: The platform's path bounds (height, tilt, cones; :mod:`planner.control.bounds`).
+        self._bounds = BoundRows(
+            self.rows.bound_table, self.rows.labels[self.rows.bound], self.rows.bound.start,
+            self._kinematics,
+        )  # fmt: skip
+        self._bounds_checked = False
         self._guard: MarginGuard | None = None
         if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
             self._guard = MarginGuard(
@@ -496,6 +506,7 @@ class ResolvedRateController:
         self._backend.reset()
         if self._guard is not None:
             self._guard.reset()
+        self._bounds_checked = False
 
     # ------------------------------------------------------------------ the tick
 
@@ -549,12 +560,14 @@ class ResolvedRateController:
         if self._q_ref is None:
             self._q_ref = self._vector(q, n, "q").copy()
             self._q_ref_buf[:] = self._q_ref
+        if not self._bounds_checked:
+            self._check_start(pose)
 
         fused = self._fused
         if fused is not None:
             code = _fused.fused_step(
                 pR, pp, tR, tp, q, ff, self._fb, self._qp.data, self._ci, self._flags,
-                fused.fw, fused.iw, fused.state,
+                fused.fw, fused.iw, fused.state, self._bounds.bw,
             )  # fmt: skip
             if code >= 0:
                 if self._guard is not None:
@@ -598,6 +611,11 @@ class ResolvedRateController:
             )
         if why:
             return self._fallback(why, rows=False, margins=False)
+        bounds = self._bounds
+        if bounds:
+            code += _assemble_bounds(
+                pR, pp, self._fb, self._qp.data, self._ci, self._flags, bounds.bw
+            )
         guard = self._guard
         if guard is not None:
             guard.begin(q, pose)
@@ -636,6 +654,10 @@ class ResolvedRateController:
                         f"solver: {res.status} (margin correction)", True, True, iterations, q,
                         pose,
                     )  # fmt: skip
+        if bounds:
+            x, iterations, why = self._hold_bounds(q, pose, x, iterations)
+            if x is None:
+                return self._fallback(why, True, True, iterations, q, pose)
         viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
@@ -671,12 +693,76 @@ class ResolvedRateController:
             )
         elif code == _fused.FALLBACK_CORRECTION_SOLVE:
             why = f"solver: {f.status} (margin correction)"
+        elif code in _BOUND_CODES:
+            why = self._bound_reason(code, f.status)
         else:
             why = f"solver: {f.status}, rows violated by {f.violation:.2e}"
         if self._guard is not None and code != _fused.FALLBACK_SOLVER:
             # the guard's loop ran (the other path counts from there)
             self._guard.corrections = f.corrections
         return self._fallback(why, True, True, its, q, pose)
+
+    def _check_start(self, pose: Pose) -> None:
+        """Refuse a first tick (after construction or :meth:`reset`) whose measured pose is
+        outside a platform bound: the bound rows recover a bound lost on the way, but a start
+        outside one is the caller's error.
+
+        Raises
+        ------
+        LimitViolationError
+            Naming every bound the pose breaks and by how much.
+        """
+        broken = self._bounds.violations(pose) if self._bounds else []
+        if broken:
+            raise LimitViolationError("start pose (platform bounds)", broken)
+        self._bounds_checked = True
+
+    def _hold_bounds(
+        self, q: np.ndarray, pose: Pose, x: np.ndarray, iterations: int
+    ) -> tuple[np.ndarray | None, int, str]:
+        """The platform bounds' check of the command ``x`` at the pose it reaches and its
+        secant corrections (:mod:`planner.control.bounds`), with the margins checked again
+        after each re-solve; ``(command, iterations, "")``, or ``(None, iterations, why)``
+        for the fallback. The fused tick runs the same steps
+        (:func:`planner.control._fused._hold_bounds`)."""
+        b, guard, qd = self._bounds, self._guard, self._qp.data
+        b.bw[O_CORRECTIONS] = 0
+        corrections = 0
+        while True:
+            if not _k._clip_check(x, self._fb, qd, self._ci) <= LIMIT_TOLERANCE:
+                return x, iterations, ""  # the final check rejects it
+            if b.check(q, pose, x, self._fb, self._ci) <= 0.0:
+                return x, iterations, ""
+            if corrections >= b.max_corrections or not b.correct(x, self._fb, qd, self._ci):
+                return None, iterations, self._bound_reason(_fused.FALLBACK_BOUND, "")
+            corrections += 1
+            b.bw[O_CORRECTIONS] = corrections
+            res = self._backend.solve(self._qp)
+            iterations += max(res.iterations, 0)
+            if res.x is None:
+                why = self._bound_reason(_fused.FALLBACK_BOUND_SOLVE, res.status)
+                return None, iterations, why
+            x = res.x
+            if (
+                guard is not None
+                and _k._clip_check(x, self._fb, qd, self._ci) <= LIMIT_TOLERANCE
+                and guard.shortfall(q, pose, x) > 0.0
+            ):
+                why = self._bound_reason(_fused.FALLBACK_BOUND_MARGIN, "")
+                return None, iterations, why
+
+    def _bound_reason(self, code: int, status: str) -> str:
+        """The fallback reason of a platform-bound code of :mod:`planner.control._fused`."""
+        b = self._bounds
+        n = int(b.bw[O_CORRECTIONS])
+        if code == _fused.FALLBACK_BOUND:
+            return (
+                f"platform bound: predicted {b.shortfall:.2e} short of its threshold after "
+                f"{n} corrections"
+            )
+        if code == _fused.FALLBACK_BOUND_SOLVE:
+            return f"solver: {status} (platform-bound correction)"
+        return f"margin: predicted short of the barrier after {n} platform-bound corrections"
 
     def _force_rows(self, pose: Pose, kin: np.ndarray) -> None:
         """Rewrite the force limits' twist rows for this tick
@@ -773,7 +859,8 @@ class ResolvedRateController:
         fb, qd = self._fb.copy(), self._qp.data.copy()
         guard = self._guard
         kept = [] if guard is None else [a.copy() for a in guard.tick_state]
-        q_ref, pose_est = self._q_ref, self._pose_est
+        q_ref, pose_est, checked = self._q_ref, self._pose_est, self._bounds_checked
+        self._bounds_checked = False
         self.step(q, pose, pose)
         _ = self.last_n_active, self.last
         fused = self._fused
@@ -787,6 +874,8 @@ class ResolvedRateController:
                 self._fused = fused
         if self._guard is not None:
             self._guard.warmup(q, pose, self._x.copy())
+        if self._bounds:
+            self._bounds.warmup(q, pose, self._x.copy(), self._fb, self._qp.data, self._ci)
         self._fallback("warm-up", True, True, -1, q, pose)
         _ = self.last_n_active, self.last
         self._fallback("warm-up", False, False)
@@ -797,7 +886,7 @@ class ResolvedRateController:
         if guard is not None:
             for live, saved in zip(guard.tick_state, kept, strict=True):
                 live[:] = saved
-        self._q_ref, self._pose_est = q_ref, pose_est
+        self._q_ref, self._pose_est, self._bounds_checked = q_ref, pose_est, checked
         self._backend.restart()
         if self._guard is not None:
             self._guard.corrections = 0

@@ -21,6 +21,7 @@ from screwkin.manipulators.base import SphericalJointCones
 from ..errors import InvalidLimitsError
 from .base import Limit, Violation, label
 from .nlp_rows import KnotContext, KnotRows
+from .pose_rows import PoseBarriers, cone_points
 from .qp_rows import QPContext, TwistRows, inscribed_polyhedron
 from .topp_rows import StageContext, StageRows, speed_rows
 
@@ -161,6 +162,16 @@ class Height(Limit):
         """None: the height is a path limit, checked along the path."""
         return StageRows.along_path()
 
+    def qp_rows(self, ctx: QPContext) -> tuple[PoseBarriers, ...]:
+        """Barriers ``p_z >= z_min`` and ``p_z <= z_max`` (:mod:`planner.limits.pose_rows`),
+        linear in the twist: ``d p_z / dt = v_z``."""
+        out = []
+        if np.isfinite(self.z_min):
+            out.append(PoseBarriers.height("height_min", self.z_min, lower=True))
+        if np.isfinite(self.z_max):
+            out.append(PoseBarriers.height("height_max", self.z_max, lower=False))
+        return tuple(out)
+
 
 def tilt_of(rotation: np.ndarray) -> np.ndarray:
     """Angle between the platform normal ``R e_z`` and the base ``z`` axis, rad."""
@@ -201,6 +212,12 @@ class Tilt(Limit):
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the tilt is a path limit, checked along the path."""
         return StageRows.along_path()
+
+    def qp_rows(self, ctx: QPContext) -> tuple[PoseBarriers, ...]:
+        """The barrier ``acos(w_z) <= tilt_max`` on the platform normal ``w = R e_z``
+        (:mod:`planner.limits.pose_rows`; ``w_dot = omega x w``)."""
+        return (PoseBarriers.angles((self.name,), 0.0, np.array([0.0, 0.0, 1.0]), 1.0,
+                                    self.tilt_max),)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,6 +263,26 @@ class SphericalCone(Limit):
     def stage_rows(self, ctx: StageContext) -> StageRows:
         """None: the cone is a path limit, checked along the path."""
         return StageRows.along_path()
+
+    def unsupported(self, model: Any, formulation: Any) -> str | None:
+        """The controller's rows need the limb geometry of :func:`~planner.limits.pose_rows.
+        cone_points` (feet on the base plane)."""
+        reason = super().unsupported(model, formulation)
+        if reason is None and formulation == "control" and cone_points(model) is None:
+            return (
+                "the resolved-rate controller holds the cone for robots whose "
+                f"feet ride on the base plane (TsaiTahmasebi); {type(model).__name__} is not "
+                "one: remove spherical_cone from the controller's bounds"
+            )
+        return reason
+
+    def qp_rows(self, ctx: QPContext) -> tuple[PoseBarriers, ...]:
+        """Per limb the barrier ``acos((B_i)_z / L_i) <= cone`` with ``B_i = p + R b_i``
+        (:mod:`planner.limits.pose_rows`: the feet lie on the base plane)."""
+        geometry = cone_points(ctx.model)
+        assert geometry is not None  # refused by unsupported()
+        b, L = geometry
+        return (PoseBarriers.angles(self.labels(ctx.model), 1.0, b, L, self.cone),)
 
 
 @dataclass(frozen=True, eq=False)
