@@ -465,18 +465,17 @@ def test_plan_animate_writes_a_gif(tmp_path: Path) -> None:
     assert "animation.gif" in json.loads((out / "plan.json").read_text())["files"]
 
 
-def test_the_closed_loop_says_which_bounds_it_leaves_to_the_plan() -> None:
-    """The controller gets the platform speed bound; the height and tilt bounds of the 3-RPS
-    scenario are named in a note, never dropped silently."""
+def test_the_closed_loop_holds_the_scenario_bounds() -> None:
+    """The controller gets every bound of the scenario (the 3-RPS scenario's height and tilt,
+    and a platform speed), as rows of its QP, not only through the plan it follows."""
     scenario = load_scenario(scenarios_dir() / "three_rps_tilt.toml")
-    assert pipeline_module.closed_loop_bounds(scenario) is None
-    (note,) = pipeline_module.closed_loop_notes(scenario)
-    assert "height/tilt" in note and "held by the plan" in note
+    assert pipeline_module.closed_loop_bounds(scenario) == scenario.bounds
+    ctrl = pipeline_module.controller_for(scenario, scenario.build_model())
+    assert {"height_min", "height_max", "tilt"} <= set(ctrl.rows.labels)
     from dataclasses import replace
 
     from planner import PlatformBounds
 
     fast = replace(scenario, bounds=PlatformBounds(z_max=0.4, speed_max=0.2))
-    assert pipeline_module.closed_loop_bounds(fast) == PlatformBounds(speed_max=0.2)
     ctrl = pipeline_module.controller_for(fast, fast.build_model())
-    assert "platform_speed" in ctrl.limit_set.labels()
+    assert "platform_speed" in ctrl.limit_set.labels() and "height_max" in ctrl.rows.labels

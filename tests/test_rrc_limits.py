@@ -27,23 +27,13 @@ def limits_around(q, travel=0.05, **kw):
 # ---------------------------------------------------------------- contract
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "name"),
-    [
-        ({"bounds": PlatformBounds(z_max=0.3)}, "height"),
-        ({"bounds": PlatformBounds(tilt_max=0.5)}, "tilt"),
-        ({"bounds": PlatformBounds(spherical_cone=1.0)}, "cone"),
-        ({"jerk": 50.0}, "jerk"),
-    ],
-)
-def test_limits_without_a_controller_lowering_are_refused_by_name(model, q_home, kwargs, name):
-    bounds = kwargs.get("bounds")
-    lim = limits_around(q_home, jerk=kwargs.get("jerk"))
+def test_limits_without_a_controller_lowering_are_refused_by_name(model, q_home):
+    lim = limits_around(q_home, jerk=50.0)
     with pytest.raises(UnsupportedLimitError) as info:
-        ResolvedRateController(model, lim, MARGIN, DT, bounds=bounds)
-    assert info.value.limit == name and info.value.formulation == "control"
+        ResolvedRateController(model, lim, MARGIN, DT)
+    assert info.value.limit == "jerk" and info.value.formulation == "control"
     assert info.value.model == "TsaiTahmasebi"
-    assert name in str(info.value)
+    assert "jerk" in str(info.value)
 
 
 @pytest.mark.parametrize("model_class", [GoughStewart, ThreeRPS])

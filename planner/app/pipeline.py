@@ -198,40 +198,11 @@ def _dynamics_keywords(payload: Any) -> dict[str, Any]:
 
 
 def closed_loop_bounds(scenario: Scenario) -> Any:
-    """The part of the scenario's ``[bounds]`` the controller holds: the platform speed.
-
-    The height, tilt and spherical-joint cone bounds are path limits the controller has no rows
-    for; the plan holds them and the closed loop follows the plan (:func:`closed_loop_notes`
-    says so in every report).
-    """
-    from ..limits import PlatformBounds
-
-    b = scenario.bounds
-    if b is None or b.speed_max is None:
-        return None
-    return PlatformBounds(speed_max=b.speed_max)
-
-
-def closed_loop_notes(scenario: Scenario) -> list[str]:
-    """What the closed loop of a scenario does not hold itself (reported with its figures)."""
-    b = scenario.bounds
-    if b is None:
-        return []
-    path = [
-        name
-        for name, given in (
-            ("height", np.isfinite(b.z_min) or np.isfinite(b.z_max)),
-            ("tilt", b.tilt_max < np.pi),
-            ("cone", b.spherical_cone is not None),
-        )
-        if given
-    ]
-    if not path:
-        return []
-    return [
-        f"closed loop: the {'/'.join(path)} bounds are held by the plan; the controller has no "
-        "rows for them and follows the plan"
-    ]
+    """The scenario's ``[bounds]`` for the controller, which holds all of them: the platform
+    speed as twist rows, the height, tilt and spherical-joint cone as barrier rows checked at
+    the pose each command reaches (:mod:`planner.control.bounds`), so the closed loop keeps
+    them while it corrects a tracking error, not only the plan it follows."""
+    return scenario.bounds
 
 
 def controller_for(scenario: Scenario, model: Any, warmup: Pose | None = None) -> Any:
@@ -352,7 +323,6 @@ def result_of(
         r.min_forward_margin = float(np.min(smp.forward_margin))
         r.violations = list(plan.violations)
     if track is not None:
-        r.notes += closed_loop_notes(scenario)
         e = track.position_error
         r.tracking_error_max_m = float(np.max(e)) if e.size else 0.0
         r.tracking_error_rms_m = float(np.sqrt(np.mean(e**2))) if e.size else 0.0

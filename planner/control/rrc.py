@@ -42,8 +42,8 @@ Hard constraints (never slack)
 Every limit of the :class:`~planner.limits.LimitSet` lowers itself into the row kinds of
 :mod:`planner.limits.qp_rows` (its :meth:`~planner.limits.Limit.qp_rows`); the controller gathers
 them per kind (:class:`planner.control.assembly.RowPlan`) and assembles each kind in one compiled
-loop. A limit without a controller lowering (height, tilt, cone, jerk) or that the model cannot
-hold (foot limits without :class:`~screwkin.manipulators.base.PlanarFeet`) is refused at
+loop. A limit without a controller lowering (jerk) or that the model cannot hold (foot limits
+without :class:`~screwkin.manipulators.base.PlanarFeet`) is refused at
 construction with :class:`~planner.errors.UnsupportedLimitError`.
 
 Tier 1, actuator limits (never relaxed; they always contain the previous command ``u_prev``):
@@ -109,6 +109,13 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   rows ``|n_k . (M u)_{3:6}| <= v_max c`` of a polyhedron inscribed in the ball
   (:func:`planner.limits.qp_rows.inscribed_polyhedron`; 16 rows, ``c = 0.923`` by default):
   conservative, it gives away at most 7.7 % of the speed (at its vertices none).
+* the platform's path bounds (``PlatformBounds(z_min, z_max, tilt_max, spherical_cone)``) as
+  discrete-time barriers on the twist, ``a_g . (M u) >= -c_g / dt`` for every excess ``g(x) >= 0``
+  (height m, tilt and per-limb cone angles rad, gradient ``a_g`` exact at the pose; closure
+  ``c_g`` as for the margin barriers), each command checked at the pose it reaches (exact for
+  the angles' curvature, Newton-corrected near a bound) and corrected by re-solves, else the
+  tick falls back (:mod:`planner.control.bounds`). A first tick whose measured pose is outside a
+  bound raises :class:`~planner.errors.LimitViolationError`.
 
 ``X = q + tau v_est`` is where the motors come to rest if the command is held at zero: with
 ``motor_lag = tau > 0`` the controller runs the first-order lag model ``v' = (u - v) / tau`` on its
@@ -281,8 +288,10 @@ class ResolvedRateController:
     gains, weights
         :class:`ControllerGains` and :class:`TaskWeights`.
     bounds
-        :class:`~planner.limits.PlatformBounds`; the controller holds its ``speed_max`` and
-        refuses its path bounds (height, tilt, cone), which it has no lowering for.
+        :class:`~planner.limits.PlatformBounds`: the platform speed as twist rows, the height,
+        tilt and spherical-joint cone (robots with feet on the base plane:
+        :func:`~planner.limits.pose_rows.cone_points`) as barrier rows checked at the
+        predicted pose (:mod:`planner.control.bounds`).
     q_ref
         Posture reference ``(n,)`` for the posture task (default: the first measured ``q``).
     motor_lag
@@ -527,8 +536,11 @@ class ResolvedRateController:
         Raises
         ------
         InvalidStateError
-            On malformed or non-finite inputs. A finite state never raises: kinematic or
-            solver failures give the braking fallback (see the module docstring).
+            On malformed or non-finite inputs. A finite state never raises (but see below):
+            kinematic or solver failures give the braking fallback (see the module docstring).
+        LimitViolationError
+            On the first tick after construction or :meth:`reset` when the measured pose is
+            outside a platform bound (height, tilt, cone); later ticks recover a lost bound.
         """
         n = self.n
         if not (type(q) is np.ndarray and q.shape == (n,) and q.dtype == np.float64):
