@@ -16,10 +16,16 @@ margin guard's numpy least-squares projection and the numpy forward kinematics; 
 Gough-Stewart robot its ``evaluate``, which is compiled too (the row shows the cost of the
 packing and of the result objects only).
 
-Run: ``python benchmarks/bench_rrc_models.py [--episodes E] [--generic-ticks N]``. Prints per
-model the median, p99, p99.9 and max of the tick, of the forward kinematics and of their sum
-(microseconds), the largest iteration count and the number of fallback ticks, the generic
-path's median, and the load average (the machine may be shared: read the tails with it).
+With ``--bounds`` each model also runs the same episodes (same targets) with platform bounds
+that the targets cross (:data:`BOUNDS`: a height ceiling 1.5-2 cm above home and a tilt limit
+inside the targets' tilts; on the Tsai-Tahmasebi robot also the spherical-joint cones), held by
+the controller's bound rows and their check at the predicted pose (:mod:`planner.control.
+bounds`), and prints that tick's figures beside the plain ones with the ratio of the medians.
+
+Run: ``python benchmarks/bench_rrc_models.py [--episodes E] [--generic-ticks N] [--bounds]``.
+Prints per model the median, p99, p99.9 and max of the tick, of the forward kinematics and of
+their sum (microseconds), the largest iteration count and the number of fallback ticks, the
+generic path's median, and the load average (the machine may be shared: read the tails with it).
 """
 
 from __future__ import annotations
@@ -33,12 +39,19 @@ from typing import Any
 
 import numpy as np
 
-from planner import MotorLimits, ResolvedRateController, SingularityMargin
+from planner import MotorLimits, PlatformBounds, ResolvedRateController, SingularityMargin
 from screwkin import Pose
 from screwkin.manipulators import GoughStewart, ThreeRPS, TsaiTahmasebi
 
 DT = 1e-3
 MARGIN = SingularityMargin(0.2, 0.05)
+#: Per model the platform bounds of ``--bounds`` (home at 0.17 m, 0.25 m, 0.25 m, level; the
+#: Tsai-Tahmasebi cones are 47.2 deg there).
+BOUNDS = {
+    "Tsai-Tahmasebi": PlatformBounds(z_max=0.19, tilt_max=0.12, spherical_cone=np.radians(52)),
+    "Gough-Stewart": PlatformBounds(z_max=0.265, tilt_max=0.1),
+    "3-RPS": PlatformBounds(z_max=0.265, tilt_max=0.1),
+}
 
 
 @dataclass(frozen=True)
@@ -122,7 +135,12 @@ class _Generic:
 
 
 def run(
-    w: Workload, model: Any, episodes: int, ticks: int = 900, seed: int = 0
+    w: Workload,
+    model: Any,
+    episodes: int,
+    ticks: int = 900,
+    seed: int = 0,
+    bounds: PlatformBounds | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Tick and forward-kinematics times (s), iterations and fallbacks of the workload."""
     rng = np.random.default_rng(seed)
@@ -130,7 +148,7 @@ def run(
     tick, fk, its, fallbacks = [], [], [], 0
     clock = time.perf_counter
     for _ in range(episodes):
-        ctrl = ResolvedRateController(model, w.limits, MARGIN, DT, warmup=w.home)
+        ctrl = ResolvedRateController(model, w.limits, MARGIN, DT, warmup=w.home, bounds=bounds)
         q, pose = q0.copy(), w.home
         for k in range(ticks):
             if k % (ticks // 3) == 0:
@@ -158,10 +176,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--generic-ticks", type=int, default=300)
+    ap.add_argument("--bounds", action="store_true", help="also run with platform bounds")
     args = ap.parse_args()
     workloads = [_tsai_tahmasebi(), _gough_stewart(), _three_rps()]
     for w in workloads:  # compile the numba kernels and warm the caches
         run(w, w.model, 1, ticks=60)
+        if args.bounds:
+            run(w, w.model, 1, ticks=60, bounds=BOUNDS[w.name])
     load0 = os.getloadavg()
     cpu0 = time.process_time()
     names = ("median", "p99", "p99.9", "max")
@@ -177,6 +198,14 @@ def main() -> None:
         rows.append(f"  {'tick (step)':22s}" + _stats(tick))
         rows.append(f"  {'forward kinematics':22s}" + _stats(fk))
         rows.append(f"  {'tick + fk':22s}" + _stats(tick + fk))
+        if args.bounds:
+            b_tick, _, b_its, b_fb = run(w, w.model, args.episodes, bounds=BOUNDS[w.name])
+            rows.append(f"  {'tick with bounds':22s}" + _stats(b_tick))
+            rows.append(
+                f"  with / without bounds median {np.median(b_tick) / np.median(tick):.2f} x, "
+                f"p99.9 {np.percentile(b_tick, 99.9) / np.percentile(tick, 99.9):.2f} x; "
+                f"max iterations {int(b_its.max())}, fallbacks {b_fb}"
+            )
         if not isinstance(w.model, TsaiTahmasebi) and args.generic_ticks > 0:
             g_tick, g_fk, _, g_fb = run(w, _Generic(w.model), 1, ticks=args.generic_ticks)
             rows.append(f"  {'generic path, tick':22s}" + _stats(g_tick))

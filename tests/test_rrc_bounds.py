@@ -15,6 +15,7 @@ from planner.control.rrc import ResolvedRateController
 from planner.control.simulate import simulate
 from planner.errors import LimitViolationError, UnsupportedLimitError
 from planner.limits.platform import tilt_of
+from planner.limits.pose_rows import SMOOTHING
 from screwkin import Pose
 from screwkin.manipulators import GoughStewart, ThreeRPS
 from screwkin.pose import exp_so3
@@ -56,8 +57,9 @@ def _random_poses(model, rng, count):
 
 
 def test_excess_is_the_models_height_tilt_and_cone(model, q_home):
-    """Rows in the order height_min, height_max, tilt, cone[i]; the cone's value is checked
-    against the model's own ``limb_base_cosines``."""
+    """Rows in the order height_min, height_max, tilt, cone[i] (the angles smoothed as
+    ``phi(theta) = hypot(theta, SMOOTHING limit)``); the cone's value is checked against the
+    model's own ``limb_base_cosines``."""
     ctrl = ResolvedRateController(model, _limits(q_home), MARGIN, DT, bounds=ALL)
     labels = ctrl.rows.labels[ctrl.rows.bound]
     assert labels == ("height_min", "height_max", "tilt", "cone[0]", "cone[1]", "cone[2]")
@@ -65,7 +67,9 @@ def test_excess_is_the_models_height_tilt_and_cone(model, q_home):
         g, _ = _excess(ctrl, pose)
         z = pose.position[2]
         cones = np.arccos(np.asarray(model.limb_base_cosines(pose)))
-        expected = [z - 0.12, 0.2 - z, np.radians(20) - tilt_of(pose.rotation), *(1.0 - cones)]
+        angles = np.array([np.radians(20), tilt_of(pose.rotation), 1.0, *cones])
+        phi = np.hypot(angles, SMOOTHING * np.repeat([np.radians(20), 1.0], [2, 4]))
+        expected = [z - 0.12, 0.2 - z, phi[0] - phi[1], *(phi[2] - phi[3:])]
         np.testing.assert_allclose(g, expected, atol=1e-12)
 
 

@@ -2,19 +2,25 @@
 controller's QP, and the exact one-tick check of the command against them.
 
 Each bound is an excess ``g(x) >= 0`` of the pose (:mod:`planner.limits.pose_rows`: m for the
-height, rad for the tilt and the cones) whose rate under the twist is ``g_dot = a . xi`` with
-``a`` exact at the pose. The controller holds it, every tick, as the discrete-time barrier on the
-twist the command produces through ``M``,
+height, rad for the smoothed tilt and cone angles) whose rate under the twist is ``g_dot = a .
+xi`` with ``a`` exact at the pose. The controller holds it, every tick, as the discrete-time
+barrier on the twist the command produces through ``M``,
 
 .. math::  g + dt\\, a \\cdot (M u) \\ge g - c, \\qquad\\text{i.e.}\\qquad a^T M\\, u \\ge -c / dt ,
 
 a tier-2 row of the general rows (relaxed to the best the box allows only when the box cannot
-meet it, like the travel dampers), with the closure ``c`` this tick allows: ``gamma g`` for the
-fixed barrier rate (``gamma = ControllerGains.barrier dt``), or with the adaptive barrier
-(``ControllerGains(barrier=None)``) the braking-consistent closure of the margin barriers
-(:func:`planner.control._kernel.barrier_closure` at the deceleration ``kappa sum_j |(a^T M)_j|
-a_j`` the axes' braking gives the bound, at most a quarter of ``g``, at least ``gamma g``).
-Outside a bound (``g < 0``) the row makes the excess grow by ``gamma |g|`` per tick.
+meet it, like the travel dampers), with the closure ``c`` this tick allows: the
+braking-consistent closure of the adaptive margin barrier (:func:`planner.control._kernel.
+barrier_closure` at the deceleration ``kappa sum_j |(a^T M)_j| a_j`` the axes' braking gives the
+bound, ``kappa = ControllerGains.barrier_braking``; at most a quarter of ``g``), at least ``gamma
+g`` (``gamma = ControllerGains.barrier dt``, or the floor rate 5/s with the adaptive barrier).
+The bounds take the braking-consistent closure whichever barrier the margins have: a fixed rate
+``gamma g / dt`` asks a platform that moves fast far from a bound to brake harder than its
+motors can (on the step-target workload of ``benchmarks/bench_rrc_models.py`` with a 0.12 rad
+tilt bound, 5/s made the rows conflict with the foot polygons and fall back on 290 of 900 ticks
+with a barrier on the plain angle and 483 on the smoothed one; the braking-consistent closure on
+none). Outside a bound (``g < 0``) the row makes the excess
+grow by ``gamma |g|`` per tick.
 
 The height is linear in the position, but the angles are not linear in the twist (the platform
 normal turns as ``exp(dt [omega]x) w``) and the pose itself is not linear in the motor step. After
@@ -62,7 +68,7 @@ from screwkin.manipulators.base import LowerMobility
 from screwkin.pose import Pose
 
 from ..limits.base import Violation
-from ..limits.pose_rows import HEIGHT, TABLE_COLUMNS
+from ..limits.pose_rows import HEIGHT, SMOOTHING, TABLE_COLUMNS
 from ._kernel import _twist_map, barrier_closure
 from .kinematics import KinematicsReader, packed_state
 from .layout import F, H, Q, S, fseg, kin_views, qseg
@@ -72,9 +78,6 @@ __all__ = ["MAX_CORRECTIONS", "O_CORRECTIONS", "BoundRows", "has_rows", "pose_ex
 
 #: Re-solves per tick after a bound's prediction falls short.
 MAX_CORRECTIONS = 3
-#: Smallest ``sin(theta)`` an angle row divides by (its gradient is undefined at ``theta = 0``,
-#: where the excess is the whole limit).
-_SIN_FLOOR = 1e-9
 
 _NCOL = len(TABLE_COLUMNS)
 # header of bw: row start, row count, motors, packed-state size, outputs (the corrections of
@@ -124,8 +127,9 @@ def has_rows(bw):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def pose_excess(table, p, R, g, coef):  # pragma: no cover - compiled
-    """Per row the excess ``g`` (m or rad) at the pose ``(p, R)`` and its gradient per unit twist
-    ``[omega; v_P]`` into ``coef`` (:mod:`planner.limits.pose_rows`)."""
+    """Per row the excess ``g`` (m, or rad for the smoothed angle of :mod:`planner.limits.
+    pose_rows`) at the pose ``(p, R)`` and its gradient per unit twist ``[omega; v_P]`` into
+    ``coef``."""
     for i in range(table.shape[0]):
         sign, alpha = table[i, 1], table[i, 2]
         bx, by, bz = table[i, 3], table[i, 4], table[i, 5]
@@ -139,8 +143,12 @@ def pose_excess(table, p, R, g, coef):  # pragma: no cover - compiled
             f = sign
         else:
             c = min(max(h / scale, -1.0), 1.0)
-            g[i] = limit - math.acos(c)
-            f = 1.0 / (scale * max(math.sqrt(max(1.0 - c * c, 0.0)), _SIN_FLOOR))
+            theta, sin = math.acos(c), math.sqrt(max(1.0 - c * c, 0.0))
+            eps = SMOOTHING * limit
+            phi = math.sqrt(theta * theta + eps * eps)
+            g[i] = math.sqrt(limit * limit + eps * eps) - phi
+            # d phi / dt = (theta / phi) theta_dot, theta_dot = -h_dot / (scale sin theta)
+            f = (theta / sin if sin > 1e-12 else 1.0) / (phi * scale)
         coef[i, 0] = f * ry
         coef[i, 1] = -f * rx
         coef[i, 2] = 0.0
@@ -163,7 +171,7 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
     table, g, close, coef, _, _, _, _, _, _, _, _, Rx, px = _views(bw)
     sc = fseg(fb, ci, F.SCALARS)
     dt, gamma, backoff, lag = sc[S.DT], sc[S.GAMMA], sc[S.BACKOFF], sc[S.LAG]
-    adaptive, cap, kappa = sc[S.ADAPTIVE] > 0.5, sc[S.CLOSURE_CAP], sc[S.BARRIER_BRAKE]
+    cap, kappa = sc[S.CLOSURE_CAP], sc[S.BARRIER_BRAKE]
     M = fseg(fb, ci, F.M).reshape(6, n)
     if lag > 0:
         v = fseg(fb, ci, F.V_EST)
@@ -200,12 +208,10 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
         d = g[i]
         if d < 0.0:
             c = gamma * d
-        elif adaptive and a_mu > 0.0:
+        elif a_mu > 0.0:
             c = max(barrier_closure(d, kappa * a_mu, dt, cap), gamma * d)
-        elif adaptive:
-            c = cap * d
         else:
-            c = gamma * d
+            c = cap * d
         close[i] = c
         tl = -c / dt
         bl = backoff * (1.0 + norm1 + abs(tl))
@@ -374,14 +380,26 @@ class BoundRows:
     def violations(self, pose: Pose) -> list[Violation]:
         """The bounds ``pose`` breaks (beyond ``1e-12``), as :class:`~planner.limits.
         Violation` records."""
+        table = self._views[0]
         g, coef = np.zeros(self.k), np.zeros((self.k, 6))
-        pose_excess(self._views[0], np.asarray(pose.position), np.asarray(pose.rotation), g, coef)
-        unit = ["m" if kind == HEIGHT else "rad" for kind in self._views[0][:, 0]]
-        return [
-            Violation(lab, float(-e), f"{lab} exceeded by {-e:.4g} {u} at the start pose")
-            for lab, e, u in zip(self.labels, g, unit, strict=True)
-            if e < -1e-12
-        ]
+        pose_excess(table, np.asarray(pose.position), np.asarray(pose.rotation), g, coef)
+        out = []
+        for lab, e, row in zip(self.labels, g, table, strict=True):
+            if not e < -1e-12:
+                continue
+            if row[0] == HEIGHT:
+                text = f"{lab}: the height is {-e:.4g} m beyond its bound at the start pose"
+                out.append(Violation(lab, float(-e), text))
+                continue
+            limit = float(row[7])
+            phi = math.sqrt(limit * limit * (1 + SMOOTHING**2)) - e
+            angle = math.sqrt(max(phi * phi - (SMOOTHING * limit) ** 2, 0.0))
+            text = (
+                f"{lab} at {math.degrees(angle):.4g} deg, above its {math.degrees(limit):.4g} "
+                "deg, at the start pose"
+            )
+            out.append(Violation(lab, angle / limit - 1, text))
+        return out
 
     def check(
         self, q: np.ndarray, pose: Pose, x: np.ndarray, fb: np.ndarray, ci: np.ndarray

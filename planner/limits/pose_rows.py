@@ -9,13 +9,20 @@ base normal ``z``:
 with ``alpha`` 1 for a point ``p + R b`` and 0 for a free vector ``R b``:
 
 * height: ``h = p_z`` (``alpha = 1``, ``b = 0``), excess ``g = z - z_min`` or ``z_max - z`` (m);
-* tilt: the platform normal ``w = R e_z`` (``alpha = 0``, ``b = e_z``), ``cos(tilt) = h``, excess
-  ``g = tilt_max - acos(h)`` (rad);
+* tilt: the platform normal ``w = R e_z`` (``alpha = 0``, ``b = e_z``), ``cos(tilt) = h``;
 * cone of limb ``i`` of a robot whose feet ride on the base plane ``z = 0`` (the
   Tsai-Tahmasebi robot): the limb runs from the foot ``A_i`` (``A_iz = 0``) to ``B_i = p + R
   b_i`` with length ``L_i``, so the cosine between the limb and the base normal is
-  ``(B_i - A_i)_z / L_i = h / L_i`` (``alpha = 1``, ``b = b_i``), excess ``g = cone -
-  acos(h / L_i)`` (rad).
+  ``(B_i - A_i)_z / L_i = h / L_i`` (``alpha = 1``, ``b = b_i``).
+
+An angle ``theta = acos(h / s)`` is bounded through the smoothed angle ``phi(theta) = sqrt(theta^2
++ eps^2)``, ``eps = SMOOTHING limit``, with the excess ``g = phi(limit) - phi(theta)`` (rad): the
+same set (``phi`` grows with ``theta``), nearly the angle's own excess near the bound (``phi' =
+0.97`` there) and smooth where the angle is not: at ``theta = 0`` (a level platform, a vertical
+limb) the angle's rate jumps from ``-|omega|`` to ``+|omega|`` as the normal passes the vertical,
+which a barrier on the angle would have to brake at once, while ``phi``'s rate passes zero. (A
+barrier on the cosine, smooth too, allows a rate that falls like ``1 / theta`` away from zero and
+asks the motors to brake harder than they can.)
 
 The rate of ``h`` under the twist ``xi = [omega; v_P]`` is exact and linear in it: ``B = p + R
 b`` moves at ``v_P + omega x R b`` (and a free vector at ``omega x R b``; the tilt's ``w_dot =
@@ -23,7 +30,8 @@ omega x w``), so
 
 .. math::  \\dot h = c \\cdot \\xi, \\qquad c = [r_y, -r_x, 0, 0, 0, \\alpha], \\quad r = R b ,
 
-and an angle ``theta = acos(h / s)`` has ``theta_dot = -h_dot / (s sin theta)``. The controller
+an angle ``theta = acos(h / s)`` has ``theta_dot = -h_dot / (s sin theta)`` and ``phi_dot = (theta /
+phi) theta_dot`` (``theta / sin theta`` tends to 1 at zero). The controller
 (:mod:`planner.control.bounds`) holds every row as the discrete-time barrier
 ``g + dt (dg/dxi) . (M u) >= g - c_g`` (``c_g`` the closure this tick allows: a fraction of the
 excess, or the braking-consistent closure of the adaptive barrier) and checks the exact excess at
@@ -42,12 +50,14 @@ from screwkin.manipulators.tsai_tahmasebi import TsaiTahmasebi
 
 from .qp_rows import QPRows
 
-__all__ = ["ANGLE", "HEIGHT", "TABLE_COLUMNS", "PoseBarriers", "cone_points"]
+__all__ = ["ANGLE", "HEIGHT", "SMOOTHING", "TABLE_COLUMNS", "PoseBarriers", "cone_points"]
 
 #: Row kinds: the excess is ``sign (h - limit)`` (m) ...
 HEIGHT = 0
-#: ... or ``limit - acos(h / scale)`` (rad).
+#: ... or ``phi(limit) - phi(acos(h / scale))`` (rad; module docstring).
 ANGLE = 1
+#: ``eps / limit`` of the smoothed angle ``phi``.
+SMOOTHING = 0.25
 #: Columns of :attr:`PoseBarriers.table`.
 TABLE_COLUMNS = ("kind", "sign", "alpha", "bx", "by", "bz", "scale", "limit", "near")
 
