@@ -147,6 +147,9 @@ def probe(name: str, solver: str) -> dict[str, Any]:
         skip += ("MarginGuard._project", "MarginGuard._project_lstsq")
     # the fused tick's call in ``step`` is reached only by a controller that has one
     unused = () if ctrl._fused is not None else ("planner.control._fused.fused_step",)
+    # and the platform-bound rows only by a controller with bounds (tests/test_rrc_bounds.py)
+    if not ctrl._bounds:
+        unused += ("planner.control.bounds.assemble",)
     unwarmed = sorted(
         k for k, d in tick_kernels(skip).items() if not d.signatures and k not in unused
     )
