@@ -12,8 +12,11 @@ a tier-2 row of the general rows (relaxed to the best the box allows only when t
 meet it, like the travel dampers), with the closure ``c`` this tick allows: the
 braking-consistent closure of the adaptive margin barrier (:func:`planner.control._kernel.
 barrier_closure` at the deceleration ``kappa sum_j |(a^T M)_j| a_j`` the axes' braking gives the
-bound, ``kappa = ControllerGains.barrier_braking``; at most a quarter of ``g``), at least ``gamma
-g`` (``gamma = ControllerGains.barrier dt``, or the floor rate 5/s with the adaptive barrier).
+bound, ``kappa = BRAKING_SHARE * ControllerGains.barrier_braking``; at most a quarter of ``g``),
+at least ``gamma g`` (``gamma = ControllerGains.barrier dt``, or the floor rate 5/s with the
+adaptive barrier). A relaxed row asks for most of the box's reach (:data:`RELAXED_REACH`), and
+its check asks for what it promises to first order, ``g + dt l_r``, instead of the threshold
+below.
 The bounds take the braking-consistent closure whichever barrier the margins have: a fixed rate
 ``gamma g / dt`` asks a platform that moves fast far from a bound to brake harder than its
 motors can (on the step-target workload of ``benchmarks/bench_rrc_models.py`` with a 0.12 rad
@@ -78,6 +81,17 @@ __all__ = ["MAX_CORRECTIONS", "O_CORRECTIONS", "BoundRows", "has_rows", "pose_ex
 
 #: Re-solves per tick after a bound's prediction falls short.
 MAX_CORRECTIONS = 3
+#: Fraction of the margin barriers' braking fraction (``ControllerGains.barrier_braking``) a
+#: bound row plans to brake with: several bounds (a height and a tilt) may need the same axes to
+#: brake at once. Measured on the step-target workload of ``benchmarks/bench_rrc_models.py
+#: --bounds`` (4 episodes of 900 ticks per robot, seed 0): fallbacks Tsai-Tahmasebi / 3-RPS /
+#: Gough-Stewart 26 / 0 / 1 at 1, 1 / 8 / 1 at 0.5; a share that falls as more rows brake at once
+#: was worse (81 / 37 / 36: the allowed closure then drops when a second row engages).
+BRAKING_SHARE = 0.5
+#: Where in the box's range ``[r_min, r_max]`` of a row a relaxed row's lower bound goes: most
+#: of the way to the box's best, not all of it (a box vertex is outside the foot polygons, with
+#: which a row at the box's best conflicts, so the tick fell back, braked and stayed relaxed).
+RELAXED_REACH = 0.75
 
 _NCOL = len(TABLE_COLUMNS)
 # header of bw: row start, row count, motors, packed-state size, outputs (the corrections of
@@ -87,7 +101,7 @@ _HEAD = 8
 
 
 def _work_size(k: int, n: int, nkin: int) -> int:
-    return _HEAD + k * (_NCOL + 10) + 7 * n + 72 + nkin
+    return _HEAD + k * (_NCOL + 11) + 7 * n + 72 + nkin
 
 
 @njit(cache=True)
@@ -117,6 +131,14 @@ def _views(bw):  # pragma: no cover - compiled
     Rx = bw[o + nkin : o + nkin + 9].reshape(3, 3)
     px = bw[o + nkin + 9 : o + nkin + 12]
     return table, g, close, coef, ghat, short, q_next, R1, p1, lu, M1, kin1, Rx, px
+
+
+@njit(cache=True)
+def _floor(bw):  # pragma: no cover - compiled
+    """Per row the excess a relaxed row promises to first order, ``g + dt l_r`` (``inf`` on a
+    row that is not relaxed): the last ``k`` entries of ``bw``."""
+    k = int(bw[_K])
+    return bw[bw.shape[0] - k :]
 
 
 @njit(cache=True)
@@ -171,7 +193,8 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
     table, g, close, coef, _, _, _, _, _, _, _, _, Rx, px = _views(bw)
     sc = fseg(fb, ci, F.SCALARS)
     dt, gamma, backoff, lag = sc[S.DT], sc[S.GAMMA], sc[S.BACKOFF], sc[S.LAG]
-    cap, kappa = sc[S.CLOSURE_CAP], sc[S.BARRIER_BRAKE]
+    cap, kappa = sc[S.CLOSURE_CAP], sc[S.BARRIER_BRAKE] * BRAKING_SHARE
+    floor = _floor(bw)
     M = fseg(fb, ci, F.M).reshape(6, n)
     if lag > 0:
         v = fseg(fb, ci, F.V_EST)
@@ -195,29 +218,33 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
     count = 0
     for i in range(k):
         r = r0 + i
-        a_mu, rmax, norm1 = 0.0, 0.0, 0.0
+        a_mu, rmin, rmax, norm1 = 0.0, 0.0, 0.0, 0.0
         for j in range(n):
             s = 0.0
             for m in range(6):
                 s += coef[i, m] * M[m, j]
             A[r, j] = s
+            rmin += min(s * lb[j], s * ub[j])
             rmax += max(s * lb[j], s * ub[j])
             norm1 += abs(s)
             if ub[j] - lb[j] > 1.5 * brake[j] * dt:
                 a_mu += abs(s) * brake[j]
+        a_mu *= kappa
         d = g[i]
         if d < 0.0:
             c = gamma * d
         elif a_mu > 0.0:
-            c = max(barrier_closure(d, kappa * a_mu, dt, cap), gamma * d)
+            c = max(barrier_closure(d, a_mu, dt, cap), gamma * d)
         else:
             c = cap * d
         close[i] = c
         tl = -c / dt
         bl = backoff * (1.0 + norm1 + abs(tl))
         relaxed = tl + 2.0 * bl > rmax
+        floor[i] = np.inf
         if relaxed:
-            tl = rmax - 3.0 * bl
+            tl = rmin + RELAXED_REACH * (rmax - rmin)
+            floor[i] = d + dt * tl
             count += 1
         flags[n + r] = relaxed
         true_l[r], true_u[r] = tl, np.inf
@@ -232,12 +259,13 @@ def first_order(x, q, Rm, pm, fb, ci, bw):  # pragma: no cover - compiled
     ``ghat``; True when some row is within its ``near`` distance of its threshold (the
     prediction then wants the Newton correction of :func:`newton`)."""
     table, g, close, coef, ghat, _, q_next, R1, p1, _, _, _, _, _ = _views(bw)
+    floor = _floor(bw)
     rest = fseg(fb, ci, F.SCALARS)[S.LAG] > 0
     predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1)
     pose_excess(table, p1, R1, ghat, coef)
     near = False
     for i in range(table.shape[0]):
-        near = near or ghat[i] - _threshold(g[i], close[i]) < table[i, 8]
+        near = near or ghat[i] - _threshold(g[i], close[i], floor[i]) < table[i, 8]
     return near
 
 
@@ -266,20 +294,22 @@ def newton(kin1, bw):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _threshold(g, c):  # pragma: no cover - compiled
-    """The least predicted excess a command may leave (module docstring)."""
+def _threshold(g, c, floor):  # pragma: no cover - compiled
+    """The least predicted excess a command may leave (module docstring; ``floor`` what a
+    relaxed row promises, else ``inf``)."""
     if g < 0.0:
-        return g
-    return g - min(2.0 * max(c, 0.0), g)
+        return min(g, floor)
+    return min(g - min(2.0 * max(c, 0.0), g), floor)
 
 
 @njit(cache=True)
 def shortfalls(bw):  # pragma: no cover - compiled
     """Per row the shortfall of ``ghat`` under its threshold into ``short``; the largest."""
     _, g, close, _, ghat, short, _, _, _, _, _, _, _, _ = _views(bw)
+    floor = _floor(bw)
     worst = -np.inf
     for i in range(g.shape[0]):
-        short[i] = _threshold(g[i], close[i]) - ghat[i]
+        short[i] = _threshold(g[i], close[i], floor[i]) - ghat[i]
         worst = max(worst, short[i])
     bw[_O_SHORT] = worst
     return worst
