@@ -16,11 +16,14 @@ margin guard's numpy least-squares projection and the numpy forward kinematics; 
 Gough-Stewart robot its ``evaluate``, which is compiled too (the row shows the cost of the
 packing and of the result objects only).
 
-With ``--bounds`` each model also runs the same episodes (same targets) with platform bounds
-that the targets cross (:data:`BOUNDS`: a height ceiling 1.5-2 cm above home and a tilt limit
-inside the targets' tilts; on the Tsai-Tahmasebi robot also the spherical-joint cones), held by
-the controller's bound rows and their check at the predicted pose (:mod:`planner.control.
-bounds`), and prints that tick's figures beside the plain ones with the ratio of the medians.
+With ``--bounds`` each model also runs the same episodes (same targets) with platform bounds,
+held by the controller's bound rows and their check at the predicted pose
+(:mod:`planner.control.bounds`): bounds the targets cross (:data:`BOUNDS`: a height ceiling
+1.5-2 cm above home and a tilt limit inside the targets' tilts; on the Tsai-Tahmasebi robot also
+the spherical-joint cones), where many ticks run near a bound (the check's Newton step there is
+one more kinematic evaluation) and the rows bind, and the same kinds far away (:data:`FAR`:
+the rows' fixed cost). It prints those ticks' figures beside the plain ones with the ratios of
+the medians and of the p99.9.
 
 Run: ``python benchmarks/bench_rrc_models.py [--episodes E] [--generic-ticks N] [--bounds]``.
 Prints per model the median, p99, p99.9 and max of the tick, of the forward kinematics and of
@@ -51,6 +54,12 @@ BOUNDS = {
     "Tsai-Tahmasebi": PlatformBounds(z_max=0.19, tilt_max=0.12, spherical_cone=np.radians(52)),
     "Gough-Stewart": PlatformBounds(z_max=0.265, tilt_max=0.1),
     "3-RPS": PlatformBounds(z_max=0.265, tilt_max=0.1),
+}
+#: The same bound kinds, out of the targets' reach.
+FAR = {
+    "Tsai-Tahmasebi": PlatformBounds(z_max=0.3, tilt_max=1.0, spherical_cone=np.radians(80)),
+    "Gough-Stewart": PlatformBounds(z_max=0.4, tilt_max=1.0),
+    "3-RPS": PlatformBounds(z_max=0.4, tilt_max=1.0),
 }
 
 
@@ -183,6 +192,7 @@ def main() -> None:
         run(w, w.model, 1, ticks=60)
         if args.bounds:
             run(w, w.model, 1, ticks=60, bounds=BOUNDS[w.name])
+            run(w, w.model, 1, ticks=60, bounds=FAR[w.name])
     load0 = os.getloadavg()
     cpu0 = time.process_time()
     names = ("median", "p99", "p99.9", "max")
@@ -198,13 +208,15 @@ def main() -> None:
         rows.append(f"  {'tick (step)':22s}" + _stats(tick))
         rows.append(f"  {'forward kinematics':22s}" + _stats(fk))
         rows.append(f"  {'tick + fk':22s}" + _stats(tick + fk))
-        if args.bounds:
-            b_tick, _, b_its, b_fb = run(w, w.model, args.episodes, bounds=BOUNDS[w.name])
-            rows.append(f"  {'tick with bounds':22s}" + _stats(b_tick))
+        for label, table in (("bounds, crossed", BOUNDS), ("bounds, far", FAR)):
+            if not args.bounds:
+                break
+            b_tick, _, b_its, b_fb = run(w, w.model, args.episodes, bounds=table[w.name])
+            rows.append(f"  {'tick, ' + label:22s}" + _stats(b_tick))
             rows.append(
-                f"  with / without bounds median {np.median(b_tick) / np.median(tick):.2f} x, "
-                f"p99.9 {np.percentile(b_tick, 99.9) / np.percentile(tick, 99.9):.2f} x; "
-                f"max iterations {int(b_its.max())}, fallbacks {b_fb}"
+                f"    / without: median {np.median(b_tick) / np.median(tick):.2f} x, p99.9 "
+                f"{np.percentile(b_tick, 99.9) / np.percentile(tick, 99.9):.2f} x; max "
+                f"iterations {int(b_its.max())}, fallbacks {b_fb}"
             )
         if not isinstance(w.model, TsaiTahmasebi) and args.generic_ticks > 0:
             g_tick, g_fk, _, g_fb = run(w, _Generic(w.model), 1, ticks=args.generic_ticks)

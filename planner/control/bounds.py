@@ -31,7 +31,7 @@ the solve every command is therefore checked at the pose it reaches (:func:`pred
 first-order pose ``exp(dt [omega]x) R``, ``p + dt v`` of the twist ``M dq / dt``, Newton-corrected
 by one inverse-kinematics step (:func:`planner.control.margin_guard.predict_pose`,
 :func:`~planner.control.margin_guard.corrected_margins`' step: ``O(|dq|^4)``) where some bound's
-predicted excess is within the row's ``near`` distance (1 mm, 0.01 rad) of its threshold. The
+predicted excess is within the row's ``near`` distance (1 mm, 0.01 rad) of the bound. The
 command is accepted when every predicted excess keeps
 
 .. math::  \\hat g \\ge g - \\min(2 \\max(c, 0), g)
@@ -256,16 +256,16 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
 def first_order(x, q, Rm, pm, fb, ci, bw):  # pragma: no cover - compiled
     """The first-order pose the command ``x`` reaches (at the rest position after it with a
     lag model; :func:`~planner.control.margin_guard.predict_pose`) and the excess there into
-    ``ghat``; True when some row is within its ``near`` distance of its threshold (the
-    prediction then wants the Newton correction of :func:`newton`)."""
-    table, g, close, coef, ghat, _, q_next, R1, p1, _, _, _, _, _ = _views(bw)
-    floor = _floor(bw)
+    ``ghat``; True when some row's predicted excess is within its ``near`` distance of the bound
+    (the prediction then wants the Newton correction of :func:`newton`: far from the bound the
+    first-order pose's error, second order in the step, cannot take the excess below it)."""
+    table, _, _, coef, ghat, _, q_next, R1, p1, _, _, _, _, _ = _views(bw)
     rest = fseg(fb, ci, F.SCALARS)[S.LAG] > 0
     predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1)
     pose_excess(table, p1, R1, ghat, coef)
     near = False
     for i in range(table.shape[0]):
-        near = near or ghat[i] - _threshold(g[i], close[i], floor[i]) < table[i, 8]
+        near = near or ghat[i] < table[i, 8]
     return near
 
 
