@@ -20,14 +20,15 @@ below.
 The bounds take the braking-consistent closure whichever barrier the margins have: a fixed rate
 ``gamma g / dt`` asks a platform that moves fast far from a bound to brake harder than its
 motors can (on the step-target workload of ``benchmarks/bench_rrc_models.py`` with a 0.12 rad
-tilt bound, 5/s made the rows conflict with the foot polygons and fall back on 290 of 900 ticks
-with a barrier on the plain angle and 483 on the smoothed one; the braking-consistent closure on
-none). Outside a bound (``g < 0``) the row makes the excess
-grow by ``gamma |g|`` per tick.
+tilt bound and relaxed rows sent at the box's best, 5/s made the rows conflict with the foot
+polygons and fall back on 290 of 900 ticks with a barrier on the plain angle and 483 on the
+smoothed one; the braking-consistent closure on none). Outside a bound (``g < 0``) the row makes
+the excess grow by ``gamma |g|`` per tick.
 
 The height is linear in the position, but the angles are not linear in the twist (the platform
 normal turns as ``exp(dt [omega]x) w``) and the pose itself is not linear in the motor step. After
-the solve every command is therefore checked at the pose it reaches (:func:`predict`): the
+the solve every command is therefore checked at the pose it reaches (:func:`first_order`,
+:func:`newton`, :func:`shortfalls`): the
 first-order pose ``exp(dt [omega]x) R``, ``p + dt v`` of the twist ``M dq / dt``, Newton-corrected
 by one inverse-kinematics step (:func:`planner.control.margin_guard.predict_pose`,
 :func:`~planner.control.margin_guard.corrected_margins`' step: ``O(|dq|^4)``) where some bound's
@@ -47,7 +48,10 @@ then on, which the command moves exactly by ``dt u``): the rows are evaluated at
 pose of ``X``, ``x (+) M tau v``, and a command is judged by its predicted pose at ``X + dt u``.
 
 Guarantee: a tick reported ``"solved"`` or ``"relaxed"`` has a predicted excess ``>= 0`` on every
-bound that held at its start (and no decrease on one that did not); the prediction is that of the
+bound that held at its start and whose row was not relaxed (and no decrease on one that did not
+hold); a relaxed row (named in :attr:`~planner.control.report.StepReport.relaxed`: the box cannot
+brake the approach in time, e.g. after a disturbance) promises only what the box reaches. The
+prediction is that of the
 motor positions the command reaches (exact to ``O(|dq|^4)`` near a bound; for a lower-mobility
 robot the forward kinematics of those positions), under the assumptions of
 :mod:`planner.control.margin_guard` (motors as modelled, exact readings).

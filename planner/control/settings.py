@@ -42,6 +42,8 @@ class ControllerGains:
         than the motors can and falls back on about 2 % of the ticks of a 100 000-tick random
         soak (the fixed rate: under 0.2 %); the adaptive one tracks every shipped scenario to
         under 0.5 mm where 5/s lags by 15 mm on the bend.
+        The platform bounds' rows (:mod:`planner.control.bounds`) always take the
+        braking-consistent closure, with this rate (or 5/s) as its floor.
     barrier_braking
         Fraction (in ``(0, 1]``) of the margin deceleration the adaptive barrier plans to
         brake with; the rest is left to the tracking task and to the change of ``G M`` along
