@@ -42,8 +42,8 @@ Hard constraints (never slack)
 Every limit of the :class:`~planner.limits.LimitSet` lowers itself into the row kinds of
 :mod:`planner.limits.qp_rows` (its :meth:`~planner.limits.Limit.qp_rows`); the controller gathers
 them per kind (:class:`planner.control.assembly.RowPlan`) and assembles each kind in one compiled
-loop. A limit without a controller lowering (height, tilt, cone, jerk) or that the model cannot
-hold (foot limits without :class:`~screwkin.manipulators.base.PlanarFeet`) is refused at
+loop. A limit without a controller lowering (jerk) or that the model cannot hold (foot limits
+without :class:`~screwkin.manipulators.base.PlanarFeet`) is refused at
 construction with :class:`~planner.errors.UnsupportedLimitError`.
 
 Tier 1, actuator limits (never relaxed; they always contain the previous command ``u_prev``):
@@ -109,6 +109,13 @@ Tier 2, state constraints (relaxed only when they cannot be met inside tier 1):
   rows ``|n_k . (M u)_{3:6}| <= v_max c`` of a polyhedron inscribed in the ball
   (:func:`planner.limits.qp_rows.inscribed_polyhedron`; 16 rows, ``c = 0.923`` by default):
   conservative, it gives away at most 7.7 % of the speed (at its vertices none).
+* the platform's path bounds (``PlatformBounds(z_min, z_max, tilt_max, spherical_cone)``) as
+  discrete-time barriers on the twist, ``a_g . (M u) >= -c_g / dt`` for every excess ``g(x) >= 0``
+  (height m, tilt and per-limb cone angles rad, gradient ``a_g`` exact at the pose; closure
+  ``c_g`` as for the margin barriers), each command checked at the pose it reaches (exact for
+  the angles' curvature, Newton-corrected near a bound) and corrected by re-solves, else the
+  tick falls back (:mod:`planner.control.bounds`). A first tick whose measured pose is outside a
+  bound raises :class:`~planner.errors.LimitViolationError`.
 
 ``X = q + tau v_est`` is where the motors come to rest if the command is held at zero: with
 ``motor_lag = tau > 0`` the controller runs the first-order lag model ``v' = (u - v) / tau`` on its
@@ -181,7 +188,7 @@ from screwkin.manipulators.base import ParallelManipulator
 from screwkin.pose import Pose
 from screwkin.screw import DELTA
 
-from ..errors import InvalidLimitsError, InvalidStateError, PlannerError
+from ..errors import InvalidLimitsError, InvalidStateError, LimitViolationError, PlannerError
 from ..limits import LimitSet, MotorLimits, PlatformBounds, SingularityMargin
 from ..limits.force import dynamics_of
 from ..limits.qp_rows import QPContext
@@ -189,6 +196,8 @@ from . import _fused
 from . import _kernel as _k
 from .assembly import RowPlan, tick_layout
 from .backends import ActiveSetBackend, OsqpSettings, QPBackend, make_backend
+from .bounds import O_CORRECTIONS, BoundRows
+from .bounds import assemble as _assemble_bounds
 from .kinematics import KERNEL_NONE, KinematicsReader
 from .layout import F
 from .margin_guard import MarginGuard
@@ -207,6 +216,8 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
+#: The fused tick's codes of a platform-bound fallback.
+_BOUND_CODES = (_fused.FALLBACK_BOUND, _fused.FALLBACK_BOUND_SOLVE, _fused.FALLBACK_BOUND_MARGIN)
 
 
 class AssemblyModeLostError(PlannerError):
@@ -277,8 +288,10 @@ class ResolvedRateController:
     gains, weights
         :class:`ControllerGains` and :class:`TaskWeights`.
     bounds
-        :class:`~planner.limits.PlatformBounds`; the controller holds its ``speed_max`` and
-        refuses its path bounds (height, tilt, cone), which it has no lowering for.
+        :class:`~planner.limits.PlatformBounds`: the platform speed as twist rows, the height,
+        tilt and spherical-joint cone (robots with feet on the base plane:
+        :func:`~planner.limits.pose_rows.cone_points`) as barrier rows checked at the
+        predicted pose (:mod:`planner.control.bounds`).
     q_ref
         Posture reference ``(n,)`` for the posture task (default: the first measured ``q``).
     motor_lag
@@ -377,6 +390,12 @@ class ResolvedRateController:
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
         self._barrier_rows = np.flatnonzero(self.rows.twist_index >= 0)
+        #: The platform's path bounds (height, tilt, cones; :mod:`planner.control.bounds`).
+        self._bounds = BoundRows(
+            self.rows.bound_table, self.rows.labels[self.rows.bound], self.rows.bound.start,
+            self._kinematics,
+        )  # fmt: skip
+        self._bounds_checked = False
         self._guard: MarginGuard | None = None
         if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
             self._guard = MarginGuard(
@@ -496,6 +515,7 @@ class ResolvedRateController:
         self._backend.reset()
         if self._guard is not None:
             self._guard.reset()
+        self._bounds_checked = False
 
     # ------------------------------------------------------------------ the tick
 
@@ -516,8 +536,11 @@ class ResolvedRateController:
         Raises
         ------
         InvalidStateError
-            On malformed or non-finite inputs. A finite state never raises: kinematic or
-            solver failures give the braking fallback (see the module docstring).
+            On malformed or non-finite inputs. A finite state never raises (but see below):
+            kinematic or solver failures give the braking fallback (see the module docstring).
+        LimitViolationError
+            On the first tick after construction or :meth:`reset` when the measured pose is
+            outside a platform bound (height, tilt, cone); later ticks recover a lost bound.
         """
         n = self.n
         if not (type(q) is np.ndarray and q.shape == (n,) and q.dtype == np.float64):
@@ -549,12 +572,14 @@ class ResolvedRateController:
         if self._q_ref is None:
             self._q_ref = self._vector(q, n, "q").copy()
             self._q_ref_buf[:] = self._q_ref
+        if not self._bounds_checked:
+            self._check_start(pose)
 
         fused = self._fused
         if fused is not None:
             code = _fused.fused_step(
                 pR, pp, tR, tp, q, ff, self._fb, self._qp.data, self._ci, self._flags,
-                fused.fw, fused.iw, fused.state,
+                fused.fw, fused.iw, fused.state, self._bounds.bw,
             )  # fmt: skip
             if code >= 0:
                 if self._guard is not None:
@@ -598,6 +623,11 @@ class ResolvedRateController:
             )
         if why:
             return self._fallback(why, rows=False, margins=False)
+        bounds = self._bounds
+        if bounds:
+            code += _assemble_bounds(
+                pR, pp, self._fb, self._qp.data, self._ci, self._flags, bounds.bw
+            )
         guard = self._guard
         if guard is not None:
             guard.begin(q, pose)
@@ -636,6 +666,10 @@ class ResolvedRateController:
                         f"solver: {res.status} (margin correction)", True, True, iterations, q,
                         pose,
                     )  # fmt: skip
+        if bounds:
+            x, iterations, why = self._hold_bounds(q, pose, x, iterations)
+            if x is None:
+                return self._fallback(why, True, True, iterations, q, pose)
         viol = _k.finish(x, self._fb, self._qp.data, self._ci)
         if not viol <= LIMIT_TOLERANCE:
             return self._fallback(
@@ -671,12 +705,76 @@ class ResolvedRateController:
             )
         elif code == _fused.FALLBACK_CORRECTION_SOLVE:
             why = f"solver: {f.status} (margin correction)"
+        elif code in _BOUND_CODES:
+            why = self._bound_reason(code, f.status)
         else:
             why = f"solver: {f.status}, rows violated by {f.violation:.2e}"
         if self._guard is not None and code != _fused.FALLBACK_SOLVER:
             # the guard's loop ran (the other path counts from there)
             self._guard.corrections = f.corrections
         return self._fallback(why, True, True, its, q, pose)
+
+    def _check_start(self, pose: Pose) -> None:
+        """Refuse a first tick (after construction or :meth:`reset`) whose measured pose is
+        outside a platform bound: the bound rows recover a bound lost on the way, but a start
+        outside one is the caller's error.
+
+        Raises
+        ------
+        LimitViolationError
+            Naming every bound the pose breaks and by how much.
+        """
+        broken = self._bounds.violations(pose) if self._bounds else []
+        if broken:
+            raise LimitViolationError("start pose (platform bounds)", broken)
+        self._bounds_checked = True
+
+    def _hold_bounds(
+        self, q: np.ndarray, pose: Pose, x: np.ndarray, iterations: int
+    ) -> tuple[np.ndarray | None, int, str]:
+        """The platform bounds' check of the command ``x`` at the pose it reaches and its
+        secant corrections (:mod:`planner.control.bounds`), with the margins checked again
+        after each re-solve; ``(command, iterations, "")``, or ``(None, iterations, why)``
+        for the fallback. The fused tick runs the same steps
+        (:func:`planner.control._fused._hold_bounds`)."""
+        b, guard, qd = self._bounds, self._guard, self._qp.data
+        b.bw[O_CORRECTIONS] = 0
+        corrections = 0
+        while True:
+            if not _k._clip_check(x, self._fb, qd, self._ci) <= LIMIT_TOLERANCE:
+                return x, iterations, ""  # the final check rejects it
+            if b.check(q, pose, x, self._fb, self._ci) <= 0.0:
+                return x, iterations, ""
+            if corrections >= b.max_corrections or not b.correct(x, self._fb, qd, self._ci):
+                return None, iterations, self._bound_reason(_fused.FALLBACK_BOUND, "")
+            corrections += 1
+            b.bw[O_CORRECTIONS] = corrections
+            res = self._backend.solve(self._qp)
+            iterations += max(res.iterations, 0)
+            if res.x is None:
+                why = self._bound_reason(_fused.FALLBACK_BOUND_SOLVE, res.status)
+                return None, iterations, why
+            x = res.x
+            if (
+                guard is not None
+                and _k._clip_check(x, self._fb, qd, self._ci) <= LIMIT_TOLERANCE
+                and guard.shortfall(q, pose, x) > 0.0
+            ):
+                why = self._bound_reason(_fused.FALLBACK_BOUND_MARGIN, "")
+                return None, iterations, why
+
+    def _bound_reason(self, code: int, status: str) -> str:
+        """The fallback reason of a platform-bound code of :mod:`planner.control._fused`."""
+        b = self._bounds
+        n = int(b.bw[O_CORRECTIONS])
+        if code == _fused.FALLBACK_BOUND:
+            return (
+                f"platform bound: predicted {b.shortfall:.2e} short of its threshold after "
+                f"{n} corrections"
+            )
+        if code == _fused.FALLBACK_BOUND_SOLVE:
+            return f"solver: {status} (platform-bound correction)"
+        return f"margin: predicted short of the barrier after {n} platform-bound corrections"
 
     def _force_rows(self, pose: Pose, kin: np.ndarray) -> None:
         """Rewrite the force limits' twist rows for this tick
@@ -773,7 +871,8 @@ class ResolvedRateController:
         fb, qd = self._fb.copy(), self._qp.data.copy()
         guard = self._guard
         kept = [] if guard is None else [a.copy() for a in guard.tick_state]
-        q_ref, pose_est = self._q_ref, self._pose_est
+        q_ref, pose_est, checked = self._q_ref, self._pose_est, self._bounds_checked
+        self._bounds_checked = False
         self.step(q, pose, pose)
         _ = self.last_n_active, self.last
         fused = self._fused
@@ -787,6 +886,8 @@ class ResolvedRateController:
                 self._fused = fused
         if self._guard is not None:
             self._guard.warmup(q, pose, self._x.copy())
+        if self._bounds:
+            self._bounds.warmup(q, pose, self._x.copy(), self._fb, self._qp.data, self._ci)
         self._fallback("warm-up", True, True, -1, q, pose)
         _ = self.last_n_active, self.last
         self._fallback("warm-up", False, False)
@@ -797,7 +898,7 @@ class ResolvedRateController:
         if guard is not None:
             for live, saved in zip(guard.tick_state, kept, strict=True):
                 live[:] = saved
-        self._q_ref, self._pose_est = q_ref, pose_est
+        self._q_ref, self._pose_est, self._bounds_checked = q_ref, pose_est, checked
         self._backend.restart()
         if self._guard is not None:
             self._guard.corrections = 0
