@@ -140,6 +140,22 @@ def test_bend_scenario_under_a_height_bound_holds_every_limit():
     z = traj.pose_at(np.linspace(0, traj.duration, 4001)).position[:, 2]
     assert z.max() > 0.1885 - 1e-3  # the bound binds: the unbounded path rises higher
     assert traj.duration <= 1.05 * 1.17
+    # The lifted detours, tried after the min-jerk start's plan, are speculative: they end at
+    # their first unconverged solve instead of splitting the grid to 122 knots (3572 IPOPT
+    # iterations and 9 minutes before; 560 iterations now).
+    assert traj.stats.starts == ("min_jerk", "lifted_20mm", "lifted_40mm")
+    assert traj.stats.iterations < 1200
+
+
+def test_bend_scenario_on_a_coarse_grid_plans_within_a_bounded_effort():
+    """`--quick` plans on 12 knots; there the repairs of a start (re-solves after a split grid
+    or an untightened problem) ran 500 IPOPT iterations each at up to 0.4 s an iteration (more
+    than 10 minutes in all). Each re-solve now has RESOLVE_MAX_ITER iterations."""
+    from planner.trajopt.outcome import RESOLVE_MAX_ITER
+
+    sc, model, traj, _ = _scenario_plan("bend_around_singularity.toml", knots=12)
+    _assert_holds(model, traj, sc.limits, sc.margin, sc.bounds)
+    assert traj.stats.iterations < 8 * RESOLVE_MAX_ITER
 
 
 def _min_disk(pts: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:

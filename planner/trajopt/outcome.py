@@ -4,7 +4,19 @@
 solve_nlp`), checks the trajectory through the knots densely at ``options.check_rate`` and, while
 a limit is broken between knots, tightens its rows there or splits the grid
 (:mod:`planner.trajopt.refine`), then stretches the timing uniformly so that the rate limits hold
-exactly (not for a moving start, whose twist the stretch would change). The :class:`Outcome`
+exactly (not for a moving start, whose twist the stretch would change).
+
+Every solve of a start after its first (a tightening round, a split grid, the untightened
+problem) may take at most :data:`RESOLVE_MAX_ITER` iterations. A start tried once a plan exists
+(``max_knots`` given: a straight line or a detour that may improve on it) is speculative: the
+first solve that does not converge ends it (no repair by splitting or untightening), and it
+splits its grid only while the grid is coarser than the plan's. Both bound the cost of a start
+that leads IPOPT astray: from such a start a re-solve can run 500 iterations at 0.1-0.4 s each
+(the regularisation of the KKT matrix at 1e6-1e10, refactorised many times per iteration), and a
+speculative start grew the grid from 40 to 122 knots (the bend scenario under a height bound:
+9.5 min of IPOPT, of which the winning start took 0.4 s).
+
+The :class:`Outcome`
 keeps the trajectory with the solve's bookkeeping (grid, solution, bounds, counts) and turns
 into the returned :class:`~planner.trajopt.stats.PlannedTrajectory` (:meth:`Outcome.result`);
 a start that ends without a solution raises :class:`StartFailedError`, and
@@ -13,7 +25,7 @@ a start that ends without a solution raises :class:`StartFailedError`, and
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -29,6 +41,12 @@ from .stats import PlannedTrajectory, PlanStats
 from .transcription import GridStructure, NLPSolution, Transcription, transcription
 
 __all__ = ["Grid", "Outcome", "StartFailedError", "failure_error", "run_start"]
+
+#: Most IPOPT iterations of a start's solves after its first. Those that converge, warm-started
+#: from the last solution or from its resampling onto a split grid, took 4-111 iterations on the
+#: shipped scenarios and the tests' cases; those that would take more end infeasible or at
+#: IPOPT's own limit (500) after many seconds.
+RESOLVE_MAX_ITER = 150
 
 #: ``(transcription, structure, fractions)`` of one grid.
 Grid = tuple[Transcription, GridStructure, np.ndarray]
@@ -146,20 +164,32 @@ def run_start(
     x0: np.ndarray,
     lam: tuple[np.ndarray, np.ndarray] | None,
     start: str,
+    max_knots: int | None = None,
 ) -> Outcome:
-    """Solve, refine and stretch from one initial point (raises :class:`StartFailedError`)."""
+    """Solve, refine and stretch from one initial point (raises :class:`StartFailedError`).
+
+    ``max_knots``: the start is speculative (module docstring), the plan it may improve on has
+    that many knots."""
     tr, structure, fractions = grid
     iterations, solve_time, refinements, build_time = 0, 0.0, 0, 0.0
     backoff: refine.Backoff = {}
     rounds_on_grid, splits = 0, 0
     last: tuple[KnotTrajectory, LimitCheck, Transcription] | None = None
+    speculative = max_knots is not None
+    opts = options
+    resolve = _resolve_options(options)
+
+    def may_split() -> bool:
+        return _may_split(options, splits) and (max_knots is None or structure.n_knots < max_knots)
+
     while True:
         nlp_bounds = refine.bounds(tr, problem, options, specs, backoff)
-        sol = solve_nlp(tr, problem, fractions, x0, lam, options, nlp_bounds)
+        sol = solve_nlp(tr, problem, fractions, x0, lam, opts, nlp_bounds)
+        opts = resolve
         iterations += sol.iterations
         solve_time += sol.solve_time
         if not converged(sol):
-            if backoff and last is not None and last[2] is tr and _may_split(options, splits):
+            if not speculative and backoff and last is not None and last[2] is tr and may_split():
                 # The tightened knot rows cut the knot problem off: refine the grid instead.
                 traj, check, old_tr = last
                 tr, structure, fractions, x0, more = _split(
@@ -169,7 +199,7 @@ def run_start(
                 lam, rounds_on_grid, splits, refinements = None, 0, splits + 1, refinements + 1
                 backoff = refine.carry_backoff(backoff, old_tr, tr, traj, fractions)
                 continue
-            if backoff:
+            if not speculative and backoff:
                 # Even the carried tightening is too much on this grid: solve it untightened
                 # and split where that breaks.
                 backoff, lam, rounds_on_grid = {}, None, options.max_refinements
@@ -198,7 +228,7 @@ def run_start(
             refinements += 1
             x0, lam = sol.x, (sol.lam_x, sol.lam_g)
             continue
-        if not _may_split(options, splits):
+        if not may_split():
             break
         old_tr = tr
         tr, structure, fractions, x0, more = _split(
@@ -242,6 +272,13 @@ def run_start(
 
 def _may_split(options: PlanOptions, splits: int) -> bool:
     return options.split_intervals and splits < options.max_splits
+
+
+def _resolve_options(options: PlanOptions) -> PlanOptions:
+    """``options`` with IPOPT's iterations capped at :data:`RESOLVE_MAX_ITER` (or lower, by the
+    caller's own ``max_iter``)."""
+    cap = min(int(options.ipopt.get("max_iter", RESOLVE_MAX_ITER)), RESOLVE_MAX_ITER)
+    return replace(options, ipopt={**options.ipopt, "max_iter": cap})
 
 
 def _split(

@@ -283,8 +283,10 @@ def solve_problem(
     failures: list[StartFailedError] = []
 
     def attempt(name: str, x: np.ndarray, multipliers: Any, opts: PlanOptions) -> None:
+        # once a plan exists, a further start is speculative (planner.trajopt.outcome)
+        knots = min((o.structure.n_knots for o in outcomes), default=None)
         try:
-            outcomes.append(run_start(problem, opts, specs, grid, x, multipliers, name))
+            outcomes.append(run_start(problem, opts, specs, grid, x, multipliers, name, knots))
         except StartFailedError as exc:
             failures.append(exc)
 
