@@ -6,7 +6,8 @@ This module (standard library only) installs a handler before it imports
 :mod:`planner.app.cli`: an interrupt during the imports prints one line and exits 130 at once
 (nothing has been written yet). Once the imports are done Python's default handler is back, so
 the command sees :class:`KeyboardInterrupt` (it keeps its outputs consistent and exits 130); one
-that escapes the command is still reported in one line.
+that escapes the command is still reported in one line. An interrupted run ends without the
+interpreter's finalisation (:func:`planner.app.cli.exit_process`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import signal
 import sys
 from types import FrameType
 
-__all__ = ["EXIT_INTERRUPTED", "main"]
+__all__ = ["EXIT_INTERRUPTED", "main", "run"]
 
 #: Exit code of an interrupted run (128 + SIGINT, as a shell reports it).
 EXIT_INTERRUPTED = 130
@@ -41,5 +42,15 @@ def main() -> int:
         return EXIT_INTERRUPTED
 
 
+def run() -> None:
+    """The console script: :func:`main`, then the process ends with its code."""
+    code = main()
+    if code == EXIT_INTERRUPTED:  # planner.app.cli.exit_process: no finalisation after Ctrl-C
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

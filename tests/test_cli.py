@@ -79,13 +79,13 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_console_script_is_declared() -> None:
-    """The console script is the Ctrl-C-safe wrapper ``screwplan_cli:main`` around ``main``
+    """The console script is the Ctrl-C-safe wrapper ``screwplan_cli:run`` around ``main``
     (pyproject.toml)."""
     import screwplan_cli
 
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "screwplan"]
-    assert ep.value == "screwplan_cli:main"
-    assert ep.load() is screwplan_cli.main
+    assert ep.value == "screwplan_cli:run"
+    assert ep.load() is screwplan_cli.run
 
 
 def test_help_in_a_subprocess() -> None:

@@ -45,7 +45,7 @@ def _interrupted(args: list[str], delay: float, cwd: Path) -> tuple[int, str]:
 
 def test_entry_point_is_the_wrapper() -> None:
     text = (ROOT / "pyproject.toml").read_text()
-    assert 'screwplan = "screwplan_cli:main"' in text
+    assert 'screwplan = "screwplan_cli:run"' in text
 
 
 def test_wrapper_imports_nothing_heavy() -> None:

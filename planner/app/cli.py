@@ -32,10 +32,11 @@ The shipped scenarios are found in ``<repository>/scenarios`` next to the ``plan
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -597,5 +598,22 @@ def _print_summary(console: Any, results: list[ScenarioResult], title: str) -> N
     console.print(summary_table(results, title=title))
 
 
+def exit_process(code: int) -> NoReturn:
+    """End the process with ``code``; an interrupted run (130) skips the interpreter's
+    finalisation.
+
+    After a Ctrl-C the command has already rolled back or committed its outputs, but a native
+    library interrupted mid-call may still hold state whose teardown at interpreter exit calls
+    into Python without the GIL ("Fatal Python error: PyThreadState_Get ... finalizing", exit
+    -6 instead of 130: seen in 1 of 40 interrupts of ``plan``). So the streams are flushed and the
+    process ends at once with ``os._exit``.
+    """
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    exit_process(main())
