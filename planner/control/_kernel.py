@@ -6,7 +6,8 @@ checks and commits the solver's answer. Both read and write the preallocated fla
 :mod:`planner.control.layout` (``fb``, the QP data, ``ci``). There is one loop per row kind of
 :mod:`planner.limits.qp_rows`, whichever limits produced the rows: the box (velocity,
 acceleration, travel dampers), the twist rows (margin barriers, constant twist rows), the
-constant tier-1 rows (foot polygons), the linear and the radial dampers (foot regions).
+constant tier-1 rows (foot polygons), the linear and the radial dampers (foot regions); the
+stop-point rows are left inert for the margin guard to write.
 ``tests/test_rrc.py`` checks the assembly against numpy.
 """
 
@@ -275,10 +276,11 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
         true_l[r] = -_INF
         true_u[r] = braking(lin_b[e] - ax, lin_a[e], dt)
     # radial dampers: n(X) . (u_i, u_k) <= beta(r - |X_(i,k) - c|)
-    axes = iseg(ci, I.DISK_AXES).reshape(mr - disk0, 2)
-    dc = fseg(fb, ci, F.DISK_C).reshape(mr - disk0, 2)
+    stop0 = ci[H.STOP0]
+    axes = iseg(ci, I.DISK_AXES).reshape(stop0 - disk0, 2)
+    dc = fseg(fb, ci, F.DISK_C).reshape(stop0 - disk0, 2)
     dr, da = fseg(fb, ci, F.DISK_R), fseg(fb, ci, F.DISK_A)
-    for r in range(disk0, mr):
+    for r in range(disk0, stop0):
         e = r - disk0
         i, k = axes[e, 0], axes[e, 1]
         for j in range(n):
@@ -292,6 +294,13 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
             A[r, i], A[r, k] = 1.0, 0.0
         true_l[r] = -_INF
         true_u[r] = braking(dr[e] - dist, da[e], dt)
+    # stop-point rows: inert here; the margin guard writes them from its prediction at the
+    # braking rest point (planner.control.margin_guard.stop_rows)
+    for r in range(stop0, mr):
+        for j in range(n):
+            A[r, j] = 0.0
+        true_l[r] = -_INF
+        true_u[r] = _INF
 
 
 @njit(cache=True)

@@ -13,7 +13,10 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
   across limits merged into one row with an order-1 and an order-2 bound (a foot's speed and
   acceleration polygons share their rows);
 * rows ``[lin0, disk0)``: :class:`~planner.limits.qp_rows.LinearDampers`;
-* rows ``[disk0, m)``: :class:`~planner.limits.qp_rows.RadialDampers`.
+* rows ``[disk0, stop0)``: :class:`~planner.limits.qp_rows.RadialDampers`;
+* rows ``[stop0, m)``: one stop-point row per margin barrier (label ``"<barrier>@stop"``), the
+  barrier on the margin where the motors come to rest when they brake from the command
+  (written every tick by :class:`planner.control.margin_guard.MarginGuard`).
 """
 
 from __future__ import annotations
@@ -126,8 +129,18 @@ class RowPlan:
         return slice(self.lin.stop, self.lin.stop + len(self.disk_axes))
 
     @property
+    def n_stop(self) -> int:
+        """Stop-point rows: one per margin barrier row."""
+        return int(np.count_nonzero(self.twist_index >= 0))
+
+    @property
+    def stop(self) -> slice:
+        """Rows of the stop-point kind (margin barriers at the braking rest point)."""
+        return slice(self.disk.stop, self.disk.stop + self.n_stop)
+
+    @property
     def m(self) -> int:
-        return self.disk.stop
+        return self.stop.stop
 
     def constant_rows(self) -> np.ndarray:
         """``(m, n)`` constant part of the rows (zero on the state-dependent ones)."""
@@ -137,10 +150,11 @@ class RowPlan:
         return A
 
     def pattern(self) -> np.ndarray:
-        """``(m, n)`` structural pattern: twist rows dense, constant rows their non-zeros, a
-        radial damper its two axes."""
+        """``(m, n)`` structural pattern: twist and stop-point rows dense, constant rows their
+        non-zeros, a radial damper its two axes."""
         pat = self.constant_rows() != 0
         pat[: self.n_twist] = True
+        pat[self.stop] = True
         for r, (i, k) in zip(range(self.disk.start, self.disk.stop), self.disk_axes, strict=True):
             pat[r, [i, k]] = True
         return pat
@@ -246,6 +260,7 @@ class RowPlan:
         labels += [e[3] or e[4] for e in p]
         labels += [lab for d in lins for lab in d.labels]
         labels += [lab for d in disks for lab in d.labels]
+        labels += [f"{lab}@stop" for b in barriers for lab in b.labels]
         nb, nc = sum(len(b.index) for b in barriers), sum(len(t.labels) for t in twists)
         starts = nb + np.cumsum([0] + [len(t.labels) for t in twists])
         force_rows = tuple(
@@ -302,7 +317,7 @@ def tick_layout(
     constants: the row tables, the gains and weights, and the scalars."""
     n, nb, m = rows.n, n_limbs + 1, rows.m
     nt, n_poly = rows.n_twist, len(rows.poly_rows)
-    ne, nd = len(rows.lin_rows), len(rows.disk_axes)
+    ne, nd, ns = len(rows.lin_rows), len(rows.disk_axes), rows.n_stop
     sizes = {
         F.VELOCITY: n, F.ADT: n, F.BRAKE: n, F.LOWER: n, F.UPPER: n, F.K: 6, F.W: 6,
         F.M_MIN: nb, F.TWIST_C: 6 * nt, F.TWIST_LO: nt, F.TWIST_HI: nt, F.TWIST_MMIN: nt,
@@ -310,11 +325,12 @@ def tick_layout(
         F.DISK_C: 2 * nd, F.DISK_R: nd, F.DISK_A: nd, F.SCALARS: len(S), F.U_PREV: n,
         F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
         F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
-        F.RESIDUAL: 6, F.LU: 48, F.CURV: nt, F.CLOSE: nt,
+        F.RESIDUAL: 6, F.LU: 48, F.CURV: nt, F.CLOSE: nt, F.STOP_CURV: ns, F.STOP_LIN: ns,
+        F.STOP_GOAL: ns,
     }  # fmt: skip
     header = {
         H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
-        H.DISK0: rows.disk.start,
+        H.DISK0: rows.disk.start, H.STOP0: rows.stop.start,
     }  # fmt: skip
     tables = {I.TWIST_SRC: rows.twist_index, I.DISK_AXES: rows.disk_axes}
     lay = TickLayout.build(sizes, header, qp.offsets, tables)

@@ -78,6 +78,10 @@ class F(IntEnum):
     CURV = 37  # (nt,) last tick's second-order margin change per twist row (<= 0 used), margin
     # work of one tick
     CLOSE = 38  # (nt,) closure a barrier row allows this tick (margin units; < 0: must grow)
+    # stop-point rows (one per barrier row, :mod:`planner.control.margin_guard`)
+    STOP_CURV = 39  # (ns,) state: last accepted command's second-order stop-margin change
+    STOP_LIN = 40  # (ns,) work: constant of the linear stop excess, e(u) ~ STOP_LIN + a . u
+    STOP_GOAL = 41  # (ns,) work: stop excess the acceptance asks for (-inf: not checked)
 
 
 class S(IntEnum):
@@ -107,7 +111,8 @@ class H(IntEnum):
     NT = 3  # twist rows (barriers, constant twist rows): rows [0, NT)
     POLY0 = 4  # constant tier-1 rows: [POLY0, LIN0)
     LIN0 = 5  # linear dampers: [LIN0, DISK0)
-    DISK0 = 6  # radial dampers: [DISK0, M)
+    DISK0 = 6  # radial dampers: [DISK0, STOP0)
+    STOP0 = 7  # stop-point rows of the margin barriers: [STOP0, M)
 
 
 class Q(IntEnum):

@@ -149,6 +149,16 @@ NEWTON_STEP = 1e-6
 #: Weight of the last accepted prediction's miss held back in the next tick
 #: (:func:`begin_rows`).
 MISS_GAIN = 1.0
+#: Kinematic evaluations (first-order pose, then Newton steps) of a stop-point prediction.
+STOP_EVALS = 5
+#: Newton-step size (twist norm) at which a stop-point prediction has converged.
+STOP_NEWTON_STEP = 1e-7
+#: Newton-step size above which an unconverged stop-point prediction counts as failed.
+STOP_FAIL_STEP = 1e-5
+#: Linear stop excess (margin units) above which a command's stop point is not predicted.
+STOP_NEAR = 0.05
+#: Fractions of the way to the stop point tried, in order, for the stop rows' linearisation.
+STOP_SIGMAS = (1.0, 0.5, 0.25, 0.125)
 
 
 @njit(cache=True)
@@ -172,6 +182,55 @@ def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cove
             else:
                 step += lag * (1.0 - alpha) * (v[j] - x[j])
         q_next[j] = q[j] + step
+    _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
+
+
+@njit(cache=True)
+def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: no cover
+    """The stop point of the command ``x`` (``q_next``; ``sigma < 1``: that fraction of the
+    way from ``X`` to it) and the first-order pose there.
+
+    ``q_stop = X + dt x + x |x| / (2 a)`` per axis (``a`` the braking deceleration ``BRAKE``,
+    ``X = q`` or, with a lag model, the rest position ``q + tau v``): one tick at ``x``, then
+    braking at ``a`` to rest (the continuous stopping distance; the discrete braking of the
+    fallback stops ``x dt / 2`` short of it)."""
+    n = ci[H.N]
+    lag = fseg(fb, ci, F.SCALARS)[S.LAG]
+    v = fseg(fb, ci, F.V_EST)
+    for j in range(n):
+        step = sigma * _stop_step(x[j], j, fb, ci)
+        if lag > 0:
+            step += lag * v[j]
+        q_next[j] = q[j] + step
+    _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
+
+
+@njit(cache=True)
+def _stop_step(x, j, fb, ci):  # pragma: no cover - compiled
+    """``dt x + x |x| / (2 a_j)``: axis ``j``'s travel to rest from the command ``x`` (m)."""
+    a = fseg(fb, ci, F.BRAKE)[j]
+    step = fseg(fb, ci, F.SCALARS)[S.DT] * x
+    if a > 0.0:
+        step += x * abs(x) / (2.0 * a)
+    return step
+
+
+@njit(cache=True)
+def braking_of(fb, ci, out):  # pragma: no cover - compiled
+    """The braking command ``out_j = sign(u_p,j) max(|u_p,j| - a_j dt, 0)`` from the last
+    command ``u_p`` (``a_j`` the braking deceleration): the linearisation point of the stop
+    rows."""
+    dt = fseg(fb, ci, F.SCALARS)[S.DT]
+    up, brake = fseg(fb, ci, F.U_PREV), fseg(fb, ci, F.BRAKE)
+    for j in range(ci[H.N]):
+        mag = max(abs(up[j]) - brake[j] * dt, 0.0)
+        out[j] = mag if up[j] >= 0.0 else -mag
+
+
+@njit(cache=True)
+def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - compiled
+    """``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``."""
+    n = ci[H.N]
     M = fseg(fb, ci, F.M).reshape(6, n)
     tw = np.zeros(6)
     for i in range(6):
@@ -418,6 +477,176 @@ def ascent_candidate(b, fb, qd, ci, out):  # pragma: no cover - compiled
     return True
 
 
+@njit(cache=True)
+def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compiled
+    """The stop-point rows from the prediction ``pred`` at the stop point of the command
+    ``b`` (``sigma < 1``: at that fraction of the way to it; ``kin1``, ``M1`` as
+    :func:`corrected_margins` left them there), in place.
+
+    Per barrier on margin ``s`` the stop excess ``e_s(u) = m_s(q_stop(u)) - m_min,s`` is
+    linearised about ``b``: ``e_s(u) ~ e_s(b) + a . (u - b)`` with ``a_j = g_j (dt + |b_j| /
+    a_j)``, ``g = G_s M`` at the predicted point (the chain rule through ``q_stop``); short of
+    the stop point the rest of the way is extrapolated, ``e_s(b) ~ pred_s - m_min + (1 -
+    sigma) g . (q_stop(b) - X)``. The row asks for ``e_s(u) >= 0`` less the carried
+    second-order change ``min(STOP_CURV, 0)``; a row the box cannot meet gets the box's best,
+    and it and an extrapolated row are not checked by the acceptance (``STOP_GOAL = -inf``).
+    """
+    n, nb, nt, stop0 = ci[H.N], ci[H.NB], ci[H.NT], ci[H.STOP0]
+    sc = fseg(fb, ci, F.SCALARS)
+    dt, backoff = sc[S.DT], sc[S.BACKOFF]
+    _, _, _, G = kin_views(kin1, n, nb)
+    src = iseg(ci, I.TWIST_SRC)
+    m_min = fseg(fb, ci, F.TWIST_MMIN)
+    brake = fseg(fb, ci, F.BRAKE)
+    lin, goal, curv = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL), fseg(fb, ci, F.STOP_CURV)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
+    true_l, true_u = fseg(fb, ci, F.TRUE_L), fseg(fb, ci, F.TRUE_U)
+    k = 0
+    for r in range(nt):
+        s = src[r]
+        if s < 0:
+            continue
+        row = stop0 + k
+        c = pred[s] - m_min[r]
+        rmax, norm1 = 0.0, 0.0
+        for j in range(n):
+            g = 0.0
+            for i in range(6):
+                g += G[s, i] * M1[i, j]
+            if sigma < 1.0:
+                c += (1.0 - sigma) * g * _stop_step(b[j], j, fb, ci)
+            dq = dt + (abs(b[j]) / brake[j] if brake[j] > 0.0 else 0.0)
+            a = g * dq
+            A[row, j] = a
+            c -= a * b[j]
+            rmax += max(a * lb[j], a * ub[j])
+            norm1 += abs(a)
+        lin[k] = c
+        tl = -c - min(curv[k], 0.0)
+        bl = backoff * (1.0 + norm1 + abs(tl))
+        goal[k] = 0.0 if sigma >= 1.0 else -np.inf
+        if tl + 2.0 * bl > rmax:
+            tl = rmax - 3.0 * bl
+            goal[k] = -np.inf
+        true_l[row] = tl
+        true_u[row] = np.inf
+        l[row] = min(tl + bl, u[row])
+        k += 1
+
+
+@njit(cache=True)
+def stop_rows_off(fb, qd, ci):  # pragma: no cover - compiled
+    """Stop-point rows inert and unchecked (the stop point of the last command could not be
+    predicted)."""
+    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
+    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
+    A = qseg(qd, ci, Q.A).reshape(mr, n)
+    l = qseg(qd, ci, Q.L)
+    true_l = fseg(fb, ci, F.TRUE_L)
+    for row in range(stop0, mr):
+        for j in range(n):
+            A[row, j] = 0.0
+        true_l[row] = -np.inf
+        l[row] = -np.inf
+        lin[row - stop0] = np.nan
+        goal[row - stop0] = -np.inf
+
+
+@njit(cache=True)
+def stop_linear_min(x, fb, qd, ci):  # pragma: no cover - compiled
+    """Smallest linearised stop excess ``STOP_LIN + a . x`` over the checked stop rows
+    (``inf`` when none is checked)."""
+    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
+    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
+    A = qseg(qd, ci, Q.A).reshape(mr, n)
+    worst = np.inf
+    for row in range(stop0, mr):
+        k = row - stop0
+        if not np.isfinite(goal[k]):
+            continue
+        e = lin[k]
+        for j in range(n):
+            e += A[row, j] * x[j]
+        worst = min(worst, e)
+    return worst
+
+
+@njit(cache=True)
+def stop_shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
+    """Per stop row the shortfall of the predicted stop excess ``pred_s - m_min`` under its
+    goal (0 on unchecked rows); returns the largest (``-inf`` when there is no stop row)."""
+    nt, stop0, mr = ci[H.NT], ci[H.STOP0], ci[H.M]
+    src = iseg(ci, I.TWIST_SRC)
+    m_min, goal = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.STOP_GOAL)
+    worst = -np.inf
+    k = 0
+    for r in range(nt):
+        s = src[r]
+        if s < 0 or k >= mr - stop0:
+            continue
+        short = goal[k] - (pred[s] - m_min[r]) if np.isfinite(goal[k]) else 0.0
+        out[k] = short
+        worst = max(worst, short)
+        k += 1
+    return worst
+
+
+@njit(cache=True)
+def raise_stop_rows(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
+    """Secant correction of the stop rows: a row short by ``short_k > 0`` (margin units) gets
+    the true lower bound ``a . x + short_k + cushion``; False when one is out of reach."""
+    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
+    backoff = fseg(fb, ci, F.SCALARS)[S.BACKOFF]
+    A = qseg(qd, ci, Q.A).reshape(mr, n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
+    true_l = fseg(fb, ci, F.TRUE_L)
+    for row in range(stop0, mr):
+        k = row - stop0
+        if not short[k] > 0.0:
+            continue
+        ax, rmax, norm1 = 0.0, 0.0, 0.0
+        for j in range(n):
+            a = A[row, j]
+            ax += a * x[j]
+            rmax += max(a * lb[j], a * ub[j])
+            norm1 += abs(a)
+        tl = max(true_l[row], ax + short[k] + cushion)
+        bl = backoff * (1.0 + norm1 + abs(tl))
+        if tl + 2.0 * bl > rmax:
+            return False
+        true_l[row] = tl
+        l[row] = min(tl + bl, u[row])
+    return True
+
+
+@njit(cache=True)
+def store_stop_curvature(x, pred, predicted, fb, qd, ci):  # pragma: no cover - compiled
+    """Per stop row the second-order part of the accepted command's predicted stop excess,
+    ``pred_s - m_min - (STOP_LIN + a . x)`` (0 where the stop point was not predicted or the
+    rows were off), for the next tick's rows."""
+    n, nt, mr, stop0 = ci[H.N], ci[H.NT], ci[H.M], ci[H.STOP0]
+    src = iseg(ci, I.TWIST_SRC)
+    m_min = fseg(fb, ci, F.TWIST_MMIN)
+    lin, curv = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_CURV)
+    A = qseg(qd, ci, Q.A).reshape(mr, n)
+    k = 0
+    for r in range(nt):
+        s = src[r]
+        if s < 0 or k >= mr - stop0:
+            continue
+        if predicted and np.isfinite(lin[k]):
+            e = lin[k]
+            for j in range(n):
+                e += A[stop0 + k, j] * x[j]
+            curv[k] = pred[s] - m_min[r] - e
+        else:
+            curv[k] = 0.0
+        k += 1
+
+
 class MarginGuard:
     """Prediction, correction and margin-aware fallback of one controller (module docstring).
 
@@ -448,6 +677,7 @@ class MarginGuard:
         self.n = int(ci[H.N])
         self.nb = int(ci[H.NB])
         self.max_corrections = max_corrections
+        self.dt = float(fb[ci[CI_F + F.SCALARS] + S.DT])
         self._q_next = np.zeros(self.n)
         self._R1 = np.zeros((3, 3))
         self._p1 = np.zeros(3)
@@ -467,6 +697,12 @@ class MarginGuard:
         #: Weight of the last prediction's miss held back in this tick's rows and acceptance.
         self.miss_gain = MISS_GAIN
         self._ref = self._rest if self.rest else fb[ci[CI_F + F.MARGINS] : ci[CI_F + F.MARGINS + 1]]
+        #: Stop-point rows (one per barrier row; module docstring).
+        self.ns = int(ci[H.M] - ci[H.STOP0])
+        self._pred_stop = np.zeros(self.nb)
+        self._short_stop = np.zeros(self.ns)
+        self._stop_predicted = False
+        self._b = np.zeros(self.n)
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -489,6 +725,21 @@ class MarginGuard:
             self._ci,
         )  # fmt: skip
         self._prev[:] = np.nan
+        if self.ns:
+            self._begin_stop(q, pose)
+
+    def _begin_stop(self, q: np.ndarray, pose: Pose) -> None:
+        """The stop-point rows, linearised at the stop point of the braking command (or, where
+        that cannot be predicted, at the farthest of :data:`STOP_SIGMAS` of the way to it that
+        can), or off (:func:`stop_rows`)."""
+        fb, qd, ci = self._fb, self._qd, self._ci
+        braking_of(fb, ci, self._b)
+        for sigma in STOP_SIGMAS:
+            pred = self.predicted_stop_margins(q, pose, self._b, sigma)
+            if pred is not None:
+                stop_rows(self._kin1, self._M1, pred, self._b, sigma, fb, qd, ci)
+                return
+        stop_rows_off(fb, qd, ci)
 
     def predicted_margins(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> np.ndarray | None:
         """``[inverse margins; forward margin]`` after the command ``x`` from ``(q, pose)``
@@ -499,16 +750,7 @@ class MarginGuard:
             self._R1, self._p1,
         )  # fmt: skip
         for step in range(2):
-            try:
-                if self._lower is not None:
-                    self._project(self._lower)
-                kin1 = self._kinematics(Pose(self._p1, self._R1))
-            except (ScrewkinError, ValueError, FloatingPointError):
-                return None
-            size = corrected_margins(
-                kin1, self._q_next, self.n, self.nb, self._lu, self._M1, self._pred
-            )
-            self._kin1 = kin1
+            size = self._evaluate(self._pred)
             if size < 0:
                 return None
             if (
@@ -518,8 +760,46 @@ class MarginGuard:
             ):
                 break
             # near a bound after a large step: a second Newton step from the corrected pose
-            newton_pose(kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
+            newton_pose(self._kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
         return self._pred
+
+    def predicted_stop_margins(
+        self, q: np.ndarray, pose: Pose, x: np.ndarray, sigma: float = 1.0
+    ) -> np.ndarray | None:
+        """The margins at the stop point of the command ``x`` (one tick at ``x``, then braking
+        to rest, :func:`predict_stop_pose`), by Newton steps of the inverse kinematics from the
+        first-order pose until the step is below :data:`STOP_NEWTON_STEP` (at most
+        :data:`STOP_EVALS` evaluations); ``None`` when a pose cannot be evaluated or the steps
+        do not converge (``> STOP_FAIL_STEP``)."""
+        predict_stop_pose(
+            x, q, pose.rotation, pose.position, self._fb, self._ci, sigma, self._q_next,
+            self._R1, self._p1,
+        )  # fmt: skip
+        size = -1.0
+        for step in range(STOP_EVALS):
+            if step:
+                newton_pose(self._kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
+            size = self._evaluate(self._pred_stop)
+            if size < 0:
+                return None
+            if size <= STOP_NEWTON_STEP:
+                break
+        if size > STOP_FAIL_STEP:
+            return None
+        return self._pred_stop
+
+    def _evaluate(self, out: np.ndarray) -> float:
+        """The Newton-corrected margins at the pose ``(p1, R1)`` for the motor position
+        ``q_next`` into ``out``; the Newton step's size, or -1 when the pose cannot be
+        evaluated."""
+        try:
+            if self._lower is not None:
+                self._project(self._lower)
+            kin1 = self._kinematics(Pose(self._p1, self._R1))
+        except (ScrewkinError, ValueError, FloatingPointError):
+            return -1.0
+        self._kin1 = kin1
+        return float(corrected_margins(kin1, self._q_next, self.n, self.nb, self._lu, self._M1, out))
 
     def _project(self, model: LowerMobility) -> None:
         """Gauss-Newton onto the constraint manifold of a lower-mobility model, in place:
@@ -548,23 +828,40 @@ class MarginGuard:
         """Largest shortfall of ``x``'s predicted margins under the acceptance threshold
         (``<= 0``: accepted; ``inf`` when the prediction fails); per row in ``self._short``."""
         pred = self.predicted_margins(q, pose, x)
+        self._stop_predicted = False
+        self._short_stop[:] = 0.0
         if pred is None:
             self._short[:] = np.inf
             return np.inf
-        return float(shortfalls(pred, self._ref, self._hold, self._fb, self._ci, self._short))
+        worst = float(shortfalls(pred, self._ref, self._hold, self._fb, self._ci, self._short))
+        if self.ns and stop_linear_min(x, self._fb, self._qd, self._ci) < STOP_NEAR:
+            stop = self.predicted_stop_margins(q, pose, x)
+            if stop is None:
+                self._short_stop[:] = np.inf
+                return np.inf
+            self._stop_predicted = True
+            worst = max(worst, float(stop_shortfalls(stop, self._fb, self._ci, self._short_stop)))
+        return worst
 
     def correct(self, x: np.ndarray) -> bool:
-        """Raise the short barrier rows for a re-solve (False: out of reach of the box)."""
-        if not np.all(np.isfinite(self._short)):
+        """Raise the short barrier and stop rows for a re-solve (False: out of reach of the
+        box)."""
+        if not (np.all(np.isfinite(self._short)) and np.all(np.isfinite(self._short_stop))):
             return False
+        fb, qd, ci = self._fb, self._qd, self._ci
         return bool(
-            raise_barriers(x, self._short, self._fb, self._qd, self._ci, CORRECTION_CUSHION)
+            raise_barriers(x, self._short, fb, qd, ci, CORRECTION_CUSHION)
+            and raise_stop_rows(x, self._short_stop, fb, qd, ci, CORRECTION_CUSHION * self.dt)
         )
 
     def accept(self, x: np.ndarray) -> None:
-        """Record the accepted command's second-order margin change (its prediction must be
-        the last one made) for the next tick's barrier rows."""
+        """Record the accepted command's second-order margin changes, at the next tick and at
+        its stop point (its predictions must be the last ones made), for the next tick's
+        rows."""
         store_curvature(x, self._pred, self._ref, self._fb, self._qd, self._ci)
+        store_stop_curvature(
+            x, self._pred_stop, self._stop_predicted, self._fb, self._qd, self._ci
+        )
         self._prev[:] = self._pred
 
     @property
@@ -576,8 +873,9 @@ class MarginGuard:
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""
-        curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]
-        curv[:] = 0.0
+        ci = self._ci
+        self._fb[ci[CI_F + F.CURV] : ci[CI_F + F.CURV + 1]] = 0.0
+        self._fb[ci[CI_F + F.STOP_CURV] : ci[CI_F + F.STOP_CURV + 1]] = 0.0
         self._prev[:] = np.nan
         self._hold[:] = 0.0
 
@@ -616,6 +914,16 @@ class MarginGuard:
         begin_rows(g._ref, g._prev, g.miss_gain, g.rest, g._hold, g._fb, g._qd, g._ci)
         raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
         store_curvature(x, g._pred, g._ref, g._fb, g._qd, g._ci)
+        predict_stop_pose(
+            x, q, pose.rotation, pose.position, g._fb, g._ci, 1.0, g._q_next, g._R1, g._p1
+        )
+        braking_of(g._fb, g._ci, g._b)
+        stop_rows(kin1, g._M1, g._pred, g._b, 0.5, g._fb, g._qd, g._ci)
+        stop_linear_min(x, g._fb, g._qd, g._ci)
+        stop_shortfalls(g._pred, g._fb, g._ci, g._short_stop)
+        raise_stop_rows(x, np.ones_like(g._short_stop), g._fb, g._qd, g._ci, 0.0)
+        store_stop_curvature(x, g._pred, True, g._fb, g._qd, g._ci)
+        stop_rows_off(g._fb, g._qd, g._ci)
 
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst

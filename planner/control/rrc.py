@@ -376,7 +376,10 @@ class ResolvedRateController:
             self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
-        self._barrier_rows = np.flatnonzero(self.rows.twist_index >= 0)
+        # the margin barriers and their stop-point rows (dropped together, see _drop_barriers)
+        self._barrier_rows = np.concatenate(
+            [np.flatnonzero(self.rows.twist_index >= 0), np.arange(self.rows.m)[self.rows.stop]]
+        )
         self._guard: MarginGuard | None = None
         if self.rows.n_twist and bool(np.any(self.rows.twist_index >= 0)):
             self._guard = MarginGuard(
