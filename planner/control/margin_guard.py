@@ -799,7 +799,9 @@ class MarginGuard:
         except (ScrewkinError, ValueError, FloatingPointError):
             return -1.0
         self._kin1 = kin1
-        return float(corrected_margins(kin1, self._q_next, self.n, self.nb, self._lu, self._M1, out))
+        return float(
+            corrected_margins(kin1, self._q_next, self.n, self.nb, self._lu, self._M1, out)
+        )
 
     def _project(self, model: LowerMobility) -> None:
         """Gauss-Newton onto the constraint manifold of a lower-mobility model, in place:
@@ -859,9 +861,7 @@ class MarginGuard:
         its stop point (its predictions must be the last ones made), for the next tick's
         rows."""
         store_curvature(x, self._pred, self._ref, self._fb, self._qd, self._ci)
-        store_stop_curvature(
-            x, self._pred_stop, self._stop_predicted, self._fb, self._qd, self._ci
-        )
+        store_stop_curvature(x, self._pred_stop, self._stop_predicted, self._fb, self._qd, self._ci)
         self._prev[:] = self._pred
 
     @property
