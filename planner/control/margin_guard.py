@@ -150,11 +150,11 @@ NEWTON_STEP = 1e-6
 #: (:func:`begin_rows`).
 MISS_GAIN = 1.0
 #: Kinematic evaluations (first-order pose, then Newton steps) of a stop-point prediction.
-STOP_EVALS = 5
+STOP_EVALS = 8
 #: Newton-step size (twist norm) at which a stop-point prediction has converged.
-STOP_NEWTON_STEP = 1e-7
+STOP_NEWTON_STEP = 1e-6
 #: Newton-step size above which an unconverged stop-point prediction counts as failed.
-STOP_FAIL_STEP = 1e-5
+STOP_FAIL_STEP = 1e-4
 #: Linear stop excess (margin units) above which a command's stop point is not predicted.
 STOP_NEAR = 0.05
 #: Fractions of the way to the stop point tried, in order, for the stop rows' linearisation.
@@ -213,6 +213,38 @@ def _stop_step(x, j, fb, ci):  # pragma: no cover - compiled
     if a > 0.0:
         step += x * abs(x) / (2.0 * a)
     return step
+
+
+@njit(cache=True)
+def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
+    """Start the stop-point Newton steps from the last stop pose predicted, ``seed = [valid;
+    R (9); p (3); its motor position (n)]``, instead of the first-order pose ``(R1, p1)``
+    when its motor position is nearer ``q_next`` (max norm) than ``q`` is; in place."""
+    n = q.shape[0]
+    if not seed[0] > 0.0:
+        return
+    d_seed, d_q = 0.0, 0.0
+    for j in range(n):
+        d_seed = max(d_seed, abs(q_next[j] - seed[13 + j]))
+        d_q = max(d_q, abs(q_next[j] - q[j]))
+    if d_seed < d_q:
+        for i in range(3):
+            for k in range(3):
+                R1[i, k] = seed[1 + 3 * i + k]
+            p1[i] = seed[10 + i]
+
+
+@njit(cache=True)
+def keep_stop_seed(kin1, R1, p1, n, seed):  # pragma: no cover - compiled
+    """Record the pose ``(R1, p1)`` last evaluated and its motor position ``kin1[:n]`` as the
+    next stop-point prediction's start (:func:`stop_seed`)."""
+    seed[0] = 1.0
+    for i in range(3):
+        for k in range(3):
+            seed[1 + 3 * i + k] = R1[i, k]
+        seed[10 + i] = p1[i]
+    for j in range(n):
+        seed[13 + j] = kin1[j]
 
 
 @njit(cache=True)
@@ -703,6 +735,8 @@ class MarginGuard:
         self._short_stop = np.zeros(self.ns)
         self._stop_predicted = False
         self._b = np.zeros(self.n)
+        #: The last stop pose predicted, the Newton start of the next (:func:`stop_seed`).
+        self._seed = np.full(13 + self.n, np.nan)
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -768,13 +802,15 @@ class MarginGuard:
     ) -> np.ndarray | None:
         """The margins at the stop point of the command ``x`` (one tick at ``x``, then braking
         to rest, :func:`predict_stop_pose`), by Newton steps of the inverse kinematics from the
-        first-order pose until the step is below :data:`STOP_NEWTON_STEP` (at most
+        first-order pose or the last stop pose predicted, whichever is nearer in the motors
+        (:func:`stop_seed`), until the step is below :data:`STOP_NEWTON_STEP` (at most
         :data:`STOP_EVALS` evaluations); ``None`` when a pose cannot be evaluated or the steps
         do not converge (``> STOP_FAIL_STEP``)."""
         predict_stop_pose(
             x, q, pose.rotation, pose.position, self._fb, self._ci, sigma, self._q_next,
             self._R1, self._p1,
         )  # fmt: skip
+        stop_seed(q, self._q_next, self._seed, self._R1, self._p1)
         size = -1.0
         for step in range(STOP_EVALS):
             if step:
@@ -786,6 +822,7 @@ class MarginGuard:
                 break
         if size > STOP_FAIL_STEP:
             return None
+        keep_stop_seed(self._kin1, self._R1, self._p1, self.n, self._seed)
         return self._pred_stop
 
     def _evaluate(self, out: np.ndarray) -> float:
@@ -865,11 +902,11 @@ class MarginGuard:
         self._prev[:] = self._pred
 
     @property
-    def tick_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rest margins, last accepted prediction, hold-back)``: the arrays :meth:`begin`,
-        :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does what they do
-        on the same state (:mod:`planner.control._fused`)."""
-        return self._rest, self._prev, self._hold
+    def tick_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(rest margins, last accepted prediction, hold-back, stop seed)``: the arrays
+        :meth:`begin`, :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does
+        what they do on the same state (:mod:`planner.control._fused`)."""
+        return self._rest, self._prev, self._hold, self._seed
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""
@@ -878,6 +915,7 @@ class MarginGuard:
         self._fb[ci[CI_F + F.STOP_CURV] : ci[CI_F + F.STOP_CURV + 1]] = 0.0
         self._prev[:] = np.nan
         self._hold[:] = 0.0
+        self._seed[:] = np.nan
 
     def warmup(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> None:
         """Call every compiled kernel of the guard once at ``(q, pose)`` with the command ``x``
@@ -918,6 +956,8 @@ class MarginGuard:
             x, q, pose.rotation, pose.position, g._fb, g._ci, 1.0, g._q_next, g._R1, g._p1
         )
         braking_of(g._fb, g._ci, g._b)
+        keep_stop_seed(kin1, g._R1, g._p1, g.n, g._seed)
+        stop_seed(q, g._q_next, g._seed, g._R1, g._p1)
         stop_rows(kin1, g._M1, g._pred, g._b, 0.5, g._fb, g._qd, g._ci)
         stop_linear_min(x, g._fb, g._qd, g._ci)
         stop_shortfalls(g._pred, g._fb, g._ci, g._short_stop)
@@ -928,9 +968,16 @@ class MarginGuard:
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst
         predicted shortfall is smallest (the braking command when no prediction works)."""
-        best, best_short = braking, self.shortfall(q, pose, braking)
+        best, best_short = braking, self._score(q, pose, braking)
         if ascent_candidate(braking, self._fb, self._qd, self._ci, self._cand):
-            short = self.shortfall(q, pose, self._cand)
+            short = self._score(q, pose, self._cand)
             if short < best_short:
                 best = self._cand.copy()
         return best
+
+    def _score(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> tuple[float, float]:
+        """``(shortfall, one-tick shortfall)`` of ``x``: candidates whose stop point cannot be
+        predicted still compare by the one tick."""
+        short = self.shortfall(q, pose, x)
+        tick = float(np.max(self._short, initial=-np.inf))
+        return short, tick
