@@ -330,17 +330,26 @@ def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
+def shortfalls(pred, ref, hold, x, fb, qd, ci, out):  # pragma: no cover - compiled
     """Per twist row the shortfall of the predicted margin less the hold-back, ``pred_s +
     hold_r``, under the acceptance threshold ``m_min + d - 2 max(c, 0)`` (0 on constant twist
     rows); returns the largest.
 
     ``d = ref_s - m_min`` is the excess of the margins ``ref`` the prediction starts from (the
     measured ones, or those at the rest position with a lag model), ``c = close_r`` the row's
-    closure and ``hold_r <= 0`` the last prediction's miss (:func:`begin_rows`)."""
-    nt = ci[H.NT]
+    closure and ``hold_r <= 0`` the last prediction's miss (:func:`begin_rows`). Where the
+    secant correction of a short row would be out of reach of the box (the motors cannot
+    brake the approach the barrier's rate asks for, :func:`raise_barriers`), the threshold is
+    the weaker ``m_min + d / 2`` for ``d > 0`` (half the excess kept; the stop-point rows hold
+    the braking distance)."""
+    n, nt = ci[H.N], ci[H.NT]
+    sc = fseg(fb, ci, F.SCALARS)
+    dt, backoff = sc[S.DT], sc[S.BACKOFF]
     src = iseg(ci, I.TWIST_SRC)
     m_min, close = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.CLOSE)
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    true_l = fseg(fb, ci, F.TRUE_L)
     worst = -np.inf
     for r in range(nt):
         s = src[r]
@@ -349,6 +358,16 @@ def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
             continue
         d = ref[s] - m_min[r]
         short = m_min[r] + d - 2.0 * max(close[r], 0.0) - pred[s] - hold[r]
+        if short > 0.0 and d > 0.0:
+            ax, rmax, norm1 = 0.0, 0.0, 0.0
+            for j in range(n):
+                a = A[r, j]
+                ax += a * x[j]
+                rmax += max(a * lb[j], a * ub[j])
+                norm1 += abs(a)
+            tl = max(true_l[r], ax + short / dt)
+            if tl + 2.0 * backoff * (1.0 + norm1 + abs(tl)) > rmax:
+                short = m_min[r] + 0.5 * d - pred[s] - hold[r]
         out[r] = short
         worst = max(worst, short)
     return worst
@@ -519,9 +538,11 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
     linearised about ``b``: ``e_s(u) ~ e_s(b) + a . (u - b)`` with ``a_j = g_j (dt + |b_j| /
     a_j)``, ``g = G_s M`` at the predicted point (the chain rule through ``q_stop``); short of
     the stop point the rest of the way is extrapolated, ``e_s(b) ~ pred_s - m_min + (1 -
-    sigma) g . (q_stop(b) - X)``. The row asks for ``e_s(u) >= 0`` less the carried
-    second-order change ``min(STOP_CURV, 0)``; a row the box cannot meet gets the box's best,
-    and it and an extrapolated row are not checked by the acceptance (``STOP_GOAL = -inf``).
+    sigma) g . (q_stop(b) - X)``. The row asks for ``e_s(u) >= min(e_s(b), 0)`` (the bound,
+    or no worse than braking where braking's stop point is beyond it: braking always meets
+    it) less the carried second-order change ``min(STOP_CURV, 0)``; a row the box cannot
+    meet gets the box's best. The acceptance checks the same goal (``STOP_GOAL``) on the
+    predicted stop excess, except on an extrapolated row (``-inf``).
     """
     n, nb, nt, stop0 = ci[H.N], ci[H.NB], ci[H.NT], ci[H.STOP0]
     sc = fseg(fb, ci, F.SCALARS)
@@ -555,13 +576,16 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
             c -= a * b[j]
             rmax += max(a * lb[j], a * ub[j])
             norm1 += abs(a)
+        e_b = c
+        for j in range(n):
+            e_b += A[row, j] * b[j]
         lin[k] = c
-        tl = -c - min(curv[k], 0.0)
+        # at the bound, or no worse than braking where braking's stop point is beyond it
+        goal[k] = min(e_b, 0.0) if sigma >= 1.0 else -np.inf
+        tl = min(e_b, 0.0) - c - min(curv[k], 0.0)
         bl = backoff * (1.0 + norm1 + abs(tl))
-        goal[k] = 0.0 if sigma >= 1.0 else -np.inf
         if tl + 2.0 * bl > rmax:
             tl = rmax - 3.0 * bl
-            goal[k] = -np.inf
         true_l[row] = tl
         true_u[row] = np.inf
         l[row] = min(tl + bl, u[row])
@@ -623,6 +647,30 @@ def stop_shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
         worst = max(worst, short)
         k += 1
     return worst
+
+
+@njit(cache=True)
+def stop_toward_braking(x, b, fb, qd, ci, out):  # pragma: no cover - compiled
+    """Shortfalls that bring the checked stop rows near the bound (linear excess at ``x``
+    under :data:`STOP_NEAR`) back to their linear value at the braking command ``b``, ``out_k
+    = a . (b - x)`` where positive (0 elsewhere); False when none is."""
+    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
+    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
+    A = qseg(qd, ci, Q.A).reshape(mr, n)
+    found = False
+    for row in range(stop0, mr):
+        k = row - stop0
+        out[k] = 0.0
+        if not np.isfinite(goal[k]):
+            continue
+        ex, back = lin[k], 0.0
+        for j in range(n):
+            ex += A[row, j] * x[j]
+            back += A[row, j] * (b[j] - x[j])
+        if ex < STOP_NEAR and back > 0.0:
+            out[k] = back
+            found = True
+    return found
 
 
 @njit(cache=True)
@@ -872,10 +920,15 @@ class MarginGuard:
         if pred is None:
             self._short[:] = np.inf
             return np.inf
-        worst = float(shortfalls(pred, self._ref, self._hold, self._fb, self._ci, self._short))
-        if self.ns and stop_linear_min(x, self._fb, self._qd, self._ci) < STOP_NEAR:
+        fb, qd, ci = self._fb, self._qd, self._ci
+        worst = float(shortfalls(pred, self._ref, self._hold, x, fb, qd, ci, self._short))
+        if self.ns and stop_linear_min(x, fb, qd, ci) < STOP_NEAR:
             stop = self.predicted_stop_margins(q, pose, x)
             if stop is None:
+                # no assembly near the stop point: back toward the braking command's, to first
+                # order, where that is nearer the bound
+                if stop_toward_braking(x, self._b, fb, qd, ci, self._short_stop):
+                    return float(np.max(self._short_stop))
                 self._short_stop[:] = np.inf
                 return np.inf
             self._stop_predicted = True
@@ -947,7 +1000,7 @@ class MarginGuard:
         corrected_margins(kin1, g._q_next, g.n, g.nb, g._lu, g._M1, g._pred)
         near_bound(g._pred, g._fb, g._ci, NEAR_BOUND)
         newton_pose(kin1, g._q_next, g._M1, g.n, g._R1, g._p1)
-        shortfalls(g._pred, g._ref, g._hold, g._fb, g._ci, g._short)
+        shortfalls(g._pred, g._ref, g._hold, x, g._fb, g._qd, g._ci, g._short)
         rest_gradients(kin1, g._M1, g.n, g.nb, g._qd, g._ci)
         begin_rows(g._ref, g._prev, g.miss_gain, g.rest, g._hold, g._fb, g._qd, g._ci)
         raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
@@ -976,8 +1029,17 @@ class MarginGuard:
         return best
 
     def _score(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> tuple[float, float]:
-        """``(shortfall, one-tick shortfall)`` of ``x``: candidates whose stop point cannot be
-        predicted still compare by the one tick."""
-        short = self.shortfall(q, pose, x)
-        tick = float(np.max(self._short, initial=-np.inf))
-        return short, tick
+        """``(-worst excess, -worst one-tick excess)`` of ``x`` over the margin bounds, the
+        worst excess over the next tick's margins and those at the stop point (``-inf`` where
+        a prediction fails): candidates whose stop point cannot be predicted still compare by
+        the one tick."""
+        m_min = self._fb[self._ci[CI_F + F.M_MIN] : self._ci[CI_F + F.M_MIN + 1]]
+        pred = self.predicted_margins(q, pose, x)
+        if pred is None:
+            return np.inf, np.inf
+        tick = float(np.min(pred - m_min))
+        worst = tick
+        if self.ns:
+            stop = self.predicted_stop_margins(q, pose, x)
+            worst = min(worst, -np.inf if stop is None else float(np.min(stop - m_min)))
+        return -worst, -tick
