@@ -330,26 +330,17 @@ def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def shortfalls(pred, ref, hold, x, fb, qd, ci, out):  # pragma: no cover - compiled
+def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
     """Per twist row the shortfall of the predicted margin less the hold-back, ``pred_s +
     hold_r``, under the acceptance threshold ``m_min + d - 2 max(c, 0)`` (0 on constant twist
     rows); returns the largest.
 
     ``d = ref_s - m_min`` is the excess of the margins ``ref`` the prediction starts from (the
     measured ones, or those at the rest position with a lag model), ``c = close_r`` the row's
-    closure and ``hold_r <= 0`` the last prediction's miss (:func:`begin_rows`). Where the
-    secant correction of a short row would be out of reach of the box (the motors cannot
-    brake the approach the barrier's rate asks for, :func:`raise_barriers`), the threshold is
-    the weaker ``m_min + d / 2`` for ``d > 0`` (half the excess kept; the stop-point rows hold
-    the braking distance)."""
-    n, nt = ci[H.N], ci[H.NT]
-    sc = fseg(fb, ci, F.SCALARS)
-    dt, backoff = sc[S.DT], sc[S.BACKOFF]
+    closure and ``hold_r <= 0`` the last prediction's miss (:func:`begin_rows`)."""
+    nt = ci[H.NT]
     src = iseg(ci, I.TWIST_SRC)
     m_min, close = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.CLOSE)
-    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    true_l = fseg(fb, ci, F.TRUE_L)
     worst = -np.inf
     for r in range(nt):
         s = src[r]
@@ -358,16 +349,6 @@ def shortfalls(pred, ref, hold, x, fb, qd, ci, out):  # pragma: no cover - compi
             continue
         d = ref[s] - m_min[r]
         short = m_min[r] + d - 2.0 * max(close[r], 0.0) - pred[s] - hold[r]
-        if short > 0.0 and d > 0.0:
-            ax, rmax, norm1 = 0.0, 0.0, 0.0
-            for j in range(n):
-                a = A[r, j]
-                ax += a * x[j]
-                rmax += max(a * lb[j], a * ub[j])
-                norm1 += abs(a)
-            tl = max(true_l[r], ax + short / dt)
-            if tl + 2.0 * backoff * (1.0 + norm1 + abs(tl)) > rmax:
-                short = m_min[r] + 0.5 * d - pred[s] - hold[r]
         out[r] = short
         worst = max(worst, short)
     return worst
@@ -921,7 +902,7 @@ class MarginGuard:
             self._short[:] = np.inf
             return np.inf
         fb, qd, ci = self._fb, self._qd, self._ci
-        worst = float(shortfalls(pred, self._ref, self._hold, x, fb, qd, ci, self._short))
+        worst = float(shortfalls(pred, self._ref, self._hold, fb, ci, self._short))
         if self.ns and stop_linear_min(x, fb, qd, ci) < STOP_NEAR:
             stop = self.predicted_stop_margins(q, pose, x)
             if stop is None:
@@ -1000,7 +981,7 @@ class MarginGuard:
         corrected_margins(kin1, g._q_next, g.n, g.nb, g._lu, g._M1, g._pred)
         near_bound(g._pred, g._fb, g._ci, NEAR_BOUND)
         newton_pose(kin1, g._q_next, g._M1, g.n, g._R1, g._p1)
-        shortfalls(g._pred, g._ref, g._hold, x, g._fb, g._qd, g._ci, g._short)
+        shortfalls(g._pred, g._ref, g._hold, g._fb, g._ci, g._short)
         rest_gradients(kin1, g._M1, g.n, g.nb, g._qd, g._ci)
         begin_rows(g._ref, g._prev, g.miss_gain, g.rest, g._hold, g._fb, g._qd, g._ci)
         raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
