@@ -15,22 +15,27 @@ between compiled ones on the other paths, with the same kernels:
    below for the zero command and the barrier rows' gradients there
    (:func:`~planner.control.margin_guard.rest_gradients`), then the hold-back of the last
    accepted prediction's miss and the barrier rows (:func:`~planner.control.margin_guard.
-   begin_rows`);
+   begin_rows`), then the stop-point rows from the prediction at the braking command's stop
+   point (:func:`~planner.control.margin_guard.stop_rows`);
 4. the solve (:func:`planner.control.active_set.solve_dense`, warm-started), and on failure,
    with margin barriers, the solve without them (they conflict jointly with the other rows);
 5. the margin guard's loop: clip and check, predict the margins at the pose the command reaches
    (at the rest position after it with a lag model; :func:`planner.control.margin_guard.
    predict_pose`, the packed state there, the Newton correction of
    :func:`~planner.control.margin_guard.corrected_margins` and, near a bound after a large
-   step, a second one), accept (:func:`~planner.control.margin_guard.shortfalls` against the
-   tick's reference margins and hold-back) or raise the short barrier rows and re-solve;
+   step, a second one) and, near a stop row's bound, at the command's stop point; accept
+   (:func:`~planner.control.margin_guard.shortfalls` against the tick's reference margins and
+   hold-back, :func:`~planner.control.margin_guard.stop_shortfalls` against the stop rows'
+   goals) or raise the short barrier and stop rows and re-solve;
 6. the final check and commit (:func:`planner.control._kernel.finish`) and the guard's
    acceptance (:meth:`~planner.control.margin_guard.MarginGuard.accept`: the curvature of the
-   accepted prediction, :func:`~planner.control.margin_guard.store_curvature`, and the
-   prediction itself, whose miss the next tick holds back).
+   accepted prediction, :func:`~planner.control.margin_guard.store_curvature`, that of its
+   stop point, :func:`~planner.control.margin_guard.store_stop_curvature`, and the prediction
+   itself, whose miss the next tick holds back).
 
-The guard's state between ticks (the carried curvature and closures in the float buffer; the
-rest margins, the last accepted prediction and the hold-back in the guard's own arrays,
+The guard's state between ticks (the carried curvatures and closures in the float buffer; the
+rest margins, the last accepted prediction, the hold-back and the stop seed in the guard's own
+arrays,
 :attr:`~planner.control.margin_guard.MarginGuard.tick_state`) is the one the Python path
 keeps, in the same arrays, so the guard's fallback after a fused tick and a Python tick after
 one (the measured pose not evaluated here) see what the other path would have left.
@@ -56,16 +61,32 @@ from .margin_guard import (
     CORRECTION_CUSHION,
     NEAR_BOUND,
     NEWTON_STEP,
+    STOP_EVALS,
+    STOP_FAIL_STEP,
+    STOP_NEAR,
+    STOP_NEWTON_STEP,
+    STOP_SIGMAS,
     MarginGuard,
     begin_rows,
+    braking_of,
     corrected_margins,
+    keep_stop_seed,
     near_bound,
     newton_pose,
     predict_pose,
+    predict_stop_pose,
     raise_barriers,
+    raise_stop_rows,
     rest_gradients,
     shortfalls,
+    stop_linear_min,
+    stop_rows,
+    stop_rows_off,
+    stop_seed,
+    stop_shortfalls,
+    stop_toward_braking,
     store_curvature,
+    store_stop_curvature,
 )
 
 __all__ = [
@@ -103,7 +124,7 @@ _I_HEAD = 9
 def _guard_work_size(n: int, nb: int, size: int) -> int:
     """Floats of the guard's segment of the work for ``n`` motors, ``nb`` margins and a packed
     state of ``size`` (:func:`_guard_views`)."""
-    return 8 * n + 60 + nb + size
+    return 9 * n + 60 + 2 * nb + size
 
 
 @njit(cache=True)
@@ -120,6 +141,41 @@ def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     zero = gw[7 * n + 60 + nb : 8 * n + 60 + nb]
     kin1 = gw[8 * n + 60 + nb : 8 * n + 60 + nb + nkin]
     return q_next, R1, p1, lu, M1, pred, zero, kin1
+
+
+@njit(cache=True)
+def _stop_views(gw, n, nb, nkin):  # pragma: no cover - compiled
+    """The stop rows' scratch after :func:`_guard_views`: the predicted stop-point margins
+    (nb) and the braking command (n)."""
+    o = 8 * n + 60 + nb + nkin
+    return gw[o : o + nb], gw[o + nb : o + nb + n]
+
+
+@njit(cache=True)
+def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pragma: no cover
+    """The guard's stop-point prediction (:meth:`planner.control.margin_guard.MarginGuard.
+    predicted_stop_margins`) into the stop margins of :func:`_stop_views`; False when a pose
+    cannot be evaluated or the Newton steps do not converge."""
+    n, nb = ci[H.N], ci[H.NB]
+    q_next, R1, p1, lu, M1, _, _, kin1 = _guard_views(gw, n, nb, nkin)
+    pred_stop = _stop_views(gw, n, nb, nkin)[0]
+    predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1)
+    stop_seed(q, q_next, seed, R1, p1)
+    size = -1.0
+    for step in range(STOP_EVALS):
+        if step:
+            newton_pose(kin1, q_next, M1, n, R1, p1)
+        if not packed_state(kernel, p1, R1, g, kin1):
+            return False
+        size = corrected_margins(kin1, q_next, n, nb, lu, M1, pred_stop)
+        if size < 0:
+            return False
+        if size <= STOP_NEWTON_STEP:
+            break
+    if size > STOP_FAIL_STEP:
+        return False
+    keep_stop_seed(kin1, R1, p1, n, seed)
+    return True
 
 
 @njit(cache=True)
@@ -147,12 +203,14 @@ def _begin(
     kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state
 ):  # pragma: no cover - compiled
     """:meth:`planner.control.margin_guard.MarginGuard.begin` on the guard's arrays ``state =
-    (rest margins, last accepted prediction, hold-back)``: with a lag model (``rest``) the
-    margins at the rest position (the measured ones if they cannot be predicted) and, when
-    predicted, the barrier rows' gradients there; then :func:`~planner.control.margin_guard.
-    begin_rows` and the last prediction forgotten."""
+    (rest margins, last accepted prediction, hold-back, stop seed)``: with a lag model
+    (``rest``) the margins at the rest position (the measured ones if they cannot be predicted)
+    and, when predicted, the barrier rows' gradients there; then :func:`~planner.control.
+    margin_guard.begin_rows`, the last prediction forgotten, and the stop-point rows at the
+    braking command's stop point (or the farthest fraction of the way to it that can be
+    predicted; off when none can, :func:`~planner.control.margin_guard.stop_rows`)."""
     n, nb = ci[H.N], ci[H.NB]
-    rest_m, prev, hold = state
+    rest_m, prev, hold, seed = state
     _, _, _, _, M1, pred, zero, kin1 = _guard_views(gw, n, nb, nkin)
     at_rest = False
     if rest:
@@ -165,6 +223,14 @@ def _begin(
     ref = rest_m if rest else fseg(fb, ci, F.MARGINS)
     begin_rows(ref, prev, gain, at_rest, hold, fb, qd, ci)
     prev[:] = np.nan
+    if ci[H.M] > ci[H.STOP0]:
+        pred_stop, b = _stop_views(gw, n, nb, nkin)
+        braking_of(fb, ci, b)
+        for sigma in STOP_SIGMAS:
+            if _predict_stop(kernel, g, b, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):
+                stop_rows(kin1, M1, pred_stop, b, sigma, fb, qd, ci)
+                return
+        stop_rows_off(fb, qd, ci)
 
 
 @njit(cache=True)
@@ -190,8 +256,8 @@ def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no co
 
 @njit(cache=True)
 def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
-    """The barrier rows sent without a lower bound and marked relaxed (what the controller's
-    ``_drop_barriers`` does); returns how many."""
+    """The barrier rows and their stop-point rows sent without a lower bound and marked
+    relaxed (what the controller's ``_drop_barriers`` does); returns how many."""
     n = ci[H.N]
     src = iseg(ci, I.TWIST_SRC)
     l, true_l = qseg(qd, ci, Q.L), fseg(fb, ci, F.TRUE_L)
@@ -202,6 +268,11 @@ def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
             true_l[r] = -np.inf
             flags[n + r] = True
             count += 1
+    for r in range(ci[H.STOP0], ci[H.M]):
+        l[r] = -np.inf
+        true_l[r] = -np.inf
+        flags[n + r] = True
+        count += 1
     return count
 
 
@@ -219,12 +290,17 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     x, wsf = solver[:n], solver[n:]
     ws_k, ws_s = iw[_I_HEAD : _I_HEAD + n + 1], iw[_I_HEAD + n + 1 : _I_HEAD + 2 * n + 2]
     gw = fw[iw[_S_GUARD] : iw[_S_SHORT]]
-    short = fw[iw[_S_SHORT] : iw[_S_GEOM]]
+    nt = ci[H.NT]
+    short = fw[iw[_S_SHORT] : iw[_S_SHORT] + nt]
+    short_stop = fw[iw[_S_SHORT] + nt : iw[_S_GEOM]]
+    has_stop = ci[H.M] > ci[H.STOP0]
     g = fw[iw[_S_GEOM] : iw[_S_KIN]]
     kin = fw[iw[_S_KIN] : iw[_S_END]]
     nkin = kin.shape[0]
     pred = _guard_views(gw, n, nb, nkin)[5]
-    rest_m, prev, hold = state
+    pred_stop, b = _stop_views(gw, n, nb, nkin)
+    rest_m, prev, hold, seed = state
+    stop_predicted = False
     ref = rest_m if rest else fseg(fb, ci, F.MARGINS)
     iw[_O_ITERATIONS], iw[_O_STATUS], iw[_O_CORRECTIONS] = -1, SOLVED, 0
     fw[_O_SHORTFALL], fw[_O_VIOLATION] = 0.0, 0.0
@@ -246,23 +322,41 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     if status != SOLVED:
         return FALLBACK_SOLVER
     tol = fseg(fb, ci, F.SCALARS)[S.TOLERANCE]
+    sc_dt = fseg(fb, ci, F.SCALARS)[S.DT]
     if has_guard:
         corrections = 0
         while True:
             viol = _k._clip_check(x, fb, qd, ci)
             if not viol <= tol:
                 break
+            stop_predicted = False
+            short_stop[:] = 0.0
             if _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):
                 worst = shortfalls(pred, ref, hold, fb, ci, short)
+                if has_stop and stop_linear_min(x, fb, qd, ci) < STOP_NEAR:
+                    if _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, 1.0, gw, nkin, seed):
+                        stop_predicted = True
+                        worst = max(worst, stop_shortfalls(pred_stop, fb, ci, short_stop))
+                    elif stop_toward_braking(x, b, fb, qd, ci, short_stop):
+                        worst = max(worst, np.max(short_stop))
+                    else:
+                        short_stop[:] = np.inf
+                        worst = np.inf
             else:
                 short[:] = np.inf
                 worst = np.inf
             if worst <= 0.0:
                 break
             fw[_O_SHORTFALL] = worst
-            if corrections >= max_corr or not np.all(np.isfinite(short)):
+            if (
+                corrections >= max_corr
+                or not np.all(np.isfinite(short))
+                or not np.all(np.isfinite(short_stop))
+            ):
                 return FALLBACK_MARGIN
             if not raise_barriers(x, short, fb, qd, ci, cushion):
+                return FALLBACK_MARGIN
+            if not raise_stop_rows(x, short_stop, fb, qd, ci, cushion * sc_dt):
                 return FALLBACK_MARGIN
             corrections += 1
             iw[_O_CORRECTIONS] = corrections
@@ -278,6 +372,7 @@ def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state):  # prag
     if has_guard:
         # the accepted command's second-order change and prediction, for the next tick
         store_curvature(x, pred, ref, fb, qd, ci)
+        store_stop_curvature(x, pred_stop, stop_predicted, fb, qd, ci)
         prev[:] = pred
     return code
 
@@ -316,7 +411,10 @@ class FusedTick:
         n, nb, m, nt = int(ci[H.N]), int(ci[H.NB]), int(ci[H.M]), int(ci[H.NT])
         size = kinematics.layout.size
         g = np.asarray(kinematics.geometry, dtype=float)
-        lengths = (n + workspace_size(n, m), _guard_work_size(n, nb, size), nt, g.size, size)
+        ns = m - int(ci[H.STOP0])
+        lengths = (
+            n + workspace_size(n, m), _guard_work_size(n, nb, size), nt + ns, g.size, size
+        )  # fmt: skip
         starts = np.concatenate([[_F_HEAD], _F_HEAD + np.cumsum(lengths)]).astype(np.int64)
         self.fw = np.zeros(int(starts[-1]))
         self.iw = np.zeros(_I_HEAD + 2 * (n + 1), dtype=np.int64)
@@ -341,8 +439,10 @@ class FusedTick:
         #: The margin guard's arrays the tick reads and writes
         #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`; placeholders
         #: without a guard), the last argument of :func:`fused_step`.
-        self.state: tuple[np.ndarray, np.ndarray, np.ndarray] = (
-            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt)) if guard is None else guard.tick_state
+        self.state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (
+            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt), np.full(13 + n, np.nan))
+            if guard is None
+            else guard.tick_state
         )
 
     @property

@@ -909,7 +909,7 @@ class MarginGuard:
                 # no assembly near the stop point: back toward the braking command's, to first
                 # order, where that is nearer the bound
                 if stop_toward_braking(x, self._b, fb, qd, ci, self._short_stop):
-                    return float(np.max(self._short_stop))
+                    return max(worst, float(np.max(self._short_stop)))
                 self._short_stop[:] = np.inf
                 return np.inf
             self._stop_predicted = True

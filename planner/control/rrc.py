@@ -699,9 +699,9 @@ class ResolvedRateController:
             C[r0:r1], lo[r0:r1], hi[r0:r1] = c, lower, upper
 
     def _drop_barriers(self) -> int:
-        """Send the margin barrier rows without a lower bound (marked relaxed; the true bounds
-        stay, so :func:`~planner.control._kernel.finish` still checks nothing on them beyond
-        what the guard accepts); returns how many were dropped."""
+        """Send the margin barrier rows and their stop-point rows without a lower bound (marked
+        relaxed; the guard's acceptance, which keeps the barriers' thresholds and the stop
+        rows' goals, decides on them); returns how many were dropped."""
         rows = self._barrier_rows
         self._qp.l[rows] = -np.inf
         self._layout.view(F.TRUE_L)[rows] = -np.inf
