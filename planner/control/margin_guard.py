@@ -522,7 +522,8 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
     sigma) g . (q_stop(b) - X)``. The row asks for ``e_s(u) >= min(e_s(b), 0)`` (the bound,
     or no worse than braking where braking's stop point is beyond it: braking always meets
     it) less the carried second-order change ``min(STOP_CURV, 0)``; a row the box cannot
-    meet gets the box's best. The acceptance checks the same goal (``STOP_GOAL``) on the
+    meet gets the box's best, one that every command in the box meets is sent without its
+    bound (fewer rows for the solver). The acceptance checks the same goal (``STOP_GOAL``) on the
     predicted stop excess, except on an extrapolated row (``-inf``).
     """
     n, nb, nt, stop0 = ci[H.N], ci[H.NB], ci[H.NT], ci[H.STOP0]
@@ -544,7 +545,7 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
             continue
         row = stop0 + k
         c = pred[s] - m_min[r]
-        rmax, norm1 = 0.0, 0.0
+        rmin, rmax, norm1 = 0.0, 0.0, 0.0
         for j in range(n):
             g = 0.0
             for i in range(6):
@@ -555,6 +556,7 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
             a = g * dq
             A[row, j] = a
             c -= a * b[j]
+            rmin += min(a * lb[j], a * ub[j])
             rmax += max(a * lb[j], a * ub[j])
             norm1 += abs(a)
         e_b = c
@@ -569,7 +571,8 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
             tl = rmax - 3.0 * bl
         true_l[row] = tl
         true_u[row] = np.inf
-        l[row] = min(tl + bl, u[row])
+        # a row the whole box meets is sent without its bound (the acceptance still checks)
+        l[row] = min(tl + bl, u[row]) if rmin < tl + 2.0 * bl else -np.inf
         k += 1
 
 
