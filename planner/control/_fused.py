@@ -174,7 +174,7 @@ def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pr
             break
     if size > STOP_FAIL_STEP:
         return False
-    keep_stop_seed(kin1, R1, p1, n, seed)
+    keep_stop_seed(kin1, M1, R1, p1, n, seed)
     return True
 
 
@@ -440,7 +440,7 @@ class FusedTick:
         #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`; placeholders
         #: without a guard), the last argument of :func:`fused_step`.
         self.state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (
-            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt), np.full(13 + n, np.nan))
+            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt), np.full(13 + 7 * n, np.nan))
             if guard is None
             else guard.tick_state
         )

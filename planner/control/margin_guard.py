@@ -152,7 +152,7 @@ MISS_GAIN = 1.0
 #: Kinematic evaluations (first-order pose, then Newton steps) of a stop-point prediction.
 STOP_EVALS = 8
 #: Newton-step size (twist norm) at which a stop-point prediction has converged.
-STOP_NEWTON_STEP = 1e-6
+STOP_NEWTON_STEP = 1e-5
 #: Newton-step size above which an unconverged stop-point prediction counts as failed.
 STOP_FAIL_STEP = 1e-4
 #: Linear stop excess (margin units) above which a command's stop point is not predicted.
@@ -218,8 +218,9 @@ def _stop_step(x, j, fb, ci):  # pragma: no cover - compiled
 @njit(cache=True)
 def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
     """Start the stop-point Newton steps from the last stop pose predicted, ``seed = [valid;
-    R (9); p (3); its motor position (n)]``, instead of the first-order pose ``(R1, p1)``
-    when its motor position is nearer ``q_next`` (max norm) than ``q`` is; in place."""
+    R (9); p (3); its motor position q_s (n); its twist map M_s (6 n)]``, moved to first order,
+    ``x_s (+) M_s (q_next - q_s)``, instead of the first-order pose ``(R1, p1)`` from ``q``,
+    when ``q_s`` is nearer ``q_next`` (max norm) than ``q`` is; in place."""
     n = q.shape[0]
     if not seed[0] > 0.0:
         return
@@ -227,17 +228,24 @@ def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
     for j in range(n):
         d_seed = max(d_seed, abs(q_next[j] - seed[13 + j]))
         d_q = max(d_q, abs(q_next[j] - q[j]))
-    if d_seed < d_q:
-        for i in range(3):
-            for k in range(3):
-                R1[i, k] = seed[1 + 3 * i + k]
-            p1[i] = seed[10 + i]
+    if not d_seed < d_q:
+        return
+    M = seed[13 + n : 13 + 7 * n].reshape(6, n)
+    tw = np.zeros(6)
+    for i in range(6):
+        t = 0.0
+        for j in range(n):
+            t += M[i, j] * (q_next[j] - seed[13 + j])
+        tw[i] = t
+    exp_left(tw[:3], seed[1:10].reshape(3, 3), R1)
+    for i in range(3):
+        p1[i] = seed[10 + i] + tw[3 + i]
 
 
 @njit(cache=True)
-def keep_stop_seed(kin1, R1, p1, n, seed):  # pragma: no cover - compiled
-    """Record the pose ``(R1, p1)`` last evaluated and its motor position ``kin1[:n]`` as the
-    next stop-point prediction's start (:func:`stop_seed`)."""
+def keep_stop_seed(kin1, M1, R1, p1, n, seed):  # pragma: no cover - compiled
+    """Record the pose ``(R1, p1)`` last evaluated, its motor position ``kin1[:n]`` and twist
+    map ``M1`` as the next stop-point prediction's start (:func:`stop_seed`)."""
     seed[0] = 1.0
     for i in range(3):
         for k in range(3):
@@ -245,6 +253,8 @@ def keep_stop_seed(kin1, R1, p1, n, seed):  # pragma: no cover - compiled
         seed[10 + i] = p1[i]
     for j in range(n):
         seed[13 + j] = kin1[j]
+        for i in range(6):
+            seed[13 + n + i * n + j] = M1[i, j]
 
 
 @njit(cache=True)
@@ -768,7 +778,7 @@ class MarginGuard:
         self._stop_predicted = False
         self._b = np.zeros(self.n)
         #: The last stop pose predicted, the Newton start of the next (:func:`stop_seed`).
-        self._seed = np.full(13 + self.n, np.nan)
+        self._seed = np.full(13 + 7 * self.n, np.nan)
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -854,7 +864,7 @@ class MarginGuard:
                 break
         if size > STOP_FAIL_STEP:
             return None
-        keep_stop_seed(self._kin1, self._R1, self._p1, self.n, self._seed)
+        keep_stop_seed(self._kin1, self._M1, self._R1, self._p1, self.n, self._seed)
         return self._pred_stop
 
     def _evaluate(self, out: np.ndarray) -> float:
@@ -993,7 +1003,7 @@ class MarginGuard:
             x, q, pose.rotation, pose.position, g._fb, g._ci, 1.0, g._q_next, g._R1, g._p1
         )
         braking_of(g._fb, g._ci, g._b)
-        keep_stop_seed(kin1, g._R1, g._p1, g.n, g._seed)
+        keep_stop_seed(kin1, g._M1, g._R1, g._p1, g.n, g._seed)
         stop_seed(q, g._q_next, g._seed, g._R1, g._p1)
         stop_rows(kin1, g._M1, g._pred, g._b, 0.5, g._fb, g._qd, g._ci)
         stop_linear_min(x, g._fb, g._qd, g._ci)
