@@ -22,6 +22,7 @@ held to the unraised ones. ``tests/test_rrc_margin.py`` runs a few seeds per con
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -210,7 +211,8 @@ class Targets:
 
 class NoisyReadings:
     """The controller fed motor readings in error by up to ``delta`` (uniform per axis), held
-    by :func:`simulate` to the true limits ``limit_set``; counts the guard's corrections."""
+    by :func:`simulate` to the true limits ``limit_set``; counts the guard's corrections and
+    records the CPU time of every ``step`` (ns, :func:`time.process_time_ns`)."""
 
     def __init__(
         self, ctrl: ResolvedRateController, limit_set: LimitSet, delta: float, seed: int
@@ -219,11 +221,14 @@ class NoisyReadings:
         self.delta = delta
         self._rng = np.random.default_rng(seed + 1000)
         self.corrections = 0
+        self.cpu_ns: list[int] = []
 
     def step(self, q: Any, pose: Pose, target: Pose, feedforward: Any = None) -> np.ndarray:
         if self.delta > 0:
             q = q + self._rng.uniform(-self.delta, self.delta, len(q))
+        t0 = time.process_time_ns()
         u = self.ctrl.step(q, pose, target, feedforward)
+        self.cpu_ns.append(time.process_time_ns() - t0)
         guard = self.ctrl._guard
         self.corrections += guard.corrections if guard is not None else 0
         return u
@@ -254,6 +259,7 @@ class SoakRun:
     fk_lost: bool
     violations: list[str]
     tick_times: np.ndarray
+    cpu_times: np.ndarray
     result: SimulationResult
 
 
@@ -299,6 +305,7 @@ def soak(
         fk_lost=run.failure is not None,
         violations=run.violations,
         tick_times=run.tick_times,
+        cpu_times=np.asarray(loop.cpu_ns, dtype=float) * 1e-9,
         result=run,
     )
 

@@ -37,11 +37,12 @@ TT_POSE = Pose.from_rotvec([-0.0405, -0.0882, 0.0456], np.radians([24.98, 50.13,
 TT_GOAL = Pose.from_rotvec([-0.1264, -0.0683, 0.2027], np.radians([13.23, -7.75, -1.74]))
 #: A previous command from which the first tick at ``TT_POSE`` toward ``TT_GOAL`` takes one
 #: secant correction of the margin guard and is then solved (found by a random search).
-TT_CORRECTED = [0.1467, 0.1313, -0.4187, 0.0098, 0.1917, 0.2189]
+TT_CORRECTED = [-0.1673, -0.1017, -0.2971, -0.4493, -0.2871, 0.4155]
 #: Modules whose classes' methods make up the tick (with the accessors and the fallback).
 TICK_MODULES = (
     "planner.control.rrc",
     "planner.control.margin_guard",
+    "planner.control.stop_point",
     "planner.control.backends",
     "planner.control.kinematics",
     "planner.control.assembly",

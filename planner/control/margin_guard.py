@@ -77,23 +77,77 @@ row's lower bound becomes ``G_s M u + sigma_s / dt + delta`` (``delta`` a small 
 QP is solved again, warm started; at most :attr:`MarginGuard.max_corrections` times. A command
 still short after that is rejected and the tick falls back (below).
 
+The braking distance: stop-point rows
+-------------------------------------
+The one-tick rows see one tick ahead, but the state ``(q, qdot)`` with acceleration limits is
+second order: a platform sliding along a curved bound at speed (the margin's curvature along
+the motion ``-50 .. -120 /s^2``, its row's gradient shrinking threefold in 17 ticks) can meet
+every one-tick row until the motors can no longer brake before the bound, and then any
+command crosses it. A set of states is only viable if the motors can still stop outside the
+bound, so each barrier on margin ``s`` has a second row on its stop point (:func:`stop_rows`):
+with the braking decelerations ``a_j`` of the fallback (the box's acceleration, reduced for
+foot polygons) the motors come to rest at
+
+.. math::  q_{stop}(u) = X + dt\\, u + \frac{u |u|}{2 a}
+
+(componentwise; one tick at ``u``, then braking; ``X = q``, or the rest position with a lag
+model), and the row asks for ``e_s(u) = m_s(q_{stop}(u)) - m_{min,s} >= min(e_s(b), 0)``,
+linearised about the braking command ``b = sign(u_p) max(|u_p| - a dt, 0)``: ``e_s(u) ~
+e_s(b) + a_r . (u - b)`` with ``a_r = G_s M (q_{stop}(b)) (dt + |b| / a)`` (the gradient at
+the stop point, chained through ``q_stop``). Braking keeps the stop point (``b``'s is ``a
+dt^2 / 2`` short of ``u_p``'s per axis), so the row the braking command meets is always in
+the box; where braking's own stop point is past the bound the row asks for no worse. The
+margins at the stop point (up to ``u^2 / 2a = 3`` cm of motor travel at 0.6 m/s and 6 m/s^2)
+are predicted like the one-tick ones but by Newton steps to convergence
+(:meth:`MarginGuard.predicted_stop_margins`: at most :data:`STOP_EVALS`, to a step of
+:data:`STOP_NEWTON_STEP`), started from the last stop pose predicted moved to first order
+(:func:`stop_seed`; 1.1 evaluations on average at the start of a tick). Where the stop point
+has no assembly near the prediction (past the forward singularity: the Newton steps do not
+converge), the row is linearised at the farthest of :data:`STOP_SIGMAS` of the way to it that
+has one, extrapolated the rest of the way, and only steers (the acceptance cannot check it).
+After the solve, a command whose linear stop excess is within :data:`STOP_NEAR` of its goal
+has its stop point predicted; a shortfall is corrected by the same secant step as the
+one-tick rows (:func:`raise_stop_rows`), a stop point without assembly by moving the row
+back to the braking command's value (:func:`stop_toward_braking`), and the second-order part
+of the accepted prediction is held back in the next tick's row (``STOP_CURV``). A row that
+every command of the box meets is sent without its bound.
+
+What the stop rows add to the guarantee, and its assumptions: an accepted command keeps the
+predicted margin at its stop point at the bound or above it (or no worse than braking's when
+that is already past it), so from every accepted tick braking at ``a_j`` reaches rest with the
+margins at the stop point above their bounds. The margins between the pose and the stop point
+are held by the one-tick rows as the motion goes (one tick at a time), not by the stop rows:
+a margin that dips between the two ends (convex along the braking path; concave margins, as
+measured near the forward bound, have their minimum at an end) is caught only tick by tick.
+The linearisation is first order about the braking command (the secant correction takes up
+the rest); at a kink of the margin, where its minimising pair swaps and the curvature jumps
+by 8-300x in a tick, the gradient at the stop point is that of one side, the correction
+re-solves from the prediction, and a tick whose corrections do not reach the goal falls
+back. The braking decelerations are those the motors can always use (the box's acceleration;
+with foot polygons both axes of a foot at once), and the braking path is componentwise, not
+along a straight line in motor space.
+
 Fallback that does not coast through the bound
 ----------------------------------------------
 The braking fallback slows every axis at its braking deceleration, which keeps the direction of
 motion and can carry a margin through its bound. With the margins evaluated, the fallback
 instead scores a few tier-1-feasible candidates by the same prediction and returns the one whose
-worst predicted margin excess is largest: the plain braking command ``b``, and for the barrier
-with the smallest excess the command that increases that margin fastest inside the box, ``u*_j =
-ub_j if (G_s M)_j > 0 else lb_j``, taken along the segment from ``b`` as far as the constant
-tier-1 rows (foot polygons) allow (both ends are in the box, so the segment is).
+worst predicted margin excess (next tick and stop point; a candidate whose stop point cannot be
+predicted ranks below those that can, then by the next tick) is largest: the plain braking
+command ``b``, and for the barrier with the smallest excess the command that increases that
+margin fastest inside the box, ``u*_j = ub_j if (G_s M)_j > 0 else lb_j``, taken along the
+segment from ``b`` as far as the constant tier-1 rows (foot polygons) allow (both ends are in
+the box, so the segment is).
 
 Guarantee and its assumptions
 -----------------------------
 A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of at least ``d_s -
 2 c_s >= 0`` for every barrier (``c_s <= d_s / 2``: ``gamma <= 1/2``, or adaptive): no margin
-is let below its bound by a tick that the controller accepted. This holds for the true motion
-when (i) the motors realise the command as modelled (exactly, or through the controller's
-``motor_lag`` model, for the rest position; see above for the motor positions themselves),
+is let below its bound by a tick that the controller accepted; and its stop point's predicted
+excess meets the stop rows' goal where they can check it (see "The braking distance"). This
+holds for the true motion when (i) the motors realise the command as modelled (exactly, or
+through the controller's ``motor_lag`` model, for the rest position; see above for the motor
+positions themselves),
 (ii) the motor readings are those of the robot, and (iii) the Newton-corrected prediction is
 exact to the tolerance (see Prediction: ``O(|dq|^8)`` near a bound) and the forward kinematics
 of the robot is the branch the prediction follows (the one nearest the measured pose).
@@ -115,11 +169,17 @@ A lag the controller does not model at all is outside (i): at ``dt = 2`` ms a 10
 the realised step a fifth of the commanded one and the motors run on after the command brakes,
 which the one-tick prediction cannot see; the miss hold-back corrects what changes slowly, and a
 lag model that is too long (10 ms for motors of 5 ms) keeps the bounds, one that is too short
-or absent does not. The guarantee is one tick ahead; that a feasible command exists at the next
-tick needs the motors to brake the approach ``d_s (1 - 2 gamma)^k`` within their acceleration
-limits (``barrier <~ a_max / v_max``, see :mod:`planner.control.rrc`); when they cannot, the
-tick is a fallback, which takes the candidate with the best predicted margin and says so in its
-report.
+or absent does not. The one-tick guarantee is one tick ahead; that a feasible command exists at
+the next tick needs the motors to brake the approach ``d_s (1 - 2 gamma)^k`` within their
+acceleration limits (``barrier <~ a_max / v_max``, see :mod:`planner.control.rrc`), which the
+stop-point rows above keep possible (braking meets them); when the one-tick rows still cannot
+be met, the tick is a fallback, which takes the candidate with the best predicted margin and
+says so in its report.
+
+Measured (``benchmarks/soak_rrc.py --targets 100 --seeds 4``, every configuration of
+``tests/_soak.py``, 480 000 ticks, DAQP and the active-set solver): no run loses forward
+kinematics and no true margin crosses its bound (without the stop rows 19 of the 32 runs lost
+forward kinematics with the active-set solver, 20 with DAQP); 0.1-0.5 % of the ticks fall back.
 """
 
 from __future__ import annotations
@@ -137,6 +197,24 @@ from screwkin.pose import Pose
 from ._kernel import _twist_map
 from .kinematics import WRENCH_TO_ROW, KinematicsReader
 from .layout import CI_F, F, H, I, Q, S, fseg, iseg, kin_views, qseg
+from .stop_point import (
+    STOP_EVALS,
+    STOP_FAIL_STEP,
+    STOP_NEAR,
+    STOP_NEWTON_STEP,
+    STOP_SIGMAS,
+    braking_of,
+    keep_stop_seed,
+    raise_stop_rows,
+    stop_linear_min,
+    stop_rows,
+    stop_rows_off,
+    stop_seed,
+    stop_shortfalls,
+    stop_toward_braking,
+    stop_travel,
+    store_stop_curvature,
+)
 
 __all__ = ["MarginGuard"]
 
@@ -149,16 +227,6 @@ NEWTON_STEP = 1e-6
 #: Weight of the last accepted prediction's miss held back in the next tick
 #: (:func:`begin_rows`).
 MISS_GAIN = 1.0
-#: Kinematic evaluations (first-order pose, then Newton steps) of a stop-point prediction.
-STOP_EVALS = 8
-#: Newton-step size (twist norm) at which a stop-point prediction has converged.
-STOP_NEWTON_STEP = 1e-5
-#: Newton-step size above which an unconverged stop-point prediction counts as failed.
-STOP_FAIL_STEP = 1e-4
-#: Linear stop excess (margin units) above which a command's stop point is not predicted.
-STOP_NEAR = 0.05
-#: Fractions of the way to the stop point tried, in order, for the stop rows' linearisation.
-STOP_SIGMAS = (1.0, 0.5, 0.25, 0.125)
 
 
 @njit(cache=True)
@@ -198,75 +266,11 @@ def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: n
     lag = fseg(fb, ci, F.SCALARS)[S.LAG]
     v = fseg(fb, ci, F.V_EST)
     for j in range(n):
-        step = sigma * _stop_step(x[j], j, fb, ci)
+        step = sigma * stop_travel(x[j], j, fb, ci)
         if lag > 0:
             step += lag * v[j]
         q_next[j] = q[j] + step
     _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
-
-
-@njit(cache=True)
-def _stop_step(x, j, fb, ci):  # pragma: no cover - compiled
-    """``dt x + x |x| / (2 a_j)``: axis ``j``'s travel to rest from the command ``x`` (m)."""
-    a = fseg(fb, ci, F.BRAKE)[j]
-    step = fseg(fb, ci, F.SCALARS)[S.DT] * x
-    if a > 0.0:
-        step += x * abs(x) / (2.0 * a)
-    return step
-
-
-@njit(cache=True)
-def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
-    """Start the stop-point Newton steps from the last stop pose predicted, ``seed = [valid;
-    R (9); p (3); its motor position q_s (n); its twist map M_s (6 n)]``, moved to first order,
-    ``x_s (+) M_s (q_next - q_s)``, instead of the first-order pose ``(R1, p1)`` from ``q``,
-    when ``q_s`` is nearer ``q_next`` (max norm) than ``q`` is; in place."""
-    n = q.shape[0]
-    if not seed[0] > 0.0:
-        return
-    d_seed, d_q = 0.0, 0.0
-    for j in range(n):
-        d_seed = max(d_seed, abs(q_next[j] - seed[13 + j]))
-        d_q = max(d_q, abs(q_next[j] - q[j]))
-    if not d_seed < d_q:
-        return
-    M = seed[13 + n : 13 + 7 * n].reshape(6, n)
-    tw = np.zeros(6)
-    for i in range(6):
-        t = 0.0
-        for j in range(n):
-            t += M[i, j] * (q_next[j] - seed[13 + j])
-        tw[i] = t
-    exp_left(tw[:3], seed[1:10].reshape(3, 3), R1)
-    for i in range(3):
-        p1[i] = seed[10 + i] + tw[3 + i]
-
-
-@njit(cache=True)
-def keep_stop_seed(kin1, M1, R1, p1, n, seed):  # pragma: no cover - compiled
-    """Record the pose ``(R1, p1)`` last evaluated, its motor position ``kin1[:n]`` and twist
-    map ``M1`` as the next stop-point prediction's start (:func:`stop_seed`)."""
-    seed[0] = 1.0
-    for i in range(3):
-        for k in range(3):
-            seed[1 + 3 * i + k] = R1[i, k]
-        seed[10 + i] = p1[i]
-    for j in range(n):
-        seed[13 + j] = kin1[j]
-        for i in range(6):
-            seed[13 + n + i * n + j] = M1[i, j]
-
-
-@njit(cache=True)
-def braking_of(fb, ci, out):  # pragma: no cover - compiled
-    """The braking command ``out_j = sign(u_p,j) max(|u_p,j| - a_j dt, 0)`` from the last
-    command ``u_p`` (``a_j`` the braking deceleration): the linearisation point of the stop
-    rows."""
-    dt = fseg(fb, ci, F.SCALARS)[S.DT]
-    up, brake = fseg(fb, ci, F.U_PREV), fseg(fb, ci, F.BRAKE)
-    for j in range(ci[H.N]):
-        mag = max(abs(up[j]) - brake[j] * dt, 0.0)
-        out[j] = mag if up[j] >= 0.0 else -mag
 
 
 @njit(cache=True)
@@ -517,208 +521,6 @@ def ascent_candidate(b, fb, qd, ci, out):  # pragma: no cover - compiled
     for j in range(n):
         out[j] = b[j] + s * (out[j] - b[j])
     return True
-
-
-@njit(cache=True)
-def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compiled
-    """The stop-point rows from the prediction ``pred`` at the stop point of the command
-    ``b`` (``sigma < 1``: at that fraction of the way to it; ``kin1``, ``M1`` as
-    :func:`corrected_margins` left them there), in place.
-
-    Per barrier on margin ``s`` the stop excess ``e_s(u) = m_s(q_stop(u)) - m_min,s`` is
-    linearised about ``b``: ``e_s(u) ~ e_s(b) + a . (u - b)`` with ``a_j = g_j (dt + |b_j| /
-    a_j)``, ``g = G_s M`` at the predicted point (the chain rule through ``q_stop``); short of
-    the stop point the rest of the way is extrapolated, ``e_s(b) ~ pred_s - m_min + (1 -
-    sigma) g . (q_stop(b) - X)``. The row asks for ``e_s(u) >= min(e_s(b), 0)`` (the bound,
-    or no worse than braking where braking's stop point is beyond it: braking always meets
-    it) less the carried second-order change ``min(STOP_CURV, 0)``; a row the box cannot
-    meet gets the box's best, one that every command in the box meets is sent without its
-    bound (fewer rows for the solver). The acceptance checks the same goal (``STOP_GOAL``) on the
-    predicted stop excess, except on an extrapolated row (``-inf``).
-    """
-    n, nb, nt, stop0 = ci[H.N], ci[H.NB], ci[H.NT], ci[H.STOP0]
-    sc = fseg(fb, ci, F.SCALARS)
-    dt, backoff = sc[S.DT], sc[S.BACKOFF]
-    _, _, _, G = kin_views(kin1, n, nb)
-    src = iseg(ci, I.TWIST_SRC)
-    m_min = fseg(fb, ci, F.TWIST_MMIN)
-    brake = fseg(fb, ci, F.BRAKE)
-    lin, goal, curv = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL), fseg(fb, ci, F.STOP_CURV)
-    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
-    true_l, true_u = fseg(fb, ci, F.TRUE_L), fseg(fb, ci, F.TRUE_U)
-    k = 0
-    for r in range(nt):
-        s = src[r]
-        if s < 0:
-            continue
-        row = stop0 + k
-        c = pred[s] - m_min[r]
-        rmin, rmax, norm1 = 0.0, 0.0, 0.0
-        for j in range(n):
-            g = 0.0
-            for i in range(6):
-                g += G[s, i] * M1[i, j]
-            if sigma < 1.0:
-                c += (1.0 - sigma) * g * _stop_step(b[j], j, fb, ci)
-            dq = dt + (abs(b[j]) / brake[j] if brake[j] > 0.0 else 0.0)
-            a = g * dq
-            A[row, j] = a
-            c -= a * b[j]
-            rmin += min(a * lb[j], a * ub[j])
-            rmax += max(a * lb[j], a * ub[j])
-            norm1 += abs(a)
-        e_b = c
-        for j in range(n):
-            e_b += A[row, j] * b[j]
-        lin[k] = c
-        # at the bound, or no worse than braking where braking's stop point is beyond it
-        goal[k] = min(e_b, 0.0) if sigma >= 1.0 else -np.inf
-        tl = min(e_b, 0.0) - c - min(curv[k], 0.0)
-        bl = backoff * (1.0 + norm1 + abs(tl))
-        if tl + 2.0 * bl > rmax:
-            tl = rmax - 3.0 * bl
-        true_l[row] = tl
-        true_u[row] = np.inf
-        # a row the whole box meets is sent without its bound (the acceptance still checks)
-        l[row] = min(tl + bl, u[row]) if rmin < tl + 2.0 * bl else -np.inf
-        k += 1
-
-
-@njit(cache=True)
-def stop_rows_off(fb, qd, ci):  # pragma: no cover - compiled
-    """Stop-point rows inert and unchecked (the stop point of the last command could not be
-    predicted)."""
-    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
-    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    l = qseg(qd, ci, Q.L)
-    true_l = fseg(fb, ci, F.TRUE_L)
-    for row in range(stop0, mr):
-        for j in range(n):
-            A[row, j] = 0.0
-        true_l[row] = -np.inf
-        l[row] = -np.inf
-        lin[row - stop0] = np.nan
-        goal[row - stop0] = -np.inf
-
-
-@njit(cache=True)
-def stop_linear_min(x, fb, qd, ci):  # pragma: no cover - compiled
-    """Smallest linearised stop excess ``STOP_LIN + a . x`` over the checked stop rows
-    (``inf`` when none is checked)."""
-    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
-    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    worst = np.inf
-    for row in range(stop0, mr):
-        k = row - stop0
-        if not np.isfinite(goal[k]):
-            continue
-        e = lin[k]
-        for j in range(n):
-            e += A[row, j] * x[j]
-        worst = min(worst, e)
-    return worst
-
-
-@njit(cache=True)
-def stop_shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
-    """Per stop row the shortfall of the predicted stop excess ``pred_s - m_min`` under its
-    goal (0 on unchecked rows); returns the largest (``-inf`` when there is no stop row)."""
-    nt, stop0, mr = ci[H.NT], ci[H.STOP0], ci[H.M]
-    src = iseg(ci, I.TWIST_SRC)
-    m_min, goal = fseg(fb, ci, F.TWIST_MMIN), fseg(fb, ci, F.STOP_GOAL)
-    worst = -np.inf
-    k = 0
-    for r in range(nt):
-        s = src[r]
-        if s < 0 or k >= mr - stop0:
-            continue
-        short = goal[k] - (pred[s] - m_min[r]) if np.isfinite(goal[k]) else 0.0
-        out[k] = short
-        worst = max(worst, short)
-        k += 1
-    return worst
-
-
-@njit(cache=True)
-def stop_toward_braking(x, b, fb, qd, ci, out):  # pragma: no cover - compiled
-    """Shortfalls that bring the checked stop rows near the bound (linear excess at ``x``
-    under :data:`STOP_NEAR`) back to their linear value at the braking command ``b``, ``out_k
-    = a . (b - x)`` where positive (0 elsewhere); False when none is."""
-    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
-    lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    found = False
-    for row in range(stop0, mr):
-        k = row - stop0
-        out[k] = 0.0
-        if not np.isfinite(goal[k]):
-            continue
-        ex, back = lin[k], 0.0
-        for j in range(n):
-            ex += A[row, j] * x[j]
-            back += A[row, j] * (b[j] - x[j])
-        if ex < STOP_NEAR and back > 0.0:
-            out[k] = back
-            found = True
-    return found
-
-
-@njit(cache=True)
-def raise_stop_rows(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
-    """Secant correction of the stop rows: a row short by ``short_k > 0`` (margin units) gets
-    the true lower bound ``a . x + short_k + cushion``; False when one is out of reach."""
-    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
-    backoff = fseg(fb, ci, F.SCALARS)[S.BACKOFF]
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
-    true_l = fseg(fb, ci, F.TRUE_L)
-    for row in range(stop0, mr):
-        k = row - stop0
-        if not short[k] > 0.0:
-            continue
-        ax, rmax, norm1 = 0.0, 0.0, 0.0
-        for j in range(n):
-            a = A[row, j]
-            ax += a * x[j]
-            rmax += max(a * lb[j], a * ub[j])
-            norm1 += abs(a)
-        tl = max(true_l[row], ax + short[k] + cushion)
-        bl = backoff * (1.0 + norm1 + abs(tl))
-        if tl + 2.0 * bl > rmax:
-            return False
-        true_l[row] = tl
-        l[row] = min(tl + bl, u[row])
-    return True
-
-
-@njit(cache=True)
-def store_stop_curvature(x, pred, predicted, fb, qd, ci):  # pragma: no cover - compiled
-    """Per stop row the second-order part of the accepted command's predicted stop excess,
-    ``pred_s - m_min - (STOP_LIN + a . x)`` (0 where the stop point was not predicted or the
-    rows were off), for the next tick's rows."""
-    n, nt, mr, stop0 = ci[H.N], ci[H.NT], ci[H.M], ci[H.STOP0]
-    src = iseg(ci, I.TWIST_SRC)
-    m_min = fseg(fb, ci, F.TWIST_MMIN)
-    lin, curv = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_CURV)
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    k = 0
-    for r in range(nt):
-        s = src[r]
-        if s < 0 or k >= mr - stop0:
-            continue
-        if predicted and np.isfinite(lin[k]):
-            e = lin[k]
-            for j in range(n):
-                e += A[stop0 + k, j] * x[j]
-            curv[k] = pred[s] - m_min[r] - e
-        else:
-            curv[k] = 0.0
-        k += 1
 
 
 class MarginGuard:
@@ -1008,6 +810,7 @@ class MarginGuard:
         stop_rows(kin1, g._M1, g._pred, g._b, 0.5, g._fb, g._qd, g._ci)
         stop_linear_min(x, g._fb, g._qd, g._ci)
         stop_shortfalls(g._pred, g._fb, g._ci, g._short_stop)
+        stop_toward_braking(x, g._b, g._fb, g._qd, g._ci, g._short_stop)
         raise_stop_rows(x, np.ones_like(g._short_stop), g._fb, g._qd, g._ci, 0.0)
         store_stop_curvature(x, g._pred, True, g._fb, g._qd, g._ci)
         stop_rows_off(g._fb, g._qd, g._ci)
