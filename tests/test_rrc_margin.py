@@ -152,10 +152,8 @@ def test_stop_rows_match_the_margins_at_the_braking_stop_point(robot):
     rows = ctrl.rows
     A = ctrl.last.qp.A[rows.stop]
     lin = ctrl._layout.view(F.STOP_LIN)
-    assert [ctrl.last.qp.labels[i] for i in range(rows.m)][rows.stop] == [
-        "inverse_margin[0]@stop", "inverse_margin[1]@stop", "inverse_margin[2]@stop",
-        "forward_margin@stop",
-    ]  # fmt: skip
+    labels = ctrl.last.qp.labels
+    assert labels[rows.stop] == (*(f"inverse_margin[{i}]" for i in range(3)), "forward_margin")
     a = rows.brake_acc
     b = np.sign(u0) * np.maximum(np.abs(u0) - a * DT, 0.0)
 

@@ -14,7 +14,7 @@ the row order the compiled tick expects (:class:`planner.control.layout.H`):
   acceleration polygons share their rows);
 * rows ``[lin0, disk0)``: :class:`~planner.limits.qp_rows.LinearDampers`;
 * rows ``[disk0, stop0)``: :class:`~planner.limits.qp_rows.RadialDampers`;
-* rows ``[stop0, m)``: one stop-point row per margin barrier (label ``"<barrier>@stop"``), the
+* rows ``[stop0, m)``: one stop-point row per margin barrier (labelled as its barrier), the
   barrier on the margin where the motors come to rest when they brake from the command
   (written every tick by :class:`planner.control.margin_guard.MarginGuard`).
 """
@@ -260,7 +260,7 @@ class RowPlan:
         labels += [e[3] or e[4] for e in p]
         labels += [lab for d in lins for lab in d.labels]
         labels += [lab for d in disks for lab in d.labels]
-        labels += [f"{lab}@stop" for b in barriers for lab in b.labels]
+        labels += [lab for b in barriers for lab in b.labels]  # the stop-point rows
         nb, nc = sum(len(b.index) for b in barriers), sum(len(t.labels) for t in twists)
         starts = nb + np.cumsum([0] + [len(t.labels) for t in twists])
         force_rows = tuple(
