@@ -82,6 +82,7 @@ from .stop_point import (
     braking_of,
     keep_stop_seed,
     raise_stop_rows,
+    stop_far,
     stop_linear_min,
     stop_rows,
     stop_rows_off,
@@ -228,11 +229,14 @@ def _begin(
     if ci[H.M] > ci[H.STOP0]:
         pred_stop, b = _stop_views(gw, n, nb, nkin)
         braking_of(fb, ci, b)
+        if stop_far(q, b, fb, ci):
+            stop_rows_off(fb, qd, ci, False)
+            return
         for sigma in STOP_SIGMAS:
             if _predict_stop(kernel, g, b, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):
                 stop_rows(kin1, M1, pred_stop, b, sigma, fb, qd, ci)
                 return
-        stop_rows_off(fb, qd, ci)
+        stop_rows_off(fb, qd, ci, True)
 
 
 @njit(cache=True)

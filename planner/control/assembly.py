@@ -326,7 +326,7 @@ def tick_layout(
         F.V_EST: n, F.Q_REF: n, F.X: n, F.SRC: 6 * n, F.POLY_SRC: 4 * n_poly, F.ERR: 6,
         F.XD: 6, F.MARGINS: nb, F.M: 6 * n, F.TRUE_L: m, F.TRUE_U: m, F.XS: n, F.TWIST: 6,
         F.RESIDUAL: 6, F.LU: 48, F.CURV: nt, F.CLOSE: nt, F.STOP_CURV: ns, F.STOP_LIN: ns,
-        F.STOP_GOAL: ns,
+        F.STOP_GOAL: ns, F.STOP_SCREEN: n + 2,
     }  # fmt: skip
     header = {
         H.N: n, H.NB: nb, H.M: m, H.NT: nt, H.POLY0: rows.poly.start, H.LIN0: rows.lin.start,
@@ -359,4 +359,5 @@ def tick_layout(
         S.CLOSURE_CAP: BARRIER_CLOSURE_CAP,
     }  # fmt: skip
     lay.view(F.SCALARS)[:] = [scalars[s] for s in S]
+    lay.view(F.STOP_SCREEN)[0] = -np.inf  # no stop point predicted yet
     return lay

@@ -82,6 +82,7 @@ class F(IntEnum):
     STOP_CURV = 39  # (ns,) state: last accepted command's second-order stop-margin change
     STOP_LIN = 40  # (ns,) work: constant of the linear stop excess, e(u) ~ STOP_LIN + a . u
     STOP_GOAL = 41  # (ns,) work: stop excess the acceptance asks for (-inf: not checked)
+    STOP_SCREEN = 42  # (n + 2,) state: last predicted stop excess, gradient bound, stop point
 
 
 class S(IntEnum):

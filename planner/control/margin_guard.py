@@ -206,6 +206,7 @@ from .stop_point import (
     braking_of,
     keep_stop_seed,
     raise_stop_rows,
+    stop_far,
     stop_linear_min,
     stop_rows,
     stop_rows_off,
@@ -609,15 +610,19 @@ class MarginGuard:
     def _begin_stop(self, q: np.ndarray, pose: Pose) -> None:
         """The stop-point rows, linearised at the stop point of the braking command (or, where
         that cannot be predicted, at the farthest of :data:`STOP_SIGMAS` of the way to it that
-        can), or off (:func:`stop_rows`)."""
+        can), or off (:func:`stop_rows`): also, without a prediction, where the last one shows
+        the stop point far from every bound (:func:`stop_far`)."""
         fb, qd, ci = self._fb, self._qd, self._ci
         braking_of(fb, ci, self._b)
+        if stop_far(q, self._b, fb, ci):
+            stop_rows_off(fb, qd, ci, False)
+            return
         for sigma in STOP_SIGMAS:
             pred = self.predicted_stop_margins(q, pose, self._b, sigma)
             if pred is not None:
                 stop_rows(self._kin1, self._M1, pred, self._b, sigma, fb, qd, ci)
                 return
-        stop_rows_off(fb, qd, ci)
+        stop_rows_off(fb, qd, ci, True)
 
     def predicted_margins(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> np.ndarray | None:
         """``[inverse margins; forward margin]`` after the command ``x`` from ``(q, pose)``
@@ -762,6 +767,7 @@ class MarginGuard:
         ci = self._ci
         self._fb[ci[CI_F + F.CURV] : ci[CI_F + F.CURV + 1]] = 0.0
         self._fb[ci[CI_F + F.STOP_CURV] : ci[CI_F + F.STOP_CURV + 1]] = 0.0
+        self._fb[ci[CI_F + F.STOP_SCREEN]] = -np.inf
         self._prev[:] = np.nan
         self._hold[:] = 0.0
         self._seed[:] = np.nan
@@ -813,7 +819,8 @@ class MarginGuard:
         stop_toward_braking(x, g._b, g._fb, g._qd, g._ci, g._short_stop)
         raise_stop_rows(x, np.ones_like(g._short_stop), g._fb, g._qd, g._ci, 0.0)
         store_stop_curvature(x, g._pred, True, g._fb, g._qd, g._ci)
-        stop_rows_off(g._fb, g._qd, g._ci)
+        stop_far(q, g._b, g._fb, g._ci)
+        stop_rows_off(g._fb, g._qd, g._ci, True)
 
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst

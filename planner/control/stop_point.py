@@ -22,12 +22,14 @@ from .layout import F, H, I, Q, S, fseg, iseg, kin_views, qseg
 __all__ = [
     "STOP_EVALS",
     "STOP_FAIL_STEP",
+    "STOP_FAR",
     "STOP_NEAR",
     "STOP_NEWTON_STEP",
     "STOP_SIGMAS",
     "braking_of",
     "keep_stop_seed",
     "raise_stop_rows",
+    "stop_far",
     "stop_linear_min",
     "stop_rows",
     "stop_rows_off",
@@ -48,6 +50,9 @@ STOP_FAIL_STEP = 1e-4
 STOP_NEAR = 0.05
 #: Fractions of the way to the stop point tried, in order, for the stop rows' linearisation.
 STOP_SIGMAS = (1.0, 0.5, 0.25, 0.125)
+#: Stop excess (margin units) above which, by twice the last gradient there, the stop point
+#: is not predicted and the stop rows are off for the tick (:func:`stop_far`).
+STOP_FAR = 0.1
 
 
 @njit(cache=True)
@@ -58,6 +63,24 @@ def stop_travel(x, j, fb, ci):  # pragma: no cover - compiled
     if a > 0.0:
         step += x * abs(x) / (2.0 * a)
     return step
+
+
+@njit(cache=True)
+def stop_far(q, b, fb, ci):  # pragma: no cover - compiled
+    """True when the braking command ``b``'s stop point is far from every bound by the last
+    stop prediction (``STOP_SCREEN = [E; G; q_p]``: its smallest stop excess, largest
+    ``|G_s M|_1`` there and its stop point): ``E - 2 G |q_stop(b) - q_p|_inf > STOP_FAR``, a
+    Lipschitz bound with twice the gradient met there."""
+    n = ci[H.N]
+    lag = fseg(fb, ci, F.SCALARS)[S.LAG]
+    v, screen = fseg(fb, ci, F.V_EST), fseg(fb, ci, F.STOP_SCREEN)
+    if not np.isfinite(screen[0]):
+        return False
+    dist = 0.0
+    for j in range(n):
+        qs = q[j] + stop_travel(b[j], j, fb, ci) + (lag * v[j] if lag > 0 else 0.0)
+        dist = max(dist, abs(qs - screen[2 + j]))
+    return screen[0] - 2.0 * screen[1] * dist > STOP_FAR
 
 
 @njit(cache=True)
@@ -143,6 +166,12 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
     lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
     l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
     true_l, true_u = fseg(fb, ci, F.TRUE_L), fseg(fb, ci, F.TRUE_U)
+    # the screen of the next tick (stop_far): smallest excess, largest |g|_1, the stop point
+    screen = fseg(fb, ci, F.STOP_SCREEN)
+    screen[0] = np.inf if sigma >= 1.0 else -np.inf
+    screen[1] = 0.0
+    for j in range(n):
+        screen[2 + j] = kin1[j]
     k = 0
     for r in range(nt):
         s = src[r]
@@ -150,11 +179,15 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
             continue
         row = stop0 + k
         c = pred[s] - m_min[r]
+        if sigma >= 1.0:
+            screen[0] = min(screen[0], c)
         rmin, rmax, norm1 = 0.0, 0.0, 0.0
+        g1 = 0.0
         for j in range(n):
             g = 0.0
             for i in range(6):
                 g += G[s, i] * M1[i, j]
+            g1 += abs(g)
             if sigma < 1.0:
                 c += (1.0 - sigma) * g * stop_travel(b[j], j, fb, ci)
             dq = dt + (abs(b[j]) / brake[j] if brake[j] > 0.0 else 0.0)
@@ -167,6 +200,7 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
         e_b = c
         for j in range(n):
             e_b += A[row, j] * b[j]
+        screen[1] = max(screen[1], g1)
         lin[k] = c
         # at the bound, or no worse than braking where braking's stop point is beyond it
         goal[k] = min(e_b, 0.0) if sigma >= 1.0 else -np.inf
@@ -182,10 +216,12 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
 
 
 @njit(cache=True)
-def stop_rows_off(fb, qd, ci):  # pragma: no cover - compiled
-    """Stop-point rows inert and unchecked (the stop point of the last command could not be
-    predicted)."""
+def stop_rows_off(fb, qd, ci, forget):  # pragma: no cover - compiled
+    """Stop-point rows inert and unchecked for the tick (the stop point far from every bound,
+    :func:`stop_far`, or, with ``forget``, not predicted: the next tick predicts again)."""
     n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
+    if forget:
+        fseg(fb, ci, F.STOP_SCREEN)[0] = -np.inf
     lin, goal = fseg(fb, ci, F.STOP_LIN), fseg(fb, ci, F.STOP_GOAL)
     A = qseg(qd, ci, Q.A).reshape(mr, n)
     l = qseg(qd, ci, Q.L)
