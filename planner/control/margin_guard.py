@@ -77,23 +77,77 @@ row's lower bound becomes ``G_s M u + sigma_s / dt + delta`` (``delta`` a small 
 QP is solved again, warm started; at most :attr:`MarginGuard.max_corrections` times. A command
 still short after that is rejected and the tick falls back (below).
 
+The braking distance: stop-point rows
+-------------------------------------
+The one-tick rows see one tick ahead, but the state ``(q, qdot)`` with acceleration limits is
+second order: a platform sliding along a curved bound at speed (the margin's curvature along
+the motion ``-50 .. -120 /s^2``, its row's gradient shrinking threefold in 17 ticks) can meet
+every one-tick row until the motors can no longer brake before the bound, and then any
+command crosses it. A set of states is only viable if the motors can still stop outside the
+bound, so each barrier on margin ``s`` has a second row on its stop point (:func:`stop_rows`):
+with the braking decelerations ``a_j`` of the fallback (the box's acceleration, reduced for
+foot polygons) the motors come to rest at
+
+.. math::  q_{stop}(u) = X + dt\\, u + \frac{u |u|}{2 a}
+
+(componentwise; one tick at ``u``, then braking; ``X = q``, or the rest position with a lag
+model), and the row asks for ``e_s(u) = m_s(q_{stop}(u)) - m_{min,s} >= min(e_s(b), 0)``,
+linearised about the braking command ``b = sign(u_p) max(|u_p| - a dt, 0)``: ``e_s(u) ~
+e_s(b) + a_r . (u - b)`` with ``a_r = G_s M (q_{stop}(b)) (dt + |b| / a)`` (the gradient at
+the stop point, chained through ``q_stop``). Braking keeps the stop point (``b``'s is ``a
+dt^2 / 2`` short of ``u_p``'s per axis), so the row the braking command meets is always in
+the box; where braking's own stop point is past the bound the row asks for no worse. The
+margins at the stop point (up to ``u^2 / 2a = 3`` cm of motor travel at 0.6 m/s and 6 m/s^2)
+are predicted like the one-tick ones but by Newton steps to convergence
+(:meth:`MarginGuard.predicted_stop_margins`: at most :data:`STOP_EVALS`, to a step of
+:data:`STOP_NEWTON_STEP`), started from the last stop pose predicted moved to first order
+(:func:`stop_seed`; 1.1 evaluations on average at the start of a tick). Where the stop point
+has no assembly near the prediction (past the forward singularity: the Newton steps do not
+converge), the row is linearised at the farthest of :data:`STOP_SIGMAS` of the way to it that
+has one, extrapolated the rest of the way, and only steers (the acceptance cannot check it).
+After the solve, a command whose linear stop excess is within :data:`STOP_NEAR` of its goal
+has its stop point predicted; a shortfall is corrected by the same secant step as the
+one-tick rows (:func:`raise_stop_rows`), a stop point without assembly by moving the row
+back to the braking command's value (:func:`stop_toward_braking`), and the second-order part
+of the accepted prediction is held back in the next tick's row (``STOP_CURV``). A row that
+every command of the box meets is sent without its bound.
+
+What the stop rows add to the guarantee, and its assumptions: an accepted command keeps the
+predicted margin at its stop point at the bound or above it (or no worse than braking's when
+that is already past it), so from every accepted tick braking at ``a_j`` reaches rest with the
+margins at the stop point above their bounds. The margins between the pose and the stop point
+are held by the one-tick rows as the motion goes (one tick at a time), not by the stop rows:
+a margin that dips between the two ends (convex along the braking path; concave margins, as
+measured near the forward bound, have their minimum at an end) is caught only tick by tick.
+The linearisation is first order about the braking command (the secant correction takes up
+the rest); at a kink of the margin, where its minimising pair swaps and the curvature jumps
+by 8-300x in a tick, the gradient at the stop point is that of one side, the correction
+re-solves from the prediction, and a tick whose corrections do not reach the goal falls
+back. The braking decelerations are those the motors can always use (the box's acceleration;
+with foot polygons both axes of a foot at once), and the braking path is componentwise, not
+along a straight line in motor space.
+
 Fallback that does not coast through the bound
 ----------------------------------------------
 The braking fallback slows every axis at its braking deceleration, which keeps the direction of
 motion and can carry a margin through its bound. With the margins evaluated, the fallback
 instead scores a few tier-1-feasible candidates by the same prediction and returns the one whose
-worst predicted margin excess is largest: the plain braking command ``b``, and for the barrier
-with the smallest excess the command that increases that margin fastest inside the box, ``u*_j =
-ub_j if (G_s M)_j > 0 else lb_j``, taken along the segment from ``b`` as far as the constant
-tier-1 rows (foot polygons) allow (both ends are in the box, so the segment is).
+worst predicted margin excess (next tick and stop point; a candidate whose stop point cannot be
+predicted ranks below those that can, then by the next tick) is largest: the plain braking
+command ``b``, and for the barrier with the smallest excess the command that increases that
+margin fastest inside the box, ``u*_j = ub_j if (G_s M)_j > 0 else lb_j``, taken along the
+segment from ``b`` as far as the constant tier-1 rows (foot polygons) allow (both ends are in
+the box, so the segment is).
 
 Guarantee and its assumptions
 -----------------------------
 A tick reported ``"solved"`` or ``"relaxed"`` has a predicted margin excess of at least ``d_s -
 2 c_s >= 0`` for every barrier (``c_s <= d_s / 2``: ``gamma <= 1/2``, or adaptive): no margin
-is let below its bound by a tick that the controller accepted. This holds for the true motion
-when (i) the motors realise the command as modelled (exactly, or through the controller's
-``motor_lag`` model, for the rest position; see above for the motor positions themselves),
+is let below its bound by a tick that the controller accepted; and its stop point's predicted
+excess meets the stop rows' goal where they can check it (see "The braking distance"). This
+holds for the true motion when (i) the motors realise the command as modelled (exactly, or
+through the controller's ``motor_lag`` model, for the rest position; see above for the motor
+positions themselves),
 (ii) the motor readings are those of the robot, and (iii) the Newton-corrected prediction is
 exact to the tolerance (see Prediction: ``O(|dq|^8)`` near a bound) and the forward kinematics
 of the robot is the branch the prediction follows (the one nearest the measured pose).
@@ -115,11 +169,17 @@ A lag the controller does not model at all is outside (i): at ``dt = 2`` ms a 10
 the realised step a fifth of the commanded one and the motors run on after the command brakes,
 which the one-tick prediction cannot see; the miss hold-back corrects what changes slowly, and a
 lag model that is too long (10 ms for motors of 5 ms) keeps the bounds, one that is too short
-or absent does not. The guarantee is one tick ahead; that a feasible command exists at the next
-tick needs the motors to brake the approach ``d_s (1 - 2 gamma)^k`` within their acceleration
-limits (``barrier <~ a_max / v_max``, see :mod:`planner.control.rrc`); when they cannot, the
-tick is a fallback, which takes the candidate with the best predicted margin and says so in its
-report.
+or absent does not. The one-tick guarantee is one tick ahead; that a feasible command exists at
+the next tick needs the motors to brake the approach ``d_s (1 - 2 gamma)^k`` within their
+acceleration limits (``barrier <~ a_max / v_max``, see :mod:`planner.control.rrc`), which the
+stop-point rows above keep possible (braking meets them); when the one-tick rows still cannot
+be met, the tick is a fallback, which takes the candidate with the best predicted margin and
+says so in its report.
+
+Measured (``benchmarks/soak_rrc.py --targets 100 --seeds 4``, every configuration of
+``tests/_soak.py``, 480 000 ticks, DAQP and the active-set solver): no run loses forward
+kinematics and no true margin crosses its bound (without the stop rows 19 of the 32 runs lost
+forward kinematics with the active-set solver, 20 with DAQP); 0.1-0.5 % of the ticks fall back.
 """
 
 from __future__ import annotations
@@ -137,6 +197,25 @@ from screwkin.pose import Pose
 from ._kernel import _twist_map
 from .kinematics import WRENCH_TO_ROW, KinematicsReader
 from .layout import CI_F, F, H, I, Q, S, fseg, iseg, kin_views, qseg
+from .stop_point import (
+    STOP_EVALS,
+    STOP_FAIL_STEP,
+    STOP_NEAR,
+    STOP_NEWTON_STEP,
+    STOP_SIGMAS,
+    braking_of,
+    keep_stop_seed,
+    raise_stop_rows,
+    stop_far,
+    stop_linear_min,
+    stop_rows,
+    stop_rows_off,
+    stop_seed,
+    stop_shortfalls,
+    stop_toward_braking,
+    stop_travel,
+    store_stop_curvature,
+)
 
 __all__ = ["MarginGuard"]
 
@@ -172,6 +251,33 @@ def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cove
             else:
                 step += lag * (1.0 - alpha) * (v[j] - x[j])
         q_next[j] = q[j] + step
+    _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
+
+
+@njit(cache=True)
+def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: no cover
+    """The stop point of the command ``x`` (``q_next``; ``sigma < 1``: that fraction of the
+    way from ``X`` to it) and the first-order pose there.
+
+    ``q_stop = X + dt x + x |x| / (2 a)`` per axis (``a`` the braking deceleration ``BRAKE``,
+    ``X = q`` or, with a lag model, the rest position ``q + tau v``): one tick at ``x``, then
+    braking at ``a`` to rest (the continuous stopping distance; the discrete braking of the
+    fallback stops ``x dt / 2`` short of it)."""
+    n = ci[H.N]
+    lag = fseg(fb, ci, F.SCALARS)[S.LAG]
+    v = fseg(fb, ci, F.V_EST)
+    for j in range(n):
+        step = sigma * stop_travel(x[j], j, fb, ci)
+        if lag > 0:
+            step += lag * v[j]
+        q_next[j] = q[j] + step
+    _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
+
+
+@njit(cache=True)
+def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - compiled
+    """``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``."""
+    n = ci[H.N]
     M = fseg(fb, ci, F.M).reshape(6, n)
     tw = np.zeros(6)
     for i in range(6):
@@ -448,6 +554,7 @@ class MarginGuard:
         self.n = int(ci[H.N])
         self.nb = int(ci[H.NB])
         self.max_corrections = max_corrections
+        self.dt = float(fb[ci[CI_F + F.SCALARS] + S.DT])
         self._q_next = np.zeros(self.n)
         self._R1 = np.zeros((3, 3))
         self._p1 = np.zeros(3)
@@ -467,6 +574,14 @@ class MarginGuard:
         #: Weight of the last prediction's miss held back in this tick's rows and acceptance.
         self.miss_gain = MISS_GAIN
         self._ref = self._rest if self.rest else fb[ci[CI_F + F.MARGINS] : ci[CI_F + F.MARGINS + 1]]
+        #: Stop-point rows (one per barrier row; module docstring).
+        self.ns = int(ci[H.M] - ci[H.STOP0])
+        self._pred_stop = np.zeros(self.nb)
+        self._short_stop = np.zeros(self.ns)
+        self._stop_predicted = False
+        self._b = np.zeros(self.n)
+        #: The last stop pose predicted, the Newton start of the next (:func:`stop_seed`).
+        self._seed = np.full(13 + 7 * self.n, np.nan)
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -489,6 +604,25 @@ class MarginGuard:
             self._ci,
         )  # fmt: skip
         self._prev[:] = np.nan
+        if self.ns:
+            self._begin_stop(q, pose)
+
+    def _begin_stop(self, q: np.ndarray, pose: Pose) -> None:
+        """The stop-point rows, linearised at the stop point of the braking command (or, where
+        that cannot be predicted, at the farthest of :data:`STOP_SIGMAS` of the way to it that
+        can), or off (:func:`stop_rows`): also, without a prediction, where the last one shows
+        the stop point far from every bound (:func:`stop_far`)."""
+        fb, qd, ci = self._fb, self._qd, self._ci
+        braking_of(fb, ci, self._b)
+        if stop_far(q, self._b, fb, ci):
+            stop_rows_off(fb, qd, ci, False)
+            return
+        for sigma in STOP_SIGMAS:
+            pred = self.predicted_stop_margins(q, pose, self._b, sigma)
+            if pred is not None:
+                stop_rows(self._kin1, self._M1, pred, self._b, sigma, fb, qd, ci)
+                return
+        stop_rows_off(fb, qd, ci, True)
 
     def predicted_margins(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> np.ndarray | None:
         """``[inverse margins; forward margin]`` after the command ``x`` from ``(q, pose)``
@@ -499,16 +633,7 @@ class MarginGuard:
             self._R1, self._p1,
         )  # fmt: skip
         for step in range(2):
-            try:
-                if self._lower is not None:
-                    self._project(self._lower)
-                kin1 = self._kinematics(Pose(self._p1, self._R1))
-            except (ScrewkinError, ValueError, FloatingPointError):
-                return None
-            size = corrected_margins(
-                kin1, self._q_next, self.n, self.nb, self._lu, self._M1, self._pred
-            )
-            self._kin1 = kin1
+            size = self._evaluate(self._pred)
             if size < 0:
                 return None
             if (
@@ -518,8 +643,51 @@ class MarginGuard:
             ):
                 break
             # near a bound after a large step: a second Newton step from the corrected pose
-            newton_pose(kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
+            newton_pose(self._kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
         return self._pred
+
+    def predicted_stop_margins(
+        self, q: np.ndarray, pose: Pose, x: np.ndarray, sigma: float = 1.0
+    ) -> np.ndarray | None:
+        """The margins at the stop point of the command ``x`` (one tick at ``x``, then braking
+        to rest, :func:`predict_stop_pose`), by Newton steps of the inverse kinematics from the
+        first-order pose or the last stop pose predicted, whichever is nearer in the motors
+        (:func:`stop_seed`), until the step is below :data:`STOP_NEWTON_STEP` (at most
+        :data:`STOP_EVALS` evaluations); ``None`` when a pose cannot be evaluated or the steps
+        do not converge (``> STOP_FAIL_STEP``)."""
+        predict_stop_pose(
+            x, q, pose.rotation, pose.position, self._fb, self._ci, sigma, self._q_next,
+            self._R1, self._p1,
+        )  # fmt: skip
+        stop_seed(q, self._q_next, self._seed, self._R1, self._p1)
+        size = -1.0
+        for step in range(STOP_EVALS):
+            if step:
+                newton_pose(self._kin1, self._q_next, self._M1, self.n, self._R1, self._p1)
+            size = self._evaluate(self._pred_stop)
+            if size < 0:
+                return None
+            if size <= STOP_NEWTON_STEP:
+                break
+        if size > STOP_FAIL_STEP:
+            return None
+        keep_stop_seed(self._kin1, self._M1, self._R1, self._p1, self.n, self._seed)
+        return self._pred_stop
+
+    def _evaluate(self, out: np.ndarray) -> float:
+        """The Newton-corrected margins at the pose ``(p1, R1)`` for the motor position
+        ``q_next`` into ``out``; the Newton step's size, or -1 when the pose cannot be
+        evaluated."""
+        try:
+            if self._lower is not None:
+                self._project(self._lower)
+            kin1 = self._kinematics(Pose(self._p1, self._R1))
+        except (ScrewkinError, ValueError, FloatingPointError):
+            return -1.0
+        self._kin1 = kin1
+        return float(
+            corrected_margins(kin1, self._q_next, self.n, self.nb, self._lu, self._M1, out)
+        )
 
     def _project(self, model: LowerMobility) -> None:
         """Gauss-Newton onto the constraint manifold of a lower-mobility model, in place:
@@ -548,38 +716,61 @@ class MarginGuard:
         """Largest shortfall of ``x``'s predicted margins under the acceptance threshold
         (``<= 0``: accepted; ``inf`` when the prediction fails); per row in ``self._short``."""
         pred = self.predicted_margins(q, pose, x)
+        self._stop_predicted = False
+        self._short_stop[:] = 0.0
         if pred is None:
             self._short[:] = np.inf
             return np.inf
-        return float(shortfalls(pred, self._ref, self._hold, self._fb, self._ci, self._short))
+        fb, qd, ci = self._fb, self._qd, self._ci
+        worst = float(shortfalls(pred, self._ref, self._hold, fb, ci, self._short))
+        if self.ns and stop_linear_min(x, fb, qd, ci) < STOP_NEAR:
+            stop = self.predicted_stop_margins(q, pose, x)
+            if stop is None:
+                # no assembly near the stop point: back toward the braking command's, to first
+                # order, where that is nearer the bound
+                if stop_toward_braking(x, self._b, fb, qd, ci, self._short_stop):
+                    return max(worst, float(np.max(self._short_stop)))
+                self._short_stop[:] = np.inf
+                return np.inf
+            self._stop_predicted = True
+            worst = max(worst, float(stop_shortfalls(stop, self._fb, self._ci, self._short_stop)))
+        return worst
 
     def correct(self, x: np.ndarray) -> bool:
-        """Raise the short barrier rows for a re-solve (False: out of reach of the box)."""
-        if not np.all(np.isfinite(self._short)):
+        """Raise the short barrier and stop rows for a re-solve (False: out of reach of the
+        box)."""
+        if not (np.all(np.isfinite(self._short)) and np.all(np.isfinite(self._short_stop))):
             return False
+        fb, qd, ci = self._fb, self._qd, self._ci
         return bool(
-            raise_barriers(x, self._short, self._fb, self._qd, self._ci, CORRECTION_CUSHION)
+            raise_barriers(x, self._short, fb, qd, ci, CORRECTION_CUSHION)
+            and raise_stop_rows(x, self._short_stop, fb, qd, ci, CORRECTION_CUSHION * self.dt)
         )
 
     def accept(self, x: np.ndarray) -> None:
-        """Record the accepted command's second-order margin change (its prediction must be
-        the last one made) for the next tick's barrier rows."""
+        """Record the accepted command's second-order margin changes, at the next tick and at
+        its stop point (its predictions must be the last ones made), for the next tick's
+        rows."""
         store_curvature(x, self._pred, self._ref, self._fb, self._qd, self._ci)
+        store_stop_curvature(x, self._pred_stop, self._stop_predicted, self._fb, self._qd, self._ci)
         self._prev[:] = self._pred
 
     @property
-    def tick_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rest margins, last accepted prediction, hold-back)``: the arrays :meth:`begin`,
-        :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does what they do
-        on the same state (:mod:`planner.control._fused`)."""
-        return self._rest, self._prev, self._hold
+    def tick_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(rest margins, last accepted prediction, hold-back, stop seed)``: the arrays
+        :meth:`begin`, :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does
+        what they do on the same state (:mod:`planner.control._fused`)."""
+        return self._rest, self._prev, self._hold, self._seed
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""
-        curv = self._fb[self._ci[CI_F + F.CURV] : self._ci[CI_F + F.CURV + 1]]
-        curv[:] = 0.0
+        ci = self._ci
+        self._fb[ci[CI_F + F.CURV] : ci[CI_F + F.CURV + 1]] = 0.0
+        self._fb[ci[CI_F + F.STOP_CURV] : ci[CI_F + F.STOP_CURV + 1]] = 0.0
+        self._fb[ci[CI_F + F.STOP_SCREEN]] = -np.inf
         self._prev[:] = np.nan
         self._hold[:] = 0.0
+        self._seed[:] = np.nan
 
     def warmup(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> None:
         """Call every compiled kernel of the guard once at ``(q, pose)`` with the command ``x``
@@ -616,13 +807,43 @@ class MarginGuard:
         begin_rows(g._ref, g._prev, g.miss_gain, g.rest, g._hold, g._fb, g._qd, g._ci)
         raise_barriers(x, np.zeros_like(g._short), g._fb, g._qd, g._ci, CORRECTION_CUSHION)
         store_curvature(x, g._pred, g._ref, g._fb, g._qd, g._ci)
+        predict_stop_pose(
+            x, q, pose.rotation, pose.position, g._fb, g._ci, 1.0, g._q_next, g._R1, g._p1
+        )
+        braking_of(g._fb, g._ci, g._b)
+        keep_stop_seed(kin1, g._M1, g._R1, g._p1, g.n, g._seed)
+        stop_seed(q, g._q_next, g._seed, g._R1, g._p1)
+        stop_rows(kin1, g._M1, g._pred, g._b, 0.5, g._fb, g._qd, g._ci)
+        stop_linear_min(x, g._fb, g._qd, g._ci)
+        stop_shortfalls(g._pred, g._fb, g._ci, g._short_stop)
+        stop_toward_braking(x, g._b, g._fb, g._qd, g._ci, g._short_stop)
+        raise_stop_rows(x, np.ones_like(g._short_stop), g._fb, g._qd, g._ci, 0.0)
+        store_stop_curvature(x, g._pred, True, g._fb, g._qd, g._ci)
+        stop_far(q, g._b, g._fb, g._ci)
+        stop_rows_off(g._fb, g._qd, g._ci, True)
 
     def safest(self, q: np.ndarray, pose: Pose, braking: np.ndarray) -> np.ndarray:
         """Of the braking command and the margin-ascent candidate, the one whose worst
         predicted shortfall is smallest (the braking command when no prediction works)."""
-        best, best_short = braking, self.shortfall(q, pose, braking)
+        best, best_short = braking, self._score(q, pose, braking)
         if ascent_candidate(braking, self._fb, self._qd, self._ci, self._cand):
-            short = self.shortfall(q, pose, self._cand)
+            short = self._score(q, pose, self._cand)
             if short < best_short:
                 best = self._cand.copy()
         return best
+
+    def _score(self, q: np.ndarray, pose: Pose, x: np.ndarray) -> tuple[float, float]:
+        """``(-worst excess, -worst one-tick excess)`` of ``x`` over the margin bounds, the
+        worst excess over the next tick's margins and those at the stop point (``-inf`` where
+        a prediction fails): candidates whose stop point cannot be predicted still compare by
+        the one tick."""
+        m_min = self._fb[self._ci[CI_F + F.M_MIN] : self._ci[CI_F + F.M_MIN + 1]]
+        pred = self.predicted_margins(q, pose, x)
+        if pred is None:
+            return np.inf, np.inf
+        tick = float(np.min(pred - m_min))
+        worst = tick
+        if self.ns:
+            stop = self.predicted_stop_margins(q, pose, x)
+            worst = min(worst, -np.inf if stop is None else float(np.min(stop - m_min)))
+        return -worst, -tick

@@ -389,7 +389,10 @@ class ResolvedRateController:
             self.rows, self._qp, self.gains, self.weights, margin, self.n_limbs,
             self.dt, self.motor_lag, self._gamma, LIMIT_TOLERANCE,
         )  # fmt: skip
-        self._barrier_rows = np.flatnonzero(self.rows.twist_index >= 0)
+        # the margin barriers and their stop-point rows (dropped together, see _drop_barriers)
+        self._barrier_rows = np.concatenate(
+            [np.flatnonzero(self.rows.twist_index >= 0), np.arange(self.rows.m)[self.rows.stop]]
+        )
         #: The platform's path bounds (height, tilt, cones; :mod:`planner.control.bounds`).
         self._bounds = BoundRows(
             self.rows.bound_table, self.rows.labels[self.rows.bound], self.rows.bound.start,
@@ -794,9 +797,9 @@ class ResolvedRateController:
             C[r0:r1], lo[r0:r1], hi[r0:r1] = c, lower, upper
 
     def _drop_barriers(self) -> int:
-        """Send the margin barrier rows without a lower bound (marked relaxed; the true bounds
-        stay, so :func:`~planner.control._kernel.finish` still checks nothing on them beyond
-        what the guard accepts); returns how many were dropped."""
+        """Send the margin barrier rows and their stop-point rows without a lower bound (marked
+        relaxed; the guard's acceptance, which keeps the barriers' thresholds and the stop
+        rows' goals, decides on them); returns how many were dropped."""
         rows = self._barrier_rows
         self._qp.l[rows] = -np.inf
         self._layout.view(F.TRUE_L)[rows] = -np.inf
