@@ -45,6 +45,7 @@ def main() -> int:
 def run() -> None:
     """The console script: :func:`main`, then the process ends with its code."""
     code = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the outputs are complete: nothing to stop
     if code == EXIT_INTERRUPTED:  # planner.app.cli.exit_process: no finalisation after Ctrl-C
         sys.stdout.flush()
         sys.stderr.flush()

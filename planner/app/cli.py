@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -599,8 +600,10 @@ def _print_summary(console: Any, results: list[ScenarioResult], title: str) -> N
 
 
 def exit_process(code: int) -> NoReturn:
-    """End the process with ``code``; an interrupted run (130) skips the interpreter's
-    finalisation.
+    """End the process with ``code``: Ctrl-C is ignored from here on (the outputs are complete;
+    an interrupt during the interpreter's teardown would only print "Exception ignored in ...
+    KeyboardInterrupt" from a weakref callback), and an interrupted run (130) skips the
+    interpreter's finalisation.
 
     After a Ctrl-C the command has already rolled back or committed its outputs, but a native
     library interrupted mid-call may still hold state whose teardown at interpreter exit calls
@@ -608,6 +611,7 @@ def exit_process(code: int) -> NoReturn:
     -6 instead of 130: seen in 1 of 40 interrupts of ``plan``). So the streams are flushed and the
     process ends at once with ``os._exit``.
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if code == 130:
         sys.stdout.flush()
         sys.stderr.flush()
