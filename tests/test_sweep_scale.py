@@ -247,13 +247,15 @@ def test_batch_sizer_follows_the_measured_cost():
     assert sizer.cost == pytest.approx(0.1)
     assert sizer.next_size(1000) == 20  # TARGET_TASK_S / cost
     assert sizer.next_size(40) == 5  # four tasks per thread of what is left
-    assert sizer.next_size(4) == 2  # but at least MIN_TASK_S (0.3 s) of CPU per task, in
-    assert sizer.next_size(3) == 3  # tasks of equal size: 4 = 2 + 2, not 3 + 1
-    sizes, left = [], 7
+    assert sizer.next_size(4) == 1  # but at least MIN_TASK_S (0.1 s) of CPU per task
+    sizes, left = [], 100
     while left:
         sizes.append(min(left, sizer.next_size(left)))
         left -= sizes[-1]
-    assert sizes == [3, 2, 2]  # not 3, 3, 1: no short last task
+    # guided self-scheduling: the tasks shrink as the work runs out, so the workers finish
+    # together (at most one short task apart)
+    assert sizes[:3] == [13, 11, 10] and sizes == sorted(sizes, reverse=True)
+    assert sizes[-1] == 1 and sum(sizes) == 100
     sizer.record(1, 1.0)
     sizer.record(1, 1.0)
     assert sizer.next_size(3) == 1

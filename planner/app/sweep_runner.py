@@ -14,11 +14,12 @@ thread are in flight at once, so a sweep of any size keeps memory bounded.
 Batch size: a fixed number of designs per task (``batch_size``), or ``"auto"`` (the default):
 the first round of tasks holds one design each; every task reports its CPU time (its thread's:
 the sizes do not depend on how busy the machine is), and later batches hold
-``TARGET_TASK_S / c`` designs (``c`` the median per-design CPU time so far), at most what keeps
-:data:`MIN_TASKS_PER_THREAD` tasks per worker thread in the remaining work (so the workers finish
-together), but at least ``MIN_TASK_S / c`` (so a task's scheduling overhead stays small against
-its compute) and at least one; the size is then evened out so that the remaining designs make
-tasks of equal size (no short last task).
+``TARGET_TASK_S / c`` designs (``c`` the median per-design CPU time so far), at most the
+remaining designs over :data:`MIN_TASKS_PER_THREAD` times the worker threads, but at least
+``MIN_TASK_S / c`` (so a task's scheduling overhead stays small against its compute) and at
+least one. The tasks thus shrink as the work runs out (guided self-scheduling, Polychronopoulos
+and Kuck 1987): the workers run large tasks while much is left and finish on short ones, so
+the last worker to finish waits for at most one short task, not for a full-size one.
 
 A design that fails (an invalid geometry, a numerical error) is recorded with its error and the
 sweep goes on; a task lost with its worker records every design of its batch as failed.
@@ -95,10 +96,10 @@ MIN_TASKS_PER_THREAD = 4
 
 #: ... but hold at least this much CPU time, s: a task costs the scheduler, this process and its
 #: worker about 12 ms of CPU on a loaded two-core machine (7 ms here, 5 ms on the worker;
-#: measured with 60 tasks of 20 ms, dask 2024, load 7.5), so tasks of >= 0.3 s keep that near
-#: 4 %; with tasks of equal size the workers still finish within 1-2 % of the sweep's wall time
-#: of each other (measured on the example's 96 designs in 4 to 25 tasks).
-MIN_TASK_S = 0.3
+#: measured with 60 tasks of 20 ms, dask 2024, load 7.5). Only the last few tasks of a sweep are
+#: this short (the guided sizes), so their overhead stays a few per cent of the sweep's CPU,
+#: while the idle tail (the other workers waiting for the last task) is at most one such task.
+MIN_TASK_S = 0.1
 
 #: Dask settings of the local cluster :func:`run_sweep` starts: no statistical profiler, no GIL
 #: monitor, slower system and memory monitors and event-loop ticks. An idle 2-worker cluster then
@@ -221,11 +222,9 @@ class BatchSizer:
         if cost is None:
             return 1
         by_cost = max(1, round(TARGET_TASK_S / max(cost, 1e-9)))
-        balance = remaining // (MIN_TASKS_PER_THREAD * self.threads)
+        guided = math.ceil(remaining / (MIN_TASKS_PER_THREAD * self.threads))
         floor = math.ceil(MIN_TASK_S / max(cost, 1e-9))
-        size = max(1, min(by_cost, max(balance, floor)))
-        tasks = max(1, math.ceil(remaining / size))  # what is left in tasks of equal size
-        return max(1, math.ceil(remaining / tasks))
+        return max(1, min(by_cost, max(guided, floor)))
 
 
 # --------------------------------------------------------------------------------------------
