@@ -246,7 +246,7 @@ def test_batch_sizer_follows_the_measured_cost():
     sizer.record(1, 8.0)  # a cold worker compiling: the median ignores it
     assert sizer.cost == pytest.approx(0.1)
     assert sizer.next_size(1000) == 20  # TARGET_TASK_S / cost
-    assert sizer.next_size(40) == 5  # four tasks per thread of what is left
+    assert sizer.next_size(40) == 10  # two tasks per thread of what is left
     assert sizer.next_size(4) == 1  # but at least MIN_TASK_S (0.1 s) of CPU per task
     sizes, left = [], 100
     while left:
@@ -254,7 +254,7 @@ def test_batch_sizer_follows_the_measured_cost():
         left -= sizes[-1]
     # guided self-scheduling: the tasks shrink as the work runs out, so the workers finish
     # together (at most one short task apart)
-    assert sizes[:3] == [13, 11, 10] and sizes == sorted(sizes, reverse=True)
+    assert sizes[:3] == [20, 20, 15] and sizes == sorted(sizes, reverse=True)
     assert sizes[-1] == 1 and sum(sizes) == 100
     sizer.record(1, 1.0)
     sizer.record(1, 1.0)

@@ -91,8 +91,10 @@ IN_FLIGHT_PER_THREAD = 3
 #: Compute time an automatically sized task aims at, s.
 TARGET_TASK_S = 2.0
 
-#: Automatically sized batches leave at least this many tasks per thread of the remaining work.
-MIN_TASKS_PER_THREAD = 4
+#: Automatically sized batches hold at most the remaining designs over this many tasks per
+#: thread (guided self-scheduling's divisor): 2 makes 12 tasks of the example's 96 designs on 2
+#: workers, 4 made 17 for the same tail (18 alternating runs: 1.73-1.86x against 1.55-1.78x).
+MIN_TASKS_PER_THREAD = 2
 
 #: ... but hold at least this much CPU time, s: a task costs the scheduler, this process and its
 #: worker about 12 ms of CPU on a loaded two-core machine (7 ms here, 5 ms on the worker;
