@@ -32,6 +32,7 @@ __all__ = [
     "count_active",
     "finish",
     "pose_error",
+    "raise_row",
     "tick",
 ]
 
@@ -471,3 +472,30 @@ def finish(x, fb, qd, ci):  # pragma: no cover - compiled
         for j in range(n):
             v[j] = x[j] + (v[j] - x[j]) * a
     return viol
+
+
+@njit(cache=True)
+def raise_row(r, x, rate, cushion, fb, qd, ci):  # pragma: no cover - compiled
+    """Secant correction of general row ``r``: its true lower bound becomes at least
+    ``A_r . x + rate + cushion`` and its bound that plus the back-off
+    ``backoff (1 + |A_r|_1 + |l_r|)``; False (the row unchanged) when the corrected bound is out
+    of reach of the box. The margin guard's, the bound rows' and the stop rows' corrections."""
+    n = ci[H.N]
+    backoff = fseg(fb, ci, F.SCALARS)[S.BACKOFF]
+    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
+    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
+    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
+    true_l = fseg(fb, ci, F.TRUE_L)
+    ax, rmax, norm1 = 0.0, 0.0, 0.0
+    for j in range(n):
+        a = A[r, j]
+        ax += a * x[j]
+        rmax += max(a * lb[j], a * ub[j])
+        norm1 += abs(a)
+    tl = max(true_l[r], ax + rate + cushion)
+    bl = backoff * (1.0 + norm1 + abs(tl))
+    if tl + 2.0 * bl > rmax:
+        return False
+    true_l[r] = tl
+    l[r] = min(tl + bl, u[r])
+    return True

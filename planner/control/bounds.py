@@ -76,7 +76,7 @@ from screwkin.pose import Pose
 
 from ..limits.base import Violation
 from ..limits.pose_rows import HEIGHT, SMOOTHING, TABLE_COLUMNS
-from ._kernel import _twist_map, barrier_closure
+from ._kernel import _twist_map, barrier_closure, raise_row
 from .kinematics import KinematicsReader, packed_state
 from .layout import F, H, Q, S, fseg, kin_views, qseg
 from .margin_guard import CORRECTION_CUSHION, predict_pose
@@ -338,30 +338,12 @@ def raise_rows(x, fb, qd, ci, bw, cushion):  # pragma: no cover - compiled
     """Secant correction: every row short by ``sigma > 0`` gets the true lower bound
     ``A_r . x + sigma / dt + cushion`` (and its back-off); False when some corrected bound is
     out of reach of the box."""
-    n, r0 = ci[H.N], int(bw[_B0])
+    r0 = int(bw[_B0])
     short = _views(bw)[5]
-    sc = fseg(fb, ci, F.SCALARS)
-    dt, backoff = sc[S.DT], sc[S.BACKOFF]
-    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
-    true_l = fseg(fb, ci, F.TRUE_L)
+    dt = fseg(fb, ci, F.SCALARS)[S.DT]
     for i in range(short.shape[0]):
-        if not short[i] > 0.0:
-            continue
-        r = r0 + i
-        ax, rmax, norm1 = 0.0, 0.0, 0.0
-        for j in range(n):
-            a = A[r, j]
-            ax += a * x[j]
-            rmax += max(a * lb[j], a * ub[j])
-            norm1 += abs(a)
-        tl = max(true_l[r], ax + short[i] / dt + cushion)
-        bl = backoff * (1.0 + norm1 + abs(tl))
-        if tl + 2.0 * bl > rmax:
+        if short[i] > 0.0 and not raise_row(r0 + i, x, short[i] / dt, cushion, fb, qd, ci):
             return False
-        true_l[r] = tl
-        l[r] = min(tl + bl, u[r])
     return True
 
 

@@ -194,7 +194,7 @@ from screwkin.errors import ScrewkinError
 from screwkin.manipulators.base import LowerMobility, ManifoldProjection
 from screwkin.pose import Pose
 
-from ._kernel import _twist_map
+from ._kernel import _twist_map, raise_row
 from .kinematics import WRENCH_TO_ROW, KinematicsReader
 from .layout import CI_F, F, H, I, Q, S, fseg, iseg, kin_views, qseg
 from .stop_point import (
@@ -464,28 +464,10 @@ def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compile
     """Secant correction: every barrier row ``r`` short by ``short_r > 0`` gets the true lower
     bound ``a_r . x + short_r / dt + cushion`` (and its back-off); False when some corrected
     bound is out of reach of the box."""
-    n, nt = ci[H.N], ci[H.NT]
-    sc = fseg(fb, ci, F.SCALARS)
-    dt, backoff = sc[S.DT], sc[S.BACKOFF]
-    A = qseg(qd, ci, Q.A).reshape(ci[H.M], n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
-    true_l = fseg(fb, ci, F.TRUE_L)
-    for r in range(nt):
-        if not short[r] > 0.0:
-            continue
-        ax, rmax, norm1 = 0.0, 0.0, 0.0
-        for j in range(n):
-            a = A[r, j]
-            ax += a * x[j]
-            rmax += max(a * lb[j], a * ub[j])
-            norm1 += abs(a)
-        tl = max(true_l[r], ax + short[r] / dt + cushion)
-        bl = backoff * (1.0 + norm1 + abs(tl))
-        if tl + 2.0 * bl > rmax:
+    dt = fseg(fb, ci, F.SCALARS)[S.DT]
+    for r in range(ci[H.NT]):
+        if short[r] > 0.0 and not raise_row(r, x, short[r] / dt, cushion, fb, qd, ci):
             return False
-        true_l[r] = tl
-        l[r] = min(tl + bl, u[r])
     return True
 
 

@@ -17,6 +17,7 @@ from numba import njit
 
 from screwkin._compiled.so3 import exp_left
 
+from ._kernel import raise_row
 from .layout import F, H, I, Q, S, fseg, iseg, kin_views, qseg
 
 __all__ = [
@@ -302,28 +303,11 @@ def stop_toward_braking(x, b, fb, qd, ci, out):  # pragma: no cover - compiled
 def raise_stop_rows(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
     """Secant correction of the stop rows: a row short by ``short_k > 0`` (margin units) gets
     the true lower bound ``a . x + short_k + cushion``; False when one is out of reach."""
-    n, mr, stop0 = ci[H.N], ci[H.M], ci[H.STOP0]
-    backoff = fseg(fb, ci, F.SCALARS)[S.BACKOFF]
-    A = qseg(qd, ci, Q.A).reshape(mr, n)
-    lb, ub = qseg(qd, ci, Q.LB), qseg(qd, ci, Q.UB)
-    l, u = qseg(qd, ci, Q.L), qseg(qd, ci, Q.U)
-    true_l = fseg(fb, ci, F.TRUE_L)
-    for row in range(stop0, mr):
+    stop0 = ci[H.STOP0]
+    for row in range(stop0, ci[H.M]):
         k = row - stop0
-        if not short[k] > 0.0:
-            continue
-        ax, rmax, norm1 = 0.0, 0.0, 0.0
-        for j in range(n):
-            a = A[row, j]
-            ax += a * x[j]
-            rmax += max(a * lb[j], a * ub[j])
-            norm1 += abs(a)
-        tl = max(true_l[row], ax + short[k] + cushion)
-        bl = backoff * (1.0 + norm1 + abs(tl))
-        if tl + 2.0 * bl > rmax:
+        if short[k] > 0.0 and not raise_row(row, x, short[k], cushion, fb, qd, ci):
             return False
-        true_l[row] = tl
-        l[row] = min(tl + bl, u[row])
     return True
 
 
