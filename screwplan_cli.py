@@ -43,14 +43,12 @@ def main() -> int:
 
 
 def run() -> None:
-    """The console script: :func:`main`, then the process ends with its code."""
+    """The console script: :func:`main`, then the process ends with its code
+    (:func:`planner.app.cli.exit_process`, imported by :func:`main` already)."""
     code = main()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the outputs are complete: nothing to stop
-    if code == EXIT_INTERRUPTED:  # planner.app.cli.exit_process: no finalisation after Ctrl-C
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    from planner.app.cli import exit_process
+
+    exit_process(code)
 
 
 if __name__ == "__main__":
