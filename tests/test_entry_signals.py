@@ -122,6 +122,60 @@ def test_keyboard_interrupt_escaping_the_command_is_one_line() -> None:
     assert proc.stderr.strip() == "screwplan: interrupted"
 
 
+_HALF_BUILT = """
+import os, signal, sys, time
+import planner.app.cli as c
+
+class HalfBuilt:  # a native wrapper whose constructor the interrupt cuts before its handle
+    def __init__(self):
+        if {interrupt}:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)  # the handler raises KeyboardInterrupt here
+        # no handle either way: without an interrupt the finaliser's error is a real one
+
+    def __del__(self):
+        self.handle
+
+def cmd(args):
+    HalfBuilt()
+    return 0
+
+c._cmd_list = cmd
+code = c.main(["list"])
+sys.stderr.write(f"code={{code}} handler={{signal.getsignal(signal.SIGINT).__name__}}\\n")
+"""
+
+
+def _run_half_built(interrupt: bool) -> str:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run(
+        [sys.executable, "-c", _HALF_BUILT.format(interrupt=interrupt)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+        timeout=300,
+    )
+    return proc.stderr
+
+
+def test_interrupt_inside_a_constructor_leaves_no_finaliser_traceback() -> None:
+    """A SIGINT that cuts a native wrapper's constructor (llvmlite while numba compiles) is one
+    line: the half-built object's failing ``__del__`` is not printed after it."""
+    err = _run_half_built(interrupt=True)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert err.splitlines()[0] == "screwplan: interrupted; the previous outputs are unchanged"
+    assert err.splitlines()[-1] == "code=130 handler=default_int_handler"
+
+
+def test_finaliser_errors_without_an_interrupt_are_still_reported() -> None:
+    """The filter is for the teardown after an interrupt only: before one, a failing
+    ``__del__`` is printed as Python prints it, and the command's handler is restored."""
+    err = _run_half_built(interrupt=False)
+    assert "Exception ignored" in err and "AttributeError" in err, err
+    assert err.splitlines()[-1] == "code=0 handler=default_int_handler"
+
+
 SWEEP = """
 [sweep]
 name = "tiny"

@@ -190,4 +190,6 @@ def deferred_interrupt() -> Iterator[None]:
     finally:
         signal.signal(signal.SIGINT, previous)
     if caught:
-        raise KeyboardInterrupt
+        if not callable(previous):  # SIG_IGN / SIG_DFL / None: Python's default behaviour
+            raise KeyboardInterrupt
+        previous(signal.SIGINT, None)  # the handler in place decides: it raises, or records

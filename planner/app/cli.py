@@ -55,6 +55,7 @@ from ._cli_common import (
 )
 from ._cli_common import console as _console
 from .atomic import OutputSet, describe_os_error
+from .interrupts import interrupt_handling
 from .report import ScenarioResult, dump_json
 
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
@@ -184,7 +185,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .pipeline import is_failure
 
     try:
-        return args.func(args)
+        with interrupt_handling():
+            return args.func(args)
     except (ScenarioError, BadInputError) as exc:
         err(f"bad input: {exc}")
         return EXIT_USAGE
