@@ -176,6 +176,47 @@ def test_finaliser_errors_without_an_interrupt_are_still_reported() -> None:
     assert err.splitlines()[-1] == "code=0 handler=default_int_handler"
 
 
+_SWALLOWED = """
+import os, signal, sys, time, weakref
+import planner.app.cli as c
+
+class Collected:
+    pass
+
+def callback(ref):  # a SIGINT that lands in a weakref callback: Python swallows it there
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(5)
+
+def cmd(args):
+    obj = Collected()
+    ref = weakref.ref(obj, callback)
+    del obj
+    time.sleep(30)  # the command's own work: the interrupt must end it
+    return 0
+
+c._cmd_list = cmd
+started = time.monotonic()
+code = c.main(["list"])
+sys.stderr.write(f"code={code} quick={time.monotonic() - started < 20}\\n")
+"""
+
+
+def test_interrupt_swallowed_by_a_weakref_callback_still_ends_the_command() -> None:
+    """A SIGINT raised inside a weakref callback is handed back to the command, which ends
+    with 130 at once instead of running on (and no "Exception ignored" report)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run(
+        [sys.executable, "-c", _SWALLOWED],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+        timeout=300,
+    )
+    assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert proc.stderr.splitlines()[-1] == "code=130 quick=True", proc.stderr
+
+
 SWEEP = """
 [sweep]
 name = "tiny"

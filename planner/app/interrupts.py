@@ -11,6 +11,12 @@ raises :class:`KeyboardInterrupt` as Python's default one does and records that 
 on the errors of finalisers (:data:`sys.unraisablehook`) are dropped: they are the interrupted
 objects' teardown, not news to the user. Before an interrupt every such report is printed as
 usual.
+
+The other way round, a ``SIGINT`` that lands while a finaliser or a weakref callback runs (a
+CasADi or Dask object collected mid-run) raises there, and Python reports and swallows it: the
+command would run on as if Ctrl-C had not been pressed. While the command runs, the hook hands
+such an interrupt back: a timer thread sends ``SIGINT`` to the main thread again 10 ms later, and
+the handler raises it in the command's own code.
 """
 
 from __future__ import annotations
@@ -23,14 +29,13 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-__all__ = ["interrupt_handling", "was_interrupted"]
+__all__ = ["interrupt_handling"]
 
 _seen = threading.Event()
+_running = threading.Event()
 
-
-def was_interrupted() -> bool:
-    """Whether a ``SIGINT`` reached a command run under :func:`interrupt_handling`."""
-    return _seen.is_set()
+#: Delay (s) before a swallowed interrupt is raised again in the command.
+_REDELIVERY_DELAY_S = 0.01
 
 
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
@@ -38,7 +43,21 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def _signal_main_thread() -> None:
+    """Send ``SIGINT`` to the main thread itself (it wakes a blocking call there), if the
+    command still runs."""
+    main = threading.main_thread().ident
+    if main is not None and _running.is_set():
+        signal.pthread_kill(main, signal.SIGINT)
+
+
 def _quiet_after_interrupt(report: Any) -> None:
+    if report.exc_type is not None and issubclass(report.exc_type, KeyboardInterrupt):
+        if _running.is_set():  # swallowed in a callback: deliver it to the command again,
+            # a moment later from another thread, so that the handler runs in the command's
+            # code, not in this hook
+            threading.Timer(_REDELIVERY_DELAY_S, _signal_main_thread).start()
+        return
     if _seen.is_set():
         return
     sys.__unraisablehook__(report)
@@ -60,9 +79,11 @@ def interrupt_handling() -> Iterator[None]:
     previous_handler = signal.signal(signal.SIGINT, _raise_interrupt)
     previous_hook = sys.unraisablehook
     sys.unraisablehook = _quiet_after_interrupt
+    _running.set()
     try:
         yield
     finally:
+        _running.clear()
         signal.signal(signal.SIGINT, previous_handler)
         if not _seen.is_set():
             sys.unraisablehook = previous_hook
