@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from planner.app import sweep_runner
 from planner.app.sweep import (
     Design,
     build_model,
@@ -29,7 +30,7 @@ from planner.app.sweep_runner import (
     require_distributed,
     run_sweep,
 )
-from planner.errors import ScenarioError
+from planner.errors import PlannerError, ScenarioError
 from screwkin.errors import UnreachablePoseError
 from screwkin.manipulators import TsaiTahmasebi
 from screwkin.pose import Pose, exp_so3
@@ -141,6 +142,37 @@ def test_local_dask_cluster_gives_the_serial_table_including_a_failed_design(spe
     for name in ("results.csv", "pareto.csv"):
         assert (tmp_path / "dask" / name).read_text() == (tmp_path / "serial" / name).read_text()
     assert [r["status"] for r in dask.table].count("failed") == 1
+
+
+def test_cluster_pays_off_only_when_it_saves_more_than_its_start_up():
+    start = sweep_runner.LOCAL_CLUSTER_START_S
+    assert not sweep_runner.cluster_saves_time(1e6, 1)  # one worker gains nothing
+    # S + R / N < R  <=>  R > S N / (N - 1): 2 S on two workers, 4/3 S on four
+    assert not sweep_runner.cluster_saves_time(2 * start * 0.99, 2)
+    assert sweep_runner.cluster_saves_time(2 * start * 1.01, 2)
+    assert not sweep_runner.cluster_saves_time(4 / 3 * start * 0.99, 4)
+    assert sweep_runner.cluster_saves_time(4 / 3 * start * 1.01, 4)
+
+
+def test_auto_runs_a_small_sweep_serially_and_a_large_one_on_the_cluster(
+    spec, tmp_path, monkeypatch
+):
+    """``executor="auto"`` stays in this process when the cluster's start-up would cost more
+    than it saves, and goes to the cluster when it saves time (start-up set to zero here); both
+    give the serial table, the probe's designs included."""
+    designs = with_bad_design(spec)
+    serial = run_sweep(spec, tmp_path / "serial", executor="serial", designs=designs)
+    small = run_sweep(spec, tmp_path / "small", executor="auto", n_workers=2, designs=designs)
+    assert small.executor == "serial" and small.table == serial.table
+    monkeypatch.setattr(sweep_runner, "LOCAL_CLUSTER_START_S", 0.0)
+    monkeypatch.setattr(sweep_runner, "AUTO_PROBE_S", 0.0)  # one design, then the cluster
+    large = run_sweep(
+        spec, tmp_path / "large", executor="auto", n_workers=2, processes=False, designs=designs
+    )
+    assert large.executor == "dask" and large.table == serial.table
+    assert large.tasks >= 2  # the probe's one-design task and the cluster's
+    with pytest.raises(PlannerError, match="executor"):
+        run_sweep(spec, tmp_path / "bad", executor="threads", designs=designs)  # type: ignore[arg-type]
 
 
 def test_failed_design_is_reported_with_its_error_and_the_rest_complete(spec, tmp_path):

@@ -28,8 +28,9 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep",
         help="evaluate a design sweep (on Dask); results table, Pareto front and plots",
-        description="Evaluate every design of a sweep file on a local Dask cluster (default), an "
-        "existing one (--scheduler) or serially; write results.csv (and results.parquet with "
+        description="Evaluate every design of a sweep file on a local Dask cluster, an "
+        "existing one (--scheduler) or serially (by default: serially when the sweep is too "
+        "small for a cluster's start-up to pay off); write results.csv (and results.parquet with "
         "pyarrow), pareto.csv and plots. Rerun the same command to resume an interrupted sweep.",
     )
     p.add_argument("sweep", type=Path, metavar="SWEEP", nargs="?", help="the sweep file (.toml)")
@@ -60,7 +61,9 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="worker processes of the local cluster (default: this machine's cores)",
+        help="worker processes of a local cluster (default: this machine's cores); without "
+        "--workers, --serial or --scheduler the sweep runs serially when a local cluster's "
+        "start-up would cost more than it saves",
     )
     p.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     p.add_argument(
@@ -86,7 +89,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .sweep import load_sweep
-    from .sweep_runner import SweepExecutionError, run_sweep
+    from .sweep_runner import Executor, SweepExecutionError, run_sweep
 
     # The command reports every failure itself; a Ctrl-C while the local cluster starts or
     # scatters left Dask's in-process scheduler with an unretrieved task error, which asyncio
@@ -109,12 +112,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     out = output_dir(args.output or Path("screwplan-out") / f"sweep-{slug(spec.name, 'sweep')}")
 
     stdout = console()
-    where = (
-        "serially"
-        if args.serial
-        else f"on {args.scheduler}"
-        if args.scheduler
-        else f"on a local Dask cluster ({args.workers or os.cpu_count()} workers)"
+    executor: Executor = (
+        "serial" if args.serial else "dask" if args.scheduler or args.workers else "auto"
     )
     progress = Progress(
         TextColumn("[bold]{task.description}"),
@@ -134,7 +133,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
             outcome = run_sweep(
                 spec,
                 out,
-                executor="serial" if args.serial else "dask",
+                executor=executor,
                 scheduler=args.scheduler,
                 n_workers=args.workers,
                 batch_size=batch_size,
@@ -147,6 +146,15 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         except SweepExecutionError as exc:  # no Dask, or the scheduler unusable: exit 2
             raise BadInputError(str(exc)) from None
 
+    where = (
+        "serially"
+        if outcome.executor == "serial"
+        else f"on {args.scheduler}"
+        if args.scheduler
+        else f"on a local Dask cluster ({args.workers or os.cpu_count()} workers)"
+    )
+    if executor == "auto" and outcome.executor == "serial" and outcome.evaluated:
+        where += " (too small for a local cluster to pay off; --workers N uses one)"
     rate = outcome.evaluated / outcome.elapsed if outcome.elapsed > 0 else 0.0
     per = f", {outcome.compute / outcome.evaluated:.3f} s per design" if outcome.evaluated else ""
     stdout.print(

@@ -34,6 +34,15 @@ them) and evaluates the rest, so an interrupted sweep resumes where it stopped; 
 by the interruption is dropped and evaluated again. A different sweep file is refused. The
 progress callback counts the rows already there (and their failures) from the start.
 
+The ``"auto"`` executor (what ``screwplan sweep`` runs without ``--serial``, ``--workers`` or
+``--scheduler``) starts in this process: it evaluates designs one by one for
+:data:`AUTO_PROBE_S`, estimates the rest's serial time ``R`` from their median wall time, and
+goes on serially unless a local cluster of ``N`` workers would finish sooner, i.e. unless
+``S + R / N < R`` with ``S`` = :data:`LOCAL_CLUSTER_START_S` (the cluster's start-up: process
+start, imports and the compiled kernels on every worker). The shipped example (96 designs, about
+2 s serially) thus runs serially, a sweep of minutes on the cluster; the probe's designs are
+recorded like any others, so the table does not depend on the choice.
+
 Dask is an optional dependency (``pip install 'screwplan[sweep]'``), imported only when the
 ``"dask"`` executor is used.
 """
@@ -67,16 +76,20 @@ from .sweep_results import (
 from .sweep_spec import AUTO
 
 __all__ = [
+    "AUTO_PROBE_S",
     "IN_FLIGHT_PER_THREAD",
     "LOCAL_CLUSTER_CONFIG",
+    "LOCAL_CLUSTER_START_S",
     "MIN_TASKS_PER_THREAD",
     "MIN_TASK_S",
     "RESULTS_CSV",
     "TARGET_TASK_S",
     "BatchSizer",
+    "Executor",
     "ProgressCallback",
     "SweepExecutionError",
     "SweepOutcome",
+    "cluster_saves_time",
     "evaluate_batch",
     "finalize",
     "local_cluster",
@@ -125,6 +138,14 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     "distributed.scheduler.work-stealing-interval": "1s",
 }
 
+#: ``executor="auto"``: how long designs are evaluated in this process to measure their cost, s.
+AUTO_PROBE_S = 1.0
+
+#: Start-up of a local cluster, s: process start, imports and loading the compiled kernels on
+#: every worker, until the first task runs (4-6 s on an idle two-core machine, 10-20 s on a
+#: busy one). ``executor="auto"`` starts a cluster only when it saves more than this.
+LOCAL_CLUSTER_START_S = 6.0
+
 #: How long to try to reach an existing scheduler (a Dask time string).
 CONNECT_TIMEOUT = "10s"
 
@@ -132,7 +153,7 @@ CONNECT_TIMEOUT = "10s"
 #: in the sweep, failed designs with a row so far (skipped ones included).
 ProgressCallback = Callable[[int, int, int], None]
 
-Executor = Literal["serial", "dask"]
+Executor = Literal["serial", "dask", "auto"]
 
 
 class SweepExecutionError(PlannerError):
@@ -260,6 +281,8 @@ class SweepOutcome:
         :func:`evaluate_batch`).
     tasks
         Tasks this run submitted.
+    executor
+        Where the designs were evaluated: ``"serial"`` or ``"dask"`` (what ``"auto"`` chose).
     """
 
     table: list[dict[str, Any]]
@@ -272,6 +295,7 @@ class SweepOutcome:
     files: dict[str, Path] = field(default_factory=dict)
     compute: float = 0.0
     tasks: int = 0
+    executor: str = "serial"
 
 
 def _check_manifest(spec: SweepSpec, out: Path, restart: bool) -> None:
@@ -368,7 +392,8 @@ def run_sweep(
     out_dir
         Output folder (created).
     executor
-        ``"serial"`` (this process) or ``"dask"``.
+        ``"serial"`` (this process), ``"dask"``, or ``"auto"``: serially unless a local cluster
+        would finish sooner (module docstring; with ``scheduler`` given, ``"dask"``).
     scheduler
         Address of an existing Dask scheduler; ``None`` starts a local cluster.
     n_workers
@@ -397,8 +422,10 @@ def run_sweep(
     PlannerError
         For a bad ``batch_size`` or ``executor``.
     """
-    if executor not in ("serial", "dask"):
-        raise PlannerError(f"executor must be 'serial' or 'dask', got {executor!r}")
+    if executor not in ("serial", "dask", "auto"):
+        raise PlannerError(f"executor must be 'serial', 'dask' or 'auto', got {executor!r}")
+    if executor == "auto" and scheduler is not None:
+        executor = "dask"
     size = spec.batch_size if batch_size is None else batch_size
     BatchSizer(size, 1)  # refuse a bad size before touching the folder
     out = Path(out_dir)
@@ -418,6 +445,9 @@ def run_sweep(
     )
     start = time.perf_counter()
     run.report()
+    if executor == "auto":
+        workers = n_workers or os.cpu_count() or 1
+        executor = "dask" if _probe(run, workers) else "serial"
     if executor == "serial":
         while batch := run.take():
             run.record(*_timed_batch(spec, batch))
@@ -435,8 +465,42 @@ def run_sweep(
         table, front = read_table(spec, results.path), []
     failed = sum(r["status"] == "failed" for r in table)
     return SweepOutcome(
-        table, front, evaluated, skipped, failed, complete, elapsed, files, run.compute, run.tasks
+        table,
+        front,
+        evaluated,
+        skipped,
+        failed,
+        complete,
+        elapsed,
+        files,
+        run.compute,
+        run.tasks,
+        executor,
     )
+
+
+def cluster_saves_time(remaining_s: float, workers: int) -> bool:
+    """Whether a local cluster of ``workers`` finishes ``remaining_s`` of serial work sooner
+    than this process: ``S + R / N < R`` with ``S`` = :data:`LOCAL_CLUSTER_START_S`."""
+    if workers < 2:
+        return False
+    return LOCAL_CLUSTER_START_S + remaining_s / workers < remaining_s
+
+
+def _probe(run: _Run, workers: int) -> bool:
+    """Evaluate designs one by one in this process for :data:`AUTO_PROBE_S` (recording them);
+    return whether the rest should go to a local cluster (:func:`cluster_saves_time`)."""
+    walls: list[float] = []
+    started = time.perf_counter()
+    while run.todo and (not walls or time.perf_counter() - started < AUTO_PROBE_S):
+        t0 = time.perf_counter()
+        run.record(*_timed_batch(run.spec, [run.todo.popleft()]))
+        walls.append(time.perf_counter() - t0)
+    if not run.todo:
+        return False
+    # the first design also loads the compiled kernels: the median of several, else the least
+    per_design = statistics.median(walls) if len(walls) >= 3 else min(walls)
+    return cluster_saves_time(per_design * len(run.todo), workers)
 
 
 def local_cluster(n_workers: int | None = None, processes: bool = True) -> Any:
