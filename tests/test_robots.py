@@ -95,9 +95,9 @@ def test_unknown_and_duplicate_names_are_refused() -> None:
     with pytest.raises(ScenarioError, match="did you mean 'three_rps'"):
         read_robot(table({"model": "three_rsp"}))
     with pytest.raises(InvalidArgumentError, match="registered already"):
-        register(RobotEntry("gough_stewart", robots._read_gough_stewart))
+        register(RobotEntry("gough_stewart", robots.read_gough_stewart))
     with pytest.raises(InvalidArgumentError, match="identifier"):
-        register(RobotEntry("Bad Name", robots._read_gough_stewart))
+        register(RobotEntry("Bad Name", robots.read_gough_stewart))
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ def _read_toy(t: TomlTable) -> ToySpec:
 def toy_registered():
     entry = register(RobotEntry("toy_legs", _read_toy))
     yield entry
-    del robots._REGISTRY["toy_legs"]
+    del robots.registry._REGISTRY["toy_legs"]
 
 
 def test_a_new_robot_is_one_registration(tmp_path: Path, toy_registered: RobotEntry) -> None:
