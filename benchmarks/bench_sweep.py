@@ -31,6 +31,12 @@ Two speed-ups are printed for the warm cluster:
   one-design tasks and the tail included); CPU-time x busy estimates the wall speed-up on idle
   cores (conservatively: under load the waits between tasks stretch too).
 
+The machine's own ceiling is printed beside them: the same sweep evaluated serially in two
+plain processes at once (no Dask) against one such process alone. When both cores compute, a
+design costs more CPU than on one (shared caches and memory bandwidth, or two vCPUs on one
+physical core), so that ratio, not 2, bounds what any runner can reach on this machine; the
+cluster's wall speed-up is also printed as a fraction of it.
+
 A design that fails does not abort the benchmark: the failed designs are counted and their
 reasons printed. Also printed: the per-design compute and CPU time, the resident memory of a
 worker after the sweeps, and the load average (1, 5, 15 min) as each figure is taken.
@@ -56,7 +62,8 @@ from planner.app.sweep_runner import local_cluster, require_distributed, run_swe
 
 SWEEP = ROOT / "sweeps" / "example.toml"
 REPEATS = 3
-BATCH_SIZES = ("auto", 1, 8)
+AUTO = "auto"
+BATCH_SIZES = (AUTO, 1, 8)
 WORKERS = 2
 
 
@@ -133,6 +140,35 @@ def worker_memory(client) -> list[float]:
     return [v / 2**20 for v in rss.values()]
 
 
+def _plain_sweep(start_at: float) -> tuple[float, float]:
+    """In a fresh process: warm up, wait for the wall-clock time ``start_at``, evaluate every
+    design of the sweep serially; its wall and CPU time, s."""
+    spec = load_sweep(SWEEP)
+    designs = sample_designs(spec)
+    evaluate_design(spec, designs[0])
+    time.sleep(max(0.0, start_at - time.time()))
+    wall, cpu = time.perf_counter(), time.process_time()
+    for d in designs:
+        evaluate_design(spec, d)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def machine_ceiling() -> tuple[float, float]:
+    """Throughput of two plain processes evaluating the sweep at once over one alone, and the
+    CPU per design of the pair over the lone one's."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    with ProcessPoolExecutor(WORKERS, mp_context=get_context("spawn")) as pool:
+        # start both processes (each call blocks until then: one per process), import, warm up
+        list(pool.map(_plain_sweep, [time.time() + 5.0] * WORKERS))
+        lone_wall, lone_cpu = pool.submit(_plain_sweep, 0.0).result()
+        start_at = time.time() + 1.0
+        pair = list(pool.map(_plain_sweep, [start_at] * WORKERS))
+    slowest = max(w for w, _ in pair)
+    return WORKERS * lone_wall / slowest, statistics.mean(c for _, c in pair) / lone_cpu
+
+
 def median(values) -> float:
     return statistics.median(list(values))
 
@@ -185,6 +221,14 @@ def main() -> None:
             f"CPU-time x busy {idle:.2f}x"
         )
     print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
+    ceilings = [machine_ceiling() for _ in range(REPEATS)]
+    ceiling = median(c for c, _ in ceilings)
+    best = median(c.rate / s.rate for c, s in zip(warm[AUTO], serial, strict=True))
+    print(
+        f"machine ceiling: {WORKERS} plain processes at once {ceiling:.2f}x the throughput of one "
+        f"(each design {median(x for _, x in ceilings):.2f}x the CPU time of one alone); the "
+        f"cluster's wall speed-up (batch auto) is {best / ceiling:.0%} of it | load {load()}"
+    )
     t0 = time.perf_counter()
     cold = run(spec, failures, executor="dask", n_workers=WORKERS)
     wall_s = time.perf_counter() - t0
