@@ -259,12 +259,15 @@ def test_fast_paths_do_not_write_onto_the_model() -> None:
 
 def test_thresholds_are_defined_once_for_both_paths() -> None:
     """The reference and the compiled twin import their shared thresholds from geometry."""
-    from screwkin.manipulators.tsai_tahmasebi import geometry
+    from screwkin.manipulators.tsai_tahmasebi import assembly, geometry
     from screwkin.manipulators.tsai_tahmasebi import model as tsai_tahmasebi
 
-    for name in ("PENCIL_EPS", "REACH_ROUNDING", "VERTICAL_AXIS_EPS", "branch_gap_tolerance"):
+    for name in ("PENCIL_EPS", "REACH_ROUNDING", "VERTICAL_AXIS_EPS"):
         assert getattr(tsai_tahmasebi, name) is getattr(geometry, name)
         assert getattr(_tt_fast, name) is getattr(geometry, name)
+    # the reference forward kinematics (assembly) and the compiled one share the branch check
+    assert assembly.branch_gap_tolerance is _tt_fast.branch_gap_tolerance
+    assert _tt_fast.branch_gap_tolerance is geometry.branch_gap_tolerance
     for name in ("NZ_FLOOR", "REASON_MISS", "REASON_VERTICAL_AXIS"):
         assert getattr(_tt_fast, name) is getattr(geometry, name)
     Lc, res = 0.1, 1e-13

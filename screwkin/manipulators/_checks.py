@@ -21,11 +21,13 @@ from ..pose import Pose
 __all__ = [
     "COINCIDENCE_TOL",
     "MAX_ITERATIONS",
+    "MAX_STARTS",
     "SINGULARITY_TOL",
     "characteristic_length_of",
     "check_leg_lengths",
     "check_pose",
     "check_solver_settings",
+    "check_starts",
     "finite_array",
     "plain_forward_arguments",
     "plain_pose",
@@ -195,6 +197,22 @@ def unit_margins(pose: Pose, n: int) -> Any:
         kind = type(pose.position) if is_symbolic(pose.position) else type(pose.rotation)
         return kind.ones(n, 1)
     return np.ones((*pose.batch_shape, n))
+
+
+#: Largest ``n_starts`` of a multi-start forward-kinematics search (bounds its run time).
+MAX_STARTS = 1_000_000
+
+
+def check_starts(n_starts: Any) -> int:
+    """``n_starts`` of a multi-start search as an ``int`` in ``[1, MAX_STARTS]``, or
+    :class:`InvalidInputError` naming it."""
+    if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
+        raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
+    if not 1 <= int(n_starts) <= MAX_STARTS:
+        raise InvalidInputError(
+            "n_starts", f"must be an integer in [1, {MAX_STARTS}], got {n_starts!r}"
+        )
+    return int(n_starts)
 
 
 def check_solver_settings(tolerance: Any, max_iterations: Any) -> None:

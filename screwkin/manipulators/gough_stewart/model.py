@@ -57,6 +57,7 @@ from .._checks import (
     check_leg_lengths,
     check_pose,
     check_solver_settings,
+    check_starts,
     finite_array,
     positive_lengths,
     single_numeric,
@@ -87,8 +88,6 @@ def _divide(v: Any, s: Any) -> Any:
 #: case: Raghavan 1993, Ronga-Vust 1995, Lazard); :meth:`GoughStewart.forward_kinematics_all`
 #: stops once it has found this many.
 MAX_ASSEMBLIES = 40
-#: Largest ``n_starts`` of :meth:`GoughStewart.forward_kinematics_all` (bounds its run time).
-MAX_STARTS = 1_000_000
 
 
 def _validated_lengths(lengths: Any) -> np.ndarray:
@@ -534,12 +533,7 @@ class GoughStewart:
         """
         target = _validated_lengths(lengths)
         check_solver_settings(tolerance, max_iterations)
-        if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
-            raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
-        if not 1 <= int(n_starts) <= MAX_STARTS:
-            raise InvalidInputError(
-                "n_starts", f"must be an integer in [1, {MAX_STARTS}], got {n_starts!r}"
-            )
+        n_starts = check_starts(n_starts)
         rng = np.random.default_rng(seed)
         centre = self.base_points.mean(axis=0)
         reach = float(target.max())

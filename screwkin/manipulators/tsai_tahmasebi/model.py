@@ -72,21 +72,19 @@ from ... import backend as bk
 from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import (
     DegenerateGeometryError,
-    ForwardKinematicsError,
     InvalidInputError,
     UnreachablePoseError,
 )
 from ...jacobian import MAX_CONDITION
 from ...limb import Limb
-from ...pose import Pose, hat, log_so3
+from ...pose import Pose, hat
 from ...singularity import NULLITY_TOLERANCE, pencil_normaliser
 from ...singularity import report as singularity_report
 from ...statics import resolve_wrench
-from .._checks import check_pose, check_solver_settings, single_numeric
-from .._trust_region import CONVERGED, failure_reason
+from .._checks import MAX_STARTS, check_pose, check_solver_settings, single_numeric
 from ..base import BatchKinematics, KinematicState, SingularityReport
 from ..loop_closure import LoopClosure
-from . import _compiled
+from . import _compiled, assembly
 from .geometry import (
     COS_PHI_FLOOR,
     GEOMETRY_TOL,
@@ -95,13 +93,9 @@ from .geometry import (
     SIZE_RANGE,
     SPHERICAL_SWITCH,
     VERTICAL_AXIS_EPS,
-    branch_gap_tolerance,
 )
 
 __all__ = ["MAX_STARTS", "LimbGeometry", "MarginFunctions", "TsaiTahmasebi"]
-
-#: Largest ``n_starts`` of :meth:`TsaiTahmasebi.forward_kinematics_all` (bounds its run time).
-MAX_STARTS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -355,6 +349,12 @@ class TsaiTahmasebi:
             branches,
             self._explicit_lc,
         )
+
+    @property
+    def loop_closure(self) -> LoopClosure:
+        """The loop-closure equations of this design (:class:`..loop_closure.LoopClosure`):
+        residuals, their Jacobians and the Newton iteration of the forward kinematics."""
+        return self._loop
 
     def geometry_vector(self) -> np.ndarray:
         """``[b_ix, b_iy (6); e_ix, e_iy (6); L_i (3); sigma_i (3); kappa_i (3); Lc]`` (22,).
@@ -790,12 +790,6 @@ class TsaiTahmasebi:
 
     # -- forward kinematics -----------------------------------------------------------------------
 
-    def _check_q(self, q: Any) -> np.ndarray:
-        q = bk.as_vector(q, 6, "q")
-        if bk.is_symbolic(q):
-            raise InvalidInputError("q", "forward kinematics is numeric; pass a float array")
-        return q
-
     def forward_kinematics(
         self,
         q: Any,
@@ -844,75 +838,7 @@ class TsaiTahmasebi:
             sol = _compiled.solve_forward(self, q, guess, tolerance, max_iterations)
             if sol is not None:
                 return sol
-        q = self._check_q(q)
-        guess = check_pose(guess)
-        if guess.is_symbolic or guess.batch_shape != q.shape[:-1] or q.ndim > 2:
-            raise InvalidInputError(
-                "guess",
-                f"expected a numeric Pose with batch shape {q.shape[:-1]} to match q "
-                f"(q may be (6,) or (N, 6))",
-            )
-        self._loop.check_assembly_possible(q)
-        single = q.ndim == 1
-        qb = q.reshape(-1, 6)
-        res = self._loop.solve(
-            qb,
-            guess.position.reshape(-1, 3),
-            guess.rotation.reshape(-1, 3, 3),
-            tolerance=tolerance,
-            max_iterations=max_iterations,
-        )
-        if not np.all(res.converged):
-            k = int(np.argmin(res.converged))
-            at = "" if single else f" for problem {k} of the batch"
-            reason = failure_reason(
-                int(res.status[k]),
-                float(res.residual[k]),
-                float(res.scale[k]),
-                tolerance,
-                at,
-                "try another guess or forward_kinematics_all(q)",
-            )
-            raise ForwardKinematicsError(
-                reason,
-                residual=float(res.residual[k]),
-                iterations=int(res.iterations[k]),
-            )
-        sol = Pose(res.position, res.rotation)
-        self._check_branches(qb, sol, res)
-        return sol[0] if single else sol
-
-    def _check_branches(self, q: np.ndarray, sol: Pose, res: Any) -> None:
-        try:
-            q_back = self.inverse_kinematics(sol)
-        except UnreachablePoseError as exc:  # an assembly is always reachable; rounding only
-            raise ForwardKinematicsError(
-                f"the assembly found is at the edge of the workspace ({exc.reason})",
-                residual=float(res.residual.max()),
-                iterations=int(res.iterations.max()),
-            ) from exc
-        gap = np.abs(q_back - q).max(axis=-1)
-        if np.any(gap > branch_gap_tolerance(self.characteristic_length, np.max(res.residual))):
-            k = int(np.argmax(gap))
-            branches = self._branches_of(sol[k], q[k])
-            raise ForwardKinematicsError(
-                f"the assembly reached from the guess has IK branches {branches}, not this "
-                f"model's {self.branches}; use model.with_branches({branches}) or a guess in "
-                f"this model's assembly mode",
-                residual=float(res.residual[k]),
-                iterations=int(res.iterations[k]),
-            )
-
-    def _branches_of(self, pose: Pose, q: np.ndarray) -> tuple[int, ...]:
-        """Branches ``sign((A_i - B_i) . u_hat_i)`` of the feet ``q`` at ``pose``."""
-        A = self._loop.feet(q)
-        branches = []
-        for i in range(3):
-            B = pose.apply(self.platform_points[i])
-            s6 = pose.rotation @ self.revolute_axes[i]
-            u = self.kappa[i] * np.array([-s6[1], s6[0], 0.0])
-            branches.append(1 if float(np.dot(A[i] - B, u)) >= 0 else -1)
-        return tuple(branches)
+        return assembly.solve_assembly(self, q, guess, tolerance, max_iterations)
 
     def forward_kinematics_all(
         self,
@@ -952,53 +878,9 @@ class TsaiTahmasebi:
         ForwardKinematicsError
             If the feet are too far apart for any assembly.
         """
-        q = self._check_q(q)
-        if q.ndim != 1:
-            raise InvalidInputError("q", f"expected shape (6,), got {q.shape}")
-        if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)):
-            raise InvalidInputError("n_starts", f"must be a positive integer, got {n_starts!r}")
-        if not 1 <= int(n_starts) <= MAX_STARTS:
-            raise InvalidInputError(
-                "n_starts", f"must be an integer in [1, {MAX_STARTS}], got {n_starts!r}"
-            )
-        check_solver_settings(tolerance, max_iterations)
-        self._loop.check_assembly_possible(q)
-        rng = np.random.default_rng(seed)
-        n = int(n_starts)
-        quat = rng.normal(size=(n, 4))
-        quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
-        R0 = np.ascontiguousarray(_quat_to_matrix(quat))
-        centre = np.append(q.reshape(3, 2).mean(axis=0), 0.0)
-        span = float(self.limb_lengths.max())
-        p0 = centre + rng.uniform(-span, span, size=(n, 3))
-        qc = np.ascontiguousarray(q, dtype=float)
-        mirror = np.array([1.0, 1.0, -1.0])
-        found: list[Pose] = []
-        for k in range(n):
-            status, p, R, _, _, _ = _compiled.forward_kinematics(
-                qc, p0[k], R0[k], _compiled.geometry(self), float(tolerance), int(max_iterations)
-            )
-            if status != CONVERGED:
-                continue
-            R = _orthonormalise(R)
-            for pk, Rk in ((p, R), (mirror * p, mirror[:, None] * R * mirror)):
-                if not any(
-                    np.linalg.norm(pk - f.position) / self.characteristic_length
-                    + np.linalg.norm(log_so3(f.rotation.T @ Rk))
-                    < 1e-6
-                    for f in found
-                ):
-                    candidate = Pose(pk, Rk)
-                    if any_branch or self._same_feet(candidate, q):
-                        found.append(candidate)
-        return sorted(found, key=lambda f: -f.position[2])
-
-    def _same_feet(self, pose: Pose, q: np.ndarray) -> bool:
-        """Whether this model's IK at ``pose`` gives back the feet ``q`` (to ``1e-8`` m)."""
-        try:
-            return bool(np.abs(self.inverse_kinematics(pose) - q).max() <= 1e-8)
-        except UnreachablePoseError:
-            return False
+        return assembly.all_assemblies(
+            self, q, n_starts, seed, any_branch, tolerance, max_iterations
+        )
 
     # -- forces (screwkin.statics, screwkin.dynamics) ----------------------------------------------
 
@@ -1055,20 +937,3 @@ class TsaiTahmasebi:
         return motion_forces(
             self, pose, twist, twist_rate, inertia, gravity, external, carriage_mass, max_condition
         ).motor
-
-
-def _quat_to_matrix(qt: np.ndarray) -> np.ndarray:
-    w, x, y, z = qt[..., 0], qt[..., 1], qt[..., 2], qt[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def _orthonormalise(R: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(R)
-    return U @ Vt
