@@ -13,6 +13,7 @@ from .errors import (
 from .limits import FootDisk, FootPolygon, MotorLimits, PlatformBounds, SingularityMargin
 from .topp.toppath import time_optimal_along_path
 from .trajectory.result import Trajectory, TrajectorySample
+from .trajectory.sampler import ReferenceSampler
 from .trajopt.plan import PlannedTrajectory, PlanOptions, PlanStats, plan_trajectory
 from .trajopt.replan import replan, splice
 
@@ -30,6 +31,7 @@ __all__ = [
     "PlannedTrajectory",
     "PlannerError",
     "PlatformBounds",
+    "ReferenceSampler",
     "ResolvedRateController",
     "ScenarioError",
     "SimulationResult",

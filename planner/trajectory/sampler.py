@@ -1,7 +1,8 @@
 """A per-tick reference sampler: pose and twist at one time in microseconds.
 
 ``Trajectory.pose_at`` / ``twist_at`` are vectorised: one call for one time pays numpy's
-per-call overhead many times over (1.6-2.8 ms a tick, issue 11). :class:`ReferenceSampler`
+per-call overhead many times over (1.6-2.8 ms for one time, forty times a controller tick).
+:class:`ReferenceSampler`
 evaluates one time with no per-call allocation but its two outputs:
 
 * for a :class:`~planner.trajectory.result.KnotTrajectory`, at any time, by one compiled call
