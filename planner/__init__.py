@@ -1,6 +1,12 @@
 """planner: trajectory optimisation and QP resolved-rate control on screwkin models."""
 
-from .control.rrc import ControllerGains, ResolvedRateController, StepReport, TaskWeights
+from .control.rrc import (
+    AssemblyModeLostError,
+    ControllerGains,
+    ResolvedRateController,
+    StepReport,
+    TaskWeights,
+)
 from .control.simulate import SimulationResult, simulate
 from .errors import (
     InfeasibleProblemError,
@@ -18,6 +24,7 @@ from .trajopt.plan import PlannedTrajectory, PlanOptions, PlanStats, plan_trajec
 from .trajopt.replan import replan, splice
 
 __all__ = [
+    "AssemblyModeLostError",
     "ControllerGains",
     "FootDisk",
     "FootPolygon",
