@@ -7,7 +7,8 @@ grids, two time-optimal timings, one peak-speed evaluation and one holding force
   after one warm-up design (numba's compiled kernels loaded);
 * cluster, warm: the same sweep sent to an already running cluster of 2 single-threaded worker
   processes started by the runner (:func:`planner.app.sweep_runner.local_cluster`) through its
-  scheduler address (the ``--scheduler`` path), workers warmed up, with batches sized
+  scheduler address (the ``--scheduler`` path, run on this process's client of that
+  scheduler as a notebook would), workers warmed up, with batches sized
   automatically from the measured cost and at fixed sizes;
 * cluster, cold: ``run_sweep`` starting its own 2-worker cluster (process start, imports and
   loading the compiled kernels on each worker included), as ``screwplan sweep`` does.

@@ -571,6 +571,33 @@ def test_existing_scheduler_by_address_and_an_unreachable_one(spec, tmp_path, mo
         run_sweep(spec, tmp_path / "c", scheduler="tcp://127.0.0.1:1")
 
 
+def test_a_client_of_this_process_on_that_scheduler_is_used_and_left_open(
+    spec, tmp_path, monkeypatch
+):
+    """With a client already connected to the scheduler, the sweep runs on it (no second
+    connection) and leaves it open for the caller; rows as serially."""
+    import logging
+
+    distributed = require_distributed()
+    serial = run_sweep(spec, tmp_path / "serial", executor="serial")
+    with (
+        distributed.LocalCluster(
+            n_workers=1, processes=False, dashboard_address=None, silence_logs=logging.ERROR
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+
+        def no_new_client(*args, **kwargs):
+            raise AssertionError("a second client was opened")
+
+        monkeypatch.setattr(distributed, "Client", no_new_client)
+        out = run_sweep(spec, tmp_path / "a", scheduler=cluster.scheduler_address, batch_size=2)
+        again = run_sweep(spec, tmp_path / "b", scheduler=cluster.scheduler_address)
+        assert client.status == "running"
+        assert client.submit(sum, [1, 2]).result() == 3
+    assert out.table == serial.table == again.table
+
+
 def test_the_module_docstring_example_is_a_valid_sweep(tmp_path):
     import planner.app.sweep_spec
 

@@ -8,7 +8,8 @@ millisecond on ``dask.distributed``) is shared by the whole batch. The serial ex
 batches in this process; the ``"dask"`` executor submits them to a ``dask.distributed`` cluster:
 by default a :class:`distributed.LocalCluster` with one single-threaded worker process per core
 of this machine, or an existing cluster given by its scheduler address (``tcp://host:8786``; its
-workers need ``screwplan`` installed). At most :data:`IN_FLIGHT_PER_THREAD` batches per worker
+workers need ``screwplan`` installed), through this process's default client when that is
+connected to it already (a notebook's), else a client of the run's own. At most :data:`IN_FLIGHT_PER_THREAD` batches per worker
 thread are in flight at once, so a sweep of any size keeps memory bounded.
 
 Batch size: a fixed number of designs per task (``batch_size``), or ``"auto"`` (the default):
@@ -551,6 +552,10 @@ def _run_on(
                 cluster = local_cluster(n_workers, processes)
                 client = distributed.Client(cluster)
         else:
+            existing = _connected_client(distributed, scheduler)
+            if existing is not None:  # this process is connected already: no new connection
+                _submit_all(existing, distributed, run)
+                return
             try:
                 client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
             except (OSError, TimeoutError, ValueError, TypeError) as exc:
@@ -563,6 +568,19 @@ def _run_on(
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def _connected_client(distributed: Any, scheduler: str) -> Any | None:
+    """This process's default Dask client if it is connected to ``scheduler`` (a notebook or
+    script that runs several sweeps on one cluster keeps its client), else ``None``. The
+    caller does not close it."""
+    try:
+        client = distributed.default_client()
+    except ValueError:  # no client in this process
+        return None
+    if client.status != "running" or client.scheduler is None:
+        return None
+    return client if client.scheduler.address == scheduler else None
 
 
 def _submit_all(client: Any, distributed: Any, run: _Run) -> None:
