@@ -284,23 +284,26 @@ class Transcription:
         ins = [z, vO, vQ, p]
         names = ["z", "O", "Q", "p"]
         assemble = ca.Function("assembly", ins, [f, g_all], names, ["f", "g"])
+        # The objective's and the constraints' partial derivatives are separate Functions: the
+        # gradient (which IPOPT evaluates about twice per iteration) does not compute the
+        # constraints' Jacobian blocks, nor the Jacobian their values.
+        assemble_grad = ca.Function(
+            "assembly_gradients",
+            ins,
+            [f, ca.gradient(f, z), ca.gradient(f, vO), ca.gradient(f, vQ)],
+            names,
+            ["f", "f_z", "f_O", "f_Q"],
+        )
         assemble_jac = ca.Function(
             "assembly_jacobians",
             ins,
-            [
-                ca.gradient(f, z),
-                ca.gradient(f, vO),
-                ca.gradient(f, vQ),
-                ca.jacobian(g_all, z),
-                ca.jacobian(g_all, vO),
-                ca.jacobian(g_all, vQ),
-            ],
+            [g_all, ca.jacobian(g_all, z), ca.jacobian(g_all, vO), ca.jacobian(g_all, vQ)],
             names,
-            ["f_z", "f_O", "f_Q", "g_z", "g_O", "g_Q"],
+            ["g", "g_z", "g_O", "g_Q"],
         )
         # The objective depends on a few of the knot outputs (the motor accelerations): only
         # their rows of the knot Jacobian are evaluated for its gradient.
-        f_rows = used_rows(assemble_jac.sparsity_out(1), m)
+        f_rows = used_rows(assemble_grad.sparsity_out(2), m)
         blocks = block_functions(kf, f_rows, structure.compiled, type(model).__name__)
         self.compiled = blocks.compiled
         #: The dense check's evaluation of the knot states (:mod:`planner.trajopt.dense`).
@@ -351,7 +354,8 @@ class Transcription:
         select = interval_selection(N, n_ph, phase)  # vec(Y) = select @ x
         J_O = block_diagonal(blocks.knot_jac, [X, R_ref, geo], N, n_z)
         J_Q = ca.mtimes(block_diagonal(blocks.interval_jac, [Y, frac_mx], N - 1), select)
-        f_z, f_O, f_Q, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
+        f_val, f_z, f_O, f_Q = assemble_grad(x_mx, vO_mx, vQ_mx, p_mx)
+        g_val, g_z, g_O, g_Q = assemble_jac(x_mx, vO_mx, vQ_mx, p_mx)
         jac_g = g_z + ca.mtimes(g_O, J_O) + ca.mtimes(g_Q, J_Q)
         J_Of = block_diagonal(blocks.knot_jac_f, [X, R_ref, geo], N, n_z)
         f_Of = ca.vec(ca.reshape(f_O, m, N)[f_rows, :])
@@ -366,8 +370,8 @@ class Transcription:
             hess = hess + ca.triu(ca.mtimes(J_O.T, ca.mtimes(L_OO_mx, J_O)))
         io = ["x", "p"]
         self._derivatives = {
-            "grad_f": ca.Function("grad_f", [x_mx, p_mx], [f_mx, grad_f], io, ["f", "grad_f_x"]),
-            "jac_g": ca.Function("jac_g", [x_mx, p_mx], [g_mx, jac_g], io, ["g", "jac_g_x"]),
+            "grad_f": ca.Function("grad_f", [x_mx, p_mx], [f_val, grad_f], io, ["f", "grad_f_x"]),
+            "jac_g": ca.Function("jac_g", [x_mx, p_mx], [g_val, jac_g], io, ["g", "jac_g_x"]),
             "hess_lag": ca.Function(
                 "hess_lag",
                 [x_mx, p_mx, lf_mx, lg_mx],
