@@ -43,6 +43,14 @@ IPOPT's options do not change this much (measured: mu strategy and oracle, ``mu_
 scaling, fixed-variable treatment, MUMPS orderings, limited-memory Hessian, looser acceptable
 tolerances -- fewer iterations only with plans up to 7 % longer).
 
+Other solvers were measured on the same NLP and found slower. fatrop on its stage-wise form
+(``benchmarks/fatrop_replan.py``: the knot state, duration and margin levels as the stage's
+state, a copy of the next knot's state as its control, the same rows per stage, the compiled
+derivatives) reaches the same durations (to ``4e-4`` relative) in about three times IPOPT's CPU
+time: CasADi's fatrop interface starts from ``x0`` only (no multipliers), so it needs 6-25
+iterations and 141 on the hardest replan where IPOPT needs 5-7, and its search direction costs
+3-6 ms per iteration, not far below IPOPT's own linear algebra.
+
 Budget
 ------
 A replan's user is a running robot, so its worst case is bounded: at most ``max_iterations``
