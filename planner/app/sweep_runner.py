@@ -9,8 +9,9 @@ batches in this process; the ``"dask"`` executor submits them to a ``dask.distri
 by default a :class:`distributed.LocalCluster` with one single-threaded worker process per core
 of this machine, or an existing cluster given by its scheduler address (``tcp://host:8786``; its
 workers need ``screwplan`` installed), through this process's default client when that is
-connected to it already (a notebook's), else a client of the run's own. At most :data:`IN_FLIGHT_PER_THREAD` batches per worker
-thread are in flight at once, so a sweep of any size keeps memory bounded.
+connected to it already (a notebook's), else a client of the run's own. At most
+:data:`IN_FLIGHT_PER_THREAD` batches per worker thread are in flight at once, so a sweep of any
+size keeps memory bounded.
 
 Batch size: a fixed number of designs per task (``batch_size``), or ``"auto"`` (the default):
 the first round of tasks holds one design each; every task reports its CPU time (its thread's:
