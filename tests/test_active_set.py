@@ -16,6 +16,8 @@ from planner.control.active_set import (
     PRIMAL_INFEASIBLE,
     SOLVED,
     ActiveSetWorkspace,
+    _qr,
+    _qr_add,
     solve_dense,
 )
 from planner.errors import InvalidStateError
@@ -98,6 +100,33 @@ def test_infeasible_rows_are_reported_as_daqp_reports_them():
     assert status == PRIMAL_INFEASIBLE
     assert ws.ws_k[n] == 0  # no warm start kept from a failure
     assert _daqp(P, q, lb, ub, A, l, u)[2] < 1
+
+
+def test_column_by_column_qr_is_householder_qr_and_extends_bit_for_bit():
+    """The working set's QR: ``Q`` orthogonal with ``Q R = N`` (numpy's ``R`` up to the
+    signs of its rows), a factorisation extended by one column equal to the one from scratch
+    to the last bit, and a dependent column refused with the factored ones left as they were."""
+    rng = np.random.default_rng(5)
+    n = 6
+    for p in range(1, n + 1):
+        Nw = np.zeros((n, n + 1))
+        Nw[:, :p] = rng.standard_normal((n, p))
+        Qm, R, Hr, hh = np.zeros((n, n)), np.zeros((n + 1, n + 1)), np.zeros((n, n)), np.zeros(n)
+        assert _qr(Nw, p, Qm, R, Hr, hh)
+        np.testing.assert_allclose(Qm @ Qm.T, np.eye(n), atol=1e-14)
+        np.testing.assert_allclose(Qm[:, :p] @ R[:p, :p], Nw[:, :p], atol=1e-14)
+        np.testing.assert_allclose(
+            np.abs(R[:p, :p]), np.abs(np.linalg.qr(Nw[:, :p])[1]), atol=1e-13
+        )
+        Qs, Rs, Hs, hs = np.zeros_like(Qm), np.zeros_like(R), np.zeros_like(Hr), np.zeros_like(hh)
+        assert _qr(Nw, p - 1, Qs, Rs, Hs, hs)
+        assert _qr_add(Nw, p - 1, Qs, Rs, Hs, hs)
+        assert np.array_equal(Qs, Qm) and np.array_equal(Rs[:p, :p], R[:p, :p])
+        if p < n:
+            Nw[:, p] = Nw[:, :p] @ rng.standard_normal(p)  # in the span of the others
+            Q0, R0 = Qm.copy(), R[:p, :p].copy()
+            assert not _qr_add(Nw, p, Qm, R, Hr, hh)
+            assert np.array_equal(Qm, Q0) and np.array_equal(R[:p, :p], R0)
 
 
 def test_bad_data_and_budget():

@@ -138,52 +138,78 @@ def _backward_t(L, b, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _qr(Nw, p, Qm, R, h):  # pragma: no cover - compiled
-    """Householder QR of the first ``p`` columns of ``Nw`` (``n x p``): ``Qm`` (``n x n``,
-    orthogonal) and the upper triangle ``R[:p, :p]``; False when a column is (numerically) in
-    the span of the previous ones."""
+def _qr_add(Nw, c, Qm, R, Hr, hh):  # pragma: no cover - compiled
+    """Extend the Householder QR of the first ``c`` columns of ``Nw`` (``n x p``) by column
+    ``c``: ``Qm`` (``n x n``, orthogonal), the upper triangle ``R[:c + 1, :c + 1]`` and the
+    reflector ``h_c`` (column ``c`` of ``Hr``, ``hh[c] = |h_c|^2``); False, with ``Qm`` and the
+    first ``c`` columns untouched, when the column is (numerically) in the span of the previous
+    ones.
+
+    The column is reflected by ``h_0 .. h_{c-1}`` in order and then ``h_c`` is formed from it:
+    the operations, in the order, that a factorisation of all the columns at once does for
+    this column, so a factorisation built column by column equals it to the last bit (and the
+    solver refactors its working set only when a column leaves it)."""
     n = Nw.shape[0]
     for i in range(n):
-        for j in range(p):
-            R[i, j] = Nw[i, j]
+        R[i, c] = Nw[i, c]
+    for k in range(c):
+        if hh[k] > 0.0:  # R[:, c] <- (I - 2 h_k h_k^T / h_k^T h_k) R[:, c]
+            t = 0.0
+            for i in range(k, n):
+                t += Hr[i, k] * R[i, c]
+            t *= 2.0 / hh[k]
+            for i in range(k, n):
+                R[i, c] -= t * Hr[i, k]
+    norm_c = 0.0
+    for i in range(n):
+        norm_c += Nw[i, c] * Nw[i, c]
+    s = 0.0
+    for i in range(c, n):
+        s += R[i, c] * R[i, c]
+    if not (s > DEPENDENCE_TOL * norm_c):
+        return False
+    alpha = -math.sqrt(s) if R[c, c] >= 0.0 else math.sqrt(s)
+    for i in range(n):
+        Hr[i, c] = 0.0
+    for i in range(c, n):
+        Hr[i, c] = R[i, c]
+    Hr[c, c] -= alpha
+    h2 = 0.0
+    for i in range(c, n):
+        h2 += Hr[i, c] * Hr[i, c]
+    hh[c] = h2
+    if h2 > 0.0:
+        t = 0.0
+        for i in range(c, n):
+            t += Hr[i, c] * R[i, c]
+        t *= 2.0 / h2
+        for i in range(c, n):
+            R[i, c] -= t * Hr[i, c]
+        for i in range(n):  # Q <- Q (I - 2 h h^T / h^T h)
+            t = 0.0
+            for k in range(c, n):
+                t += Qm[i, k] * Hr[k, c]
+            t *= 2.0 / h2
+            for k in range(c, n):
+                Qm[i, k] -= t * Hr[k, c]
+    for i in range(c + 1, n):
+        R[i, c] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _qr(Nw, p, Qm, R, Hr, hh):  # pragma: no cover - compiled
+    """Householder QR of the first ``p`` columns of ``Nw`` (``n x p``) from scratch, column by
+    column (:func:`_qr_add`); False when a column is (numerically) in the span of the previous
+    ones (the columns before it stay factored)."""
+    n = Nw.shape[0]
+    for i in range(n):
         for j in range(n):
             Qm[i, j] = 1.0 if i == j else 0.0
-    for c in range(p):
-        norm_c = 0.0
-        for i in range(n):
-            norm_c += Nw[i, c] * Nw[i, c]
-        s = 0.0
-        for i in range(c, n):
-            s += R[i, c] * R[i, c]
-        if not (s > DEPENDENCE_TOL * norm_c):
-            return False
-        alpha = -math.sqrt(s) if R[c, c] >= 0.0 else math.sqrt(s)
-        for i in range(n):
-            h[i] = 0.0
-        for i in range(c, n):
-            h[i] = R[i, c]
-        h[c] -= alpha
-        hh = 0.0
-        for i in range(c, n):
-            hh += h[i] * h[i]
-        if hh > 0.0:
-            for j in range(c, p):  # R <- (I - 2 h h^T / h^T h) R
-                t = 0.0
-                for i in range(c, n):
-                    t += h[i] * R[i, j]
-                t *= 2.0 / hh
-                for i in range(c, n):
-                    R[i, j] -= t * h[i]
-            for i in range(n):  # Q <- Q (I - 2 h h^T / h^T h)
-                t = 0.0
-                for k in range(c, n):
-                    t += Qm[i, k] * h[k]
-                t *= 2.0 / hh
-                for k in range(c, n):
-                    Qm[i, k] -= t * h[k]
-        for i in range(c + 1, n):
-            R[i, c] = 0.0
-    return True
+    c = 0
+    while c < p and _qr_add(Nw, c, Qm, R, Hr, hh):
+        c += 1
+    return c == p
 
 
 @njit(cache=True)
@@ -318,13 +344,14 @@ def solve_dense(  # pragma: no cover - compiled
     """
     n, m = P.shape[0], A.shape[0]
     nc = n + m
-    L, Qm, R, Nw = _views(wsf, n)
-    o = 2 * n * n + (n + 1) * (n + 1) + n * (n + 1)
+    L, Qm, R, Nw, Hr = _views(wsf, n)
+    o = 3 * n * n + (n + 1) * (n + 1) + n * (n + 1)
     xu, v, w = wsf[o : o + n], wsf[o + n : o + 2 * n], wsf[o + 2 * n : o + 3 * n]
     z, nplus = wsf[o + 3 * n : o + 4 * n], wsf[o + 4 * n : o + 5 * n]
     tmp = wsf[o + 5 * n : o + 6 * n]
     o += 6 * n
-    lam, r, bw = wsf[o : o + n + 1], wsf[o + n + 1 : o + 2 * n + 2], wsf[o + 2 * n + 2 :]
+    lam, r = wsf[o : o + n + 1], wsf[o + n + 1 : o + 2 * n + 2]
+    bw, hh = wsf[o + 2 * n + 2 : o + 3 * n + 3], wsf[o + 3 * n + 3 :]
     p_warm = ws_k[n]
     ws_k[n] = 0
     if not _finite_data(P, q, A, lb, ub, l, u):
@@ -335,19 +362,20 @@ def solve_dense(  # pragma: no cover - compiled
         tmp[i] = -q[i]
     _forward(L, tmp, w)
     _backward_t(L, w, xu)
-    # warm start: refactor the previous working set, keep a dual-feasible subset
+    # warm start: refactor the previous working set, keep a dual-feasible subset (the QR of
+    # the working set's normals is kept current: ``qr_ok`` while it factors all p columns)
     its = 0
     p = 0
+    qr_ok = _qr(Nw, 0, Qm, R, Hr, hh)
     for i in range(p_warm):
         k, side = ws_k[i], ws_s[i]
         if k < 0 or k >= nc or not np.isfinite(_bound(lb, ub, l, u, k, side)):
             continue
         ws_k[p], ws_s[p] = k, side
         _set_normal(L, A, k, side, Nw, p, tmp)
-        if _qr(Nw, p + 1, Qm, R, tmp):
+        if _qr_add(Nw, p, Qm, R, Hr, hh):
             p += 1
     while p > 0:
-        _qr(Nw, p, Qm, R, tmp)
         for i in range(p):
             k, side = ws_k[i], ws_s[i]
             bw[i] = side * (_bound(lb, ub, l, u, k, side) - _row_dot(A, k, xu))
@@ -361,12 +389,12 @@ def solve_dense(  # pragma: no cover - compiled
         _remove(ws_k, ws_s, lam, Nw, p, j)
         p -= 1
         its += 1
+        qr_ok = _qr(Nw, p, Qm, R, Hr, hh)
     for a in range(n):
         s = 0.0
         for i in range(p):
             s -= Nw[a, i] * lam[i]
         v[a] = s
-    _qr(Nw, p, Qm, R, tmp)
     while True:
         # the most violated constraint at x = L^{-T} v + x_u
         _primal(L, v, xu, x)
@@ -419,7 +447,7 @@ def solve_dense(  # pragma: no cover - compiled
                 lam[jd] = 0.0
                 _remove(ws_k, ws_s, lam, Nw, p, jd)
                 p -= 1
-                _qr(Nw, p, Qm, R, tmp)
+                qr_ok = _qr(Nw, p, Qm, R, Hr, hh)
                 if its >= iter_limit:
                     ws_k[n] = 0
                     return ITERATION_LIMIT, its
@@ -428,8 +456,9 @@ def solve_dense(  # pragma: no cover - compiled
             lam[p] = lam_plus
             for i in range(n):
                 Nw[i, p] = nplus[i]
+            # (from scratch after a column it could not factor, as a full refactorisation would)
+            qr_ok = _qr_add(Nw, p, Qm, R, Hr, hh) if qr_ok else _qr(Nw, p + 1, Qm, R, Hr, hh)
             p += 1
-            _qr(Nw, p, Qm, R, tmp)
             break
     # the next warm start keeps the constraints with lambda > 0
     for i in range(n):
@@ -466,7 +495,7 @@ def _finite_data(P, q, A, lb, ub, l, u):  # pragma: no cover - compiled
 @njit(cache=True)
 def _views(wsf, n):  # pragma: no cover - compiled
     """``L (n, n)``, ``Q (n, n)``, ``R (n + 1, n + 1)``, ``N (n, n + 1)`` (the working set's
-    normals, one per column)."""
+    normals, one per column) and the Householder reflectors of its QR, ``H (n, n)``."""
     o = 0
     L = wsf[o : o + n * n].reshape(n, n)
     o += n * n
@@ -475,13 +504,15 @@ def _views(wsf, n):  # pragma: no cover - compiled
     R = wsf[o : o + (n + 1) * (n + 1)].reshape(n + 1, n + 1)
     o += (n + 1) * (n + 1)
     Nw = wsf[o : o + n * (n + 1)].reshape(n, n + 1)
-    return L, Qm, R, Nw
+    o += n * (n + 1)
+    Hr = wsf[o : o + n * n].reshape(n, n)
+    return L, Qm, R, Nw, Hr
 
 
 def workspace_size(n: int, m: int) -> int:
     """Length of the float work of :func:`solve_dense` for ``n`` variables and ``m`` rows (it
     does not depend on ``m``: the rows are read in place)."""
-    return 2 * n * n + (n + 1) * (n + 1) + n * (n + 1) + 6 * n + 3 * (n + 1)
+    return 3 * n * n + (n + 1) * (n + 1) + n * (n + 1) + 6 * n + 3 * (n + 1) + n
 
 
 class ActiveSetWorkspace:
