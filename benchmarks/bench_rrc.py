@@ -10,11 +10,14 @@ qpsolvers) runs on pinocchio's six-joint sample manipulator in the same process.
 A second workload is the step-target one of issue 11 (travel +-8 cm, from rest, random offsets up
 to 4 cm / 0.2 rad, retargeted twice per 0.9 s episode). Both run with the default backend, OSQP,
 DAQP and the compiled active-set solver (``solver="active-set"``: the whole tick is one
-compiled call, see :mod:`planner.control._fused`); pink runs with OSQP and DAQP.
+compiled call, see :mod:`planner.control._fused`); pink runs with OSQP, DAQP and, registered
+with qpsolvers for this benchmark only (:func:`register_active_set`), the controller's own
+active-set solver, so each ratio compares the two with the same QP solver.
 
 Run: ``python benchmarks/bench_rrc.py [--ticks N] [--episodes E]``. Prints per workload and
-solver the median, p99, p99.9 and max tick time, the largest iteration count and the number of
-fallback ticks, and the load average (the machine is shared: read the tails with it).
+solver the median, p99, p99.9 and max tick time, p99.9 over the median, the largest iteration
+count and the number of fallback ticks, pink's ratio to the controller per QP solver, and the
+load average (the machine is shared: read the tails with it).
 """
 
 from __future__ import annotations
@@ -113,7 +116,55 @@ def rrc_steps(
     return np.array(out), np.array(its), fallbacks
 
 
-def pink_ticks(ticks: int, solver: str) -> np.ndarray:
+#: The name our compiled active-set solver is registered under in qpsolvers, for pink.
+ACTIVE_SET_QPSOLVERS = "screwplan-active-set"
+
+
+def register_active_set() -> None:
+    """Register :func:`planner.control.active_set.solve_dense` with qpsolvers (for this
+    benchmark only) so pink's ``solve_ik`` can run on the solver the controller's default
+    uses: qpsolvers keeps its solve functions in a dict by name, and pink passes its problem to
+    ``qpsolvers.solve_problem(problem, solver=name)``. Like pink's DAQP call through qpsolvers,
+    every solve starts cold (qpsolvers gives DAQP no working set to start from)."""
+    from qpsolvers.solution import Solution
+    from qpsolvers.solvers import available_solvers, dense_solvers, solve_function
+
+    from planner.control.active_set import SOLVED, ActiveSetWorkspace, solve_dense
+
+    work: dict[tuple[int, int], ActiveSetWorkspace] = {}
+
+    def solve_problem(problem, initvals=None, verbose=False, **kwargs):
+        P, q, G, h, A, b, lb, ub = problem.unpack_as_dense()
+        n = q.size
+        # G x <= h and A x = b as the rows lo <= [G; A] x <= hi
+        G = np.zeros((0, n)) if G is None else G
+        A, b = (np.zeros((0, n)), np.zeros(0)) if A is None else (A, b)
+        Am = np.vstack([G, A])
+        lo = np.concatenate([np.full(G.shape[0], -np.inf), b])
+        hi = np.concatenate([h if G.shape[0] else np.zeros(0), b])
+        lb = np.full(n, -np.inf) if lb is None else lb
+        ub = np.full(n, np.inf) if ub is None else ub
+        ws = work.get((n, Am.shape[0]))
+        if ws is None:
+            ws = work[(n, Am.shape[0])] = ActiveSetWorkspace(n, Am.shape[0])
+        ws.reset()
+        status, _ = solve_dense(
+            np.ascontiguousarray(P), np.ascontiguousarray(q), lb, ub, np.ascontiguousarray(Am),
+            lo, hi, ws.x, ws.wsf, ws.ws_k, ws.ws_s, 1e-9, 1000,
+        )  # fmt: skip
+        solution = Solution(problem)
+        solution.found = status == SOLVED
+        solution.x = ws.x.copy() if solution.found else None
+        return solution
+
+    solve_function[ACTIVE_SET_QPSOLVERS] = solve_problem
+    if ACTIVE_SET_QPSOLVERS not in available_solvers:
+        available_solvers.append(ACTIVE_SET_QPSOLVERS)
+        dense_solvers.append(ACTIVE_SET_QPSOLVERS)
+
+
+def pink_ticks(ticks: int, solver: str) -> tuple[np.ndarray, np.ndarray]:
+    """Tick times (s) of pink's ``solve_ik`` and its commands."""
     import pink
     import pinocchio as pin
     from pink.tasks import FrameTask
@@ -125,21 +176,23 @@ def pink_ticks(ticks: int, solver: str) -> np.ndarray:
     target = conf.get_transform_frame_to_world("effector_body").copy()
     target.translation[0] += 0.05
     task.set_target(target)
-    out = np.empty(ticks)
+    out, commands = np.empty(ticks), []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # qpsolvers' dense-to-sparse conversion notice
         for k in range(ticks):
             t0 = time.perf_counter()
             v = pink.solve_ik(conf, [task], DT, solver=solver)
             out[k] = time.perf_counter() - t0
+            commands.append(v)
             conf.integrate_inplace(v, DT)
-    return out
+    return out, np.array(commands)
 
 
 def _row(label: str, t: np.ndarray, its: np.ndarray | None, fallbacks: int | None) -> str:
     us = t * 1e6
     stats = (np.median(us), np.percentile(us, 99), np.percentile(us, 99.9), us.max())
     text = f"  {label:34s}" + "".join(f" {v:9.1f}" for v in stats)
+    text += f" {stats[2] / stats[0]:8.2f}"
     if its is not None:
         text += f" {int(np.max(its)):8d} {fallbacks:6d}"
     return text
@@ -150,17 +203,19 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=5000)
     ap.add_argument("--episodes", type=int, default=8)
     args = ap.parse_args()
+    register_active_set()
     rrc_circle("osqp", 200)  # compile the numba kernels and warm the caches
     rrc_circle("daqp", 200)
     rrc_circle("active-set", 200)
+    pink_ticks(50, ACTIVE_SET_QPSOLVERS)
     load0 = os.getloadavg()
     rows = []
-    names = ("median", "p99", "p99.9", "max")
-    header = f"  {'':34s}" + "".join(f" {c:>9s}" for c in names) + f" {'max it':>8s} {'fallb':>6s}"
+    names = ("median", "p99", "p99.9", "max", "p99.9/med")
+    header = f"  {'':34s}" + "".join(f" {c:>9s}" for c in names[:4]) + f" {names[4]:>8s}"
     medians = {}
     for workload in ("circle", "steps"):
         rows.append(f"{workload}: tick time, microseconds")
-        rows.append(header)
+        rows.append(header + f" {'max it':>8s} {'fallb':>6s}")
         for solver, label in (
             (None, "RRC, default backend"),
             ("osqp", "RRC, OSQP"),
@@ -175,19 +230,22 @@ def main() -> None:
             medians[(workload, solver)] = float(np.median(t))
             rows.append(_row(label, t, its, fb))
     rows.append("pink solve_ik (6-joint arm, one FrameTask), microseconds")
-    for solver in ("osqp", "daqp"):
-        t = pink_ticks(max(args.ticks // 5, 200), solver)
+    rows.append(header)
+    commands = {}
+    for solver in ("osqp", "daqp", ACTIVE_SET_QPSOLVERS):
+        t, commands[solver] = pink_ticks(max(args.ticks // 5, 200), solver)
         medians[("pink", solver)] = float(np.median(t))
         rows.append(_row(f"pink, {solver}", t, None, None))
     load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores")
     print("\n".join(rows))
-    for solver in ("osqp", "daqp"):
-        ratio = medians[("pink", solver)] / medians[("circle", solver)]
-        print(f"  pink / screwplan median ratio, {solver} (circle): {ratio:.1f} x")
-    for solver in ("osqp", "daqp"):  # pink has no compiled solver: against its own two
-        ratio = medians[("pink", solver)] / medians[("circle", "active-set")]
-        print(f"  pink ({solver}) / screwplan (active-set) median ratio (circle): {ratio:.1f} x")
+    same = np.max(np.abs(commands[ACTIVE_SET_QPSOLVERS] - commands["daqp"]))
+    print(f"  pink's commands with {ACTIVE_SET_QPSOLVERS} against DAQP: max |dv| {same:.1e}")
+    print("pink / screwplan median ratio (same QP solver; active-set: pink through qpsolvers)")
+    for solver, ours in (("osqp", "osqp"), ("daqp", "daqp"), (ACTIVE_SET_QPSOLVERS, None)):
+        ratios = [medians[("pink", solver)] / medians[(w, ours)] for w in ("circle", "steps")]
+        label = solver if ours else f"{solver} (our default)"
+        print(f"  {label:34s} circle {ratios[0]:5.1f} x   steps {ratios[1]:5.1f} x")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,8 @@ from .margin_guard import (
     rest_gradients,
     shortfalls,
     store_curvature,
+    tick_state_size,
+    tick_views,
 )
 from .stop_point import (
     STOP_EVALS,
@@ -337,12 +339,13 @@ def _hold_bounds(
 
 
 @njit(cache=True)
-def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state, bw):  # pragma: no cover
+def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, tick, bw):  # pragma: no cover
     """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`, the
-    margin guard's arrays ``state`` (:attr:`FusedTick.state`) and the platform bounds' work
-    ``bw`` (:class:`planner.control.bounds.BoundRows`); returns the relaxed count or a
-    negative code. The command is left in the solver's ``x``."""
+    margin guard's state between ticks ``tick`` (:attr:`FusedTick.state`) and the platform
+    bounds' work ``bw`` (:class:`planner.control.bounds.BoundRows`); returns the relaxed count
+    or a negative code. The command is left in the solver's ``x``."""
     n, nb = ci[H.N], ci[H.NB]
+    state = tick_views(tick, n, nb, ci[H.NT])
     primal_tol, iter_limit = fw[_P_TOL], int(fw[_P_ITER])
     near, newton, cushion = fw[_P_NEAR], fw[_P_NEWTON], fw[_P_CUSHION]
     max_corr, has_guard, kernel = int(fw[_P_MAXCORR]), fw[_P_GUARD] > 0.5, int(fw[_P_KERNEL])
@@ -504,14 +507,16 @@ class FusedTick:
             n, m, self.fw[starts[0] : starts[1]], self.iw[_I_HEAD:]
         )
         self._x = backend.workspace.x
-        #: The margin guard's arrays the tick reads and writes
-        #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`; placeholders
-        #: without a guard), the last argument of :func:`fused_step`.
-        self.state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (
-            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt), np.full(13 + 7 * n, np.nan))
-            if guard is None
-            else guard.tick_state
-        )
+        #: The margin guard's state between ticks, which the tick reads and writes
+        #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_buffer`; a placeholder
+        #: without a guard), an argument of :func:`fused_step`.
+        self.state: np.ndarray
+        if guard is None:
+            self.state = np.zeros(tick_state_size(n, nb, nt))
+            self.state[nb : 2 * nb] = np.nan
+            self.state[2 * nb + nt :] = np.nan
+        else:
+            self.state = guard.tick_buffer
 
     @property
     def x(self) -> np.ndarray:

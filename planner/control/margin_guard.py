@@ -217,7 +217,7 @@ from .stop_point import (
     store_stop_curvature,
 )
 
-__all__ = ["MarginGuard"]
+__all__ = ["MarginGuard", "tick_state_size", "tick_views"]
 
 #: Cushion added to a corrected barrier bound, in units of the margin per second.
 CORRECTION_CUSHION = 1e-7
@@ -228,6 +228,25 @@ NEWTON_STEP = 1e-6
 #: Weight of the last accepted prediction's miss held back in the next tick
 #: (:func:`begin_rows`).
 MISS_GAIN = 1.0
+
+
+def tick_state_size(n: int, nb: int, nt: int) -> int:
+    """Floats of the guard's state between ticks (:func:`tick_views`) for ``n`` motors,
+    ``nb`` margins and ``nt`` twist rows."""
+    return 2 * nb + nt + 13 + 7 * n
+
+
+@njit(cache=True)
+def tick_views(tick, n, nb, nt):  # pragma: no cover - compiled
+    """The guard's state between ticks in its buffer ``tick`` (:func:`tick_state_size`): the
+    rest margins (nb), the last accepted prediction (nb), the hold-back (nt) and the stop seed
+    (``13 + 7 n``, :func:`~planner.control.stop_point.stop_seed`)."""
+    return (
+        tick[:nb],
+        tick[nb : 2 * nb],
+        tick[2 * nb : 2 * nb + nt],
+        tick[2 * nb + nt : 2 * nb + nt + 13 + 7 * n],
+    )
 
 
 @njit(cache=True)
@@ -549,10 +568,12 @@ class MarginGuard:
         scalars = fb[ci[CI_F + F.SCALARS] : ci[CI_F + F.SCALARS + 1]]
         #: With a lag model the guard holds the margins at the rest position (module docstring).
         self.rest = bool(scalars[S.LAG] > 0)
-        self._rest = np.zeros(self.nb)
-        self._prev = np.full(self.nb, np.nan)
+        nb, nt = self.nb, int(ci[H.NT])
+        #: The arrays a tick keeps for the next (:attr:`tick_state`), views of one buffer.
+        self._tick = np.zeros(tick_state_size(self.n, nb, nt))
+        self._rest, self._prev, self._hold, self._seed = tick_views(self._tick, self.n, nb, nt)
+        self._prev[:] = np.nan
         self._kin1 = kinematics.buffer
-        self._hold = np.zeros(int(ci[H.NT]))
         #: Weight of the last prediction's miss held back in this tick's rows and acceptance.
         self.miss_gain = MISS_GAIN
         self._ref = self._rest if self.rest else fb[ci[CI_F + F.MARGINS] : ci[CI_F + F.MARGINS + 1]]
@@ -562,8 +583,8 @@ class MarginGuard:
         self._short_stop = np.zeros(self.ns)
         self._stop_predicted = False
         self._b = np.zeros(self.n)
-        #: The last stop pose predicted, the Newton start of the next (:func:`stop_seed`).
-        self._seed = np.full(13 + 7 * self.n, np.nan)
+        # the last stop pose predicted, the Newton start of the next (:func:`stop_seed`)
+        self._seed[:] = np.nan
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -743,6 +764,12 @@ class MarginGuard:
         :meth:`begin`, :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does
         what they do on the same state (:mod:`planner.control._fused`)."""
         return self._rest, self._prev, self._hold, self._seed
+
+    @property
+    def tick_buffer(self) -> np.ndarray:
+        """The one array whose views are :attr:`tick_state` (:func:`tick_views`), the form a
+        compiled tick takes it in."""
+        return self._tick
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""

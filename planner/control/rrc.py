@@ -216,6 +216,9 @@ __all__ = [
 
 #: Tolerance on true bounds below which a solution is accepted (units of each constraint).
 LIMIT_TOLERANCE = 1e-9
+#: The dtype of a float64 array and the shape of a twist (the cheap checks of ``step``).
+_FLOAT64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
 #: The fused tick's codes of a platform-bound fallback.
 _BOUND_CODES = (_fused.FALLBACK_BOUND, _fused.FALLBACK_BOUND_SOLVE, _fused.FALLBACK_BOUND_MARGIN)
 
@@ -432,6 +435,7 @@ class ResolvedRateController:
             self._q_ref_buf[:] = self._q_ref
         self._x = lay.view(F.XS)
         self._zero6 = np.zeros(6)
+        self._shape_n = (self.n,)
         self._no_rows = np.zeros((0, self.n))
         self._no_bounds = np.zeros(0)
         # The report of the last tick is built when ``last`` is read (see ``last``).
@@ -441,6 +445,17 @@ class ResolvedRateController:
         self._status: str | None = None
         self._iterations = -1
         self._rows_built = False
+        # the buffers the fused tick takes after the tick's inputs, in its argument order
+        # (:func:`planner.control._fused.fused_step`)
+        f = self._fused
+        self._fused_args: tuple[np.ndarray, ...] = (
+            ()
+            if f is None
+            else (
+                self._fb, self._qp.data, self._ci, self._flags, f.fw, f.iw, f.state,
+                self._bounds.bw,
+            )
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ accessors
 
@@ -546,14 +561,16 @@ class ResolvedRateController:
             outside a platform bound (height, tilt, cone); later ticks recover a lost bound.
         """
         n = self.n
-        if not (type(q) is np.ndarray and q.shape == (n,) and q.dtype == np.float64):
+        # the checks of the common case first, cheap ones (``dtype is``: float64's own dtype
+        # object; any other passes through the conversion of ``_vector``)
+        if not (type(q) is np.ndarray and q.shape == self._shape_n and q.dtype is _FLOAT64):
             q = self._vector(q, n, "q")
         if feedforward is None:
             ff = self._zero6
         elif (
             type(feedforward) is np.ndarray
-            and feedforward.shape == (6,)
-            and feedforward.dtype == np.float64
+            and feedforward.shape == _SHAPE6
+            and feedforward.dtype is _FLOAT64
         ):
             ff = feedforward
         else:
@@ -561,15 +578,15 @@ class ResolvedRateController:
         if not isinstance(pose, Pose) or not isinstance(target, Pose):
             raise InvalidStateError("pose", "pose and target must be screwkin.Pose instances")
         pp, pR, tp, tR = pose.position, pose.rotation, target.position, target.rotation
+        # a numeric Pose holds float64 arrays (..., 3) and (..., 3, 3) of one batch shape, so a
+        # one-dimensional position makes a single pose
         if not (
             type(pp) is np.ndarray
             and type(tp) is np.ndarray
             and type(pR) is np.ndarray
             and type(tR) is np.ndarray
-            and pp.shape == (3,)
-            and tp.shape == (3,)
-            and pR.shape == (3, 3)
-            and tR.shape == (3, 3)
+            and pp.ndim == 1
+            and tp.ndim == 1
         ):
             raise InvalidStateError("pose", "pose and target must be single numeric poses")
         if self._q_ref is None:
@@ -580,10 +597,7 @@ class ResolvedRateController:
 
         fused = self._fused
         if fused is not None:
-            code = _fused.fused_step(
-                pR, pp, tR, tp, q, ff, self._fb, self._qp.data, self._ci, self._flags,
-                fused.fw, fused.iw, fused.state, self._bounds.bw,
-            )  # fmt: skip
+            code = _fused.fused_step(pR, pp, tR, tp, q, ff, *self._fused_args)
             if code >= 0:
                 if self._guard is not None:
                     self._guard.corrections = fused.corrections
