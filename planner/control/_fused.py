@@ -144,7 +144,7 @@ def _guard_work_size(n: int, nb: int, size: int) -> int:
     return 9 * n + 60 + 2 * nb + size
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     """The guard's scratch in its work segment ``gw``: the predicted motor position ``q_next``
     (n), pose ``R1`` (3 x 3), ``p1`` (3), LU work (48), twist map ``M1`` (6 x n), predicted
@@ -160,7 +160,7 @@ def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     return q_next, R1, p1, lu, M1, pred, zero, kin1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stop_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     """The stop rows' scratch after :func:`_guard_views`: the predicted stop-point margins
     (nb) and the braking command (n)."""
@@ -168,7 +168,7 @@ def _stop_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     return gw[o : o + nb], gw[o + nb : o + nb + n]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pragma: no cover
     """The guard's stop-point prediction (:meth:`planner.control.margin_guard.MarginGuard.
     predicted_stop_margins`) into the stop margins of :func:`_stop_views`; False when a pose
@@ -195,7 +195,7 @@ def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pr
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):  # pragma: no cover
     """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
     predicted_margins`, ``rest`` its lag model's rest position) into ``pred`` of
@@ -215,7 +215,7 @@ def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):  # 
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _begin(
     kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state
 ):  # pragma: no cover - compiled
@@ -253,7 +253,7 @@ def _begin(
         stop_rows_off(fb, qd, ci, True)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no cover
     """:func:`~planner.control.active_set.solve_dense` on the QP data ``qd``."""
     n, m = ci[H.N], ci[H.M]
@@ -274,7 +274,7 @@ def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no co
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
     """The barrier rows and their stop-point rows sent without a lower bound and marked
     relaxed (what the controller's ``_drop_barriers`` does); returns how many."""
@@ -296,7 +296,7 @@ def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _hold_bounds(
     kernel, g, x, q, Rm, pm, fb, qd, ci, rest, bw, has_guard, gw, nkin, near, newton, wsf, ws_k,
     ws_s, primal_tol, iter_limit, ref, hold, short, iw, iterations,
@@ -338,7 +338,7 @@ def _hold_bounds(
                     return FALLBACK_BOUND_MARGIN
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, tick, bw):  # pragma: no cover
     """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`, the
     margin guard's state between ticks ``tick`` (:attr:`FusedTick.state`) and the platform
@@ -526,24 +526,24 @@ class FusedTick:
     @property
     def iterations(self) -> int:
         """Solver iterations of the last tick (all its solves)."""
-        return int(self.iw[_O_ITERATIONS])
+        return int(self.iw.item(_O_ITERATIONS))
 
     @property
     def status(self) -> str:
         """The last solve's status text."""
-        return STATUS_TEXT[int(self.iw[_O_STATUS])]
+        return STATUS_TEXT[int(self.iw.item(_O_STATUS))]
 
     @property
     def corrections(self) -> int:
         """Margin corrections (re-solves) of the last tick."""
-        return int(self.iw[_O_CORRECTIONS])
+        return int(self.iw.item(_O_CORRECTIONS))
 
     @property
     def shortfall(self) -> float:
         """The predicted shortfall that made the last tick fall back (margin units)."""
-        return float(self.fw[_O_SHORTFALL])
+        return float(self.fw.item(_O_SHORTFALL))
 
     @property
     def violation(self) -> float:
         """How much the last answer broke a true bound, when that made the tick fall back."""
-        return float(self.fw[_O_VIOLATION])
+        return float(self.fw.item(_O_VIOLATION))

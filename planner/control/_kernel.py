@@ -9,6 +9,13 @@ acceleration, travel dampers), the twist rows (margin barriers, constant twist r
 constant tier-1 rows (foot polygons), the linear and the radial dampers (foot regions); the
 stop-point rows are left inert for the margin guard to write.
 ``tests/test_rrc.py`` checks the assembly against numpy.
+
+The kernels of the controller's compiled tick (here and in :mod:`~planner.control.active_set`,
+:mod:`~planner.control.margin_guard`, :mod:`~planner.control.stop_point`,
+:mod:`~planner.control.bounds`, :mod:`~planner.control._fused`) are compiled with numba's
+``error_model="numpy"``: a float division is the IEEE one without a test for a zero divisor,
+so a division by zero gives ``inf``/``nan``, which the finite checks catch, instead of raising
+out of compiled code; every other result is the same to the last bit.
 """
 
 from __future__ import annotations
@@ -47,13 +54,13 @@ _INF = np.inf
 _PIVOT_TOL = 1e-13
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def all_finite(x: np.ndarray) -> bool:
     """True when every entry of the 1-d array ``x`` is finite."""
     return bool(np.all(np.isfinite(x)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pose_error(Rm, pm, Rt, pt, ff, K, err, xd):  # pragma: no cover - compiled
     """``err = [log(R_t R_m^T); p_t - p_m]`` (rad, m; :meth:`screwkin.pose.Pose.error_to`) and
     ``xd = ff + K err`` (``K`` the ``(6,)`` diagonal gain, 1/s), written in place."""
@@ -71,7 +78,7 @@ def pose_error(Rm, pm, Rt, pt, ff, K, err, xd):  # pragma: no cover - compiled
         xd[i] = ff[i] + K[i] * err[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _box(fb, qd, ci, relaxed_box):  # pragma: no cover - compiled
     """Tier-1 box, travel dampers and their relaxation; returns the number relaxed."""
     n = ci[H.N]
@@ -102,7 +109,7 @@ def _box(fb, qd, ci, relaxed_box):  # pragma: no cover - compiled
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _twist_map(Jx, Jq, lu_work, M):  # pragma: no cover - compiled
     """``M = J_x^{-1} J_q`` by one LU of ``J_x`` (:func:`screwkin._compiled.linalg.lu`); False
     if ``J_x`` is singular (a pivot below ``1e-13`` times its largest entry) or not finite."""
@@ -132,7 +139,7 @@ def _twist_map(Jx, Jq, lu_work, M):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cost(q, fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
     """``P = M^T W M + (w_p + lambda) I`` and ``q = -M^T W xd - w_p k_p (q_ref - q) - w_m M^T c``
     with ``c = sum_i G_i / max(m_i - m_min,i, 1e-3)``."""
@@ -171,7 +178,7 @@ def _cost(q, fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
             qv[a] -= w_margin * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def barrier_closure(d, a_mu, dt, cap):  # pragma: no cover - compiled
     """Margin closure the adaptive barrier allows in one tick (margin units; negative: the
     margin must grow by that much).
@@ -184,7 +191,7 @@ def barrier_closure(d, a_mu, dt, cap):  # pragma: no cover - compiled
     return mag if d >= 0.0 else -mag
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
     """The general rows ``A`` and their true bounds, one loop per row kind."""
     n, mr, nt = ci[H.N], ci[H.M], ci[H.NT]
@@ -304,7 +311,7 @@ def _rows(fb, qd, ci, M, margins, G):  # pragma: no cover - compiled
         true_u[r] = _INF
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _backoff(fb, qd, ci, relaxed_row):  # pragma: no cover - compiled
     """Send the rows backed off by ``backoff (1 + |row|_1 + |bound|)``; relax every tier-2 row
     (all but the constant tier-1 rows) that the box cannot meet to the best it can reach.
@@ -346,7 +353,7 @@ def _backoff(fb, qd, ci, relaxed_row):  # pragma: no cover - compiled
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clip_check(x, fb, qd, ci):  # pragma: no cover - compiled
     """Clip ``x`` into the box in place; return the largest violation of the true row bounds."""
     n, mr = ci[H.N], ci[H.M]
@@ -369,7 +376,7 @@ def _clip_check(x, fb, qd, ci):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def count_active(x, lb, ub, A, l, u, box_tol, row_tol):  # pragma: no cover - compiled
     """Number of box bounds and rows of ``lb <= x <= ub``, ``l <= A x <= u`` that bind."""
     count = 0
@@ -388,7 +395,7 @@ def count_active(x, lb, ub, A, l, u, box_tol, row_tol):  # pragma: no cover - co
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick(Rm, pm, Rt, pt, q, ff, kin, kin_ok, fb, qd, ci, flags):  # pragma: no cover - compiled
     """One tick's assembly, from the measured state to the QP data, in one compiled call.
 
@@ -440,7 +447,7 @@ def tick(Rm, pm, Rt, pt, q, ff, kin, kin_ok, fb, qd, ci, flags):  # pragma: no c
     return count + _backoff(fb, qd, ci, relaxed_row)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def finish(x, fb, qd, ci):  # pragma: no cover - compiled
     """Accept or reject the solver's ``x`` (clipped into the box in place).
 
@@ -474,7 +481,7 @@ def finish(x, fb, qd, ci):  # pragma: no cover - compiled
     return viol
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def raise_row(r, x, rate, cushion, fb, qd, ci):  # pragma: no cover - compiled
     """Secant correction of general row ``r``: its true lower bound becomes at least
     ``A_r . x + rate + cushion`` and its bound that plus the back-off

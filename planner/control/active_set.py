@@ -88,7 +88,7 @@ DEPENDENCE_TOL = 1e-12
 PIVOT_TOL = 1e-14
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cholesky(P, L):  # pragma: no cover - compiled
     """``P = L L^T`` (lower ``L``); False unless ``P`` is numerically positive definite."""
     n = P.shape[0]
@@ -115,7 +115,7 @@ def _cholesky(P, L):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _forward(L, b, out):  # pragma: no cover - compiled
     """``out = L^{-1} b`` (``L`` lower triangular)."""
     n = L.shape[0]
@@ -126,7 +126,7 @@ def _forward(L, b, out):  # pragma: no cover - compiled
         out[i] = s / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _backward_t(L, b, out):  # pragma: no cover - compiled
     """``out = L^{-T} b``."""
     n = L.shape[0]
@@ -137,7 +137,7 @@ def _backward_t(L, b, out):  # pragma: no cover - compiled
         out[i] = s / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _qr_add(Nw, c, Qm, R, Hr, hh):  # pragma: no cover - compiled
     """Extend the Householder QR of the first ``c`` columns of ``Nw`` (``n x p``) by column
     ``c``: ``Qm`` (``n x n``, orthogonal), the upper triangle ``R[:c + 1, :c + 1]`` and the
@@ -197,7 +197,7 @@ def _qr_add(Nw, c, Qm, R, Hr, hh):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _qr(Nw, p, Qm, R, Hr, hh):  # pragma: no cover - compiled
     """Householder QR of the first ``p`` columns of ``Nw`` (``n x p``) from scratch, column by
     column (:func:`_qr_add`); False when a column is (numerically) in the span of the previous
@@ -212,7 +212,7 @@ def _qr(Nw, p, Qm, R, Hr, hh):  # pragma: no cover - compiled
     return c == p
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _direction(Qm, R, p, nplus, w, z, r):  # pragma: no cover - compiled
     """``z = (I - Q_1 Q_1^T) n_+`` and ``r = -R^{-1} Q_1^T n_+`` for the working set of size
     ``p``; returns ``|z|^2``."""
@@ -237,7 +237,7 @@ def _direction(Qm, R, p, nplus, w, z, r):  # pragma: no cover - compiled
     return zz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _equality_multipliers(Qm, R, p, b, w, lam):  # pragma: no cover - compiled
     """``lambda = -(N^T N)^{-1} b_W`` from ``N = Q_1 R``: ``R^T y = -b``, ``lambda = R^{-1} y``."""
     for i in range(p):
@@ -252,7 +252,7 @@ def _equality_multipliers(Qm, R, p, b, w, lam):  # pragma: no cover - compiled
         lam[i] = s / R[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _row_dot(A, k, y):  # pragma: no cover - compiled
     """``a_k^T y`` for the row ``k`` of ``[I; A]``."""
     n = y.shape[0]
@@ -264,7 +264,7 @@ def _row_dot(A, k, y):  # pragma: no cover - compiled
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bound(lb, ub, l, u, k, side):  # pragma: no cover - compiled
     """The bound of side ``side`` of constraint ``k`` (``inf`` where absent, so the
     one-sided form ``side * a_k^T x <= side * bound`` never binds)."""
@@ -276,7 +276,7 @@ def _bound(lb, ub, l, u, k, side):  # pragma: no cover - compiled
     return b if b > -QP_INFINITY else -np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _set_normal(L, A, k, side, Nw, col, tmp):  # pragma: no cover - compiled
     """Column ``col`` of ``Nw``: the signed normal ``side * L^{-1} a_k``."""
     n = L.shape[0]
@@ -293,7 +293,7 @@ def _set_normal(L, A, k, side, Nw, col, tmp):  # pragma: no cover - compiled
         Nw[i, col] *= side
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _remove(ws_k, ws_s, lam, Nw, p, j):  # pragma: no cover - compiled
     """Drop entry ``j`` of the working set of size ``p`` (order kept)."""
     n = Nw.shape[0]
@@ -305,7 +305,7 @@ def _remove(ws_k, ws_s, lam, Nw, p, j):  # pragma: no cover - compiled
             Nw[a, i] = Nw[a, i + 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _primal(L, v, xu, x):  # pragma: no cover - compiled
     """``x = L^{-T} v + x_u``."""
     _backward_t(L, v, x)
@@ -313,7 +313,7 @@ def _primal(L, v, xu, x):  # pragma: no cover - compiled
         x[i] += xu[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_dense(  # pragma: no cover - compiled
     P, q, lb, ub, A, l, u, x, wsf, ws_k, ws_s, primal_tol, iter_limit
 ):
@@ -474,7 +474,7 @@ def solve_dense(  # pragma: no cover - compiled
     return SOLVED, its
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _finite_data(P, q, A, lb, ub, l, u):  # pragma: no cover - compiled
     """Finite ``P``, ``q``, ``A``; bounds not NaN (infinite bounds are absent ones)."""
     for i in range(P.shape[0]):
@@ -492,7 +492,7 @@ def _finite_data(P, q, A, lb, ub, l, u):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _views(wsf, n):  # pragma: no cover - compiled
     """``L (n, n)``, ``Q (n, n)``, ``R (n + 1, n + 1)``, ``N (n, n + 1)`` (the working set's
     normals, one per column) and the Householder reflectors of its QR, ``H (n, n)``."""

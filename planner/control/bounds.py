@@ -108,7 +108,7 @@ def _work_size(k: int, n: int, nkin: int) -> int:
     return _HEAD + k * (_NCOL + 11) + 7 * n + 72 + nkin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _views(bw):  # pragma: no cover - compiled
     """``(table (k, 9), g, close, coef (k, 6), ghat, short, q_next, R1, p1, lu, M1, kin1, Rx,
     px)``: the bound table, the excess, closure and twist gradient at this tick's reference
@@ -137,7 +137,7 @@ def _views(bw):  # pragma: no cover - compiled
     return table, g, close, coef, ghat, short, q_next, R1, p1, lu, M1, kin1, Rx, px
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _floor(bw):  # pragma: no cover - compiled
     """Per row the excess a relaxed row promises to first order, ``g + dt l_r`` (``inf`` on a
     row that is not relaxed): the last ``k`` entries of ``bw``."""
@@ -145,13 +145,13 @@ def _floor(bw):  # pragma: no cover - compiled
     return bw[bw.shape[0] - k :]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def has_rows(bw):  # pragma: no cover - compiled
     """True when the work ``bw`` has bound rows."""
     return bw[_K] > 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pose_excess(table, p, R, g, coef):  # pragma: no cover - compiled
     """Per row the excess ``g`` (m, or rad for the smoothed angle of :mod:`planner.limits.
     pose_rows`) at the pose ``(p, R)`` and its gradient per unit twist ``[omega; v_P]`` into
@@ -183,7 +183,7 @@ def pose_excess(table, p, R, g, coef):  # pragma: no cover - compiled
         coef[i, 5] = f * alpha
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
     """This tick's bound rows, after :func:`planner.control._kernel.tick` (which left them
     zero and unbounded): ``A_r = a_r^T M``, the true lower bound ``-c_r / dt`` and the one sent
@@ -256,7 +256,7 @@ def assemble(Rm, pm, fb, qd, ci, flags, bw):  # pragma: no cover - compiled
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def first_order(x, q, Rm, pm, fb, ci, bw):  # pragma: no cover - compiled
     """The first-order pose the command ``x`` reaches (at the rest position after it with a
     lag model; :func:`~planner.control.margin_guard.predict_pose`) and the excess there into
@@ -273,7 +273,7 @@ def first_order(x, q, Rm, pm, fb, ci, bw):  # pragma: no cover - compiled
     return near
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton(kin1, bw):  # pragma: no cover - compiled
     """One Newton step of the inverse kinematics from the first-order pose, whose packed state
     is ``kin1``: the pose moves by ``M_1 (q_next - q_1)`` and ``ghat`` is re-evaluated there.
@@ -297,7 +297,7 @@ def newton(kin1, bw):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _threshold(g, c, floor):  # pragma: no cover - compiled
     """The least predicted excess a command may leave (module docstring; ``floor`` what a
     relaxed row promises, else ``inf``)."""
@@ -306,7 +306,7 @@ def _threshold(g, c, floor):  # pragma: no cover - compiled
     return min(g - min(2.0 * max(c, 0.0), g), floor)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shortfalls(bw):  # pragma: no cover - compiled
     """Per row the shortfall of ``ghat`` under its threshold into ``short``; the largest."""
     _, g, close, _, ghat, short, _, _, _, _, _, _, _, _ = _views(bw)
@@ -319,7 +319,7 @@ def shortfalls(bw):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predict_fused(kernel, geometry, x, q, Rm, pm, fb, ci, bw):  # pragma: no cover
     """:func:`first_order`, the Newton correction near a bound with the packed state of the
     compiled ``kernel`` (:func:`~planner.control.kinematics.packed_state`), then
@@ -333,7 +333,7 @@ def predict_fused(kernel, geometry, x, q, Rm, pm, fb, ci, bw):  # pragma: no cov
     return shortfalls(bw)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def raise_rows(x, fb, qd, ci, bw, cushion):  # pragma: no cover - compiled
     """Secant correction: every row short by ``sigma > 0`` gets the true lower bound
     ``A_r . x + sigma / dt + cushion`` (and its back-off); False when some corrected bound is

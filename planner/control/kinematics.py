@@ -94,7 +94,7 @@ def kernel_of(model: ParallelManipulator) -> tuple[int, np.ndarray]:
     return KERNEL_NONE, np.zeros(0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def packed_state(kernel, p, R, g, kin):  # pragma: no cover - compiled
     """The packed state at the pose ``(p (3,), R (3, 3))`` into ``kin``
     (:class:`~planner.control.layout.KinLayout`) by the compiled ``kernel`` of

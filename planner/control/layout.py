@@ -141,25 +141,25 @@ CI_Q = CI_F + len(F) + 1
 CI_I = CI_Q + len(Q) + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fseg(fb, ci, k):  # pragma: no cover - compiled
     """Segment ``k`` (:class:`F`) of ``fb`` (a view)."""
     return fb[ci[CI_F + k] : ci[CI_F + k + 1]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def qseg(qd, ci, k):  # pragma: no cover - compiled
     """Part ``k`` (:class:`Q`) of the QP data ``qd`` (a view)."""
     return qd[ci[CI_Q + k] : ci[CI_Q + k + 1]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def iseg(ci, k):  # pragma: no cover - compiled
     """Integer table ``k`` (:class:`I`) of ``ci`` (a view)."""
     return ci[ci[CI_I + k] : ci[CI_I + k + 1]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kin_views(kin, n, nb):  # pragma: no cover - compiled
     """``(J_x (6, 6), J_q (6, n), margins (nb,), G (nb, 6))`` views of the packed state (the
     layout of :class:`KinLayout`)."""

@@ -236,7 +236,7 @@ def tick_state_size(n: int, nb: int, nt: int) -> int:
     return 2 * nb + nt + 13 + 7 * n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick_views(tick, n, nb, nt):  # pragma: no cover - compiled
     """The guard's state between ticks in its buffer ``tick`` (:func:`tick_state_size`): the
     rest margins (nb), the last accepted prediction (nb), the hold-back (nt) and the stop seed
@@ -249,7 +249,7 @@ def tick_views(tick, n, nb, nt):  # pragma: no cover - compiled
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cover - compiled
     """The motor position after the command ``x`` (``q_next``) and the first-order pose
     ``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``.
@@ -273,7 +273,7 @@ def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cove
     _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: no cover
     """The stop point of the command ``x`` (``q_next``; ``sigma < 1``: that fraction of the
     way from ``X`` to it) and the first-order pose there.
@@ -293,7 +293,7 @@ def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: n
     _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - compiled
     """``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``."""
     n = ci[H.N]
@@ -309,7 +309,7 @@ def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - 
         p1[i] = pm[i] + tw[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def corrected_margins(kin1, q_next, n, nb, lu_work, M1, out):  # pragma: no cover - compiled
     """``out_s = m_s(x_1) + G_s(x_1) M_1 (q_next - q_1)``; returns the size ``|M_1 (q_next -
     q_1)|`` of the Newton step, or -1 when ``J_x(x_1)`` is singular or the state is not
@@ -336,7 +336,7 @@ def corrected_margins(kin1, q_next, n, nb, lu_work, M1, out):  # pragma: no cove
     return math.sqrt(size)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def near_bound(pred, fb, ci, near):  # pragma: no cover - compiled
     """True when some barrier's predicted margin is within ``near`` of its bound."""
     src = iseg(ci, I.TWIST_SRC)
@@ -347,7 +347,7 @@ def near_bound(pred, fb, ci, near):  # pragma: no cover - compiled
     return found
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
     """``x_1 <- x_1 (+) M_1 (q_next - q_1)``: one Newton step of the inverse kinematics, in
     place (``M_1`` as :func:`corrected_margins` left it)."""
@@ -363,7 +363,7 @@ def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
         p1[i] += tw[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
     """Per twist row the shortfall of the predicted margin less the hold-back, ``pred_s +
     hold_r``, under the acceptance threshold ``m_min + d - 2 max(c, 0)`` (0 on constant twist
@@ -388,7 +388,7 @@ def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rest_gradients(kin1, M1, n, nb, qd, ci):  # pragma: no cover - compiled
     """The barrier rows' coefficients at the rest position, ``a_r = G_s(X) M(X)`` (``kin1``
     and ``M1`` as :func:`corrected_margins` left them there), in place: the rest margin's
@@ -407,7 +407,7 @@ def rest_gradients(kin1, M1, n, nb, qd, ci):  # pragma: no cover - compiled
             A[r, j] = a
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def begin_rows(ref, prev, gain, rest, hold, fb, qd, ci):  # pragma: no cover - compiled
     """This tick's hold-back and barrier rows for the margins ``ref`` the prediction starts
     from, in place.
@@ -457,7 +457,7 @@ def begin_rows(ref, prev, gain, rest, hold, fb, qd, ci):  # pragma: no cover - c
         l[r] = min(tl + bl, u[r])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def store_curvature(x, pred, ref, fb, qd, ci):  # pragma: no cover - compiled
     """Per barrier row the second-order part of the accepted command's predicted margin
     change, ``e_r = m_hat_s - ref_s - dt a_r . x`` (margin units; ``ref`` the margins the
@@ -478,7 +478,7 @@ def store_curvature(x, pred, ref, fb, qd, ci):  # pragma: no cover - compiled
         curv[r] = pred[s] - ref[s] - dt * ax
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
     """Secant correction: every barrier row ``r`` short by ``short_r > 0`` gets the true lower
     bound ``a_r . x + short_r / dt + cushion`` (and its back-off); False when some corrected
@@ -490,7 +490,7 @@ def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compile
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ascent_candidate(b, fb, qd, ci, out):  # pragma: no cover - compiled
     """The box vertex that raises the barrier with the smallest excess fastest, taken from the
     braking command ``b`` toward it as far as the constant tier-1 rows allow; False when there

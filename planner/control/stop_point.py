@@ -56,7 +56,7 @@ STOP_SIGMAS = (1.0, 0.5, 0.25, 0.125)
 STOP_FAR = 0.1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_travel(x, j, fb, ci):  # pragma: no cover - compiled
     """``dt x + x |x| / (2 a_j)``: axis ``j``'s travel to rest from the command ``x`` (m)."""
     a = fseg(fb, ci, F.BRAKE)[j]
@@ -66,7 +66,7 @@ def stop_travel(x, j, fb, ci):  # pragma: no cover - compiled
     return step
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_far(q, b, fb, ci):  # pragma: no cover - compiled
     """True when the braking command ``b``'s stop point is far from every bound by the last
     stop prediction (``STOP_SCREEN = [E; G; q_p]``: its smallest stop excess, largest
@@ -84,7 +84,7 @@ def stop_far(q, b, fb, ci):  # pragma: no cover - compiled
     return screen[0] - 2.0 * screen[1] * dist > STOP_FAR
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
     """Start the stop-point Newton steps from the last stop pose predicted, ``seed = [valid;
     R (9); p (3); its motor position q_s (n); its twist map M_s (6 n)]``, moved to first order,
@@ -111,7 +111,7 @@ def stop_seed(q, q_next, seed, R1, p1):  # pragma: no cover - compiled
         p1[i] = seed[10 + i] + tw[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def keep_stop_seed(kin1, M1, R1, p1, n, seed):  # pragma: no cover - compiled
     """Record the pose ``(R1, p1)`` last evaluated, its motor position ``kin1[:n]`` and twist
     map ``M1`` as the next stop-point prediction's start (:func:`stop_seed`)."""
@@ -126,7 +126,7 @@ def keep_stop_seed(kin1, M1, R1, p1, n, seed):  # pragma: no cover - compiled
             seed[13 + n + i * n + j] = M1[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def braking_of(fb, ci, out):  # pragma: no cover - compiled
     """The braking command ``out_j = sign(u_p,j) max(|u_p,j| - a_j dt, 0)`` from the last
     command ``u_p`` (``a_j`` the braking deceleration): the linearisation point of the stop
@@ -138,7 +138,7 @@ def braking_of(fb, ci, out):  # pragma: no cover - compiled
         out[j] = mag if up[j] >= 0.0 else -mag
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compiled
     """The stop-point rows from the prediction ``pred`` at the stop point of the command
     ``b`` (``sigma < 1``: at that fraction of the way to it; ``kin1``, ``M1`` as
@@ -216,7 +216,7 @@ def stop_rows(kin1, M1, pred, b, sigma, fb, qd, ci):  # pragma: no cover - compi
         k += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_rows_off(fb, qd, ci, forget):  # pragma: no cover - compiled
     """Stop-point rows inert and unchecked for the tick (the stop point far from every bound,
     :func:`stop_far`, or, with ``forget``, not predicted: the next tick predicts again)."""
@@ -236,7 +236,7 @@ def stop_rows_off(fb, qd, ci, forget):  # pragma: no cover - compiled
         goal[row - stop0] = -np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_linear_min(x, fb, qd, ci):  # pragma: no cover - compiled
     """Smallest linearised stop excess ``STOP_LIN + a . x`` over the checked stop rows
     (``inf`` when none is checked)."""
@@ -255,7 +255,7 @@ def stop_linear_min(x, fb, qd, ci):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
     """Per stop row the shortfall of the predicted stop excess ``pred_s - m_min`` under its
     goal (0 on unchecked rows); returns the largest (``-inf`` when there is no stop row)."""
@@ -275,7 +275,7 @@ def stop_shortfalls(pred, fb, ci, out):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_toward_braking(x, b, fb, qd, ci, out):  # pragma: no cover - compiled
     """Shortfalls that bring the checked stop rows near the bound (linear excess at ``x``
     under :data:`STOP_NEAR`) back to their linear value at the braking command ``b``, ``out_k
@@ -299,7 +299,7 @@ def stop_toward_braking(x, b, fb, qd, ci, out):  # pragma: no cover - compiled
     return found
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def raise_stop_rows(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
     """Secant correction of the stop rows: a row short by ``short_k > 0`` (margin units) gets
     the true lower bound ``a . x + short_k + cushion``; False when one is out of reach."""
@@ -311,7 +311,7 @@ def raise_stop_rows(x, short, fb, qd, ci, cushion):  # pragma: no cover - compil
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def store_stop_curvature(x, pred, predicted, fb, qd, ci):  # pragma: no cover - compiled
     """Per stop row the second-order part of the accepted command's predicted stop excess,
     ``pred_s - m_min - (STOP_LIN + a . x)`` (0 where the stop point was not predicted or the
