@@ -241,11 +241,15 @@ def main() -> None:
     print("\n".join(rows))
     same = np.max(np.abs(commands[ACTIVE_SET_QPSOLVERS] - commands["daqp"]))
     print(f"  pink's commands with {ACTIVE_SET_QPSOLVERS} against DAQP: max |dv| {same:.1e}")
-    print("pink / screwplan median ratio (same QP solver; active-set: pink through qpsolvers)")
-    for solver, ours in (("osqp", "osqp"), ("daqp", "daqp"), (ACTIVE_SET_QPSOLVERS, None)):
+    print("pink / screwplan median ratio, same QP solver (active-set: pink through qpsolvers)")
+    pairs = (("osqp", "osqp"), ("daqp", "daqp"), (ACTIVE_SET_QPSOLVERS, "active-set"))
+    for solver, ours in pairs:
         ratios = [medians[("pink", solver)] / medians[(w, ours)] for w in ("circle", "steps")]
-        label = solver if ours else f"{solver} (our default)"
-        print(f"  {label:34s} circle {ratios[0]:5.1f} x   steps {ratios[1]:5.1f} x")
+        print(f"  {solver:34s} circle {ratios[0]:5.1f} x   steps {ratios[1]:5.1f} x")
+    print("pink / screwplan median ratio, pink's solver against our default backend")
+    for solver, _ in pairs:
+        ratios = [medians[("pink", solver)] / medians[(w, None)] for w in ("circle", "steps")]
+        print(f"  {solver:34s} circle {ratios[0]:5.1f} x   steps {ratios[1]:5.1f} x")
 
 
 if __name__ == "__main__":
