@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from screwkin._compiled.braking import braking
-from screwkin._compiled.linalg import lu, lu_solve
+from screwkin._compiled.linalg import lu
 from screwkin._compiled.so3 import log_so3
 
 from .layout import F, H, I, Q, S, fseg, iseg, kin_views, qseg
@@ -115,7 +115,6 @@ def _twist_map(Jx, Jq, lu_work, M):  # pragma: no cover - compiled
     if ``J_x`` is singular (a pivot below ``1e-13`` times its largest entry) or not finite."""
     n = Jq.shape[1]
     LU = lu_work[:36].reshape(6, 6)
-    b, x = lu_work[36:42], lu_work[42:48]
     scale = 0.0
     for i in range(6):
         for j in range(6):
@@ -128,14 +127,29 @@ def _twist_map(Jx, Jq, lu_work, M):  # pragma: no cover - compiled
     for k in range(6):
         if not (abs(LU[k, k]) > _PIVOT_TOL * scale):
             return False
-    for j in range(n):
-        for i in range(6):
-            b[i] = Jq[i, j]
-        lu_solve(LU, 6, perm, b, x)
-        for i in range(6):
-            if not np.isfinite(x[i]):
+    # the substitutions of :func:`screwkin._compiled.linalg.lu_solve` on all n columns at once
+    # (each column's operations in its order, so the same numbers; the independent columns
+    # interleave instead of one chain of dependent steps after another)
+    for i in range(6):
+        pi = perm[i]
+        for j in range(n):
+            M[i, j] = Jq[pi, j]
+        for k in range(i):
+            f = LU[i, k]
+            for j in range(n):
+                M[i, j] -= f * M[k, j]
+    for i in range(5, -1, -1):
+        for k in range(i + 1, 6):
+            f = LU[i, k]
+            for j in range(n):
+                M[i, j] -= f * M[k, j]
+        d = LU[i, i]
+        for j in range(n):
+            M[i, j] = M[i, j] / d
+    for i in range(6):
+        for j in range(n):
+            if not np.isfinite(M[i, j]):
                 return False
-            M[i, j] = x[i]
     return True
 
 
