@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import InvalidLimitsError, MotorLimits, SingularityMargin
-from planner.control._kernel import pose_error
+from planner.control._kernel import _twist_map, pose_error
 from planner.control.rrc import (
     ControllerGains,
     ResolvedRateController,
@@ -24,6 +24,7 @@ from planner.control.simulate import simulate
 from planner.errors import InvalidStateError
 from planner.limits import FootDisk
 from screwkin import Pose
+from screwkin._compiled.linalg import lu, lu_solve
 from screwkin.errors import UnreachablePoseError
 
 MARGIN = SingularityMargin(inverse=0.2, forward=0.05)
@@ -511,3 +512,26 @@ def test_bad_inputs_raise(model, q_home):
         ctrl.step(bad, HOME, HOME)
     with pytest.raises(InvalidStateError, match="feedforward"):
         ctrl.step(q_home, HOME, HOME, feedforward=np.ones(5))
+
+
+def test_twist_map_is_the_lu_solve_of_each_column():
+    """``M = J_x^-1 J_q`` with the columns solved together: the numbers of one
+    ``lu_solve`` per column, bit for bit, and numpy's solve to rounding; a singular ``J_x``
+    is refused."""
+    rng = np.random.default_rng(3)
+    work = np.zeros(48)
+    for n in (3, 6):
+        for _ in range(50):
+            Jx, Jq = rng.standard_normal((6, 6)), rng.standard_normal((6, n))
+            M = np.zeros((6, n))
+            assert _twist_map(Jx, Jq, work, M)
+            LU, perm, ref = Jx.copy(), np.zeros(6, dtype=np.int64), np.zeros((6, n))
+            lu(LU, 6, perm)
+            for j in range(n):
+                x = np.zeros(6)
+                lu_solve(LU, 6, perm, Jq[:, j].copy(), x)
+                ref[:, j] = x
+            assert np.array_equal(M, ref)
+            np.testing.assert_allclose(M, np.linalg.solve(Jx, Jq), rtol=1e-9, atol=1e-12)
+    Jx[5] = Jx[4]
+    assert not _twist_map(Jx, np.eye(6), work, np.zeros((6, 6)))
