@@ -76,6 +76,8 @@ from .margin_guard import (
     rest_gradients,
     shortfalls,
     store_curvature,
+    tick_state_size,
+    tick_views,
 )
 from .stop_point import (
     STOP_EVALS,
@@ -142,7 +144,7 @@ def _guard_work_size(n: int, nb: int, size: int) -> int:
     return 9 * n + 60 + 2 * nb + size
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     """The guard's scratch in its work segment ``gw``: the predicted motor position ``q_next``
     (n), pose ``R1`` (3 x 3), ``p1`` (3), LU work (48), twist map ``M1`` (6 x n), predicted
@@ -158,7 +160,7 @@ def _guard_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     return q_next, R1, p1, lu, M1, pred, zero, kin1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stop_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     """The stop rows' scratch after :func:`_guard_views`: the predicted stop-point margins
     (nb) and the braking command (n)."""
@@ -166,7 +168,7 @@ def _stop_views(gw, n, nb, nkin):  # pragma: no cover - compiled
     return gw[o : o + nb], gw[o + nb : o + nb + n]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pragma: no cover
     """The guard's stop-point prediction (:meth:`planner.control.margin_guard.MarginGuard.
     predicted_stop_margins`) into the stop margins of :func:`_stop_views`; False when a pose
@@ -193,7 +195,7 @@ def _predict_stop(kernel, g, x, q, Rm, pm, fb, ci, sigma, gw, nkin, seed):  # pr
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):  # pragma: no cover
     """The guard's prediction (:meth:`planner.control.margin_guard.MarginGuard.
     predicted_margins`, ``rest`` its lag model's rest position) into ``pred`` of
@@ -213,7 +215,7 @@ def _predict(kernel, g, x, q, Rm, pm, fb, ci, rest, gw, nkin, near, newton):  # 
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _begin(
     kernel, g, q, Rm, pm, fb, qd, ci, rest, gain, gw, nkin, near, newton, state
 ):  # pragma: no cover - compiled
@@ -251,7 +253,7 @@ def _begin(
         stop_rows_off(fb, qd, ci, True)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no cover
     """:func:`~planner.control.active_set.solve_dense` on the QP data ``qd``."""
     n, m = ci[H.N], ci[H.M]
@@ -272,7 +274,7 @@ def _solve(qd, ci, x, wsf, ws_k, ws_s, primal_tol, iter_limit):  # pragma: no co
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
     """The barrier rows and their stop-point rows sent without a lower bound and marked
     relaxed (what the controller's ``_drop_barriers`` does); returns how many."""
@@ -294,7 +296,7 @@ def _drop_barriers(fb, qd, ci, flags):  # pragma: no cover - compiled
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _hold_bounds(
     kernel, g, x, q, Rm, pm, fb, qd, ci, rest, bw, has_guard, gw, nkin, near, newton, wsf, ws_k,
     ws_s, primal_tol, iter_limit, ref, hold, short, iw, iterations,
@@ -336,13 +338,14 @@ def _hold_bounds(
                     return FALLBACK_BOUND_MARGIN
 
 
-@njit(cache=True)
-def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, state, bw):  # pragma: no cover
+@njit(cache=True, error_model="numpy")
+def fused_step(Rm, pm, Rt, pt, q, ff, fb, qd, ci, flags, fw, iw, tick, bw):  # pragma: no cover
     """One tick (module docstring) on the work ``fw``, ``iw`` of :class:`FusedTick`, the
-    margin guard's arrays ``state`` (:attr:`FusedTick.state`) and the platform bounds' work
-    ``bw`` (:class:`planner.control.bounds.BoundRows`); returns the relaxed count or a
-    negative code. The command is left in the solver's ``x``."""
+    margin guard's state between ticks ``tick`` (:attr:`FusedTick.state`) and the platform
+    bounds' work ``bw`` (:class:`planner.control.bounds.BoundRows`); returns the relaxed count
+    or a negative code. The command is left in the solver's ``x``."""
     n, nb = ci[H.N], ci[H.NB]
+    state = tick_views(tick, n, nb, ci[H.NT])
     primal_tol, iter_limit = fw[_P_TOL], int(fw[_P_ITER])
     near, newton, cushion = fw[_P_NEAR], fw[_P_NEWTON], fw[_P_CUSHION]
     max_corr, has_guard, kernel = int(fw[_P_MAXCORR]), fw[_P_GUARD] > 0.5, int(fw[_P_KERNEL])
@@ -504,14 +507,16 @@ class FusedTick:
             n, m, self.fw[starts[0] : starts[1]], self.iw[_I_HEAD:]
         )
         self._x = backend.workspace.x
-        #: The margin guard's arrays the tick reads and writes
-        #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_state`; placeholders
-        #: without a guard), the last argument of :func:`fused_step`.
-        self.state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (
-            (np.zeros(nb), np.full(nb, np.nan), np.zeros(nt), np.full(13 + 7 * n, np.nan))
-            if guard is None
-            else guard.tick_state
-        )
+        #: The margin guard's state between ticks, which the tick reads and writes
+        #: (:attr:`~planner.control.margin_guard.MarginGuard.tick_buffer`; a placeholder
+        #: without a guard), an argument of :func:`fused_step`.
+        self.state: np.ndarray
+        if guard is None:
+            self.state = np.zeros(tick_state_size(n, nb, nt))
+            self.state[nb : 2 * nb] = np.nan
+            self.state[2 * nb + nt :] = np.nan
+        else:
+            self.state = guard.tick_buffer
 
     @property
     def x(self) -> np.ndarray:
@@ -521,24 +526,24 @@ class FusedTick:
     @property
     def iterations(self) -> int:
         """Solver iterations of the last tick (all its solves)."""
-        return int(self.iw[_O_ITERATIONS])
+        return int(self.iw.item(_O_ITERATIONS))
 
     @property
     def status(self) -> str:
         """The last solve's status text."""
-        return STATUS_TEXT[int(self.iw[_O_STATUS])]
+        return STATUS_TEXT[int(self.iw.item(_O_STATUS))]
 
     @property
     def corrections(self) -> int:
         """Margin corrections (re-solves) of the last tick."""
-        return int(self.iw[_O_CORRECTIONS])
+        return int(self.iw.item(_O_CORRECTIONS))
 
     @property
     def shortfall(self) -> float:
         """The predicted shortfall that made the last tick fall back (margin units)."""
-        return float(self.fw[_O_SHORTFALL])
+        return float(self.fw.item(_O_SHORTFALL))
 
     @property
     def violation(self) -> float:
         """How much the last answer broke a true bound, when that made the tick fall back."""
-        return float(self.fw[_O_VIOLATION])
+        return float(self.fw.item(_O_VIOLATION))

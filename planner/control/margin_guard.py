@@ -217,7 +217,7 @@ from .stop_point import (
     store_stop_curvature,
 )
 
-__all__ = ["MarginGuard"]
+__all__ = ["MarginGuard", "tick_state_size", "tick_views"]
 
 #: Cushion added to a corrected barrier bound, in units of the margin per second.
 CORRECTION_CUSHION = 1e-7
@@ -230,7 +230,26 @@ NEWTON_STEP = 1e-6
 MISS_GAIN = 1.0
 
 
-@njit(cache=True)
+def tick_state_size(n: int, nb: int, nt: int) -> int:
+    """Floats of the guard's state between ticks (:func:`tick_views`) for ``n`` motors,
+    ``nb`` margins and ``nt`` twist rows."""
+    return 2 * nb + nt + 13 + 7 * n
+
+
+@njit(cache=True, error_model="numpy")
+def tick_views(tick, n, nb, nt):  # pragma: no cover - compiled
+    """The guard's state between ticks in its buffer ``tick`` (:func:`tick_state_size`): the
+    rest margins (nb), the last accepted prediction (nb), the hold-back (nt) and the stop seed
+    (``13 + 7 n``, :func:`~planner.control.stop_point.stop_seed`)."""
+    return (
+        tick[:nb],
+        tick[nb : 2 * nb],
+        tick[2 * nb : 2 * nb + nt],
+        tick[2 * nb + nt : 2 * nb + nt + 13 + 7 * n],
+    )
+
+
+@njit(cache=True, error_model="numpy")
 def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cover - compiled
     """The motor position after the command ``x`` (``q_next``) and the first-order pose
     ``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``.
@@ -254,7 +273,7 @@ def predict_pose(x, q, Rm, pm, fb, ci, rest, q_next, R1, p1):  # pragma: no cove
     _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: no cover
     """The stop point of the command ``x`` (``q_next``; ``sigma < 1``: that fraction of the
     way from ``X`` to it) and the first-order pose there.
@@ -274,7 +293,7 @@ def predict_stop_pose(x, q, Rm, pm, fb, ci, sigma, q_next, R1, p1):  # pragma: n
     _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - compiled
     """``R1 = exp([w]x) R``, ``p1 = p + v`` with ``[w; v] = M (q_next - q)``."""
     n = ci[H.N]
@@ -290,7 +309,7 @@ def _first_order_pose(q, q_next, Rm, pm, fb, ci, R1, p1):  # pragma: no cover - 
         p1[i] = pm[i] + tw[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def corrected_margins(kin1, q_next, n, nb, lu_work, M1, out):  # pragma: no cover - compiled
     """``out_s = m_s(x_1) + G_s(x_1) M_1 (q_next - q_1)``; returns the size ``|M_1 (q_next -
     q_1)|`` of the Newton step, or -1 when ``J_x(x_1)`` is singular or the state is not
@@ -317,7 +336,7 @@ def corrected_margins(kin1, q_next, n, nb, lu_work, M1, out):  # pragma: no cove
     return math.sqrt(size)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def near_bound(pred, fb, ci, near):  # pragma: no cover - compiled
     """True when some barrier's predicted margin is within ``near`` of its bound."""
     src = iseg(ci, I.TWIST_SRC)
@@ -328,7 +347,7 @@ def near_bound(pred, fb, ci, near):  # pragma: no cover - compiled
     return found
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
     """``x_1 <- x_1 (+) M_1 (q_next - q_1)``: one Newton step of the inverse kinematics, in
     place (``M_1`` as :func:`corrected_margins` left it)."""
@@ -344,7 +363,7 @@ def newton_pose(kin1, q_next, M1, n, R1, p1):  # pragma: no cover - compiled
         p1[i] += tw[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
     """Per twist row the shortfall of the predicted margin less the hold-back, ``pred_s +
     hold_r``, under the acceptance threshold ``m_min + d - 2 max(c, 0)`` (0 on constant twist
@@ -369,7 +388,7 @@ def shortfalls(pred, ref, hold, fb, ci, out):  # pragma: no cover - compiled
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rest_gradients(kin1, M1, n, nb, qd, ci):  # pragma: no cover - compiled
     """The barrier rows' coefficients at the rest position, ``a_r = G_s(X) M(X)`` (``kin1``
     and ``M1`` as :func:`corrected_margins` left them there), in place: the rest margin's
@@ -388,7 +407,7 @@ def rest_gradients(kin1, M1, n, nb, qd, ci):  # pragma: no cover - compiled
             A[r, j] = a
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def begin_rows(ref, prev, gain, rest, hold, fb, qd, ci):  # pragma: no cover - compiled
     """This tick's hold-back and barrier rows for the margins ``ref`` the prediction starts
     from, in place.
@@ -438,7 +457,7 @@ def begin_rows(ref, prev, gain, rest, hold, fb, qd, ci):  # pragma: no cover - c
         l[r] = min(tl + bl, u[r])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def store_curvature(x, pred, ref, fb, qd, ci):  # pragma: no cover - compiled
     """Per barrier row the second-order part of the accepted command's predicted margin
     change, ``e_r = m_hat_s - ref_s - dt a_r . x`` (margin units; ``ref`` the margins the
@@ -459,7 +478,7 @@ def store_curvature(x, pred, ref, fb, qd, ci):  # pragma: no cover - compiled
         curv[r] = pred[s] - ref[s] - dt * ax
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compiled
     """Secant correction: every barrier row ``r`` short by ``short_r > 0`` gets the true lower
     bound ``a_r . x + short_r / dt + cushion`` (and its back-off); False when some corrected
@@ -471,7 +490,7 @@ def raise_barriers(x, short, fb, qd, ci, cushion):  # pragma: no cover - compile
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ascent_candidate(b, fb, qd, ci, out):  # pragma: no cover - compiled
     """The box vertex that raises the barrier with the smallest excess fastest, taken from the
     braking command ``b`` toward it as far as the constant tier-1 rows allow; False when there
@@ -549,10 +568,12 @@ class MarginGuard:
         scalars = fb[ci[CI_F + F.SCALARS] : ci[CI_F + F.SCALARS + 1]]
         #: With a lag model the guard holds the margins at the rest position (module docstring).
         self.rest = bool(scalars[S.LAG] > 0)
-        self._rest = np.zeros(self.nb)
-        self._prev = np.full(self.nb, np.nan)
+        nb, nt = self.nb, int(ci[H.NT])
+        #: The arrays a tick keeps for the next (:attr:`tick_state`), views of one buffer.
+        self._tick = np.zeros(tick_state_size(self.n, nb, nt))
+        self._rest, self._prev, self._hold, self._seed = tick_views(self._tick, self.n, nb, nt)
+        self._prev[:] = np.nan
         self._kin1 = kinematics.buffer
-        self._hold = np.zeros(int(ci[H.NT]))
         #: Weight of the last prediction's miss held back in this tick's rows and acceptance.
         self.miss_gain = MISS_GAIN
         self._ref = self._rest if self.rest else fb[ci[CI_F + F.MARGINS] : ci[CI_F + F.MARGINS + 1]]
@@ -562,8 +583,8 @@ class MarginGuard:
         self._short_stop = np.zeros(self.ns)
         self._stop_predicted = False
         self._b = np.zeros(self.n)
-        #: The last stop pose predicted, the Newton start of the next (:func:`stop_seed`).
-        self._seed = np.full(13 + 7 * self.n, np.nan)
+        # the last stop pose predicted, the Newton start of the next (:func:`stop_seed`)
+        self._seed[:] = np.nan
         #: Corrections (re-solves) of the last tick.
         self.corrections = 0
 
@@ -743,6 +764,12 @@ class MarginGuard:
         :meth:`begin`, :meth:`shortfall` and :meth:`accept` keep, for a compiled tick that does
         what they do on the same state (:mod:`planner.control._fused`)."""
         return self._rest, self._prev, self._hold, self._seed
+
+    @property
+    def tick_buffer(self) -> np.ndarray:
+        """The one array whose views are :attr:`tick_state` (:func:`tick_views`), the form a
+        compiled tick takes it in."""
+        return self._tick
 
     def reset(self) -> None:
         """Forget the carried second-order terms."""
