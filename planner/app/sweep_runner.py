@@ -144,8 +144,10 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
 AUTO_PROBE_S = 1.0
 
 #: Start-up of a local cluster, s: process start, imports and loading the compiled kernels on
-#: every worker, until the first task runs (4-6 s on an idle two-core machine, 10-20 s on a
-#: busy one). ``executor="auto"`` starts a cluster only when it saves more than this.
+#: every worker, until the first task runs. Measured with ``benchmarks/bench_sweep.py``'s cold
+#: start on a two-core machine: about 2.5 s idle (3.9 s for the 96-design example, 1.4 s of it
+#: the designs), about 10 s at load 3.6. ``executor="auto"`` starts a cluster only when it
+#: saves more than this; the value errs toward staying in this process, whose cost is known.
 LOCAL_CLUSTER_START_S = 6.0
 
 #: How long to try to reach an existing scheduler (a Dask time string).
