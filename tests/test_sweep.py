@@ -529,6 +529,23 @@ def test_cli_sweep_writes_table_front_and_plots(tmp_path, capsys):
     assert "0 designs evaluated serially" in capsys.readouterr().out
 
 
+def test_cli_interrupted_sweep_says_its_rows_are_kept(tmp_path, capsys, monkeypatch):
+    """An interrupted sweep keeps the rows it wrote (rerun to resume): its messages say so, not
+    that the previous outputs are unchanged (the other commands' atomic output sets)."""
+    from planner.app.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_runner, "run_sweep", interrupted)
+    out = tmp_path / "out"
+    assert main(["sweep", str(write(tmp_path)), "-o", str(out), "--no-plots"]) == 130
+    err = capsys.readouterr().err
+    assert f"the results so far are in {out}; rerun the same command to resume" in err, err
+    assert err.splitlines()[-1] == "screwplan: interrupted"
+    assert "previous outputs are unchanged" not in err
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [

@@ -191,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         err(f"bad input: {exc}")
         return EXIT_USAGE
     except KeyboardInterrupt:
-        err("interrupted; the previous outputs are unchanged")
+        err(getattr(args, "interrupted", "interrupted; the previous outputs are unchanged"))
         return 130
     except OSError as exc:  # the file system (outputs): unusable environment
         err(f"cannot write: {describe_os_error(exc)}")

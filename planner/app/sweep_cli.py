@@ -74,7 +74,8 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--restart", action="store_true", help="discard earlier results in DIR")
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
-    p.set_defaults(func=run_sweep_command)
+    # an interrupted sweep keeps the rows it has (it resumes); its own message says where
+    p.set_defaults(func=run_sweep_command, interrupted="interrupted")
     return p
 
 
