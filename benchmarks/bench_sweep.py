@@ -35,8 +35,9 @@ Two speed-ups are printed for the warm cluster:
 The machine's own ceiling is printed beside them: the same sweep evaluated serially in two
 plain processes at once (no Dask) against one such process alone. When both cores compute, a
 design costs more CPU than on one (shared caches and memory bandwidth, or two vCPUs on one
-physical core), so that ratio, not 2, bounds what any runner can reach on this machine; the
-cluster's wall speed-up is also printed as a fraction of it.
+physical core): with ``inflation`` the ratio of the two CPU times per design, ``2 / inflation``,
+not 2, bounds what any 2-worker runner can reach on this machine, and the cluster's wall
+speed-up is also printed as a fraction of that cap.
 
 A design that fails does not abort the benchmark: the failed designs are counted and their
 reasons printed. Also printed: the per-design compute and CPU time, the resident memory of a
@@ -223,12 +224,15 @@ def main() -> None:
         )
     print(f"worker memory after the sweeps: {', '.join(f'{m:.0f}' for m in mem)} MB")
     ceilings = [machine_ceiling() for _ in range(REPEATS)]
-    ceiling = median(c for c, _ in ceilings)
+    inflation = median(x for _, x in ceilings)
+    cap = WORKERS / inflation
     best = median(c.rate / s.rate for c, s in zip(warm[AUTO], serial, strict=True))
     print(
-        f"machine ceiling: {WORKERS} plain processes at once {ceiling:.2f}x the throughput of one "
-        f"(each design {median(x for _, x in ceilings):.2f}x the CPU time of one alone); the "
-        f"cluster's wall speed-up (batch auto) is {best / ceiling:.0%} of it | load {load()}"
+        f"machine ceiling: with {WORKERS} plain processes at once (no Dask) a design costs "
+        f"{inflation:.2f}x the CPU time of one process alone, which caps {WORKERS} workers at "
+        f"{WORKERS} / {inflation:.2f} = {cap:.2f}x; their measured throughput "
+        f"{median(c for c, _ in ceilings):.2f}x of one; the cluster's wall speed-up (batch auto) "
+        f"is {best / cap:.0%} of the cap | load {load()}"
     )
     t0 = time.perf_counter()
     cold = run(spec, failures, executor="dask", n_workers=WORKERS)
