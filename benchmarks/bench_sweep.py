@@ -13,8 +13,9 @@ grids, two time-optimal timings, one peak-speed evaluation and one holding force
 * cluster, cold: ``run_sweep`` starting its own 2-worker cluster (process start, imports and
   loading the compiled kernels on each worker included), as ``screwplan sweep`` does.
 
-Each repeat runs the serial sweep and then the cluster sweeps back to back, so a speed-up is a
-ratio of two runs a few seconds apart; the figures are medians over the repeats.
+Each repeat runs the serial sweep and then the cluster sweeps back to back (their order turning
+from repeat to repeat), so a speed-up is a ratio of two runs a few seconds apart; the figures are
+medians over the repeats.
 
 Two speed-ups are printed for the warm cluster:
 
@@ -194,7 +195,10 @@ def main() -> None:
             serial.append(run(spec, failures, executor="serial"))
             s = serial[-1]
             line = f"repeat {k + 1}: serial {s.rate:5.2f}/s ({s.cpu:.4f} s CPU)"
-            for size in BATCH_SIZES:
+            # the order of the batch sizes turns with each repeat: the first cluster run after
+            # the serial one finds the idle workers' caches cold (it cost up to 20 % more CPU
+            # per design), so each size takes that place once over three repeats
+            for size in BATCH_SIZES[k % 3 :] + BATCH_SIZES[: k % 3]:
                 c = run(spec, failures, client, executor="dask", scheduler=address, batch_size=size)
                 warm[size].append(c)
                 line += f", batch {size} {c.rate:5.2f}/s ({c.cpu:.4f} s CPU)"
