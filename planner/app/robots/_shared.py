@@ -9,6 +9,14 @@ import numpy as np
 from ...errors import InvalidArgumentError
 from ..toml_table import TomlTable
 
+__all__ = [
+    "exclusive_designs",
+    "finite_max",
+    "given",
+    "no_branches",
+    "zero_offset",
+]
+
 
 def zero_offset() -> np.ndarray:
     """The default tool offset of a spec: the tool centre point at P, ``(3,)`` zeros."""
@@ -32,6 +40,7 @@ def given(value: _T | None, name: str, design: str) -> _T:
 
 
 def finite_max(upper: np.ndarray, default: float) -> float:
+    """The largest finite entry of ``upper`` (m), or ``default`` when none is finite."""
     upper = np.asarray(upper, dtype=float)
     finite = upper[np.isfinite(upper)]
     return float(finite.max()) if finite.size else default
@@ -52,6 +61,7 @@ def exclusive_designs(t: TomlTable, general: tuple[str, ...], symmetric: tuple[s
 
 
 def no_branches(t: TomlTable, robot: str) -> None:
+    """Refuse a ``branches`` key on a ``robot`` without inverse-kinematics branches."""
     t.known.add("branches")
     if t.has("branches"):
         raise t.error("branches", f"a {robot} robot has no IK branches; remove the key")

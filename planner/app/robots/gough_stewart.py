@@ -17,6 +17,11 @@ from ..toml_table import Interval, TomlTable
 from ._shared import exclusive_designs, finite_max, given, no_branches, zero_offset
 from .registry import MapExtent
 
+__all__ = [
+    "GoughStewartSpec",
+    "read_gough_stewart",
+]
+
 
 @dataclass(frozen=True)
 class GoughStewartSpec:

@@ -14,6 +14,16 @@ from screwkin import Pose
 from ...errors import InvalidArgumentError
 from ..toml_table import MAX_LENGTH_M, TomlTable
 
+__all__ = [
+    "PoseSpec",
+    "platform_pose",
+    "read_full_pose",
+    "read_pose_table",
+    "read_rotvec",
+    "read_tool_offset",
+]
+
+
 if TYPE_CHECKING:
     from .registry import RobotSpec
 
@@ -106,6 +116,8 @@ def read_rotvec(t: TomlTable, *, required: bool = True) -> np.ndarray | None:
 
 
 def read_pose_table(t: TomlTable) -> PoseSpec:
+    """``position_m`` and the optional ``rotvec_deg``/``rotvec_rad`` of ``t`` as a pose (level
+    without an orientation); the table is not finished (the caller may read more keys)."""
     position = t.array("position_m", (3,), unit="m")
     if np.abs(position).max() > MAX_LENGTH_M:
         raise t.error("position_m", "lengths are in metres; this looks like millimetres")

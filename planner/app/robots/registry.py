@@ -16,6 +16,17 @@ from ...errors import InvalidArgumentError
 from ..toml_table import TomlTable
 from .poses import PoseSpec, read_full_pose, read_tool_offset
 
+__all__ = [
+    "MapExtent",
+    "PoseReader",
+    "RobotEntry",
+    "RobotSpec",
+    "read_robot",
+    "register",
+    "robot_entry",
+    "robot_names",
+]
+
 
 class RobotSpec(Protocol):
     """What the scenario layer needs of a robot spec (frozen dataclass, SI units).

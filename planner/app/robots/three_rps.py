@@ -23,6 +23,12 @@ from ._shared import exclusive_designs, given, no_branches, zero_offset
 from .poses import PoseSpec, platform_pose, read_pose_table
 from .registry import MapExtent, RobotSpec
 
+__all__ = [
+    "ThreeRPSSpec",
+    "read_three_rps",
+    "read_three_rps_pose",
+]
+
 
 @dataclass(frozen=True)
 class ThreeRPSSpec:

@@ -17,6 +17,12 @@ from ..toml_table import MAX_LENGTH_M, TomlTable, type_name
 from ._shared import exclusive_designs, given, zero_offset
 from .registry import MapExtent
 
+__all__ = [
+    "TsaiTahmasebiSpec",
+    "read_branches",
+    "read_tsai_tahmasebi",
+]
+
 
 @dataclass(frozen=True)
 class TsaiTahmasebiSpec:
