@@ -1,4 +1,4 @@
-"""Speed of the Gough-Stewart model (issue 3).
+"""Speed of the Gough-Stewart model.
 
 Run ``python benchmarks/bench_gough_stewart.py [--quick]``. Prints the median and 90th
 percentile (microseconds) of single calls -- IK, closed-form Jacobians, the fast ``evaluate``

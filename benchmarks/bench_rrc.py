@@ -7,7 +7,7 @@ Tsai-Tahmasebi robot (forward kinematics between ticks, not timed) tracking a 1 
 singularity barrier. pink's ``solve_ik`` (one ``FrameTask``, the same OSQP backend through
 qpsolvers) runs on pinocchio's six-joint sample manipulator in the same process.
 
-A second workload is the step-target one of issue 11 (travel +-8 cm, from rest, random offsets up
+A second workload is a step-target one (travel +-8 cm, from rest, random offsets up
 to 4 cm / 0.2 rad, retargeted twice per 0.9 s episode). Both run with the default backend, OSQP,
 DAQP and the compiled active-set solver (``solver="active-set"``: the whole tick is one
 compiled call, see :mod:`planner.control._fused`); pink runs with OSQP, DAQP and, registered
@@ -85,7 +85,7 @@ def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, 
 def rrc_steps(
     solver: str | None, episodes: int, ticks: int = 900, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """The step-target workload of issue 11: travel +-8 cm, from rest, random offsets up to
+    """The step-target workload: travel +-8 cm, from rest, random offsets up to
     4 cm / 0.2 rad, retargeted twice per episode (a new controller per episode)."""
     model = TsaiTahmasebi.symmetric(platform_radius=0.1, limb_length=0.25)
     q0 = np.asarray(model.inverse_kinematics(HOME), dtype=float)

@@ -1,4 +1,4 @@
-"""Speed of the Tsai-Tahmasebi fast path against a plain CasADi Function call (issue 3).
+"""Speed of the Tsai-Tahmasebi fast path against a plain CasADi Function call.
 
 Run ``python benchmarks/bench_tsai_tahmasebi.py [--quick]``. Prints, per case, the median and
 99th percentile of single calls (microseconds) and the ratio of the median to the median of a

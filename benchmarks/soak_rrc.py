@@ -1,7 +1,7 @@
 """Long soak of the resolved-rate controller toward random reachable targets.
 
-The configurations of ``tests/_soak.py`` (the Tsai-Tahmasebi robot of issue 11's pose pair at
-``dt = 2`` ms, velocity 0.6 m/s, acceleration 6 m/s^2, a new random reachable target every
+The configurations of ``tests/_soak.py`` (the Tsai-Tahmasebi robot of the margin-crossing pose
+pair at ``dt = 2`` ms, velocity 0.6 m/s, acceleration 6 m/s^2, a new random reachable target every
 0.3 s; travel limits, foot polygons, a 10 ms motor lag, pose and motor-reading noise), each over
 several seeds, and the lags outside the margin guard's guarantee (not modelled, or modelled too
 short). The test suite runs six targets per seed; this runs ``--targets`` per seed.

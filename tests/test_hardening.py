@@ -1,4 +1,4 @@
-"""Hardening (issue 16): bounded sizes, atomic outputs, exit codes, read-only values, inputs.
+"""Hardening: bounded sizes, atomic outputs, exit codes, read-only values, inputs.
 
 Each test is a regression test of a case found by the adversarial review: it fails on the code
 before the fix.

@@ -1,4 +1,4 @@
-"""Bounded ticks on the step-target workload of issue 11 (deterministic; no timing).
+"""Bounded ticks on the step-target workload (deterministic; no timing).
 
 Tsai-Tahmasebi at 1 kHz, travel +-8 cm, velocity 0.5 m/s, acceleration 5 m/s^2, foot speed
 0.5 m/s and foot acceleration 6 m/s^2, from rest toward random step targets (offsets up to 4 cm

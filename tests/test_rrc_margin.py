@@ -1,4 +1,4 @@
-"""The singularity margin is a hard constraint in closed loop (issue 11).
+"""The singularity margin is a hard constraint in closed loop.
 
 The start/goal pair of the issue made the linearised barrier let the forward margin fall
 0.069 -> 0.0023 and lose forward kinematics; the soak (``tests/_soak.py``) drives the robot

@@ -1,6 +1,6 @@
 """The free-path planner against every limit and every model (`planner.trajopt`).
 
-* Path limits held between knots: the two regression cases of issue 10 (the bend scenario under
+* Path limits held between knots: the two regression cases (the bend scenario under
   a height bound, pick-and-place under foot disks 1 mm smaller than its feet need) and binding
   height, tilt, cone and foot regions, each checked by the planner's own 1 kHz check and by an
   independent dense resample (inverse kinematics of the sampled poses, motor rates by finite
@@ -128,7 +128,7 @@ def _assert_holds(model, traj, limits: MotorLimits, margin, bounds, slack: float
             assert v.max() <= bounds.speed_max * (1 + TOL)
 
 
-# -- the two cases of issue 10 --------------------------------------------------------------------
+# -- the two regression cases --------------------------------------------------------------------
 
 
 def test_bend_scenario_under_a_height_bound_holds_every_limit():

@@ -1,4 +1,4 @@
-"""The free-path planner across motor accelerations from 10 to 1e12 m/s^2 (issue 16).
+"""The free-path planner across motor accelerations from 10 to 1e12 m/s^2.
 
 The README's start and goal with acceleration 60 m/s^2 used to end in
 ``Maximum_Iterations_Exceeded`` and "no trajectory holds every limit", and limits of

@@ -108,7 +108,7 @@ class OsqpSettings:
     residual checks than it saves in iterations; ``check_dualgap``, ``sigma`` and ``alpha``
     made no difference here.
 
-    Failed ticks (issue 5). Ticks whose acceleration box ``a dt`` is tiny against the cost
+    Failed ticks. Ticks whose acceleration box ``a dt`` is tiny against the cost
     gradient are LP-like (the quadratic term barely curves the feasible set, the solution is a
     vertex), which ADMM converges to slowly: the cold first tick of a start from rest with foot
     polygons needs ~7000 iterations, the ramp ticks after it ~1000. A tick that reaches
@@ -306,8 +306,9 @@ class DaqpBackend(QPBackend):
         self._daqp = daqp
         self.primal_tol = primal_tol
         #: Active-set iterations a tick may use; past it the tick fails (the controller then
-        #: returns its hard-limit-feasible fallback and says so). The step-target workload of
-        #: issue 11 needs at most 24 (``tests/test_rrc_budget.py`` bounds it at 40).
+        #: returns its hard-limit-feasible fallback and says so). The step-target workload
+        #: (``benchmarks/bench_rrc.py``) needs at most 24 (``tests/test_rrc_budget.py`` bounds
+        #: it at 40).
         self.iter_limit = iter_limit
         m = qp.n + qp.m_rows
         o = qp.offsets

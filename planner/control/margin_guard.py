@@ -5,7 +5,7 @@ The QP's barrier rows (:mod:`planner.control.rrc`) are linear in the command,
 step: near the singular set the twist ``M`` itself changes by several per cent per millimetre of
 motor travel, so the realised margin after one tick falls short of the linear prediction by a
 second-order term ``e(u) = O(dt^2 |u|^2)`` that, at the barrier, is larger than the decrease the
-barrier allows (issue 11: every tick "solved" while the forward margin fell through its bound).
+barrier allows (seen as every tick "solved" while the forward margin fell through its bound).
 :class:`MarginGuard` closes the loop on the prediction itself.
 
 Prediction (two evaluations per tick)

@@ -953,7 +953,7 @@ class ResolvedRateController:
         if self.motor_lag > 0:
             self._v_est[:] = u + (self._v_est - u) * self._lag_alpha
         # The backend keeps its warm start: dropping it after a tick that ran out of iterations
-        # made the next tick start cold and fail the same way, forever (issue 5); backends drop
+        # made the next tick start cold and fail the same way, forever; backends drop
         # it themselves after failures that leave no usable iterate.
         self._commit("fallback", why, iterations, rows, margins)
         return u.copy()
