@@ -79,7 +79,7 @@ from ..limits.pose_rows import HEIGHT, SMOOTHING, TABLE_COLUMNS
 from ._kernel import _twist_map, barrier_closure, raise_row
 from .kinematics import KinematicsReader, packed_state
 from .layout import F, H, Q, S, fseg, kin_views, qseg
-from .margin_guard import CORRECTION_CUSHION, predict_pose
+from .margin_guard import CORRECTION_CUSHION, newton_pose, predict_pose
 
 __all__ = ["MAX_CORRECTIONS", "O_CORRECTIONS", "BoundRows", "has_rows", "pose_excess"]
 
@@ -283,16 +283,7 @@ def newton(kin1, bw):  # pragma: no cover - compiled
     Jx, Jq, _, _ = kin_views(kin1, n, (kin1.shape[0] - 7 * n - 36) // 7)
     if not _twist_map(Jx, Jq, lu, M1):
         return False
-    tw = np.zeros(6)
-    for i in range(6):
-        s = 0.0
-        for j in range(n):
-            s += M1[i, j] * (q_next[j] - kin1[j])
-        tw[i] = s
-    R0 = R1.copy()
-    exp_left(tw[:3], R0, R1)
-    for i in range(3):
-        p1[i] += tw[3 + i]
+    newton_pose(kin1, q_next, M1, n, R1, p1)
     pose_excess(table, p1, R1, ghat, coef)
     return True
 
