@@ -497,9 +497,9 @@ def _probe(run: _Run, workers: int) -> bool:
     walls: list[float] = []
     started = time.perf_counter()
     while run.todo and (not walls or time.perf_counter() - started < AUTO_PROBE_S):
-        t0 = time.perf_counter()
-        run.record(*_timed_batch(run.spec, [run.todo.popleft()]))
-        walls.append(time.perf_counter() - t0)
+        rows, seconds, cpu = _timed_batch(run.spec, [run.todo.popleft()])
+        run.record(rows, seconds, cpu)
+        walls.append(seconds)
     if not run.todo:
         return False
     # the first design also loads the compiled kernels: the median of several, else the least
