@@ -453,6 +453,15 @@ class Transcription:
                 "ipopt.acceptable_tol": 1e-5,
                 "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.max_iter": 500,
+                # The fixed variables (start, goal and waypoint states, the margin levels unless
+                # maximised) are removed from the NLP, as by IPOPT's default, but their bound
+                # multipliers are not recovered from ``grad f + J^T lam``: that costs one more
+                # gradient evaluation per iteration (CasADi reads the iterate every iteration),
+                # half of all gradient evaluations, and nothing uses them (a warm start of the
+                # same structure has the same variables fixed; their ``lam_x`` come back zero).
+                # Measured on 12 warm replans at 50 knots: 10 instead of 20 gradient
+                # evaluations, the same objectives to the last bit, about 10 % less solver time.
+                "ipopt.fixed_variable_treatment": "make_parameter_nodual",
             }
             if warm:
                 opts.update(
