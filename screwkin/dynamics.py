@@ -176,13 +176,6 @@ def _array(x: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     return arr
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a x b`` over the last axis, broadcast (several times faster than ``np.cross``)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def _check_inertia_type(inertia: Any) -> PlatformInertia:
     if not isinstance(inertia, PlatformInertia):
         raise InvalidInputError(
@@ -233,7 +226,7 @@ def platform_wrench(
         cross = bk.cross
     else:
         Ib = np.einsum("...ij,jk,...lk->...il", R, inertia.inertia_about_P, R)
-        cross = _cross
+        cross = bk.cross3
     ac = a + cross(al, r) + cross(w, cross(w, r))
     f = m * ac - m * g
     mom = bk.matvec(Ib, al) + cross(w, bk.matvec(Ib, w)) + m * cross(r, a - g)

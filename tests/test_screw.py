@@ -297,3 +297,28 @@ def test_intensity_threshold_is_the_same_on_both_paths():
         assert float(f(s)) == pytest.approx(float(intensity(np.array(s, dtype=float))), rel=1e-15)
     assert float(intensity(np.array([1e-13, 0, 0, 0, 1, 0]))) == 1.0  # infinite pitch
     assert float(intensity(np.array([1e-10, 0, 0, 0, 1, 0]))) == 1e-10  # finite pitch
+
+
+_COMPONENT = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@given(
+    st.lists(_COMPONENT, min_size=3, max_size=3),
+    st.lists(st.lists(_COMPONENT, min_size=3, max_size=3), min_size=1, max_size=4),
+)
+def test_cross3_is_numpys_cross_bit_for_bit(a, rows):
+    """The written-out cross product of the numeric kinematics equals ``np.cross`` exactly,
+    for one pair, broadcast against a stack and stack against stack."""
+    from screwkin.backend import cross, cross3
+
+    va, B = np.array(a), np.array(rows)
+    for x, y in ((va, B[0]), (va, B), (B, va), (B, B[::-1])):
+        assert np.array_equal(cross3(x, y), np.cross(x, y))
+        assert np.array_equal(cross(x, y), np.cross(x, y))
+
+
+def test_cross3_rejects_other_than_three_vectors():
+    from screwkin.backend import cross3
+
+    with pytest.raises(InvalidInputError, match="3-vectors"):
+        cross3(np.ones(2), np.ones(3))

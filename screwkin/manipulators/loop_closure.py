@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..backend import cross3
 from ..errors import ForwardKinematicsError, InvalidInputError
 from ._trust_region import CONVERGED, solve_batch
 
@@ -133,8 +134,8 @@ class LoopClosure:
         r = B - p[..., None, :]
         d = B - A
         L = self.L[:, None]
-        row1 = np.concatenate([np.cross(r, d) / (L * self.Lc), d / L], axis=-1)
-        row2 = np.concatenate([np.cross(r - d, s6) / self.Lc, s6], axis=-1)
+        row1 = np.concatenate([cross3(r, d) / (L * self.Lc), d / L], axis=-1)
+        row2 = np.concatenate([cross3(r - d, s6) / self.Lc, s6], axis=-1)
         Phi_x = np.stack([row1, row2], axis=-2).reshape((*p.shape[:-1], 2 * self.k, 6))
         blocks = -np.stack([d[..., :2] / L, s6[..., :2]], axis=-2)  # (..., k, 2, 2)
         Phi_q = np.zeros((*p.shape[:-1], 2 * self.k, 2 * self.k))

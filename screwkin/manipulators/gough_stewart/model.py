@@ -43,7 +43,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ...backend import concat, cross, is_symbolic, matvec, norm, stack_rows
+from ...backend import concat, cross, cross3, is_symbolic, matvec, norm, stack_rows
 from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import ForwardKinematicsError, InvalidInputError
 from ...jacobian import MAX_CONDITION
@@ -298,17 +298,17 @@ class GoughStewart:
         check_leg_lengths(lengths)
         for b, d, li in zip(bs, ds, lengths, strict=True):  # rows of (6, 3) arrays
             s = d / li
-            u = np.cross(s, np.eye(3)[int(np.argmin(np.abs(s)))])
+            u = cross3(s, np.eye(3)[int(np.argmin(np.abs(s)))])
             u /= np.linalg.norm(u)
-            w = np.cross(s, u)
+            w = cross3(s, u)
             a_rel = b - d  # A_i - P
             screws = [
-                np.concatenate([u, np.cross(a_rel, u)]),
-                np.concatenate([w, np.cross(a_rel, w)]),
+                np.concatenate([u, cross3(a_rel, u)]),
+                np.concatenate([w, cross3(a_rel, w)]),
                 np.concatenate([np.zeros(3), s]),
-                np.concatenate([u, np.cross(b, u)]),
-                np.concatenate([w, np.cross(b, w)]),
-                np.concatenate([s, np.cross(b, s)]),
+                np.concatenate([u, cross3(b, u)]),
+                np.concatenate([w, cross3(b, w)]),
+                np.concatenate([s, cross3(b, s)]),
             ]
             out.append(Limb(np.array(screws), (2,)))
         return out
@@ -365,7 +365,7 @@ class GoughStewart:
         """
         pose = single_numeric(pose, "loop_closure_derivatives")
         b, d = self._legs(pose)
-        Fx = 2.0 * np.concatenate([np.cross(b, d), d], axis=1)
+        Fx = 2.0 * np.concatenate([cross3(b, d), d], axis=1)
         Fq = -2.0 * np.diag(np.linalg.norm(d, axis=1))
         return Fx, Fq
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ...backend import cross3
 from ...pose import Pose
 from .._checks import COINCIDENCE_TOL
 from .._trust_region import solve_batch
@@ -39,8 +40,8 @@ def reference_forward(
         t = np.broadcast_to(model.base_axes, s.shape)
         J = np.concatenate(
             [
-                np.concatenate([np.cross(b, s) / Lc, s], axis=-1),
-                np.concatenate([np.cross(b, t) / Lc, t], axis=-1),
+                np.concatenate([cross3(b, s) / Lc, s], axis=-1),
+                np.concatenate([cross3(b, t) / Lc, t], axis=-1),
             ],
             axis=-2,
         )

@@ -40,7 +40,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ...backend import concat, cross, dot, is_symbolic, matvec, norm, stack_rows
+from ...backend import concat, cross, cross3, dot, is_symbolic, matvec, norm, stack_rows
 from ...dynamics import GRAVITY, PlatformInertia, motion_forces
 from ...errors import (
     ForwardKinematicsError,
@@ -262,7 +262,7 @@ class ThreeRPS:
             c = np.einsum("ij,ij->i", T, p + b - self.base_points)
             if np.abs(c).max() <= tolerance:
                 return Pose(p, R)
-            J = np.column_stack([T[:, 0], T[:, 1], np.einsum("ij,ij->i", T, np.cross(ez, b))])
+            J = np.column_stack([T[:, 0], T[:, 1], np.einsum("ij,ij->i", T, cross3(ez, b))])
             try:
                 x = x - np.linalg.solve(J, c)
             except np.linalg.LinAlgError:
@@ -405,15 +405,15 @@ class ThreeRPS:
         pose = single_numeric(pose, "limbs")
         out = []
         for (b, s, t), a in zip(self._lines(pose), self.base_points, strict=True):
-            n = np.cross(t, s)
+            n = cross3(t, s)
             n /= np.linalg.norm(n)
             a_rel = a - pose.position
             screws = [
-                np.concatenate([t, np.cross(a_rel, t)]),
+                np.concatenate([t, cross3(a_rel, t)]),
                 np.concatenate([np.zeros(3), s]),
-                np.concatenate([t, np.cross(b, t)]),
-                np.concatenate([s, np.cross(b, s)]),
-                np.concatenate([n, np.cross(b, n)]),
+                np.concatenate([t, cross3(b, t)]),
+                np.concatenate([s, cross3(b, s)]),
+                np.concatenate([n, cross3(b, n)]),
             ]
             out.append(Limb(np.array(screws), (1,)))
         return out
@@ -444,7 +444,7 @@ class ThreeRPS:
         b = self.platform_points @ pose.rotation.T
         d = pose.position + b - self.base_points
         T = self.base_axes
-        Fx = np.block([[2 * np.cross(b, d), 2 * d], [np.cross(b, T), T]])
+        Fx = np.block([[2 * cross3(b, d), 2 * d], [cross3(b, T), T]])
         Fq = np.vstack([-2 * np.diag(np.linalg.norm(d, axis=1)), np.zeros((3, 3))])
         return Fx, Fq
 
