@@ -16,8 +16,10 @@ active-set solver, so each ratio compares the two with the same QP solver.
 
 Run: ``python benchmarks/bench_rrc.py [--ticks N] [--episodes E]``. Prints per workload and
 solver the median, p99, p99.9 and max tick time, p99.9 over the median, the largest iteration
-count and the number of fallback ticks, pink's ratio to the controller per QP solver, and the
-load average (the machine is shared: read the tails with it).
+count and the number of fallback ticks, the first tick of each step episode (a controller just
+built with ``warmup=``, starting from rest: its QP has no working set to start from and the CPU
+caches hold the construction's work), pink's ratio to the controller per QP solver, and the load
+average (the machine is shared: read the tails with it).
 """
 
 from __future__ import annotations
@@ -82,8 +84,12 @@ def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, 
     return out, its, fallbacks
 
 
+#: Ticks of one episode of the step-target workload.
+STEP_TICKS = 900
+
+
 def rrc_steps(
-    solver: str | None, episodes: int, ticks: int = 900, seed: int = 0
+    solver: str | None, episodes: int, ticks: int = STEP_TICKS, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """The step-target workload: travel +-8 cm, from rest, random offsets up to
     4 cm / 0.2 rad, retargeted twice per episode (a new controller per episode)."""
@@ -213,6 +219,7 @@ def main() -> None:
     names = ("median", "p99", "p99.9", "max", "p99.9/med")
     header = f"  {'':34s}" + "".join(f" {c:>9s}" for c in names[:4]) + f" {names[4]:>8s}"
     medians = {}
+    first: dict[str, tuple[np.ndarray, float]] = {}
     for workload in ("circle", "steps"):
         rows.append(f"{workload}: tick time, microseconds")
         rows.append(header + f" {'max it':>8s} {'fallb':>6s}")
@@ -227,8 +234,18 @@ def main() -> None:
                 t, its = t[len(t) // 20 :], its[len(its) // 20 :]  # drop the start-up transient
             else:
                 t, its, fb = rrc_steps(solver, args.episodes)
+                first[label] = t[::STEP_TICKS], float(np.median(t))
             medians[(workload, solver)] = float(np.median(t))
             rows.append(_row(label, t, its, fb))
+    rows.append(
+        "first tick of each step episode (a controller just built with warmup=, from rest):"
+        " microseconds"
+    )
+    for label, (t0, med) in first.items():
+        rows.append(
+            f"  {label:34s} median {1e6 * np.median(t0):7.1f}  max {1e6 * t0.max():7.1f}"
+            f"  (median / the workload's median {np.median(t0) / med:4.2f})"
+        )
     rows.append("pink solve_ik (6-joint arm, one FrameTask), microseconds")
     rows.append(header)
     commands = {}

@@ -208,7 +208,7 @@ def closed_loop_bounds(scenario: Scenario) -> Any:
 def controller_for(scenario: Scenario, model: Any, warmup: Pose | None = None) -> Any:
     """The :class:`~planner.control.rrc.ResolvedRateController` of the scenario's
     ``[controller]``, warmed up at ``warmup`` (its one-time compilation and first solver set-up
-    done there, so the closed loop's first tick costs what the others cost) when given."""
+    done there, so no tick of the closed loop compiles or sets anything up) when given."""
     from ..control.rrc import ControllerGains, ResolvedRateController
 
     c = scenario.controller
