@@ -16,10 +16,11 @@ active-set solver, so each ratio compares the two with the same QP solver.
 
 Run: ``python benchmarks/bench_rrc.py [--ticks N] [--episodes E]``. Prints per workload and
 solver the median, p99, p99.9 and max tick time, p99.9 over the median, the largest iteration
-count and the number of fallback ticks, the first tick of each step episode (a controller just
-built with ``warmup=``, starting from rest: its QP has no working set to start from and the CPU
-caches hold the construction's work), pink's ratio to the controller per QP solver, and the load
-average (the machine is shared: read the tails with it).
+count and the number of fallback ticks, the circle's default ticks replayed with nothing between
+them (the tick's own work, against the closed loop's), the first tick of each step episode (a
+controller just built with ``warmup=``, starting from rest: its QP has no working set to start
+from and the CPU caches hold the construction's work), pink's ratio to the controller per QP
+solver, and the load average (the machine is shared: read the tails with it).
 """
 
 from __future__ import annotations
@@ -86,6 +87,32 @@ def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, 
 
 #: Ticks of one episode of the step-target workload.
 STEP_TICKS = 900
+
+
+def rrc_replay(ticks: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Tick times (s) of the default backend on the gentle circle in closed loop, and of the
+    same ticks replayed on a fresh controller with nothing between them (the recorded measured
+    poses, targets and feedforwards), which is the tick's own work with the caches holding only
+    the controller; and whether the replay's commands are the loop's, bit for bit."""
+    model, q, ctrl = _setup(None)
+    pose, inputs, loop, commands = HOME, [], np.empty(ticks), []
+    for k in range(ticks):
+        target, ff = _reference(k)
+        inputs.append((q, pose, target, ff))
+        t0 = time.perf_counter()
+        u = ctrl.step(q, pose, target, ff)
+        loop[k] = time.perf_counter() - t0
+        commands.append(u)
+        q = q + DT * u
+        pose = model.forward_kinematics(q, pose)
+    _, _, ctrl = _setup(None)
+    replay, same = np.empty(ticks), True
+    for k, (q, pose, target, ff) in enumerate(inputs):
+        t0 = time.perf_counter()
+        u = ctrl.step(q, pose, target, ff)
+        replay[k] = time.perf_counter() - t0
+        same = same and np.array_equal(u, commands[k])
+    return loop, replay, same
 
 
 def rrc_steps(
@@ -246,6 +273,18 @@ def main() -> None:
             f"  {label:34s} median {1e6 * np.median(t0):7.1f}  max {1e6 * t0.max():7.1f}"
             f"  (median / the workload's median {np.median(t0) / med:4.2f})"
         )
+    loop, replay, same = rrc_replay(args.ticks)
+    loop, replay = loop[len(loop) // 20 :], replay[len(replay) // 20 :]
+    rows.append(
+        "circle, default backend: the closed loop against the same ticks replayed with nothing"
+        " between them (the simulation's forward kinematics evicts the kernel from the caches)"
+    )
+    us = [1e6 * np.median(loop), 1e6 * np.median(replay)]
+    us += [1e6 * np.percentile(loop, 99.9), 1e6 * np.percentile(replay, 99.9)]
+    rows.append(
+        f"  closed loop median {us[0]:.1f} us, replayed {us[1]:.1f} us"
+        f" (p99.9 {us[2]:.1f} / {us[3]:.1f}); the same commands: {same}"
+    )
     rows.append("pink solve_ik (6-joint arm, one FrameTask), microseconds")
     rows.append(header)
     commands = {}
