@@ -859,10 +859,10 @@ class ResolvedRateController:
     def warmup(self, pose: Pose) -> None:
         """Run the one-time work of every path a tick can take at ``pose``, then put the
         controller back as it was (the solver restarting cold), so no tick compiles or sets
-        anything up. Called at construction with ``warmup=<pose>``. What the first real tick
-        still costs more is its own work: from rest its QP builds its working set from empty
-        (measured in ``benchmarks/bench_rrc.py``'s step episodes: 86 us against a median tick
-        of 31 us, part of it the CPU caches holding the construction's work).
+        anything up. Called at construction with ``warmup=<pose>``. The first real tick still
+        costs more than later ones by work of its own: from rest its QP builds its working set
+        from empty, and the CPU caches hold the construction's work (measured in
+        ``benchmarks/bench_rrc.py``'s step episodes: 81-86 us against a median tick of 30-31 us).
 
         The one-time work is the compilation (or the load from numba's cache) of every compiled
         kernel a tick can reach and the solver's first setup and factorisation. A tick toward
