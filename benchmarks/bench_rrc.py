@@ -67,8 +67,11 @@ def _setup(solver: str | None):
     return model, q, ctrl
 
 
-def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Tick times (s), iterations and fallbacks of the gentle circle."""
+def rrc_circle(
+    solver: str | None, ticks: int, record: list | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Tick times (s), iterations and fallbacks of the gentle circle; with ``record``, each
+    tick's inputs and command ``(q, pose, target, feedforward, qdot)`` appended to it."""
     model, q, ctrl = _setup(solver)
     refs = [_reference(k) for k in range(ticks)]
     pose = HOME
@@ -80,39 +83,30 @@ def rrc_circle(solver: str | None, ticks: int) -> tuple[np.ndarray, np.ndarray, 
         out[k] = time.perf_counter() - t0
         rep = ctrl.last
         its[k], fallbacks = rep.iterations, fallbacks + (rep.status == "fallback")
+        if record is not None:
+            record.append((q, pose, target, ff, u))
         q = q + DT * u
         pose = model.forward_kinematics(q, pose)
     return out, its, fallbacks
 
 
-#: Ticks of one episode of the step-target workload.
-STEP_TICKS = 900
-
-
-def rrc_replay(ticks: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Tick times (s) of the default backend on the gentle circle in closed loop, and of the
-    same ticks replayed on a fresh controller with nothing between them (the recorded measured
-    poses, targets and feedforwards), which is the tick's own work with the caches holding only
-    the controller; and whether the replay's commands are the loop's, bit for bit."""
-    model, q, ctrl = _setup(None)
-    pose, inputs, loop, commands = HOME, [], np.empty(ticks), []
-    for k in range(ticks):
-        target, ff = _reference(k)
-        inputs.append((q, pose, target, ff))
-        t0 = time.perf_counter()
-        u = ctrl.step(q, pose, target, ff)
-        loop[k] = time.perf_counter() - t0
-        commands.append(u)
-        q = q + DT * u
-        pose = model.forward_kinematics(q, pose)
+def rrc_replay(record: list) -> tuple[np.ndarray, bool]:
+    """Tick times (s) of the ticks ``record``ed by :func:`rrc_circle` on the default backend,
+    replayed on a fresh controller with nothing between them (the tick's own work, with the
+    caches holding only the controller), and whether the commands are the recorded ones, bit
+    for bit."""
     _, _, ctrl = _setup(None)
-    replay, same = np.empty(ticks), True
-    for k, (q, pose, target, ff) in enumerate(inputs):
+    replay, same = np.empty(len(record)), True
+    for k, (q, pose, target, ff, command) in enumerate(record):
         t0 = time.perf_counter()
         u = ctrl.step(q, pose, target, ff)
         replay[k] = time.perf_counter() - t0
-        same = same and np.array_equal(u, commands[k])
-    return loop, replay, same
+        same = same and np.array_equal(u, command)
+    return replay, same
+
+
+#: Ticks of one episode of the step-target workload.
+STEP_TICKS = 900
 
 
 def rrc_steps(
@@ -247,6 +241,8 @@ def main() -> None:
     header = f"  {'':34s}" + "".join(f" {c:>9s}" for c in names[:4]) + f" {names[4]:>8s}"
     medians = {}
     first: dict[str, tuple[np.ndarray, float]] = {}
+    recorded: list = []  # the default backend's circle ticks, replayed below
+    loop = np.empty(0)
     for workload in ("circle", "steps"):
         rows.append(f"{workload}: tick time, microseconds")
         rows.append(header + f" {'max it':>8s} {'fallb':>6s}")
@@ -257,8 +253,11 @@ def main() -> None:
             ("active-set", "RRC, active-set (fused tick)"),
         ):
             if workload == "circle":
-                t, its, fb = rrc_circle(solver, args.ticks)
+                record = recorded if solver is None else None
+                t, its, fb = rrc_circle(solver, args.ticks, record)
                 t, its = t[len(t) // 20 :], its[len(its) // 20 :]  # drop the start-up transient
+                if solver is None:
+                    loop = t
             else:
                 t, its, fb = rrc_steps(solver, args.episodes)
                 first[label] = t[::STEP_TICKS], float(np.median(t))
@@ -273,8 +272,8 @@ def main() -> None:
             f"  {label:34s} median {1e6 * np.median(t0):7.1f}  max {1e6 * t0.max():7.1f}"
             f"  (median / the workload's median {np.median(t0) / med:4.2f})"
         )
-    loop, replay, same = rrc_replay(args.ticks)
-    loop, replay = loop[len(loop) // 20 :], replay[len(replay) // 20 :]
+    replay, same = rrc_replay(recorded)
+    replay = replay[len(replay) // 20 :]
     rows.append(
         "circle, default backend: the closed loop against the same ticks replayed with nothing"
         " between them (the simulation's forward kinematics evicts the kernel from the caches)"
