@@ -10,6 +10,7 @@ from ...errors import InvalidArgumentError
 from ..toml_table import TomlTable
 
 __all__ = [
+    "circumradius",
     "exclusive_designs",
     "finite_max",
     "given",
@@ -37,6 +38,12 @@ def given(value: _T | None, name: str, design: str) -> _T:
     if value is None:
         raise InvalidArgumentError(name, f"the {design} design needs {name}; it is None")
     return value
+
+
+def circumradius(points: np.ndarray) -> float:
+    """The largest distance of ``points`` ``(k, 3)`` from the origin of their frame, m (a
+    design's platform circumradius when they are its platform points)."""
+    return float(np.linalg.norm(points, axis=1).max())
 
 
 def finite_max(upper: np.ndarray, default: float) -> float:

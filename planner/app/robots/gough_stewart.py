@@ -14,7 +14,14 @@ from screwkin.manipulators.base import ParallelManipulator
 
 from ..grid_poses import six_dof_grid
 from ..toml_table import Interval, TomlTable
-from ._shared import exclusive_designs, finite_max, given, no_branches, zero_offset
+from ._shared import (
+    circumradius,
+    exclusive_designs,
+    finite_max,
+    given,
+    no_branches,
+    zero_offset,
+)
 from .registry import MapExtent
 
 __all__ = [
@@ -61,7 +68,7 @@ class GoughStewartSpec:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_points is None:
             return given(self.platform_radius, "platform_radius", "symmetric")
-        return float(np.linalg.norm(self.platform_points, axis=1).max())
+        return circumradius(self.platform_points)
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
         """Heights from half to 1.5 times ``height``; an x-y slice of half-width the longest

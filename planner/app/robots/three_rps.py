@@ -19,7 +19,7 @@ from screwkin.pose import log_so3
 from ...errors import ScenarioError
 from ..grid_poses import three_rps_grid
 from ..toml_table import TomlTable
-from ._shared import exclusive_designs, given, no_branches, zero_offset
+from ._shared import circumradius, exclusive_designs, given, no_branches, zero_offset
 from .poses import PoseSpec, platform_pose, read_pose_table
 from .registry import MapExtent, RobotSpec
 
@@ -71,7 +71,7 @@ class ThreeRPSSpec:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_points is None:
             return given(self.platform_radius, "platform_radius", "symmetric")
-        return float(np.linalg.norm(self.platform_points, axis=1).max())
+        return circumradius(self.platform_points)
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
         """Heights from half to 1.5 times ``height``; no x-y slice (x and y are parasitic)."""

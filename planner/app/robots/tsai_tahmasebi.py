@@ -14,7 +14,7 @@ from screwkin.manipulators.base import ParallelManipulator
 
 from ..grid_poses import six_dof_grid
 from ..toml_table import MAX_LENGTH_M, TomlTable, type_name
-from ._shared import exclusive_designs, given, zero_offset
+from ._shared import circumradius, exclusive_designs, given, zero_offset
 from .registry import MapExtent
 
 __all__ = [
@@ -70,8 +70,7 @@ class TsaiTahmasebiSpec:
         """A characteristic length of the design, m (platform circumradius)."""
         if self.platform_radius is not None:
             return self.platform_radius
-        points = given(self.platform_points, "platform_points", "general")
-        return float(np.linalg.norm(points, axis=1).max())
+        return circumradius(given(self.platform_points, "platform_points", "general"))
 
     def map_extent(self, height: float, upper: np.ndarray) -> MapExtent:
         """Heights from 5 % of the longest limb ``L`` to ``L`` (above it no limb reaches); an
