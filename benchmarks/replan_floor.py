@@ -19,8 +19,9 @@ from the plan of ``bench_trajopt.py`` (Tsai-Tahmasebi, 50 knots):
 
 It prints the floor ``iterations x (evaluations + factorisation)`` beside the measured replan.
 
-Run: ``python benchmarks/replan_floor.py [--calls 200] [--replans 8]``. Times are CPU
-(``time.process_time``); the load average is printed beside them.
+Run: ``python benchmarks/replan_floor.py [--calls 200] [--replans 8]``. The evaluations and
+factorisations are median wall times of single calls (``_timing.per_call``), the IPOPT solves
+and the replans CPU times (``time.process_time``); the load average is printed beside them.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import scipy.sparse.linalg as sla
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _timing import per_call
 from bench_trajopt import GOAL, LIMITS, MARGIN, MODEL, START
 
 from planner import plan_trajectory, replan
@@ -46,13 +48,8 @@ from planner.trajopt.replan import REPLAN_IPOPT
 
 
 def _median_ms(fn: Any, calls: int) -> float:
-    fn()
-    times = []
-    for _ in range(calls):
-        c0 = time.process_time()
-        fn()
-        times.append(time.process_time() - c0)
-    return 1e3 * float(np.median(times))
+    """Median wall time of one call of ``fn`` over ``calls`` calls, ms."""
+    return float(np.median(per_call(fn, calls, warmup=1))) / 1e3
 
 
 def _kkt(tr: Any, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray, free: np.ndarray) -> Any:
@@ -94,7 +91,7 @@ def main() -> None:
     }
     per_iteration = sum(evals.values())
     print(f"NLP at 50 knots: {tr.n_x} variables, {tr.n_g} rows; load {load0:.2f}")
-    print("derivative evaluations, CPU ms per call (median):")
+    print("derivative evaluations, ms per call (median wall time):")
     for name, ms in evals.items():
         print(f"  {name:10s} {ms:7.3f}")
     print(f"  one iteration's evaluations (each once): {per_iteration:.2f} ms")
